@@ -1,0 +1,236 @@
+"""Pose sampling, the graph-geometric message of eq. (6), and the cached FK dataset (section 4.1).
+
+Sampling (Table 1): x, y, z uniform in [-50, 50] mm and rx, ry, rz uniform in [-30, 30] deg,
+independently, Euler convention ``XYZ`` (``R = Rx Ry Rz``, see :mod:`gspfk.rotations`). Poses act
+on the geometry with its own pivot; the paper's dataset uses ``GSPGeometry.paper()``, the literal
+eq. (4) with the pivot at the base origin O_A.
+
+The graph-geometric message ``X`` (eq. (6)) has one row per vertex (A_1..A_6, then B_1..B_6) and
+three columns, in this fixed order:
+
+0. ``l_xy1``: the current length of the leg through that vertex (eq. (3), mm; the variable),
+1. ``l_xy2``: the constant length of the ring edge to the *previous* vertex of its hexagon
+   (A_i - A_{i-1}, resp. B_i - B_{i-1}, cyclic),
+2. ``l_xy3``: the constant length of the ring edge to the *next* vertex (A_i - A_{i+1}, ...).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+
+from .geometry import GSPGeometry
+from .kinematics import _check_legs, _ik
+from .rotations import euler_to_matrix
+
+__all__ = [
+    "CacheMismatchError",
+    "DatasetSpec",
+    "FKDataset",
+    "default_cache_dir",
+    "graph_geometric_message",
+    "load_or_make_dataset",
+    "make_dataset",
+    "sample_poses",
+]
+
+DATASET_FORMAT_VERSION = 1
+
+
+class CacheMismatchError(ValueError):
+    """A cached dataset does not match the parameters asked for, or fails its checksum."""
+
+
+# ---------------------------------------------------------------------------- eq. (6)
+def graph_geometric_message(geom: GSPGeometry, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
+    """The graph-geometric message of eq. (6): ``(..., 6)`` leg lengths -> ``(..., 12, 3)``.
+
+    Row order A_1..A_6, B_1..B_6; columns (leg length, edge to previous ring vertex, edge to next
+    ring vertex), all in mm. See the module docstring.
+    """
+    _check_legs(leg_lengths_mm)
+    g = geom.to(dtype=leg_lengths_mm.dtype, device=leg_lengths_mm.device)
+    base_next, top_next = g.base_edge_lengths_mm, g.top_edge_lengths_mm  # edge i -> i+1
+    const = torch.stack(
+        [
+            torch.cat([base_next.roll(1, 0), top_next.roll(1, 0)]),  # edge to previous vertex
+            torch.cat([base_next, top_next]),  # edge to next vertex
+        ],
+        dim=-1,
+    )  # (12, 2)
+    legs12 = torch.cat([leg_lengths_mm, leg_lengths_mm], dim=-1).unsqueeze(-1)  # (..., 12, 1)
+    return torch.cat([legs12, const.expand(leg_lengths_mm.shape[:-1] + (12, 2))], dim=-1)
+
+
+# ---------------------------------------------------------------------------- sampling
+def sample_poses(
+    n: int,
+    *,
+    generator: torch.Generator | None = None,
+    position_range_mm: float = 50.0,
+    angle_range_deg: float = 30.0,
+    dtype=torch.float64,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``n`` poses uniform in the Table 1 box.
+
+    Returns:
+        ``position_mm (n, 3)``, ``euler_rad (n, 3)`` (convention XYZ), ``rotation (n, 3, 3)``.
+    """
+    u = torch.rand(n, 6, generator=generator, dtype=torch.float64)
+    pos = (2 * u[:, :3] - 1) * position_range_mm
+    eul = (2 * u[:, 3:] - 1) * math.radians(angle_range_deg)
+    return pos.to(dtype), eul.to(dtype), euler_to_matrix(eul).to(dtype)
+
+
+@dataclass
+class FKDataset:
+    """Poses and their leg lengths, all float64 on the CPU unless moved.
+
+    Attributes:
+        position_mm: ``(N, 3)``; euler_rad: ``(N, 3)`` (XYZ); rotation: ``(N, 3, 3)``;
+        leg_lengths_mm: ``(N, 6)`` (eq. (3)).
+    """
+
+    position_mm: torch.Tensor
+    euler_rad: torch.Tensor
+    rotation: torch.Tensor
+    leg_lengths_mm: torch.Tensor
+
+    def __len__(self) -> int:
+        return self.position_mm.shape[0]
+
+    def __getitem__(self, idx) -> FKDataset:
+        return FKDataset(*(t[idx] for t in self.tensors()))
+
+    def tensors(self) -> tuple[torch.Tensor, ...]:
+        return (self.position_mm, self.euler_rad, self.rotation, self.leg_lengths_mm)
+
+    def to(self, dtype=None, device=None) -> FKDataset:
+        return FKDataset(*(t.to(dtype=dtype, device=device) for t in self.tensors()))
+
+    def message(self, geom: GSPGeometry) -> torch.Tensor:
+        """``(N, 12, 3)`` graph-geometric messages."""
+        return graph_geometric_message(geom, self.leg_lengths_mm)
+
+    def __repr__(self) -> str:
+        return f"FKDataset(n={len(self)}, dtype={self.position_mm.dtype})"
+
+
+def make_dataset(geom: GSPGeometry, n: int, seed: int = 0, **ranges) -> FKDataset:
+    """Sample ``n`` Table 1 poses with ``torch.Generator().manual_seed(seed)`` and compute their
+    leg lengths by IK in float64. Same seed, same bytes."""
+    gen = torch.Generator().manual_seed(int(seed))
+    pos, eul, R = sample_poses(n, generator=gen, **ranges)
+    g = geom.to(dtype=torch.float64, device="cpu")
+    return FKDataset(pos, eul, R, _ik(g, pos, R))
+
+
+# ---------------------------------------------------------------------------- cache
+@dataclass(frozen=True)
+class DatasetSpec:
+    """Everything that determines a dataset's bytes; stored beside it in the cache.
+
+    Defaults are the paper's: 500,000 poses, 8:2 train/test split (section 4.1), Table 1 ranges,
+    Table 2 geometry with the erratum and the literal eq. (4) pivot.
+    """
+
+    n: int = 500_000
+    seed: int = 0
+    train_fraction: float = 0.8
+    position_range_mm: float = 50.0
+    angle_range_deg: float = 30.0
+    geometry: dict = field(default_factory=lambda: GSPGeometry.paper().as_dict())
+    version: int = DATASET_FORMAT_VERSION
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    def key(self) -> str:
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+    @property
+    def n_train(self) -> int:
+        return int(round(self.n * self.train_fraction))
+
+
+def default_cache_dir() -> Path:
+    """``$GSPFK_CACHE`` or ``~/.cache/gspfk``."""
+    return Path(os.environ.get("GSPFK_CACHE", Path.home() / ".cache" / "gspfk"))
+
+
+def _checksum(tensors) -> str:
+    h = hashlib.sha256()
+    for t in tensors:
+        h.update(t.contiguous().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _build(spec: DatasetSpec) -> tuple[FKDataset, FKDataset]:
+    geom = GSPGeometry.from_dict(spec.geometry)
+    ds = make_dataset(
+        geom, spec.n, spec.seed, position_range_mm=spec.position_range_mm, angle_range_deg=spec.angle_range_deg
+    )
+    # Poses are i.i.d., but the split is a seeded permutation anyway so that a subset of the
+    # training set is never correlated with the test set's sampling order.
+    perm = torch.randperm(spec.n, generator=torch.Generator().manual_seed(int(spec.seed) + 1))
+    return ds[perm[: spec.n_train]], ds[perm[spec.n_train :]]
+
+
+def load_or_make_dataset(
+    spec: DatasetSpec | None = None,
+    cache_dir: str | os.PathLike | None = None,
+    *,
+    on_mismatch: str = "regenerate",
+    progress: bool = False,
+) -> tuple[FKDataset, FKDataset]:
+    """The (train, test) split of ``spec``, from the on-disk cache when it is there and valid.
+
+    The cache file ``gspfk-fk-<key>.pt`` holds the spec and a SHA-256 of the tensors; a file whose
+    spec differs from the one asked for, whose checksum fails, or that cannot be read is
+    regenerated (``on_mismatch="regenerate"``, with a warning) or refused with
+    :class:`CacheMismatchError` (``on_mismatch="raise"``). Writes are atomic (temporary file, then
+    rename), so an interrupted run never leaves a half-written cache. ``cache_dir=False`` disables
+    caching.
+    """
+    spec = spec or DatasetSpec()
+    if on_mismatch not in ("regenerate", "raise"):
+        raise ValueError("on_mismatch must be 'regenerate' or 'raise'")
+    if cache_dir is False:
+        return _build(spec)
+    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = cache / f"gspfk-fk-{spec.key()}.pt"
+    if path.exists():
+        problem = None
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+            if blob.get("spec") != spec.as_dict():
+                problem = "its generation parameters differ from the ones asked for"
+            elif _checksum(blob["train"] + blob["test"]) != blob.get("sha256"):
+                problem = "its checksum does not match its contents"
+        except Exception as e:  # unreadable, truncated, wrong format
+            problem = f"it cannot be read ({type(e).__name__}: {e})"
+        if problem is None:
+            return FKDataset(*blob["train"]), FKDataset(*blob["test"])
+        msg = f"dataset cache {path} rejected: {problem}"
+        if on_mismatch == "raise":
+            raise CacheMismatchError(msg)
+        warnings.warn(msg + "; regenerating", stacklevel=2)
+    train, test = _build(spec)
+    cache.mkdir(parents=True, exist_ok=True)
+    blob = {
+        "spec": spec.as_dict(),
+        "train": list(train.tensors()),
+        "test": list(test.tensors()),
+        "sha256": _checksum(list(train.tensors()) + list(test.tensors())),
+    }
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+    return train, test

@@ -1,0 +1,227 @@
+"""Hinge-point geometry of a 6-6 Gough-Stewart platform (GSP).
+
+Conventions
+-----------
+* Lengths in millimetres, points as rows: ``base_points_mm`` and ``top_points_mm`` are ``(6, 3)``.
+* Vertex numbering of the 12-vertex graph (paper section 3.1): vertices ``0..5`` are the base hinge
+  points A_1..A_6, vertices ``6..11`` the top hinge points B_1..B_6.
+* The 18 physical connections: 6 legs A_i - B_i, the base hexagon A_1-A_2-...-A_6-A_1 and the top
+  hexagon B_1-...-B_6-B_1 (the ring order of Table 2, as in the authors' code).
+* A pose (x, R) places the top hinge points at ``c_i = R (b_i - p) + p + x`` where ``p`` is the
+  rotation pivot, :attr:`GSPGeometry.pivot_mm`. The literal eq. (4), ``c_i = T [b_i; 1] = R b_i + x``
+  applied to the Table 2 coordinates (B_z = 800 mm), is the case ``p = 0``: rotation about the base
+  origin O_A. That is the default and the convention of the dataset of :mod:`gspfk.data` (a re-run
+  of the paper's MLP matched Table 3 better with it than with a platform-centred pivot, see
+  ``shared/reference/notes.md``). ``GSPGeometry.paper(pivot="platform")`` rotates about the centroid
+  of the top hinge points instead, which keeps leg-length changes small for the same angles.
+
+Erratum
+-------
+Table 2 of the paper prints A_5y = +923.7 mm. It must be **-923.7 mm**: with that sign the base
+hinge set is mirror-symmetric about the y-z plane (A_1<->A_2, A_3<->A_6, A_4<->A_5) like the top set,
+the three base hinge pairs are all 500 mm apart, and the six home leg lengths agree to 0.13 mm
+(1306.64-1306.77 mm). With the printed +923.7 leg 5 would be 1938 mm long at home.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+__all__ = ["GSPGeometry", "PAPER_BASE_POINTS_MM", "PAPER_TOP_POINTS_MM", "ring_edges"]
+
+# Table 2 of the paper, rows i = 1..6, with the erratum A_5y = -923.7 (printed +923.7).
+PAPER_BASE_POINTS_MM = (
+    (-250.0, 1414.5, 0.0),
+    (250.0, 1414.5, 0.0),
+    (1350.0, -490.7, 0.0),
+    (1100.0, -923.7, 0.0),
+    (-1100.0, -923.7, 0.0),  # erratum: Table 2 prints +923.7
+    (-1350.0, -490.7, 0.0),
+)
+PAPER_TOP_POINTS_MM = (
+    (-525.0, 418.5, 800.0),
+    (525.0, 418.5, 800.0),
+    (625.0, 245.3, 800.0),
+    (100.0, -663.9, 800.0),
+    (-100.0, -663.9, 800.0),
+    (-625.0, 245.3, 800.0),
+)
+
+
+def ring_edges(n: int = 6, offset: int = 0) -> list[tuple[int, int]]:
+    """Edges of the closed ring ``offset, offset+1, ..., offset+n-1, offset``."""
+    return [(offset + i, offset + (i + 1) % n) for i in range(n)]
+
+
+def _as_points(points, name: str) -> torch.Tensor:
+    t = torch.as_tensor(points)
+    if not t.is_floating_point():
+        t = t.to(torch.float64)
+    if t.shape != (6, 3):
+        raise ValueError(f"{name} must have shape (6, 3) (six hinge points, xyz in mm), got {tuple(t.shape)}")
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{name} contains NaN or inf values")
+    return t
+
+
+class GSPGeometry:
+    """The 12 hinge points of a 6-6 Gough-Stewart platform and its rotation pivot.
+
+    Args:
+        base_points_mm: ``(6, 3)`` base hinge points A_1..A_6 in the base frame O_A.
+        top_points_mm: ``(6, 3)`` top hinge points B_1..B_6 at the home pose, in the base frame.
+        pivot_mm: ``(3,)`` point (base frame, home pose) that a rotation of the platform turns
+            about; ``None`` means the base origin O_A, i.e. the literal eq. (4).
+        min_separation_mm: hinge points closer than this are rejected as coincident.
+
+    Raises:
+        ValueError: wrong shapes, non-finite values, coincident hinge points, or a leg of zero length.
+    """
+
+    def __init__(
+        self,
+        base_points_mm,
+        top_points_mm,
+        pivot_mm=None,
+        *,
+        min_separation_mm: float = 1e-6,
+    ) -> None:
+        base = _as_points(base_points_mm, "base_points_mm")
+        top = _as_points(top_points_mm, "top_points_mm").to(base.dtype)
+        if pivot_mm is None:
+            pivot = torch.zeros(3, dtype=base.dtype, device=base.device)
+        else:
+            pivot = torch.as_tensor(pivot_mm, dtype=base.dtype, device=base.device)
+            if pivot.shape != (3,):
+                raise ValueError(f"pivot_mm must have shape (3,), got {tuple(pivot.shape)}")
+            if not torch.isfinite(pivot).all():
+                raise ValueError("pivot_mm contains NaN or inf values")
+        top = top.to(base.device)
+        for name, pts in (("base_points_mm", base), ("top_points_mm", top)):
+            d = torch.cdist(pts, pts) + torch.eye(6, dtype=pts.dtype, device=pts.device) * 1e30
+            if d.min() < min_separation_mm:
+                i, j = divmod(int(d.argmin()), 6)
+                raise ValueError(f"{name}: hinge points {i + 1} and {j + 1} coincide")
+        if (torch.linalg.norm(top - base, dim=-1) < min_separation_mm).any():
+            raise ValueError("a top hinge point coincides with its base hinge point (zero-length leg)")
+        self.base_points_mm = base
+        self.top_points_mm = top
+        self.pivot_mm = pivot
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def paper(cls, pivot: str = "base", dtype=torch.float64, device=None) -> GSPGeometry:
+        """The GSP of Table 2 with the erratum A_5y = -923.7 mm.
+
+        Args:
+            pivot: ``"base"`` (default; literal eq. (4), rotation about O_A, used by the dataset)
+                or ``"platform"`` (rotation about the centroid of the top hinge points).
+        """
+        base = torch.tensor(PAPER_BASE_POINTS_MM, dtype=dtype, device=device)
+        top = torch.tensor(PAPER_TOP_POINTS_MM, dtype=dtype, device=device)
+        if pivot == "base":
+            p = None
+        elif pivot == "platform":
+            p = top.mean(dim=0)
+        else:
+            raise ValueError(f"pivot must be 'base' or 'platform', got {pivot!r}")
+        return cls(base, top, p)
+
+    # ------------------------------------------------------------------ conversions
+    def to(self, dtype=None, device=None) -> GSPGeometry:
+        """A copy with every tensor moved to ``dtype`` and/or ``device``."""
+        new = object.__new__(GSPGeometry)
+        for name in ("base_points_mm", "top_points_mm", "pivot_mm"):
+            setattr(new, name, getattr(self, name).to(dtype=dtype, device=device))
+        return new
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.base_points_mm.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.base_points_mm.device
+
+    @property
+    def pivot_name(self) -> str:
+        if torch.all(self.pivot_mm == 0):
+            return "base"
+        if torch.allclose(self.pivot_mm, self.top_points_mm.mean(0)):
+            return "platform"
+        return "custom"
+
+    def as_dict(self) -> dict:
+        """Plain-Python description (lists of floats), for checkpoints and dataset caches."""
+        return {
+            "base_points_mm": self.base_points_mm.double().cpu().tolist(),
+            "top_points_mm": self.top_points_mm.double().cpu().tolist(),
+            "pivot_mm": self.pivot_mm.double().cpu().tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict, dtype=torch.float64, device=None) -> GSPGeometry:
+        return cls(
+            torch.tensor(d["base_points_mm"], dtype=dtype, device=device),
+            torch.tensor(d["top_points_mm"], dtype=dtype, device=device),
+            torch.tensor(d["pivot_mm"], dtype=dtype, device=device),
+        )
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, GSPGeometry):
+            return NotImplemented
+        return all(
+            torch.equal(getattr(self, n).double().cpu(), getattr(other, n).double().cpu())
+            for n in ("base_points_mm", "top_points_mm", "pivot_mm")
+        )
+
+    __hash__ = None  # mutable tensors
+
+    def __repr__(self) -> str:
+        return f"GSPGeometry(pivot={self.pivot_name!r}, dtype={self.dtype}, device={self.device})"
+
+    # ------------------------------------------------------------------ graph-side facts
+    @property
+    def points_mm(self) -> torch.Tensor:
+        """``(12, 3)``: the 12 graph vertices at the home pose (A_1..A_6, B_1..B_6)."""
+        return torch.cat([self.base_points_mm, self.top_points_mm], dim=0)
+
+    @staticmethod
+    def leg_edges() -> list[tuple[int, int]]:
+        """The 6 legs as vertex pairs ``(i, i + 6)``."""
+        return [(i, i + 6) for i in range(6)]
+
+    @staticmethod
+    def base_edges() -> list[tuple[int, int]]:
+        return ring_edges(6, 0)
+
+    @staticmethod
+    def top_edges() -> list[tuple[int, int]]:
+        return ring_edges(6, 6)
+
+    @classmethod
+    def edges(cls) -> list[tuple[int, int]]:
+        """All 18 physical connections: legs, base ring, top ring (in that order)."""
+        return cls.leg_edges() + cls.base_edges() + cls.top_edges()
+
+    @property
+    def base_edge_lengths_mm(self) -> torch.Tensor:
+        """``(6,)``: |A_i - A_{i+1}| (cyclic), constant."""
+        return torch.linalg.norm(self.base_points_mm - self.base_points_mm.roll(-1, 0), dim=-1)
+
+    @property
+    def top_edge_lengths_mm(self) -> torch.Tensor:
+        """``(6,)``: |B_i - B_{i+1}| (cyclic), constant for a rigid platform."""
+        return torch.linalg.norm(self.top_points_mm - self.top_points_mm.roll(-1, 0), dim=-1)
+
+    @property
+    def home_leg_lengths_mm(self) -> torch.Tensor:
+        """``(6,)``: leg lengths at the home pose (x = 0, R = I), the l-bar_i of eq. (3)."""
+        return torch.linalg.norm(self.top_points_mm - self.base_points_mm, dim=-1)
+
+
+def mirror_pairs() -> Sequence[tuple[int, int]]:
+    """0-based hinge index pairs that the Table 2 layout maps onto each other under x -> -x."""
+    return ((0, 1), (2, 5), (3, 4))
