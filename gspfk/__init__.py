@@ -5,7 +5,9 @@ pytorch-kinematics only. ``nn``, ``losses``, ``metrics``, ``train`` and ``refine
 stack on it; ``viz`` (matplotlib, meshcat) and ``cli`` sit on top and are imported lazily.
 """
 
-from . import graph, rotations
+__version__ = "0.1.0"
+
+from . import graph, rotations  # noqa: E402
 from .data import DatasetSpec, FKDataset, graph_geometric_message, load_or_make_dataset, make_dataset, sample_poses
 from .geometry import GSPGeometry
 from .kinematics import (
@@ -17,13 +19,16 @@ from .kinematics import (
     solve_forward_kinematics,
     top_hinge_points,
 )
-
-__version__ = "0.1.0"
+from .refine import forward_kinematics, initial_poses, solve_trajectory, success_mask  # noqa: E402
 
 __all__ = [
     "DatasetSpec",
     "FKDataset",
     "FKSolution",
+    "forward_kinematics",
+    "initial_poses",
+    "solve_trajectory",
+    "success_mask",
     "GSPGeometry",
     "graph",
     "graph_geometric_message",

@@ -1,0 +1,123 @@
+"""Command line: ``gspfk train``, ``gspfk evaluate``, ``gspfk solve`` (also ``python -m gspfk``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _train(args) -> int:
+    from .train import TABLE3_HEADER, TrainConfig, format_table3_row, train
+
+    overrides = dict(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        n_total=args.n_total,
+        n_train=args.n_train,
+        n_eval=args.n_eval,
+        seed=args.seed,
+        data_seed=args.data_seed,
+        device=args.device,
+        beta=args.beta,
+    )
+    config = TrainConfig.preset(args.preset, model=args.model, **overrides)
+    result = train(config, args.out, resume=not args.no_resume, progress=not args.quiet, cache_dir=args.cache_dir)
+    last = result.history[-1] if result.history else None
+    print(f"checkpoint: {result.checkpoint}")
+    if last and "trans_median_mm" in last:
+        print(TABLE3_HEADER)
+        print(format_table3_row(args.model, last))
+    return 0
+
+
+def _evaluate(args) -> int:
+    from .train import TABLE3_HEADER, evaluate, format_table3_row
+
+    m = evaluate(args.checkpoint, n_test=args.n_test, seed=args.seed, cache_dir=args.cache_dir)
+    if args.json:
+        print(json.dumps(m, indent=2))
+    else:
+        print(TABLE3_HEADER)
+        print(format_table3_row(m["model"], m))
+        print(f"E-trans {m['e_trans_mm']:.3f} mm, E-rot {m['e_rot_deg']:.3f} deg, n = {m['n']}")
+    return 0
+
+
+def _solve(args) -> int:
+    import torch
+
+    from .geometry import GSPGeometry
+    from .refine import forward_kinematics
+    from .rotations import matrix_to_quaternion
+
+    geom = GSPGeometry.paper(pivot=args.pivot)
+    legs = torch.tensor(args.legs, dtype=torch.float64)
+    sol = forward_kinematics(geom, legs, args.init, tol=args.tol, max_iter=args.max_iter)
+    out = {
+        "converged": bool(sol.converged),
+        "iterations": int(sol.iterations),
+        "residual_mm": float(sol.residual_mm),
+        "position_mm": sol.position_mm.tolist(),
+        "quaternion_wxyz": matrix_to_quaternion(sol.rotation).tolist(),
+    }
+    print(json.dumps(out, indent=2))
+    return 0 if sol.converged else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .nn.models import MODEL_NAMES
+    from .train import PRESETS
+
+    p = argparse.ArgumentParser(prog="gspfk", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train a model; resumes from DIR/checkpoint.pt")
+    t.add_argument("--model", default="gct-fkp", choices=MODEL_NAMES)
+    t.add_argument("--out", required=True, help="output directory (checkpoint.pt, metrics.csv)")
+    t.add_argument("--preset", default="cpu", choices=list(PRESETS), help="cpu (default), paper or fast")
+    t.add_argument("--epochs", type=int)
+    t.add_argument("--batch-size", type=int)
+    t.add_argument("--lr", type=float)
+    t.add_argument("--beta", type=float)
+    t.add_argument("--n-total", type=int, help="poses generated (8:2 train/test)")
+    t.add_argument("--n-train", type=int, help="training poses used (default: the whole training split)")
+    t.add_argument("--n-eval", type=int, help="test poses evaluated after every epoch")
+    t.add_argument("--seed", type=int)
+    t.add_argument("--data-seed", type=int)
+    t.add_argument("--device", help="auto (default), cpu, cuda, mps")
+    t.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
+    t.add_argument("--no-resume", action="store_true", help="start afresh even if DIR holds a checkpoint")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=_train)
+
+    e = sub.add_parser("evaluate", help="Table 3 metrics of a checkpoint")
+    e.add_argument("checkpoint")
+    e.add_argument("--n-test", type=int)
+    e.add_argument("--seed", type=int, help="evaluate on fresh poses drawn with this seed")
+    e.add_argument("--cache-dir")
+    e.add_argument("--json", action="store_true", help="print the pose_metrics dict as JSON")
+    e.set_defaults(func=_evaluate)
+
+    s = sub.add_parser("solve", help="forward kinematics of six leg lengths (mm)")
+    s.add_argument("legs", type=float, nargs=6, metavar="L")
+    s.add_argument("--init", default="home", help="home, randn or a checkpoint path")
+    s.add_argument("--tol", type=float, default=1e-4)
+    s.add_argument("--max-iter", type=int, default=50)
+    s.add_argument("--pivot", default="base", choices=["base", "platform"])
+    s.set_defaults(func=_solve)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"gspfk {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""Evaluation metrics exactly as the paper defines them (section 4.2, Tables 3-4, Fig. 7).
+
+* Table 3, translation: per-axis absolute errors ``|x_pred - x_gt|`` (N x 3 values pooled; the
+  authors' code takes ``abs(pred - gt)`` per component): median, mean, and the percentage below
+  0.5 mm and 1 mm.
+* Table 3, rotation: geodesic angles (eq. (21)) in degrees: median, mean, % below 0.5 and 1 deg.
+* Table 4: E-trans, the mean *Euclidean* translation error (eq. (20)), mm; E-rot, the mean
+  geodesic angle (eq. (21)), deg.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from .rotations import geodesic_angle
+
+__all__ = ["TABLE3_KEYS", "accuracy_curve", "pose_errors", "pose_metrics"]
+
+TABLE3_KEYS = (
+    "trans_median_mm",
+    "trans_mean_mm",
+    "trans_acc_0.5mm",
+    "trans_acc_1mm",
+    "rot_median_deg",
+    "rot_mean_deg",
+    "rot_acc_0.5deg",
+    "rot_acc_1deg",
+)
+
+
+def pose_errors(pos_mm, R, gt_pos_mm, gt_R) -> dict[str, torch.Tensor]:
+    """Per-pose errors in float64: ``axis_abs_mm (N, 3)``, ``euclid_mm (N,)``, ``rot_deg (N,)``."""
+    pos_mm, gt_pos_mm = pos_mm.double().reshape(-1, 3), gt_pos_mm.double().reshape(-1, 3)
+    R, gt_R = R.double().reshape(-1, 3, 3), gt_R.double().reshape(-1, 3, 3)
+    if pos_mm.shape != gt_pos_mm.shape or R.shape != gt_R.shape or R.shape[0] != pos_mm.shape[0]:
+        raise ValueError("predictions and ground truth must have matching shapes (..., 3) and (..., 3, 3)")
+    d = pos_mm - gt_pos_mm
+    return {
+        "axis_abs_mm": d.abs(),
+        "euclid_mm": torch.linalg.norm(d, dim=-1),
+        "rot_deg": geodesic_angle(R, gt_R) * (180.0 / math.pi),
+    }
+
+
+def _pct_below(x: torch.Tensor, t: float) -> float:
+    return 100.0 * float((x < t).double().mean())
+
+
+def pose_metrics(pos_mm, R, gt_pos_mm, gt_R) -> dict[str, float]:
+    """All Table 3 columns plus E-trans / E-rot (Table 4) for a test set, as a plain dict.
+
+    Keys: ``trans_median_mm, trans_mean_mm, trans_acc_0.5mm, trans_acc_1mm, rot_median_deg,
+    rot_mean_deg, rot_acc_0.5deg, rot_acc_1deg, e_trans_mm, e_rot_deg, n`` (accuracies in percent).
+    """
+    e = pose_errors(pos_mm, R, gt_pos_mm, gt_R)
+    ax, rot = e["axis_abs_mm"].flatten(), e["rot_deg"]
+    return {
+        "trans_median_mm": float(ax.median()),
+        "trans_mean_mm": float(ax.mean()),
+        "trans_acc_0.5mm": _pct_below(ax, 0.5),
+        "trans_acc_1mm": _pct_below(ax, 1.0),
+        "rot_median_deg": float(rot.median()),
+        "rot_mean_deg": float(rot.mean()),
+        "rot_acc_0.5deg": _pct_below(rot, 0.5),
+        "rot_acc_1deg": _pct_below(rot, 1.0),
+        "e_trans_mm": float(e["euclid_mm"].mean()),
+        "e_rot_deg": float(rot.mean()),
+        "n": int(rot.numel()),
+    }
+
+
+def accuracy_curve(errors: torch.Tensor, thresholds) -> list[float]:
+    """Percentage of ``errors`` below each threshold (the y values of Fig. 7)."""
+    errors = errors.flatten().double()
+    return [_pct_below(errors, float(t)) for t in thresholds]

@@ -1,0 +1,215 @@
+"""GCT-FKP (section 3.3, 4.3), its variants (Tables 6-7) and the MLP baselines (Table 3).
+
+Every model maps the leg lengths ``(B, 6)`` mm to a pose ``(position_mm (B, 3), rotation (B, 3, 3))``
+through :meth:`predict`; ``forward`` takes the model's own input (the graph-geometric message for
+GCT-FKP, leg displacements for the MLPs) and returns the raw outputs that the losses use.
+
+Input scaling (the paper does not say): the leg column of the message is fed as
+``(l - l_home) / 100 mm`` and the constant edge columns as ``e / 1000 mm``; the position head's
+output is multiplied by 50 mm, the half-width of Table 1's range. The scales are buffers built from
+the geometry, so a checkpoint carries them.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .. import graph
+from ..data import graph_geometric_message
+from ..geometry import GSPGeometry
+from ..kinematics import leg_displacements
+from ..rotations import representation_dim, representation_to_matrix, rotation_euler_to_matrix
+from .layers import ChebGAC, ChebGConv, GraAttention, ResSemGConv, SemGConvBlock
+
+__all__ = ["MODEL_NAMES", "PAPER_PARAMS_M", "GCTFKP", "MLPBaseline", "build_model", "count_parameters"]
+
+# Table 4 (Params); Table 6/7 variants are not given there.
+PAPER_PARAMS_M = {"gct-fkp": 0.52, "gct-fkp-small": 0.29, "mlp-1": 0.10, "mlp-2": 0.18, "mlp-3": 0.27, "mlp-4": 0.36}
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+
+
+class MLPBlock(nn.Sequential):
+    """Decoder MLP block (Fig. 5): Linear -> ReLU -> Linear."""
+
+    def __init__(self, in_features: int, hidden: int, out_features: int):
+        super().__init__(nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, out_features))
+
+
+class GCTFKP(nn.Module):
+    """Graph convolution transformer for FKP regression (Fig. 3).
+
+    Encoder: ChebGAC (3 -> 12, eqs. (9)-(12)), a SemGConv block (12 -> ``hidden``), then ``blocks``
+    times [residual SemGConv block, GraAttention layer with ``heads`` heads]. Dual decoder: per head a
+    ChebGConv (``hidden`` -> 3 for position, -> 9 for orientation) and an MLP block on the flattened
+    12 x c features. Section 4.3: hidden 96, 4 blocks, 4 heads; the small model of 4.4(b) has 2 blocks.
+
+    Args:
+        geometry: the platform (sets the input scaling buffers).
+        rotation: output representation, one of ``euler, quaternion, 6d, 10d, 9d`` (Table 7).
+        use_chebgac: ``False`` is the "w/o ChebGAC" ablation of Table 6 (the message enters the
+            SemGConv block directly).
+        dual_decoder: ``False`` is the "w/o dual-decoder" ablation: one Linear from the flattened
+            12 x ``hidden`` encoder features to position and rotation together.
+    """
+
+    def __init__(
+        self,
+        geometry: GSPGeometry | None = None,
+        hidden: int = 96,
+        blocks: int = 4,
+        heads: int = 4,
+        rotation: str = "9d",
+        use_chebgac: bool = True,
+        dual_decoder: bool = True,
+        decoder_hidden: int = 256,
+        position_scale_mm: float = 50.0,
+    ):
+        super().__init__()
+        geometry = geometry or GSPGeometry.paper()
+        self.config = dict(
+            hidden=hidden,
+            blocks=blocks,
+            heads=heads,
+            rotation=rotation,
+            use_chebgac=use_chebgac,
+            dual_decoder=dual_decoder,
+            decoder_hidden=decoder_hidden,
+            position_scale_mm=position_scale_mm,
+        )
+        self.rotation = rotation
+        self.rot_dim = representation_dim(rotation)
+        self.geometry = geometry.to(dtype=torch.float64, device="cpu")
+        X_home = graph_geometric_message(self.geometry, self.geometry.home_leg_lengths_mm)
+        shift = torch.zeros(12, 3, dtype=torch.float64)
+        shift[:, 0] = X_home[:, 0]
+        scale = torch.tensor([100.0, 1000.0, 1000.0], dtype=torch.float64).expand(12, 3)
+        self.register_buffer("input_shift", shift.float())
+        self.register_buffer("input_scale", scale.float().clone())
+        self.register_buffer("position_scale_mm", torch.tensor(float(position_scale_mm)))
+
+        A_phys = graph.adjacency()
+        self.chebgac = ChebGAC(3, 12) if use_chebgac else None
+        self.embed = SemGConvBlock(12 if use_chebgac else 3, hidden)
+        self.res_blocks = nn.ModuleList(ResSemGConv(hidden) for _ in range(blocks))
+        self.attn_blocks = nn.ModuleList(GraAttention(hidden, heads) for _ in range(blocks))
+        if dual_decoder:
+            self.pos_gconv = ChebGConv(hidden, 3, A_phys, K=2)
+            self.pos_mlp = MLPBlock(12 * 3, decoder_hidden, 3)
+            self.rot_gconv = ChebGConv(hidden, 9, A_phys, K=2)
+            self.rot_mlp = MLPBlock(12 * 9, decoder_hidden, self.rot_dim)
+        else:
+            self.head = nn.Linear(12 * hidden, 3 + self.rot_dim)
+
+    def message(self, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
+        return graph_geometric_message(self.geometry, leg_lengths_mm)
+
+    #: In eval mode, batches are cut into chunks of this many poses: the network is memory-bound on
+    #: a CPU, and a chunk whose activations stay in cache is faster than one pass over 4000 poses
+    #: (measured in benchmarks/bench_models.py).
+    inference_chunk: int = 512
+
+    def forward(self, X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``X (B, 12, 3)`` message (mm) -> ``(position_mm (B, 3), raw rotation (B, rot_dim))``."""
+        if X.dim() != 3 or X.shape[1:] != (12, 3):
+            raise ValueError(f"GCT-FKP takes graph-geometric messages of shape (B, 12, 3), got {tuple(X.shape)}")
+        if not self.training and X.shape[0] > self.inference_chunk:
+            outs = [self._forward(x) for x in X.split(self.inference_chunk)]
+            return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
+        return self._forward(X)
+
+    def _forward(self, X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = ((X.to(self.input_scale.dtype) - self.input_shift) / self.input_scale).transpose(0, 1).contiguous()
+        if self.chebgac is not None:
+            x = self.chebgac(x)
+        x = self.embed(x)
+        for res, att in zip(self.res_blocks, self.attn_blocks, strict=True):
+            x = att(res(x))
+        # back to batch-major for the flattening decoders: (N, B, c) -> (B, N * c)
+        if self.config["dual_decoder"]:
+            p = self.pos_mlp(self.pos_gconv(x).transpose(0, 1).flatten(1))
+            r = self.rot_mlp(self.rot_gconv(x).transpose(0, 1).flatten(1))
+        else:
+            out = self.head(x.transpose(0, 1).flatten(1))
+            p, r = out[:, :3], out[:, 3:]
+        return p * self.position_scale_mm, r
+
+    def predict(self, leg_lengths_mm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(..., 6)`` leg lengths mm -> ``(position_mm (..., 3), rotation (..., 3, 3))``."""
+        lead = leg_lengths_mm.shape[:-1]
+        X = self.message(leg_lengths_mm.reshape(-1, 6).double()).to(self.input_scale.dtype)
+        p, r = self(X)
+        R = representation_to_matrix(self.rotation, r)
+        return p.reshape(lead + (3,)), R.reshape(lead + (3, 3))
+
+    def extra_repr(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.config.items())
+
+
+class MLPBaseline(nn.Module):
+    r"""The paper's MLP baseline: :math:`\mathbb R^6 \to (\mathrm{Linear + BN + ReLU}) \times N \to \mathbb R^6`.
+
+    Input: the six actuator displacements l_oi of eq. (2) in mm. Output: position in mm and Euler
+    angles in rad (XYZ), trained with MSE on that raw 6-vector, as in the paper's baselines.
+
+    Width: 1000, the "previous work" architecture of section 4.4(a) as re-run in
+    ``shared/reference/notes.md`` (which matched Table 3's 1-layer row best). Table 4's parameter
+    counts (0.10/0.18/0.27/0.36M for N = 1..4) do not follow from "N layers of width w" for any w:
+    their increments (~0.09M a layer) imply w ~ 300, and 0.10M for N = 1 is what width 300 gives with
+    *two* hidden layers, so the paper seems to count hidden-to-hidden layers. ``width=300`` with
+    ``layers=N + 1`` reproduces those counts.
+    """
+
+    def __init__(self, geometry: GSPGeometry | None = None, layers: int = 1, width: int = 1000):
+        super().__init__()
+        geometry = geometry or GSPGeometry.paper()
+        self.config = dict(layers=layers, width=width)
+        self.rotation = "euler"
+        self.geometry = geometry.to(dtype=torch.float64, device="cpu")
+        mods, d = [], 6
+        for _ in range(layers):
+            mods += [nn.Linear(d, width), nn.BatchNorm1d(width), nn.ReLU()]
+            d = width
+        mods.append(nn.Linear(d, 6))
+        self.net = nn.Sequential(*mods)
+
+    def forward(self, displacements_mm: torch.Tensor) -> torch.Tensor:
+        """``(B, 6)`` displacements -> ``(B, 6)`` = (x, y, z mm, rx, ry, rz rad)."""
+        if displacements_mm.dim() != 2 or displacements_mm.shape[1] != 6:
+            raise ValueError(f"the MLP takes leg displacements of shape (B, 6), got {tuple(displacements_mm.shape)}")
+        return self.net(displacements_mm)
+
+    def predict(self, leg_lengths_mm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        lead = leg_lengths_mm.shape[:-1]
+        d = leg_displacements(self.geometry, leg_lengths_mm.reshape(-1, 6).double())
+        out = self(d.to(next(self.parameters()).dtype))
+        return out[:, :3].reshape(lead + (3,)), rotation_euler_to_matrix(out[:, 3:]).reshape(lead + (3, 3))
+
+    def extra_repr(self) -> str:
+        return f"layers={self.config['layers']}, width={self.config['width']}"
+
+
+_GCT_VARIANTS = {
+    "gct-fkp": {},
+    "gct-fkp-small": {"blocks": 2},
+    "gct-fkp-no-chebgac": {"use_chebgac": False},
+    "gct-fkp-single-decoder": {"dual_decoder": False},
+    "gct-fkp-euler": {"rotation": "euler"},
+    "gct-fkp-quaternion": {"rotation": "quaternion"},
+    "gct-fkp-6d": {"rotation": "6d"},
+    "gct-fkp-10d": {"rotation": "10d"},
+}
+MODEL_NAMES = list(_GCT_VARIANTS) + [f"mlp-{n}" for n in range(1, 6)]
+
+
+def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> nn.Module:
+    """A model by its CLI name (see :data:`MODEL_NAMES`); ``overrides`` change constructor arguments
+    (``hidden=48`` for a tiny GCT-FKP in tests, ``width=256`` for an MLP, ...)."""
+    if name in _GCT_VARIANTS:
+        return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
+    if name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
+        return MLPBaseline(geometry, layers=int(name[4:]), **overrides)
+    raise ValueError(f"unknown model {name!r}; choose from {MODEL_NAMES}")

@@ -1,0 +1,149 @@
+import math
+
+import pytest
+import torch
+
+import gspfk
+from gspfk import rotations
+from gspfk.geometry import GSPGeometry
+
+
+def _data(n, seed=0, dtype=torch.float64, pivot="base"):
+    geom = GSPGeometry.paper(pivot=pivot)
+    x, _, R = gspfk.sample_poses(n, generator=torch.Generator().manual_seed(seed), dtype=dtype)
+    return geom, x, R, gspfk.inverse_kinematics(geom, x, R)
+
+
+@pytest.mark.parametrize("tol", [1e-1, 1e-2, 1e-3, 1e-4])
+@pytest.mark.parametrize("method", ["newton", "lm"])
+def test_from_home_recovers_table1_poses(tol, method):
+    geom, x, R, legs = _data(300, seed=1)
+    sol = gspfk.forward_kinematics(geom, legs, "home", tol=tol, method=method)
+    assert sol.converged.all()
+    assert (sol.residual_mm < tol).all()
+    # the returned residual is the true one
+    assert torch.allclose(
+        gspfk.inverse_kinematics(geom, sol.position_mm, sol.rotation).sub(legs).abs().amax(-1),
+        sol.residual_mm,
+        atol=1e-9,
+    )
+    # pose error scales with the leg tolerance (|J^-1| is a few mm per mm here)
+    assert (sol.position_mm - x).norm(dim=-1).max() < 50 * tol
+    ok, branch = gspfk.success_mask(sol, x, R)
+    assert ok.all() and not branch.any()
+    assert 1 <= sol.iterations.min() and sol.iterations.max() <= 8
+
+
+@pytest.mark.parametrize("pivot", ["base", "platform"])
+def test_from_perturbed_ground_truth(pivot):
+    geom, x, R, legs = _data(200, seed=2, pivot=pivot)
+    g = torch.Generator().manual_seed(3)
+    x0 = x + torch.randn(x.shape, generator=g, dtype=torch.float64)
+    R0 = rotations.so3_exp(0.02 * torch.randn(x.shape, generator=g, dtype=torch.float64)) @ R
+    sol = gspfk.forward_kinematics(geom, legs, (x0, R0), tol=1e-6)
+    assert sol.converged.all()
+    assert (sol.position_mm - x).abs().max() < 1e-4
+    assert rotations.geodesic_angle(sol.rotation, R).max() < 1e-7
+
+
+def test_masks_iterations_and_batch_shape():
+    geom, x, R, legs = _data(6, seed=4)
+    x0 = x.clone()
+    x0[:3] = 0  # three start at the solution's neighbourhood of home, three at their solution
+    R0 = R.clone()
+    R0[:3] = torch.eye(3, dtype=torch.float64)
+    sol = gspfk.forward_kinematics(geom, legs.reshape(2, 3, 6), (x0.reshape(2, 3, 3), R0.reshape(2, 3, 3, 3)))
+    assert sol.position_mm.shape == (2, 3, 3) and sol.rotation.shape == (2, 3, 3, 3)
+    assert sol.converged.shape == sol.iterations.shape == sol.residual_mm.shape == (2, 3)
+    assert torch.all(sol.iterations[1] == 0)  # already converged: not moved
+    assert torch.equal(sol.position_mm[1], x[3:])
+    assert torch.all(sol.iterations[0] > 0)
+    one = gspfk.forward_kinematics(geom, legs[0], "home")
+    assert one.position_mm.shape == (3,) and one.converged.shape == ()
+    assert "converged=" in repr(sol)
+
+
+def test_max_iter_cap_flags_not_converged():
+    geom, x, R, legs = _data(50, seed=5)
+    sol = gspfk.forward_kinematics(geom, legs, "home", tol=1e-10, max_iter=2)
+    assert not sol.converged.any() and torch.all(sol.iterations == 2)
+    assert (sol.residual_mm > 1e-10).all()
+
+
+@pytest.mark.parametrize("method", ["newton", "lm"])
+def test_unreachable_leg_lengths(method):
+    geom = GSPGeometry.paper()
+    # [100, 5000, ...]: |c2 - a2| <= |c2 - c1| + |c1 - a1| + |a1 - a2| = 1050 + 100 + 500 < 5000
+    bad = torch.tensor(
+        [[100.0] * 6, [100.0, 5000.0] * 3, [1306.7, 1306.7, 1306.6, 1306.7, 1306.7, 100.0], [-5.0] * 6],
+        dtype=torch.float64,
+    )
+    sol = gspfk.forward_kinematics(geom, bad, "home", method=method)
+    assert not sol.converged.any()
+    for t in (sol.position_mm, sol.rotation, sol.residual_mm):
+        assert torch.isfinite(t).all()
+    with pytest.raises(ValueError, match="NaN"):
+        gspfk.forward_kinematics(geom, torch.full((6,), float("nan")))
+    with pytest.raises(ValueError, match=r"\(\.\.\., 6\)"):
+        gspfk.forward_kinematics(geom, torch.ones(5))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_dtypes(dtype):
+    geom, x, R, legs = _data(100, seed=6, dtype=dtype)
+    sol = gspfk.forward_kinematics(geom, legs.to(dtype), "home")  # computes in float64
+    assert sol.position_mm.dtype == dtype and sol.converged.all()
+    sol32 = gspfk.forward_kinematics(geom, legs.to(dtype), "home", tol=1e-2, dtype=None)  # native dtype
+    assert sol32.rotation.dtype == dtype and sol32.converged.all()
+
+
+def test_gradients_flow_through_refined_pose():
+    geom, x, R, legs = _data(8, seed=7)
+    legs = legs.clone().requires_grad_()
+    sol = gspfk.forward_kinematics(geom, legs, "home", tol=1e-10)
+    assert sol.converged.all()
+    sol.position_mm.sum().backward()
+    # implicit function theorem: d pose / d legs = J^-1 at the solution
+    J = gspfk.leg_jacobian(geom, x, R)
+    want = torch.linalg.inv(J)[:, :3, :].sum(1)
+    assert torch.allclose(legs.grad, want, atol=1e-6)
+
+
+def test_randn_initial_value_is_poor_and_seeded():
+    geom, x, R, legs = _data(400, seed=8)
+    a = gspfk.forward_kinematics(geom, legs, "randn", generator=torch.Generator().manual_seed(0))
+    b = gspfk.forward_kinematics(geom, legs, "randn", generator=torch.Generator().manual_seed(0))
+    assert torch.equal(a.position_mm, b.position_mm)
+    ok, branch = gspfk.success_mask(a, x, R)
+    home = gspfk.forward_kinematics(geom, legs, "home")
+    assert ok.double().mean() < 0.8 <= gspfk.success_mask(home, x, R)[0].double().mean()
+    assert (ok & branch).sum() == 0
+
+
+def test_warm_started_trajectory():
+    geom = GSPGeometry.paper()
+    t = torch.linspace(0, 1, 20, dtype=torch.float64)
+    x = torch.stack([30 * torch.sin(2 * math.pi * t), 20 * torch.cos(2 * math.pi * t), 10 * t], -1)
+    R = rotations.euler_to_matrix(torch.stack([0.3 * t, -0.2 * t, 0.4 * torch.sin(3 * t)], -1))
+    legs = gspfk.inverse_kinematics(geom, x, R)
+    sol = gspfk.solve_trajectory(geom, legs, "home")
+    assert sol.converged.all() and sol.position_mm.shape == (20, 3)
+    assert (sol.position_mm - x).abs().max() < 1e-2
+    cold = gspfk.forward_kinematics(geom, legs, "home")
+    assert sol.iterations[1:].double().mean() < cold.iterations[1:].double().mean()
+
+
+def test_model_and_checkpoint_initialisers(tmp_path):
+    from gspfk.nn import build_model
+    from gspfk.train import TrainConfig, train
+
+    geom, x, R, legs = _data(20, seed=9)
+    model = build_model("mlp-1", width=16).eval()
+    sol = gspfk.forward_kinematics(geom, legs, model)
+    assert sol.converged.shape == (20,)
+    cfg = TrainConfig(model="mlp-1", epochs=1, model_kwargs={"width": 16}, n_total=500, n_eval=100, batch_size=100)
+    res = train(cfg, tmp_path / "r", progress=False, cache_dir=tmp_path)
+    sol2 = gspfk.forward_kinematics(geom, legs, str(res.checkpoint))
+    assert sol2.converged.shape == (20,)
+    with pytest.raises(ValueError, match="init must be"):
+        gspfk.forward_kinematics(geom, legs, "nowhere.pt")

@@ -1,0 +1,76 @@
+import json
+
+import pytest
+import torch
+
+from gspfk import cli
+from gspfk.train import CheckpointMismatchError, TrainConfig, evaluate, load_checkpoint, train
+
+TINY = dict(model_kwargs={"hidden": 32, "blocks": 1}, n_total=2500, n_eval=500, batch_size=100, lr=2e-3)
+
+
+def test_training_cuts_loss_and_errors(tmp_path):
+    cfg = TrainConfig(model="gct-fkp", epochs=10, **TINY)  # 10 epochs x 20 steps = 200 steps
+    res = train(cfg, tmp_path / "run", progress=False, cache_dir=tmp_path)
+    h = res.history
+    assert len(h) == 10
+    assert h[-1]["train_loss"] < 0.5 * h[0]["train_loss"]
+    assert h[-1]["trans_mean_mm"] < 0.7 * h[0]["trans_mean_mm"]
+    assert h[-1]["rot_mean_deg"] < 0.7 * h[0]["rot_mean_deg"]
+    assert (tmp_path / "run" / "metrics.csv").read_text().count("\n") == 11
+
+
+def test_mlp_baseline_trains(tmp_path):
+    cfg = TrainConfig(model="mlp-1", epochs=4, model_kwargs={"width": 64}, n_total=2500, n_eval=500, batch_size=100)
+    h = train(cfg, None, progress=False, cache_dir=tmp_path).history
+    assert h[-1]["train_loss"] < h[0]["train_loss"]
+
+
+def test_resume_gives_the_same_next_step(tmp_path):
+    kw = dict(model="gct-fkp", **{**TINY, "model_kwargs": {"hidden": 16, "blocks": 1}, "n_total": 1000})
+    full = train(TrainConfig(epochs=3, **kw), tmp_path / "a", progress=False, cache_dir=tmp_path)
+    train(TrainConfig(epochs=2, **kw), tmp_path / "b", progress=False, cache_dir=tmp_path)
+    resumed = train(TrainConfig(epochs=3, **kw), tmp_path / "b", progress=False, cache_dir=tmp_path)
+    assert len(resumed.history) == 3
+    for (k, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+    assert resumed.history[-1]["train_loss"] == full.history[-1]["train_loss"]
+
+
+def test_mismatched_checkpoints_raise(tmp_path):
+    kw = dict(**{**TINY, "model_kwargs": {"hidden": 16, "blocks": 1}, "n_total": 500})
+    res = train(TrainConfig(model="gct-fkp", epochs=1, **kw), tmp_path / "r", progress=False, cache_dir=tmp_path)
+    with pytest.raises(CheckpointMismatchError, match="other settings"):
+        train(
+            TrainConfig(model="gct-fkp", epochs=1, **{**kw, "lr": 1.0}),
+            tmp_path / "r",
+            progress=False,
+            cache_dir=tmp_path,
+        )
+    with pytest.raises(CheckpointMismatchError, match="holds model 'gct-fkp', not 'mlp-1'"):
+        load_checkpoint(res.checkpoint, model="mlp-1")
+    with pytest.raises(CheckpointMismatchError, match="differs"):
+        load_checkpoint(res.checkpoint, hidden=96)
+    blob = torch.load(res.checkpoint, weights_only=False)
+    blob["state_dict"].pop(next(iter(blob["state_dict"])))
+    torch.save(blob, tmp_path / "broken.pt")
+    with pytest.raises(CheckpointMismatchError, match="weights do not fit"):
+        load_checkpoint(tmp_path / "broken.pt")
+    torch.save({"x": 1}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointMismatchError, match="not a gspfk checkpoint"):
+        load_checkpoint(tmp_path / "other.pt")
+    model, ckpt = load_checkpoint(res.checkpoint)
+    assert ckpt["epoch"] == 0 and not model.training
+
+
+def test_cli_train_and_evaluate(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("GSPFK_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "cli"
+    rc = cli.main(["train", "--model", "mlp-1", "--preset", "fast", "--epochs", "1", "--out", str(out), "--quiet"])
+    assert rc == 0 and "Md mm" in capsys.readouterr().out
+    assert cli.main(["evaluate", str(out / "checkpoint.pt"), "--json"]) == 0
+    m = json.loads(capsys.readouterr().out)
+    direct = evaluate(out / "checkpoint.pt")
+    assert m["trans_median_mm"] == pytest.approx(direct["trans_median_mm"]) and m["model"] == "mlp-1"
+    assert cli.main(["evaluate", str(tmp_path / "missing.pt")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
