@@ -15,7 +15,7 @@ from .geometry import GSPGeometry
 from .kinematics import FKSolution, _check_legs, solve_forward_kinematics
 from .rotations import euler_to_matrix, geodesic_angle
 
-__all__ = ["forward_kinematics", "initial_poses", "solve_trajectory", "success_mask"]
+__all__ = ["forward_kinematics", "initial_poses", "newton_study", "solve_trajectory", "success_mask"]
 
 
 def initial_poses(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, generator=None):
@@ -44,7 +44,8 @@ def initial_poses(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, gene
         path = Path(init)
         if not path.exists():
             raise ValueError(
-                f"init must be 'home', 'randn', a (position, rotation) pair, a model or a checkpoint path; {init!r} is none"
+                "init must be 'home', 'randn', a (position, rotation) pair, a model or a checkpoint path; "
+                f"{init!r} is none of these"
             )
         from .train import load_checkpoint  # learning stack only when a checkpoint is asked for
 
@@ -106,3 +107,47 @@ def success_mask(
         geodesic_angle(sol.rotation.double(), gt_rotation.double()) < math.radians(rot_tol_deg)
     )
     return sol.converged & near, sol.converged & ~near
+
+
+def newton_study(
+    geom: GSPGeometry,
+    leg_lengths_mm: torch.Tensor,
+    gt_position_mm: torch.Tensor,
+    gt_rotation: torch.Tensor,
+    inits: dict,
+    tols=(1e-1, 1e-2, 1e-3, 1e-4),
+    max_iter: int = 50,
+    method: str = "newton",
+    seed: int = 0,
+) -> list[dict]:
+    """Fig. 8 / Table 4: for every initialiser and precision level, success rate (converged and
+    within 1 mm / 1 deg of the ground truth), converged-elsewhere rate (another assembly mode), mean
+    iterations and the batched solve time. ``inits`` maps a name to anything
+    :func:`initial_poses` takes; the initial values are computed once per initialiser (the
+    network time is reported separately as ``init_s``)."""
+    import time
+
+    rows = []
+    for name, init in inits.items():
+        t0 = time.perf_counter()
+        x0, R0 = initial_poses(init, geom, leg_lengths_mm, generator=torch.Generator().manual_seed(seed))
+        init_s = time.perf_counter() - t0
+        for tol in tols:
+            t0 = time.perf_counter()
+            sol = solve_forward_kinematics(geom, leg_lengths_mm, x0, R0, tol=tol, max_iter=max_iter, method=method)
+            solve_s = time.perf_counter() - t0
+            ok, branch = success_mask(sol, gt_position_mm, gt_rotation)
+            rows.append(
+                {
+                    "init": name,
+                    "tol_mm": tol,
+                    "success_pct": 100 * float(ok.double().mean()),
+                    "other_branch_pct": 100 * float(branch.double().mean()),
+                    "not_converged_pct": 100 * float((~sol.converged).double().mean()),
+                    "mean_iterations": float(sol.iterations.double().mean()),
+                    "solve_s": solve_s,
+                    "init_s": init_s,
+                    "n": int(ok.numel()),
+                }
+            )
+    return rows

@@ -27,7 +27,8 @@ def test_leg_chains_close_on_ik_hinge_points(pivot):
         chain = pk.build_serial_chain_from_urdf(text, f"leg{i}_top", "base_link").to(dtype=torch.float64)
         assert chain.get_joint_parameter_names() == leg_joint_names(i)
         T = chain.forward_kinematics(q[:, i - 1]).get_matrix()
-        assert torch.allclose(T[:, :3, 3] * 1000, c[:, i - 1], atol=1e-6), f"leg {i} misses its hinge point"
+        # pytorch-kinematics parses URDF origins in float32: about 1e-5 mm of rounding
+        assert torch.allclose(T[:, :3, 3] * 1000, c[:, i - 1], atol=1e-4), f"leg {i} misses its hinge point"
         assert torch.allclose(T[:, :3, :3], R, atol=1e-9), f"leg {i} end frame is not the platform's"
 
 
@@ -37,4 +38,4 @@ def test_platform_frame():
     chain = pk.build_serial_chain_from_urdf(URDF.read_bytes(), "platform", "base_link").to(dtype=torch.float64)
     T = chain.forward_kinematics(leg_joint_values(geom, x, R)[:, 0]).get_matrix()
     # with the literal eq. (4) the platform frame is T = [R x; 0 1] and b_i are its coordinates
-    assert torch.allclose(T[:, :3, 3] * 1000, x, atol=1e-6) and torch.allclose(T[:, :3, :3], R, atol=1e-9)
+    assert torch.allclose(T[:, :3, 3] * 1000, x, atol=1e-4) and torch.allclose(T[:, :3, :3], R, atol=1e-9)

@@ -192,7 +192,8 @@ class ResSemGConv(nn.Module):
 class LAMGConv(nn.Module):
     r"""Graph convolution with a learnable adjacency, eq. (15) (GraFormer [26]).
 
-    .. math:: X' = \sigma(\hat D^{-1/2} \hat A \hat D^{-1/2} X W),\quad \hat A = A_\theta + I,\ \hat D = \mathrm{diag}(\hat A 1)
+    .. math:: X' = \sigma(\hat D^{-1/2} \hat A \hat D^{-1/2} X W),\quad
+              \hat A = A_\theta + I,\ \hat D = \mathrm{diag}(\hat A 1)
 
     ``A_theta`` is learnable and initialised with the physical adjacency, so that at initialisation
     ``D-hat = D + I`` exactly as in eq. (15). ``activation=False`` drops sigma (the last layer of

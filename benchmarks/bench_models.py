@@ -1,0 +1,114 @@
+"""Train-step time, inference time at batch 4000 and peak memory of each model (Table 4's columns).
+
+    python benchmarks/bench_models.py [--models gct-fkp,gct-fkp-small,mlp-1,...] [--device cpu]
+
+Each model is measured in its own subprocess so that peak RSS (CPU) or peak CUDA memory is its
+own. Float32, random weights (speed does not depend on training), seed 0. Paper, Table 4 (RTX 3090):
+GCT-FKP 382.2 ms, small 235.3 ms, MLP 1-4 layers 20.1-35.9 ms for 4000 poses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import emit, machine, timeit  # noqa: E402
+
+PAPER_MS = {"gct-fkp": 382.2, "gct-fkp-small": 235.3, "mlp-1": 20.1, "mlp-2": 26.5, "mlp-3": 31.3, "mlp-4": 35.9}
+DEFAULT = "gct-fkp,gct-fkp-small,gct-fkp-no-chebgac,gct-fkp-single-decoder,mlp-1,mlp-2,mlp-3,mlp-4,mlp-5"
+
+
+def measure(name: str, device: str, batch: int, train_batch: int, repeats: int) -> dict:
+    import torch
+
+    import gspfk
+    from gspfk.nn import PAPER_PARAMS_M, build_model, count_parameters
+    from gspfk.train import _loss, model_input
+
+    torch.manual_seed(0)
+    dev = torch.device(device)
+    sync = torch.cuda.synchronize if dev.type == "cuda" else None
+    model = build_model(name).to(dev)
+    geom = gspfk.GSPGeometry.paper()
+    x, e, R = gspfk.sample_poses(batch, generator=torch.Generator().manual_seed(0))
+    legs = gspfk.inverse_kinematics(geom, x, R)
+    inp = model_input(model, legs).float().to(dev)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    model.eval()
+    with torch.inference_mode():
+        inf = timeit(lambda: model(inp), repeats=repeats, warmup=2, sync=sync)
+    model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    ti, tp, tR, te = (
+        inp[:train_batch],
+        x[:train_batch].float().to(dev),
+        R[:train_batch].float().to(dev),
+        e[:train_batch].float().to(dev),
+    )
+
+    def step():
+        opt.zero_grad()
+        _loss(model, ti, tp, tR, te, 200.0).backward()
+        opt.step()
+
+    tr = timeit(step, repeats=repeats, warmup=2, sync=sync)
+    peak = (
+        torch.cuda.max_memory_allocated() / 2**20
+        if dev.type == "cuda"
+        else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    )
+    return {
+        "model": name,
+        "params": count_parameters(model),
+        "paper_params_M": PAPER_PARAMS_M.get(name),
+        "inference_ms_batch": inf["median_s"] * 1e3,
+        "inference_us_per_pose": inf["median_s"] * 1e6 / batch,
+        "paper_inference_ms": PAPER_MS.get(name),
+        "train_step_ms": tr["median_s"] * 1e3,
+        "train_batch": train_batch,
+        "peak_memory_MiB": peak,
+        "rss_before_MiB": rss0 / 1024,
+    }
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--models", default=DEFAULT)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--batch", type=int, default=4000)
+    ap.add_argument("--train-batch", type=int, default=4000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--one", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.one:
+        print(json.dumps(measure(a.one, a.device, a.batch, a.train_batch, a.repeats)))
+        return
+    results = []
+    for name in a.models.split(","):
+        cmd = [sys.executable, __file__, "--one", name, "--device", a.device, "--batch", str(a.batch)]
+        cmd += ["--train-batch", str(a.train_batch), "--repeats", str(a.repeats)]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        results.append(json.loads(out.strip().splitlines()[-1]))
+    rows = [
+        [
+            r["model"],
+            f"{r['params'] / 1e6:.3f}M",
+            r["paper_params_M"] or "-",
+            f"{r['inference_ms_batch']:.1f}",
+            r["paper_inference_ms"] or "-",
+            f"{r['train_step_ms']:.0f}",
+            f"{r['peak_memory_MiB']:.0f}",
+        ]
+        for r in results
+    ]
+    header = ["model", "params", "paper", f"infer ms @{a.batch}", "paper ms", f"step ms @{a.train_batch}", "peak MiB"]
+    emit({"benchmark": "models", "device": a.device, "results": results, "machine": machine()}, rows, header)
+
+
+if __name__ == "__main__":
+    main()
