@@ -64,10 +64,24 @@ def main(argv=None) -> None:
         t = time.perf_counter()
         gspfk.forward_kinematics(geom, legs[i], (near[0][i], near[1][i]), tol=a.tol)
         warms.append(time.perf_counter() - t)
+    solver = gspfk.SinglePoseSolver(geom, tol=a.tol)
+    legs_np = legs.numpy()
+    np_cold, np_warm = [], []
+    for i in range(200):
+        t = time.perf_counter()
+        solver.solve(legs_np[i])
+        np_cold.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        solver.solve(legs_np[i], near[0][i].numpy(), near[1][i].numpy())
+        np_warm.append(time.perf_counter() - t)
+    res["single_pose_numpy_home_median_ms"] = statistics.median(np_cold) * 1e3
+    res["single_pose_numpy_warm_median_ms"] = statistics.median(np_warm) * 1e3
     res["single_pose_home_median_ms"] = statistics.median(singles) * 1e3
     res["single_pose_warm_median_ms"] = statistics.median(warms) * 1e3
     rows.append(["single pose from home (median of 200)", f"{res['single_pose_home_median_ms']:.3f} ms", ""])
     rows.append(["single pose warm start (median of 200)", f"{res['single_pose_warm_median_ms']:.3f} ms", ""])
+    rows.append(["SinglePoseSolver (numpy) from home", f"{res['single_pose_numpy_home_median_ms']:.3f} ms", ""])
+    rows.append(["SinglePoseSolver (numpy) warm start", f"{res['single_pose_numpy_warm_median_ms']:.3f} ms", ""])
     rows.append(["batching gain per pose", f"{res['batching_gain_per_pose']:.0f}x", ""])
     emit(res, rows, ["what", "time", "per pose"])
 

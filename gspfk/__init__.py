@@ -12,6 +12,7 @@ from .data import DatasetSpec, FKDataset, graph_geometric_message, load_or_make_
 from .geometry import GSPGeometry
 from .kinematics import (
     FKSolution,
+    SinglePoseSolver,
     inverse_kinematics,
     leg_displacements,
     leg_jacobian,
@@ -25,6 +26,7 @@ __all__ = [
     "DatasetSpec",
     "FKDataset",
     "FKSolution",
+    "SinglePoseSolver",
     "forward_kinematics",
     "initial_poses",
     "solve_trajectory",

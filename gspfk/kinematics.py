@@ -25,6 +25,7 @@ from .rotations import matrix_to_quaternion, quaternion_to_matrix, so3_exp
 
 __all__ = [
     "FKSolution",
+    "SinglePoseSolver",
     "inverse_kinematics",
     "leg_displacements",
     "leg_jacobian",
@@ -361,3 +362,70 @@ def solve_forward_kinematics(
         iterations=iters.reshape(batch),
         residual_mm=err.reshape(batch).to(out_dtype),
     )
+
+
+class SinglePoseSolver:
+    """Newton-Raphson for **one** pose at a time in float64 NumPy, for real-time loops.
+
+    The batched torch solver pays a few microseconds of dispatch per tensor operation, which for a
+    single pose adds up to about 1.5 ms; this class keeps the same algorithm (analytic Jacobian,
+    SO(3) update, the same convergence test on the max leg residual) on 3- and 6-vectors, where NumPy
+    costs about 1 us an operation. It is checked against :func:`solve_forward_kinematics` in the
+    tests. No autograd: use the torch solver when gradients are needed.
+
+    Example::
+
+        solver = SinglePoseSolver(geom)
+        x, R, converged, iterations, residual_mm = solver.solve(leg_lengths_mm, x_prev, R_prev)
+    """
+
+    def __init__(self, geom: GSPGeometry, tol: float = 1e-4, max_iter: int = 50):
+        import numpy as np
+
+        self._np = np
+        self.a = geom.base_points_mm.detach().double().cpu().numpy()
+        self.p = geom.pivot_mm.detach().double().cpu().numpy()
+        self.rel = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
+        self.tol, self.max_iter = tol, max_iter
+
+    def _exp(self, w):
+        np = self._np
+        th2 = float(w @ w)
+        K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+        if th2 < 1e-8:
+            a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+        else:
+            th = th2**0.5
+            a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
+        return np.eye(3) + a * K + b * (K @ K)
+
+    def solve(self, leg_lengths_mm, position_mm=None, rotation=None):
+        """Returns ``(position_mm (3,), R (3, 3), converged, iterations, residual_mm)``; the
+        initial pose defaults to home. Raises ValueError for a wrong shape or non-finite input."""
+        np = self._np
+        L = np.asarray(leg_lengths_mm, dtype=np.float64)
+        if L.shape != (6,) or not np.isfinite(L).all():
+            raise ValueError(f"leg_lengths_mm must be 6 finite values, got shape {L.shape}")
+        x = np.zeros(3) if position_mm is None else np.array(position_mm, dtype=np.float64)
+        R = np.eye(3) if rotation is None else np.array(rotation, dtype=np.float64)
+        limit = 1e3 * max(float(np.abs(L).max()), 1.0)
+        for it in range(self.max_iter + 1):
+            r = self.rel @ R.T  # rows R (b_i - p)
+            d = r + (self.p + x) - self.a
+            lengths = np.sqrt((d * d).sum(1))
+            res = lengths - L
+            err = float(np.abs(res).max())
+            if err < self.tol:
+                return x, R, True, it, err
+            if it == self.max_iter or not err < limit:
+                return x, R, False, it, err
+            u = d / lengths[:, None]
+            J = np.hstack([u, np.cross(r, u)])
+            try:
+                step = np.linalg.solve(J, -res)
+            except np.linalg.LinAlgError:  # singular: damped least squares instead
+                JtJ = J.T @ J
+                step = np.linalg.solve(JtJ + 1e-3 * np.diag(np.diag(JtJ)) + 1e-12 * np.eye(6), -J.T @ res)
+            x = x + step[:3]
+            R = self._exp(step[3:]) @ R
+        return x, R, False, self.max_iter, err

@@ -147,3 +147,18 @@ def test_model_and_checkpoint_initialisers(tmp_path):
     assert sol2.converged.shape == (20,)
     with pytest.raises(ValueError, match="init must be"):
         gspfk.forward_kinematics(geom, legs, "nowhere.pt")
+
+
+def test_single_pose_solver_matches_batched():
+    geom, x, R, legs = _data(30, seed=10)
+    solver = gspfk.SinglePoseSolver(geom)
+    batched = gspfk.forward_kinematics(geom, legs, "home")
+    for i in range(30):
+        xs, Rs, ok, it, res = solver.solve(legs[i].numpy())
+        assert ok and res < 1e-4 and it == int(batched.iterations[i])
+        assert abs(xs - batched.position_mm[i].numpy()).max() < 1e-6
+        assert abs(Rs - batched.rotation[i].numpy()).max() < 1e-9
+    xs, Rs, ok, it, res = solver.solve([100.0, 5000.0] * 3)
+    assert not ok and torch.isfinite(torch.as_tensor(xs)).all()
+    with pytest.raises(ValueError, match="6 finite"):
+        solver.solve([1.0] * 5)
