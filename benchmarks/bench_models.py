@@ -2,7 +2,8 @@
 
     python benchmarks/bench_models.py [--models gct-fkp,gct-fkp-small,mlp-1,...] [--device cpu]
 
-Each model is measured in its own subprocess so that peak RSS (CPU) or peak CUDA memory is its
+"frozen" is the same network through ``gspfk.nn.freeze_for_inference`` (TorchScript freeze +
+oneDNN fusion, CPU only). Each model is measured in its own subprocess so that peak RSS (CPU) or peak CUDA memory is its
 own. Float32, random weights (speed does not depend on training), seed 0. Paper, Table 4 (RTX 3090):
 GCT-FKP 382.2 ms, small 235.3 ms, MLP 1-4 layers 20.1-35.9 ms for 4000 poses.
 """
@@ -42,6 +43,13 @@ def measure(name: str, device: str, batch: int, train_batch: int, repeats: int) 
     model.eval()
     with torch.inference_mode():
         inf = timeit(lambda: model(inp), repeats=repeats, warmup=2, sync=sync)
+    frozen = frozen_min = None
+    if dev.type == "cpu":
+        from gspfk.nn import freeze_for_inference
+
+        f = freeze_for_inference(model, inp)
+        ft = timeit(lambda: f(inp), repeats=repeats, warmup=2)
+        frozen, frozen_min = ft["median_s"] * 1e3, ft["min_s"] * 1e3
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     ti, tp, tR, te = (
@@ -68,6 +76,9 @@ def measure(name: str, device: str, batch: int, train_batch: int, repeats: int) 
         "paper_params_M": PAPER_PARAMS_M.get(name),
         "inference_ms_batch": inf["median_s"] * 1e3,
         "inference_us_per_pose": inf["median_s"] * 1e6 / batch,
+        "inference_min_ms_batch": inf["min_s"] * 1e3,
+        "frozen_inference_ms_batch": frozen,
+        "frozen_inference_min_ms_batch": frozen_min,
         "paper_inference_ms": PAPER_MS.get(name),
         "train_step_ms": tr["median_s"] * 1e3,
         "train_batch": train_batch,
@@ -99,14 +110,26 @@ def main(argv=None) -> None:
             r["model"],
             f"{r['params'] / 1e6:.3f}M",
             r["paper_params_M"] or "-",
-            f"{r['inference_ms_batch']:.1f}",
+            f"{r['inference_ms_batch']:.0f} / {r['inference_min_ms_batch']:.0f}",
+            f"{r['frozen_inference_ms_batch']:.0f} / {r['frozen_inference_min_ms_batch']:.0f}"
+            if r["frozen_inference_ms_batch"]
+            else "-",
             r["paper_inference_ms"] or "-",
             f"{r['train_step_ms']:.0f}",
             f"{r['peak_memory_MiB']:.0f}",
         ]
         for r in results
     ]
-    header = ["model", "params", "paper", f"infer ms @{a.batch}", "paper ms", f"step ms @{a.train_batch}", "peak MiB"]
+    header = [
+        "model",
+        "params",
+        "paper",
+        f"infer ms @{a.batch} med / min",
+        "frozen med / min",
+        "paper ms",
+        f"step ms @{a.train_batch}",
+        "peak MiB",
+    ]
     emit({"benchmark": "models", "device": a.device, "results": results, "machine": machine()}, rows, header)
 
 

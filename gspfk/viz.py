@@ -15,7 +15,9 @@ from .geometry import GSPGeometry
 from .kinematics import top_hinge_points
 
 __all__ = [
+    "close_visualizer",
     "meshcat_platform",
+    "meshcat_static_html",
     "plot_accuracy_curves",
     "plot_adjacency",
     "plot_graph",
@@ -193,3 +195,25 @@ def meshcat_platform(geom: GSPGeometry, position_mm=None, rotation=None, vis=Non
             T[:3, 3] = p
             node.set_transform(T)
     return vis
+
+
+def close_visualizer(vis) -> None:
+    """Stop the zmq server process a ``meshcat.Visualizer()`` started (meshcat has no call for it,
+    and the process otherwise outlives the Python session)."""
+    proc = getattr(getattr(vis, "window", None), "server_proc", None)
+    if proc is not None and proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except Exception:
+            proc.kill()
+
+
+def meshcat_static_html(geom: GSPGeometry, position_mm=None, rotation=None) -> str:
+    """A self-contained HTML page of the platform at a pose: builds the scene, renders it and stops
+    the meshcat server again. Save it and open it in any browser, offline."""
+    vis = meshcat_platform(geom, position_mm, rotation)
+    try:
+        return vis.static_html()
+    finally:
+        close_visualizer(vis)

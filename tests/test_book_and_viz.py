@@ -42,17 +42,27 @@ def meshcat_page():
     pytest.importorskip("meshcat")
     geom = gspfk.GSPGeometry.paper()
     x, _, R = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(0))
-    vis = gspfk.viz.meshcat_platform(geom, x[0], R[0])
-    return vis.static_html()
+    return gspfk.viz.meshcat_static_html(geom, x[0], R[0])
 
 
 def test_meshcat_scene_is_self_contained(meshcat_page):
     import meshcat
 
     assert "<html" in meshcat_page.lower() and "embedded-json" in meshcat_page
-    empty = meshcat.Visualizer().static_html()
+    vis = meshcat.Visualizer()
+    empty = vis.static_html()
+    gspfk.viz.close_visualizer(vis)
     # the scene (15 objects, packed and base64-encoded into the page) adds kilobytes to an empty one
     assert len(meshcat_page) > len(empty) + 2_000
+
+
+def test_meshcat_server_is_stopped():
+    pytest.importorskip("meshcat")
+    vis = gspfk.viz.meshcat_platform(gspfk.GSPGeometry.paper())
+    proc = vis.window.server_proc
+    assert proc.poll() is None
+    gspfk.viz.close_visualizer(vis)
+    assert proc.poll() is not None
 
 
 def test_meshcat_page_renders_in_chromium(meshcat_page, tmp_path):

@@ -131,3 +131,21 @@ def test_ablations_change_the_model():
     assert hasattr(single, "head") and hasattr(single, "head") is not hasattr(full, "head")
     with pytest.raises(ValueError, match="unknown model"):
         build_model("resnet")
+
+
+@pytest.mark.parametrize("name", ["gct-fkp", "mlp-2"])
+def test_frozen_inference_equals_eager(name):
+    from gspfk.nn import freeze_for_inference
+
+    torch.manual_seed(0)
+    kw = {"hidden": 16, "blocks": 1} if name.startswith("gct") else {"width": 32}
+    model = build_model(name, **kw).eval()
+    X = torch.randn(300, 12, 3) * 10 + 1000 if name.startswith("gct") else torch.randn(300, 6) * 50
+    frozen = freeze_for_inference(model, X, chunk=128)  # 300 = 2 x 128 + 44: a ragged last chunk
+    with torch.no_grad():
+        want = model(X)
+    got = frozen(X)
+    if isinstance(want, tuple):
+        assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(want, got, strict=True))
+    else:
+        assert torch.allclose(want, got, atol=1e-5)

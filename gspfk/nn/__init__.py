@@ -1,5 +1,6 @@
 """Network modules: graph layers (eqs. (7)-(15)) and models (GCT-FKP, variants, MLP baselines)."""
 
+from .inference import FrozenInference, freeze_for_inference
 from .layers import ChebGAC, ChebGConv, GraAttention, GraphNet, LAMGConv, MultiHeadAttention, ResSemGConv, SemGConv
 from .models import GCTFKP, MODEL_NAMES, PAPER_PARAMS_M, MLPBaseline, build_model, count_parameters
 
@@ -16,6 +17,8 @@ __all__ = [
     "MultiHeadAttention",
     "ResSemGConv",
     "SemGConv",
+    "FrozenInference",
     "build_model",
+    "freeze_for_inference",
     "count_parameters",
 ]
