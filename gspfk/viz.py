@@ -194,7 +194,19 @@ def meshcat_platform(geom: GSPGeometry, position_mm=None, rotation=None, vis=Non
             T = np.eye(4)
             T[:3, 3] = p
             node.set_transform(T)
+    # meshcat's default camera sits low and close; look at the platform from above and to the side
+    # (meshcat's camera frame is y-up, hence the swapped axes).
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [1.9, 1.6, 1.9])
+    vis["/Cameras/default"].set_transform(_translation(np.array([0.0, 0.0, 0.4])))
     return vis
+
+
+def _translation(p):
+    import numpy as np
+
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
 
 
 def close_visualizer(vis) -> None:
