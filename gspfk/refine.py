@@ -122,7 +122,7 @@ def newton_study(
 ) -> list[dict]:
     """Fig. 8 / Table 4: for every initialiser and precision level, success rate (converged and
     within 1 mm / 1 deg of the ground truth), converged-elsewhere rate (another assembly mode), mean
-    iterations and the batched solve time. ``inits`` maps a name to anything
+    iterations, the batched solve time, and the E-trans / E-rot of the initial values. ``inits`` maps a name to anything
     :func:`initial_poses` takes; the initial values are computed once per initialiser (the
     network time is reported separately as ``init_s``)."""
     import time
@@ -132,6 +132,9 @@ def newton_study(
         t0 = time.perf_counter()
         x0, R0 = initial_poses(init, geom, leg_lengths_mm, generator=torch.Generator().manual_seed(seed))
         init_s = time.perf_counter() - t0
+        # E-trans / E-rot of the initial values themselves (eqs. 20-21), before any Newton step
+        e_trans = float(torch.linalg.norm(x0.double() - gt_position_mm.double(), dim=-1).mean())
+        e_rot = math.degrees(float(geodesic_angle(R0.double(), gt_rotation.double()).mean()))
         for tol in tols:
             t0 = time.perf_counter()
             sol = solve_forward_kinematics(geom, leg_lengths_mm, x0, R0, tol=tol, max_iter=max_iter, method=method)
@@ -147,6 +150,8 @@ def newton_study(
                     "mean_iterations": float(sol.iterations.double().mean()),
                     "solve_s": solve_s,
                     "init_s": init_s,
+                    "init_e_trans_mm": e_trans,
+                    "init_e_rot_deg": e_rot,
                     "n": int(ok.numel()),
                 }
             )
