@@ -56,8 +56,9 @@ def main(argv=None) -> None:
     )
     # Single-pose latency (median of repeats), cold from home and warm from a nearby pose.
     singles, warms = [], []
-    near = (x[:200] + 0.5, R[:200])
-    for i in range(200):
+    m = min(200, a.n)
+    near = (x[:m] + 0.5, R[:m])
+    for i in range(m):
         t = time.perf_counter()
         gspfk.forward_kinematics(geom, legs[i], "home", tol=a.tol)
         singles.append(time.perf_counter() - t)
@@ -67,7 +68,7 @@ def main(argv=None) -> None:
     solver = gspfk.SinglePoseSolver(geom, tol=a.tol)
     legs_np = legs.numpy()
     np_cold, np_warm = [], []
-    for i in range(200):
+    for i in range(m):
         t = time.perf_counter()
         solver.solve(legs_np[i])
         np_cold.append(time.perf_counter() - t)
@@ -78,8 +79,8 @@ def main(argv=None) -> None:
     res["single_pose_numpy_warm_median_ms"] = statistics.median(np_warm) * 1e3
     res["single_pose_home_median_ms"] = statistics.median(singles) * 1e3
     res["single_pose_warm_median_ms"] = statistics.median(warms) * 1e3
-    rows.append(["single pose from home (median of 200)", f"{res['single_pose_home_median_ms']:.3f} ms", ""])
-    rows.append(["single pose warm start (median of 200)", f"{res['single_pose_warm_median_ms']:.3f} ms", ""])
+    rows.append([f"single pose from home (median of {m})", f"{res['single_pose_home_median_ms']:.3f} ms", ""])
+    rows.append([f"single pose warm start (median of {m})", f"{res['single_pose_warm_median_ms']:.3f} ms", ""])
     rows.append(["SinglePoseSolver (numpy) from home", f"{res['single_pose_numpy_home_median_ms']:.3f} ms", ""])
     rows.append(["SinglePoseSolver (numpy) warm start", f"{res['single_pose_numpy_warm_median_ms']:.3f} ms", ""])
     rows.append(["batching gain per pose", f"{res['batching_gain_per_pose']:.0f}x", ""])

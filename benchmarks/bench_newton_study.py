@@ -49,6 +49,8 @@ def main(argv=None) -> None:
     emit({"benchmark": "newton_study", "n": a.n, "method": a.method, "rows": rows, "machine": machine()}, table, header)
     print()
     print(table4(rows, inits))
+    print()
+    print(table5(rows, a.n))
 
 
 # Table 4 of the paper: params, network ms @4000, us/pose, NR ms at 1e-1/1e-2/1e-3/1e-4, E-trans, E-rot, success %
@@ -58,6 +60,27 @@ PAPER_TABLE4 = [
     ("GCT-FKP small (paper)", "0.29M", "235.3", "63.3", "6.9/14.1/21.6/29.9", "1.5", "0.58", "98.5"),
     ("GCT-FKP (paper)", "0.52M", "382.2", "95.5", "6.1/13.4/19.2/26.7", "1.1", "0.52", "99.3"),
 ]
+
+
+PAPER_TABLE5 = [
+    ("NR (paper)", "89.5 s", "41.2"),
+    ("MLP+NR (paper)", "63.2 s", "89.7"),
+    ("Ours+NR (paper)", "18.3 s", "100.0"),
+]
+
+
+def table5(rows, n) -> str:
+    """Table 5's runtime for the whole batch (network + NR at the tightest precision) and success."""
+    tight = min(r["tol_mm"] for r in rows)
+    lines = [f"{'method (+NR @' + format(tight, '.0e') + ')':<24} {'poses':>6} {'runtime':>10} {'success %':>10}"]
+    for r in rows:
+        if r["tol_mm"] == tight:
+            lines.append(
+                f"{r['init']:<24} {n:>6} {(r['init_s'] + r['solve_s']) * 1e3:>8.1f} ms {r['success_pct']:>10.1f}"
+            )
+    for name, rt, succ in PAPER_TABLE5:
+        lines.append(f"{name:<24} {4000:>6} {rt:>10} {succ:>10}")
+    return "\n".join(lines)
 
 
 def table4(rows, inits) -> str:
