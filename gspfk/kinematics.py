@@ -348,9 +348,9 @@ def solve_forward_kinematics(
     if needs_grad:
         # Implicit-function gradient: one Newton step with autograd at the (fixed) solution.
         tgt = leg_lengths_mm.to(cdtype).expand(batch + (6,)).reshape(-1, 6)
-        gg = geom.to(dtype=cdtype, device=dev)
-        r = _ik(gg, x, R) - tgt
-        J, _ = _jacobian(g, x, R)
+        r = _ik(g, x, R) - tgt  # g came from geom.to(), so it carries geom's autograd graph
+        with torch.no_grad():  # d pose / d l* = J^-1 at the solution: J itself needs no graph
+            J, _ = _jacobian(g, x, R)
         step = torch.linalg.solve_ex(J, -r.unsqueeze(-1))[0].squeeze(-1)
         x_out = x + step[:, :3]
         R_out = so3_exp(step[:, 3:]) @ R

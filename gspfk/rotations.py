@@ -22,8 +22,6 @@ for two identical rotations.
 
 from __future__ import annotations
 
-import math
-
 import pytorch_kinematics.transforms as pkt
 import torch
 
@@ -233,8 +231,3 @@ def representation_dim(name: str) -> int:
 def representation_to_matrix(name: str, raw: torch.Tensor) -> torch.Tensor:
     representation_dim(name)
     return REPRESENTATIONS[name][1](raw)
-
-
-def deg(x):
-    """Radians to degrees (tensor or float)."""
-    return x * (180.0 / math.pi)
