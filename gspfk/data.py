@@ -165,6 +165,14 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("GSPFK_CACHE", Path.home() / ".cache" / "gspfk"))
 
 
+def atomic_write(path: Path, write) -> None:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``: readers
+    never see a half-written file, and an interrupt leaves the previous version intact."""
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    write(tmp)
+    os.replace(tmp, path)
+
+
 def _checksum(tensors) -> str:
     h = hashlib.sha256()
     for t in tensors:
@@ -230,7 +238,5 @@ def load_or_make_dataset(
         "test": list(test.tensors()),
         "sha256": _checksum(list(train.tensors()) + list(test.tensors())),
     }
-    tmp = path.with_suffix(f".tmp{os.getpid()}")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    atomic_write(path, lambda p: torch.save(blob, p))
     return train, test

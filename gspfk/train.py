@@ -25,7 +25,7 @@ import torch
 from tqdm.auto import tqdm
 
 from . import __version__
-from .data import DatasetSpec, FKDataset, load_or_make_dataset
+from .data import DatasetSpec, FKDataset, atomic_write, load_or_make_dataset
 from .geometry import GSPGeometry
 from .kinematics import leg_displacements
 from .losses import DEFAULT_BETA, mse_pose_loss, pose_loss
@@ -158,12 +158,6 @@ def predict(model: torch.nn.Module, leg_lengths_mm: torch.Tensor, batch_size: in
     return torch.cat(ps), torch.cat(Rs)
 
 
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def _write_csv(path: Path, history: list[dict]) -> None:
     if not history:
         return
@@ -171,7 +165,7 @@ def _write_csv(path: Path, history: list[dict]) -> None:
     w = csv.DictWriter(buf, fieldnames=list(history[-1].keys()))
     w.writeheader()
     w.writerows(history)
-    _atomic_write(path, lambda p: p.write_text(buf.getvalue()))
+    atomic_write(path, lambda p: p.write_text(buf.getvalue()))
 
 
 def _diff(a: dict, b: dict, ignore=()) -> list[str]:
@@ -291,7 +285,7 @@ def train(
             "optimizer": opt.state_dict(),
             "history": history,
         }
-        _atomic_write(ckpt_path, lambda p: torch.save(blob, p))
+        atomic_write(ckpt_path, lambda p: torch.save(blob, p))
         _write_csv(csv_path, history)
 
     bar = tqdm(total=(config.epochs - start_epoch) * steps, disable=not progress, desc=config.model, unit="step")
