@@ -1,47 +1,71 @@
 """gspfk: differentiable kinematics and learned forward kinematics of the 6-UCU Gough-Stewart platform.
 
-The core (``geometry``, ``rotations``, ``kinematics``, ``graph``, ``data``) depends on torch and
-pytorch-kinematics only. ``nn``, ``losses``, ``metrics``, ``train`` and ``refine`` build the learning
-stack on it; ``viz`` (matplotlib, meshcat) and ``cli`` sit on top and are imported lazily.
+Layers, each importing only the ones below it (``tests/test_layering.py`` checks every import,
+including those inside functions):
+
+* core (torch, pytorch-kinematics, NumPy only): :mod:`~gspfk.geometry`, :mod:`~gspfk.rotations`,
+  :mod:`~gspfk.ik` (pose -> legs), :mod:`~gspfk.fk` and :mod:`~gspfk.fk_numpy` (legs -> pose),
+  :mod:`~gspfk.graph` (prism graph, eq. (6) message), :mod:`~gspfk.data`, :mod:`~gspfk.settings`;
+* learning: :mod:`~gspfk.nn`, :mod:`~gspfk.losses`, :mod:`~gspfk.metrics`, :mod:`~gspfk.train`;
+* top: :mod:`~gspfk.paper`, :mod:`~gspfk.weights`, :mod:`~gspfk.viz`, :mod:`~gspfk.urdf`,
+  :mod:`~gspfk.cli`.
+
+``import gspfk`` loads the core only; :func:`load_model` pulls in the learning stack when called.
 """
 
-__version__ = "0.1.0"
-
-from . import graph, rotations  # noqa: E402
-from .data import DatasetSpec, FKDataset, graph_geometric_message, load_or_make_dataset, make_dataset, sample_poses
+from . import graph, rotations
+from .data import DatasetSpec, FKDataset, PoseSample, load_or_make_dataset, make_dataset, sample_poses
+from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory, success_mask
+from .fk_numpy import SinglePoseSolution, SinglePoseSolver
 from .geometry import GSPGeometry
-from .kinematics import (
-    FKSolution,
-    SinglePoseSolver,
+from .graph import graph_geometric_message
+from .ik import (
+    Pose,
     inverse_kinematics,
     leg_displacements,
     leg_jacobian,
     leg_lengths_from_displacements,
-    solve_forward_kinematics,
     top_hinge_points,
 )
-from .refine import forward_kinematics, initial_poses, solve_trajectory, success_mask  # noqa: E402
+from .settings import FAST
+from .version import __version__
 
 __all__ = [
+    "FAST",
     "DatasetSpec",
     "FKDataset",
     "FKSolution",
-    "SinglePoseSolver",
-    "forward_kinematics",
-    "initial_poses",
-    "solve_trajectory",
-    "success_mask",
     "GSPGeometry",
+    "Pose",
+    "PoseSample",
+    "SinglePoseSolution",
+    "SinglePoseSolver",
+    "__version__",
+    "forward_kinematics",
     "graph",
     "graph_geometric_message",
+    "initial_pose",
     "inverse_kinematics",
     "leg_displacements",
     "leg_jacobian",
     "leg_lengths_from_displacements",
+    "load_model",
     "load_or_make_dataset",
     "make_dataset",
     "rotations",
     "sample_poses",
-    "solve_forward_kinematics",
+    "solve_trajectory",
+    "success_mask",
     "top_hinge_points",
 ]
+
+
+def load_model(path, **kwargs):
+    """A trained model from a checkpoint written by ``gspfk train``; see :func:`gspfk.weights.load_model`.
+
+    The result has ``predict(leg_lengths_mm) -> (position_mm, rotation)``, so it can be passed to
+    :func:`forward_kinematics` as ``init``.
+    """
+    from .weights import load_model as _load
+
+    return _load(path, **kwargs)

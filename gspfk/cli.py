@@ -8,7 +8,8 @@ import sys
 
 
 def _train(args) -> int:
-    from .train import TABLE3_HEADER, TrainConfig, format_table3_row, train
+    from .paper import TABLE3_HEADER, format_table3_row
+    from .train import TrainConfig, train
 
     overrides = dict(
         epochs=args.epochs,
@@ -33,7 +34,8 @@ def _train(args) -> int:
 
 
 def _evaluate(args) -> int:
-    from .train import TABLE3_HEADER, evaluate, format_table3_row
+    from .paper import TABLE3_HEADER, format_table3_row
+    from .train import evaluate
 
     m = evaluate(args.checkpoint, n_test=args.n_test, seed=args.seed, cache_dir=args.cache_dir)
     if args.json:
@@ -48,13 +50,18 @@ def _evaluate(args) -> int:
 def _solve(args) -> int:
     import torch
 
+    from .fk import forward_kinematics
     from .geometry import GSPGeometry
-    from .refine import forward_kinematics
     from .rotations import matrix_to_quaternion
 
     geom = GSPGeometry.paper(pivot=args.pivot)
     legs = torch.tensor(args.legs, dtype=torch.float64)
-    sol = forward_kinematics(geom, legs, args.init, tol=args.tol, max_iter=args.max_iter)
+    init = args.init
+    if init not in ("home", "randn"):
+        from .weights import load_model
+
+        init = load_model(init)
+    sol = forward_kinematics(geom, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter)
     out = {
         "converged": bool(sol.converged),
         "iterations": int(sol.iterations),
@@ -101,10 +108,10 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(func=_evaluate)
 
     s = sub.add_parser("solve", help="forward kinematics of six leg lengths (mm)")
-    s.add_argument("legs", type=float, nargs=6, metavar="L")
-    s.add_argument("--init", default="home", help="home, randn or a checkpoint path")
-    s.add_argument("--tol", type=float, default=1e-4)
-    s.add_argument("--max-iter", type=int, default=50)
+    s.add_argument("legs", type=float, nargs=6, metavar="L_MM", help="the six leg lengths, mm")
+    s.add_argument("--init", default="home", help="initial value: home (default), randn or a checkpoint path")
+    s.add_argument("--tol-mm", type=float, default=1e-4, help="precision on the max leg residual, mm (1e-4)")
+    s.add_argument("--max-iter", type=int, default=50, help="Newton iteration cap (50)")
     s.add_argument("--pivot", default="base", choices=["base", "platform"])
     s.set_defaults(func=_solve)
     return p

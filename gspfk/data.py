@@ -1,17 +1,11 @@
-"""Pose sampling, the graph-geometric message of eq. (6), and the cached FK dataset (section 4.1).
+"""Pose sampling and the cached FK dataset (section 4.1).
 
 Sampling (Table 1): x, y, z uniform in [-50, 50] mm and rx, ry, rz uniform in [-30, 30] deg,
 independently, Euler convention ``XYZ`` (``R = Rx Ry Rz``, see :mod:`gspfk.rotations`). Poses act
 on the geometry with its own pivot; the paper's dataset uses ``GSPGeometry.paper()``, the literal
 eq. (4) with the pivot at the base origin O_A.
 
-The graph-geometric message ``X`` (eq. (6)) has one row per vertex (A_1..A_6, then B_1..B_6) and
-three columns, in this fixed order:
-
-0. ``l_xy1``: the current length of the leg through that vertex (eq. (3), mm; the variable),
-1. ``l_xy2``: the constant length of the ring edge to the *previous* vertex of its hexagon
-   (A_i - A_{i-1}, resp. B_i - B_{i-1}, cyclic),
-2. ``l_xy3``: the constant length of the ring edge to the *next* vertex (A_i - A_{i+1}, ...).
+The graph-geometric message of eq. (6) is :func:`gspfk.graph.graph_geometric_message`.
 """
 
 from __future__ import annotations
@@ -26,16 +20,20 @@ from pathlib import Path
 
 import torch
 
+from typing import NamedTuple
+
 from .geometry import GSPGeometry
-from .kinematics import _check_legs, _ik
+from .graph import graph_geometric_message
+from .ik import leg_vectors
 from .rotations import euler_to_matrix
 
 __all__ = [
     "CacheMismatchError",
     "DatasetSpec",
     "FKDataset",
+    "PoseSample",
+    "atomic_write",
     "default_cache_dir",
-    "graph_geometric_message",
     "load_or_make_dataset",
     "make_dataset",
     "sample_poses",
@@ -48,28 +46,16 @@ class CacheMismatchError(ValueError):
     """A cached dataset does not match the parameters asked for, or fails its checksum."""
 
 
-# ---------------------------------------------------------------------------- eq. (6)
-def graph_geometric_message(geom: GSPGeometry, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
-    """The graph-geometric message of eq. (6): ``(..., 6)`` leg lengths -> ``(..., 12, 3)``.
-
-    Row order A_1..A_6, B_1..B_6; columns (leg length, edge to previous ring vertex, edge to next
-    ring vertex), all in mm. See the module docstring.
-    """
-    _check_legs(leg_lengths_mm)
-    g = geom.to(dtype=leg_lengths_mm.dtype, device=leg_lengths_mm.device)
-    base_next, top_next = g.base_edge_lengths_mm, g.top_edge_lengths_mm  # edge i -> i+1
-    const = torch.stack(
-        [
-            torch.cat([base_next.roll(1, 0), top_next.roll(1, 0)]),  # edge to previous vertex
-            torch.cat([base_next, top_next]),  # edge to next vertex
-        ],
-        dim=-1,
-    )  # (12, 2)
-    legs12 = torch.cat([leg_lengths_mm, leg_lengths_mm], dim=-1).unsqueeze(-1)  # (..., 12, 1)
-    return torch.cat([legs12, const.expand(leg_lengths_mm.shape[:-1] + (12, 2))], dim=-1)
-
-
 # ---------------------------------------------------------------------------- sampling
+class PoseSample(NamedTuple):
+    """Poses drawn by :func:`sample_poses`: ``position_mm (n, 3)``, ``euler_rad (n, 3)`` (XYZ) and
+    ``rotation (n, 3, 3)``."""
+
+    position_mm: torch.Tensor
+    euler_rad: torch.Tensor
+    rotation: torch.Tensor
+
+
 def sample_poses(
     n: int,
     *,
@@ -77,16 +63,25 @@ def sample_poses(
     position_range_mm: float = 50.0,
     angle_range_deg: float = 30.0,
     dtype=torch.float64,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``n`` poses uniform in the Table 1 box.
+) -> PoseSample:
+    """``n`` poses uniform in the Table 1 box (each coordinate independently).
+
+    Args:
+        n: number of poses, >= 0.
+        generator: the ``torch.Generator`` to draw from (seed it for reproducible poses).
+        position_range_mm: x, y, z uniform in ``[-r, r]`` mm (Table 1: 50).
+        angle_range_deg: rx, ry, rz uniform in ``[-r, r]`` deg (Table 1: 30), convention XYZ.
+        dtype: dtype of the returned tensors (drawn in float64 either way).
 
     Returns:
-        ``position_mm (n, 3)``, ``euler_rad (n, 3)`` (convention XYZ), ``rotation (n, 3, 3)``.
+        :class:`PoseSample` ``(position_mm (n, 3), euler_rad (n, 3), rotation (n, 3, 3))``.
     """
+    if not (isinstance(n, int) and n >= 0):
+        raise ValueError(f"n must be an integer >= 0, got {n!r}")
     u = torch.rand(n, 6, generator=generator, dtype=torch.float64)
     pos = (2 * u[:, :3] - 1) * position_range_mm
     eul = (2 * u[:, 3:] - 1) * math.radians(angle_range_deg)
-    return pos.to(dtype), eul.to(dtype), euler_to_matrix(eul).to(dtype)
+    return PoseSample(pos.to(dtype), eul.to(dtype), euler_to_matrix(eul).to(dtype))
 
 
 @dataclass
@@ -129,7 +124,7 @@ def make_dataset(geom: GSPGeometry, n: int, seed: int = 0, **ranges) -> FKDatase
     gen = torch.Generator().manual_seed(int(seed))
     pos, eul, R = sample_poses(n, generator=gen, **ranges)
     g = geom.to(dtype=torch.float64, device="cpu")
-    return FKDataset(pos, eul, R, _ik(g, pos, R))
+    return FKDataset(pos, eul, R, leg_vectors(g, pos, R).lengths_mm)
 
 
 # ---------------------------------------------------------------------------- cache
@@ -169,8 +164,12 @@ def atomic_write(path: Path, write) -> None:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``: readers
     never see a half-written file, and an interrupt leaves the previous version intact."""
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:  # a failed or interrupted write leaves no temporary file behind
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _checksum(tensors) -> str:
@@ -231,12 +230,15 @@ def load_or_make_dataset(
             raise CacheMismatchError(msg)
         warnings.warn(msg + "; regenerating", stacklevel=2)
     train, test = _build(spec)
-    cache.mkdir(parents=True, exist_ok=True)
     blob = {
         "spec": spec.as_dict(),
         "train": list(train.tensors()),
         "test": list(test.tensors()),
         "sha256": _checksum(list(train.tensors()) + list(test.tensors())),
     }
-    atomic_write(path, lambda p: torch.save(blob, p))
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, lambda p: torch.save(blob, p))
+    except OSError as e:  # read-only directory, full disk: the dataset itself is fine
+        warnings.warn(f"dataset built but not cached ({path}: {e})", stacklevel=2)
     return train, test

@@ -9,6 +9,14 @@ splits the prism into {A_1, A_3, A_5, B_2, B_4, B_6} and {A_2, A_4, A_6, B_1, B_
 Laplacian has a double zero eigenvalue. ChebGAC still mixes the halves through its 1- and 3-hop
 branches.
 
+The graph-geometric message ``X`` of eq. (6) lives here too, beside the graph it is a signal on:
+one row per vertex (A_1..A_6, then B_1..B_6) and three columns, in this fixed order:
+
+0. ``l_xy1``: the current length of the leg through that vertex (eq. (3), mm; the variable),
+1. ``l_xy2``: the constant length of the ring edge to the *previous* vertex of its hexagon
+   (A_i - A_{i-1}, resp. B_i - B_{i-1}, cyclic),
+2. ``l_xy3``: the constant length of the ring edge to the *next* vertex (A_i - A_{i+1}, ...).
+
 All functions return fresh float64 tensors by default; modules register them as buffers once.
 """
 
@@ -17,12 +25,14 @@ from __future__ import annotations
 import torch
 
 from .geometry import GSPGeometry
+from .ik import check_leg_lengths
 
 __all__ = [
     "NUM_VERTICES",
     "adjacency",
     "chebyshev_polynomials",
     "edges",
+    "graph_geometric_message",
     "k_hop_adjacency",
     "normalized_laplacian",
     "scaled_laplacian",
@@ -111,3 +121,29 @@ def chebyshev_polynomials(L_tilde: torch.Tensor, K: int) -> torch.Tensor:
     for _ in range(2, K):
         T.append(2 * L_tilde @ T[-1] - T[-2])
     return torch.stack(T)
+
+
+# ---------------------------------------------------------------------------- eq. (6)
+def graph_geometric_message(geom: GSPGeometry, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
+    """The graph-geometric message of eq. (6).
+
+    Args:
+        geom: the platform (its constant ring edges fill columns 1 and 2).
+        leg_lengths_mm: ``(..., 6)`` leg lengths, mm.
+
+    Returns:
+        ``(..., 12, 3)`` mm, rows A_1..A_6, B_1..B_6; columns (leg length, edge to the previous ring
+        vertex, edge to the next ring vertex), see the module docstring.
+    """
+    check_leg_lengths(leg_lengths_mm)
+    g = geom.to(dtype=leg_lengths_mm.dtype, device=leg_lengths_mm.device)
+    base_next, top_next = g.base_edge_lengths_mm, g.top_edge_lengths_mm  # edge i -> i+1
+    const = torch.stack(
+        [
+            torch.cat([base_next.roll(1, 0), top_next.roll(1, 0)]),  # edge to previous vertex
+            torch.cat([base_next, top_next]),  # edge to next vertex
+        ],
+        dim=-1,
+    )  # (12, 2)
+    legs12 = torch.cat([leg_lengths_mm, leg_lengths_mm], dim=-1).unsqueeze(-1)  # (..., 12, 1)
+    return torch.cat([legs12, const.expand(leg_lengths_mm.shape[:-1] + (12, 2))], dim=-1)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -24,14 +23,13 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from . import __version__
-from .data import DatasetSpec, FKDataset, atomic_write, load_or_make_dataset
+from .data import DatasetSpec, FKDataset, atomic_write, load_or_make_dataset, make_dataset
 from .geometry import GSPGeometry
-from .kinematics import leg_displacements
-from .losses import DEFAULT_BETA, mse_pose_loss, pose_loss
-from .metrics import TABLE3_KEYS, pose_metrics
-from .nn.models import MLPBaseline, build_model
-from .rotations import representation_to_matrix, rotation_euler_to_matrix
+from .losses import DEFAULT_BETA
+from .metrics import pose_metrics
+from .nn.base import PoseRegressor
+from .nn.models import TINY_KWARGS, build_model, model_family
+from .version import __version__
 
 __all__ = [
     "PRESETS",
@@ -39,26 +37,20 @@ __all__ = [
     "TrainConfig",
     "TrainResult",
     "evaluate",
-    "fast_mode",
-    "format_table3_row",
     "load_checkpoint",
-    "predict",
     "resolve_device",
     "train",
 ]
 
 CHECKPOINT_FORMAT = "gspfk-checkpoint-v1"
 
+#: Training presets. ``"fast"`` also shrinks the model (:data:`gspfk.nn.TINY_KWARGS`) unless
+#: ``model_kwargs`` are given: it is what tests and notebooks in fast mode (``gspfk.FAST``) run.
 PRESETS = {
     "paper": dict(epochs=800, batch_size=4000, lr=1e-3, n_total=500_000, n_eval=100_000),
     "cpu": dict(epochs=15, batch_size=500, lr=1e-3, n_total=50_000, n_eval=10_000),
-    "fast": dict(epochs=2, batch_size=256, lr=1e-3, n_total=2_500, n_eval=500),
+    "fast": dict(epochs=3, batch_size=200, lr=1e-3, n_total=5_000, n_eval=1_000),
 }
-
-
-def fast_mode() -> bool:
-    """True when ``GSPFK_FAST`` is set to a true value (tests and notebooks under nbval)."""
-    return os.environ.get("GSPFK_FAST", "").strip().lower() not in ("", "0", "false", "no")
 
 
 class CheckpointMismatchError(ValueError):
@@ -88,11 +80,30 @@ class TrainConfig:
     device: str = "auto"
     dtype: str = "float32"
 
+    def __post_init__(self) -> None:
+        model_family(self.model)  # raises ValueError for an unknown model
+        for name in ("epochs", "batch_size", "n_total"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.n_total < 2:
+            raise ValueError(f"n_total must be >= 2 (a training and a test split), got {self.n_total}")
+        if self.n_train is not None and not (isinstance(self.n_train, int) and self.n_train >= 1):
+            raise ValueError(f"n_train must be an integer >= 1 (or None: the whole training split), got {self.n_train!r}")
+        if not (isinstance(self.n_eval, int) and self.n_eval >= 0):
+            raise ValueError(f"n_eval must be an integer >= 0, got {self.n_eval!r}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+
     @classmethod
     def preset(cls, name: str, **overrides) -> TrainConfig:
+        """The preset ``name`` (see :data:`PRESETS`) with ``overrides`` (``None`` values ignored)."""
         if name not in PRESETS:
             raise ValueError(f"unknown preset {name!r}; choose from {list(PRESETS)}")
-        return cls(**{**PRESETS[name], **{k: v for k, v in overrides.items() if v is not None}})
+        overrides = {k: v for k, v in overrides.items() if v is not None}
+        if name == "fast" and "model_kwargs" not in overrides:
+            overrides["model_kwargs"] = dict(TINY_KWARGS[model_family(overrides.get("model", cls.model))])
+        return cls(**{**PRESETS[name], **overrides})
 
     def dataset_spec(self) -> DatasetSpec:
         return DatasetSpec(n=self.n_total, seed=self.data_seed, geometry=GSPGeometry.paper(pivot=self.pivot).as_dict())
@@ -119,45 +130,6 @@ def resolve_device(device: str = "auto") -> torch.device:
     return torch.device(device)
 
 
-# ---------------------------------------------------------------------------- model I/O helpers
-def model_input(model: torch.nn.Module, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
-    """What ``model.forward`` takes: displacements for the MLPs, messages for GCT-FKP."""
-    if isinstance(model, MLPBaseline):
-        return leg_displacements(model.geometry, leg_lengths_mm.double())
-    return model.message(leg_lengths_mm.double())
-
-
-def _outputs_to_pose(model, out):
-    if isinstance(model, MLPBaseline):
-        return out[:, :3], rotation_euler_to_matrix(out[:, 3:])
-    p, r = out
-    return p, representation_to_matrix(model.rotation, r)
-
-
-def _loss(model, inp, pos, R, eul, beta):
-    out = model(inp)
-    if isinstance(model, MLPBaseline):
-        return mse_pose_loss(out, pos, eul)
-    p, Rp = _outputs_to_pose(model, out)
-    return pose_loss(p, Rp, pos, R, beta)
-
-
-@torch.no_grad()
-def predict(model: torch.nn.Module, leg_lengths_mm: torch.Tensor, batch_size: int = 4000):
-    """Batched eval-mode prediction: ``(N, 6)`` mm -> ``(position_mm (N, 3), R (N, 3, 3))`` float64."""
-    was = model.training
-    model.eval()
-    p_dtype = next(model.parameters()).dtype
-    dev = next(model.parameters()).device
-    ps, Rs = [], []
-    for legs in leg_lengths_mm.reshape(-1, 6).split(batch_size):
-        p, R = _outputs_to_pose(model, model(model_input(model, legs).to(dtype=p_dtype, device=dev)))
-        ps.append(p.double().cpu())
-        Rs.append(R.double().cpu())
-    model.train(was)
-    return torch.cat(ps), torch.cat(Rs)
-
-
 def _write_csv(path: Path, history: list[dict]) -> None:
     if not history:
         return
@@ -173,57 +145,80 @@ def _diff(a: dict, b: dict, ignore=()) -> list[str]:
     return [f"{k}: {a.get(k)!r} != {b.get(k)!r}" for k in keys if k not in ignore and a.get(k) != b.get(k)]
 
 
+def _read_checkpoint(path: Path) -> dict:
+    """``torch.load`` with ``weights_only=True`` (tensors and plain containers only: a crafted file
+    cannot run code), every failure turned into :class:`CheckpointMismatchError` naming the path."""
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    if not path.is_file():
+        raise CheckpointMismatchError(f"{path} is not a file")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # truncated, empty, text, or a pickle that asks for code
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointMismatchError(f"{path} cannot be read as a gspfk checkpoint ({msg})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointMismatchError(f"{path} is not a gspfk checkpoint (format {CHECKPOINT_FORMAT})")
+    return ckpt
+
+
 def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_overrides):
     """Load a checkpoint written by :func:`train`; returns ``(model, checkpoint_dict)``.
 
+    Loading never unpickles code (``weights_only=True``).
+
     Args:
+        path: the ``checkpoint.pt`` file.
         model: if given, the model name the checkpoint must hold.
+        map_location: device for the weights.
         model_overrides: constructor arguments the checkpoint's model config must agree with.
 
     Raises:
         FileNotFoundError: no such file.
-        CheckpointMismatchError: not a gspfk checkpoint, another model, or weights that do not fit.
+        CheckpointMismatchError: unreadable, not a gspfk checkpoint, another model, or weights that do not fit.
     """
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointMismatchError(f"{path} is not a gspfk checkpoint (format {CHECKPOINT_FORMAT})")
-    cfg = ckpt["train_config"]
-    if model is not None and cfg["model"] != model:
-        raise CheckpointMismatchError(f"{path} holds model {cfg['model']!r}, not {model!r}")
-    kwargs = {**cfg["model_kwargs"], **model_overrides}
-    diffs = _diff(cfg["model_kwargs"], kwargs)
+    ckpt = _read_checkpoint(path)
+    try:
+        cfg = ckpt["train_config"]
+        name, saved_kwargs, geometry = cfg["model"], cfg["model_kwargs"], ckpt["geometry"]
+        state = ckpt["state_dict"]
+    except (KeyError, TypeError) as e:
+        raise CheckpointMismatchError(f"{path}: checkpoint lacks {e}") from None
+    if model is not None and name != model:
+        raise CheckpointMismatchError(f"{path} holds model {name!r}, not {model!r}")
+    kwargs = {**saved_kwargs, **model_overrides}
+    diffs = _diff(saved_kwargs, kwargs)
     if diffs:
         raise CheckpointMismatchError(f"{path}: model configuration differs: " + "; ".join(diffs))
-    net = build_model(cfg["model"], GSPGeometry.from_dict(ckpt["geometry"]), **kwargs)
     try:
-        net.load_state_dict(ckpt["state_dict"])
-    except RuntimeError as e:
-        raise CheckpointMismatchError(f"{path}: weights do not fit model {cfg['model']!r}: {e}") from None
-    net.eval()
+        net = build_model(name, GSPGeometry.from_dict(geometry), **kwargs)
+        net.load_state_dict(state)
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise CheckpointMismatchError(f"{path}: weights do not fit model {name!r}: {e}") from None
+    net.to(map_location).eval()
     return net, ckpt
 
 
 # ---------------------------------------------------------------------------- training
-def _prepare(config: TrainConfig, model, device, dtype, cache_dir):
+def _prepare(config: TrainConfig, model: PoseRegressor, device, dtype, cache_dir):
     train_set, test_set = load_or_make_dataset(config.dataset_spec(), cache_dir)
     if config.n_train is not None:
         if config.n_train > len(train_set):
             raise ValueError(f"n_train={config.n_train} exceeds the {len(train_set)} training poses of n_total")
         train_set = train_set[: config.n_train]
     test_set = test_set[: config.n_eval]
+    inputs = model.encode(train_set.leg_lengths_mm.to(device=device))
+    return inputs, train_set.to(dtype=dtype, device=device), test_set
 
-    def tensors(ds: FKDataset):
-        return (
-            model_input(model, ds.leg_lengths_mm).to(dtype=dtype, device=device),
-            ds.position_mm.to(dtype=dtype, device=device),
-            ds.rotation.to(dtype=dtype, device=device),
-            ds.euler_rad.to(dtype=dtype, device=device),
-        )
 
-    return tensors(train_set), test_set
+def _batches(perm: torch.Tensor, batch_size: int) -> list[torch.Tensor]:
+    """Index batches of an epoch; a last batch of one pose joins the one before it (BatchNorm
+    cannot normalise a single sample)."""
+    parts = list(perm.split(batch_size))
+    if len(parts) > 1 and parts[-1].numel() == 1:
+        parts[-2:] = [torch.cat(parts[-2:])]
+    return parts
 
 
 def train(
@@ -245,7 +240,7 @@ def train(
     dtype = getattr(torch, config.dtype)
     geom = GSPGeometry.paper(pivot=config.pivot)
     torch.manual_seed(config.seed)
-    model = build_model(config.model, geom, **config.model_kwargs).to(dtype=dtype, device=device)
+    model: PoseRegressor = build_model(config.model, geom, **config.model_kwargs).to(dtype=dtype, device=device)
     opt = torch.optim.Adam(model.parameters(), lr=config.lr)
     history: list[dict] = []
     start_epoch = 0
@@ -255,7 +250,7 @@ def train(
         out.mkdir(parents=True, exist_ok=True)
         ckpt_path, csv_path = out / "checkpoint.pt", out / "metrics.csv"
         if resume and ckpt_path.exists():
-            old = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+            old = _read_checkpoint(ckpt_path)
             diffs = _diff(old.get("train_config", {}), config.as_dict(), ignore=("epochs", "device"))
             if diffs:
                 raise CheckpointMismatchError(
@@ -267,9 +262,9 @@ def train(
             history = old["history"]
             start_epoch = old["epoch"] + 1
 
-    (X, pos, R, eul), test_set = _prepare(config, model, device, dtype, cache_dir)
-    n = X.shape[0]
-    steps = math.ceil(n / config.batch_size)
+    inputs, targets, test_set = _prepare(config, model, device, dtype, cache_dir)
+    n = inputs.shape[0]
+    steps = len(_batches(torch.arange(n), config.batch_size))
 
     def save(epoch: int) -> None:
         if ckpt_path is None:
@@ -296,17 +291,17 @@ def train(
             # A generator per epoch, seeded from (seed, epoch): a resumed run shuffles identically.
             perm = torch.randperm(n, generator=torch.Generator().manual_seed(config.seed * 1_000_003 + epoch))
             total = 0.0
-            for idx in perm.to(device).split(config.batch_size):
+            for idx in _batches(perm.to(device), config.batch_size):
                 opt.zero_grad(set_to_none=True)
-                loss = _loss(model, X[idx], pos[idx], R[idx], eul[idx], config.beta)
+                loss = model.loss(model(inputs[idx]), targets[idx], beta=config.beta)
                 loss.backward()
                 opt.step()
                 total += float(loss.detach()) * idx.numel()
                 bar.update(1)
             row = {"epoch": epoch, "train_loss": total / n, "epoch_s": time.perf_counter() - t0}
             if len(test_set):
-                p, Rp = predict(model, test_set.leg_lengths_mm)
-                row.update(pose_metrics(p, Rp, test_set.position_mm, test_set.rotation))
+                position_mm, rotation = model.predict(test_set.leg_lengths_mm, batch_size=4000)
+                row.update(pose_metrics(position_mm, rotation, test_set.position_mm, test_set.rotation))
             history.append(row)
             bar.set_postfix(loss=f"{row['train_loss']:.4g}", trans_mm=f"{row.get('trans_mean_mm', float('nan')):.3g}")
             save(epoch)
@@ -321,10 +316,20 @@ def train(
 
 
 def evaluate(checkpoint, n_test: int | None = None, seed: int | None = None, cache_dir=None) -> dict:
-    """``pose_metrics`` of a checkpoint on its own test split, or, with ``seed``, on ``n_test``
-    fresh Table 1 poses drawn with that seed."""
-    from .data import make_dataset
+    """Table 3 / Table 4 metrics (:func:`gspfk.metrics.pose_metrics`) of a checkpoint.
 
+    Args:
+        checkpoint: path of a ``checkpoint.pt``.
+        n_test: number of test poses (default: the whole test split, or 10,000 fresh poses).
+        seed: if given, evaluate on ``n_test`` fresh Table 1 poses drawn with this seed instead of
+            the checkpoint's own test split.
+        cache_dir: dataset cache directory.
+
+    Returns:
+        The metrics dict plus ``model`` and ``epoch``.
+    """
+    if n_test is not None and not (isinstance(n_test, int) and n_test >= 1):
+        raise ValueError(f"n_test must be an integer >= 1, got {n_test!r}")
     model, ckpt = load_checkpoint(checkpoint)
     geom = GSPGeometry.from_dict(ckpt["geometry"])
     if seed is not None:
@@ -333,22 +338,8 @@ def evaluate(checkpoint, n_test: int | None = None, seed: int | None = None, cac
         _, test = load_or_make_dataset(DatasetSpec(**ckpt["dataset_spec"]), cache_dir)
         if n_test is not None:
             test = test[:n_test]
-    p, R = predict(model, test.leg_lengths_mm)
-    m = pose_metrics(p, R, test.position_mm, test.rotation)
+    position_mm, rotation = model.predict(test.leg_lengths_mm, batch_size=4000)
+    m = pose_metrics(position_mm, rotation, test.position_mm, test.rotation)
     m["model"] = ckpt["train_config"]["model"]
     m["epoch"] = ckpt["epoch"]
     return m
-
-
-def format_table3_row(name: str, m: dict) -> str:
-    """One Table 3-style line: translation Md, Mn, Acc0.5, Acc1 | rotation Md, Mn, Acc0.5, Acc1."""
-    v = [m[k] for k in TABLE3_KEYS]
-    return (
-        f"{name:<24} {v[0]:7.2f} {v[1]:7.2f} {v[2]:7.1f} {v[3]:7.1f} | {v[4]:7.2f} {v[5]:7.2f} {v[6]:7.1f} {v[7]:7.1f}"
-    )
-
-
-TABLE3_HEADER = (
-    f"{'method':<24} {'Md mm':>7} {'Mn mm':>7} {'<0.5mm':>7} {'<1mm':>7} | "
-    f"{'Md deg':>7} {'Mn deg':>7} {'<0.5d':>7} {'<1deg':>7}"
-)

@@ -25,7 +25,7 @@ import math
 import torch
 
 from .geometry import GSPGeometry
-from .kinematics import _check_position, pose_to_matrix, top_hinge_points
+from .ik import as_rotation_matrix, check_position, leg_vectors
 
 __all__ = ["JOINTS_PER_LEG", "leg_joint_names", "leg_joint_values", "make_urdf"]
 
@@ -115,12 +115,10 @@ def leg_joint_values(geom: GSPGeometry, position_mm: torch.Tensor, rotation: tor
     """
     import pytorch_kinematics.transforms as pkt
 
-    R = pose_to_matrix(rotation)
-    x = _check_position(position_mm).to(R.dtype)
+    R = as_rotation_matrix(rotation)
+    x = check_position(position_mm).to(R.dtype)
     g = geom.to(dtype=R.dtype, device=R.device)
-    c = top_hinge_points(g, x, R)  # (..., 6, 3)
-    d = c - g.base_points_mm
-    length = d.norm(dim=-1)
+    _, d, length = leg_vectors(g, x, R)  # c_i - a_i, (..., 6, 3)
     u = d / length.unsqueeze(-1)
     # Rx(t1) Ry(t2) e_z = (sin t2, -sin t1 cos t2, cos t1 cos t2)
     t2 = torch.asin(u[..., 0].clamp(-1, 1))

@@ -12,7 +12,7 @@ import math
 import torch
 
 from .geometry import GSPGeometry
-from .kinematics import top_hinge_points
+from .ik import top_hinge_points
 
 __all__ = [
     "close_visualizer",

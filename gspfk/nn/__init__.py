@@ -1,24 +1,28 @@
-"""Network modules: graph layers (eqs. (7)-(15)) and models (GCT-FKP, variants, MLP baselines)."""
+"""Network modules: the model contract (:class:`PoseRegressor`), graph layers (eqs. (7)-(15)) and
+models (GCT-FKP, variants, MLP baselines)."""
 
-from .inference import FrozenInference, freeze_for_inference
+from .base import PoseRegressor, count_parameters
+from .inference import FrozenModel, freeze_for_inference
 from .layers import ChebGAC, ChebGConv, GraAttention, GraphNet, LAMGConv, MultiHeadAttention, ResSemGConv, SemGConv
-from .models import GCTFKP, MODEL_NAMES, PAPER_PARAMS_M, MLPBaseline, build_model, count_parameters
+from .models import GCTFKP, MODEL_NAMES, TINY_KWARGS, MLPBaseline, build_model, model_family
 
 __all__ = [
     "GCTFKP",
     "MODEL_NAMES",
-    "PAPER_PARAMS_M",
+    "TINY_KWARGS",
     "ChebGAC",
     "ChebGConv",
+    "FrozenModel",
     "GraAttention",
     "GraphNet",
     "LAMGConv",
     "MLPBaseline",
     "MultiHeadAttention",
+    "PoseRegressor",
     "ResSemGConv",
     "SemGConv",
-    "FrozenInference",
     "build_model",
-    "freeze_for_inference",
     "count_parameters",
+    "freeze_for_inference",
+    "model_family",
 ]

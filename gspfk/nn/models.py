@@ -1,13 +1,15 @@
 """GCT-FKP (section 3.3, 4.3), its variants (Tables 6-7) and the MLP baselines (Table 3).
 
-Every model maps the leg lengths ``(B, 6)`` mm to a pose ``(position_mm (B, 3), rotation (B, 3, 3))``
-through :meth:`predict`; ``forward`` takes the model's own input (the graph-geometric message for
-GCT-FKP, leg displacements for the MLPs) and returns the raw outputs that the losses use.
+Every model is a :class:`~gspfk.nn.base.PoseRegressor`: ``predict(leg_lengths_mm)`` gives
+``(position_mm, rotation)``; ``encode`` builds the network input (the graph-geometric message for
+GCT-FKP, leg displacements for the MLPs), ``forward`` maps it to raw outputs, ``decode`` maps raw
+outputs to the pose.
 
-Input scaling (the paper does not say): the leg column of the message is fed as
-``(l - l_home) / 100 mm`` and the constant edge columns as ``e / 1000 mm``; the position head's
-output is multiplied by 50 mm, the half-width of Table 1's range. The scales are buffers built from
-the geometry, so a checkpoint carries them.
+GCT-FKP's scaling (the paper does not say): the leg column of the message is fed as
+``(l - l_home) / 100 mm`` and the constant edge columns as ``e / 1000 mm``; the raw position output is
+multiplied by 50 mm, the half-width of Table 1's range. The MLPs take raw displacements in mm and
+output mm and rad, as the paper's baselines do (identity scaling). All scales are buffers, so a
+checkpoint carries them.
 """
 
 from __future__ import annotations
@@ -16,20 +18,16 @@ import torch
 from torch import nn
 
 from .. import graph
-from ..data import graph_geometric_message
+from ..data import FKDataset
 from ..geometry import GSPGeometry
-from ..kinematics import leg_displacements
+from ..graph import graph_geometric_message
+from ..ik import Pose, leg_displacements
+from ..losses import DEFAULT_BETA, mse_pose_loss
 from ..rotations import representation_dim, representation_to_matrix, rotation_euler_to_matrix
+from .base import PoseRegressor
 from .layers import ChebGAC, ChebGConv, GraAttention, ResSemGConv, SemGConvBlock
 
-__all__ = ["MODEL_NAMES", "PAPER_PARAMS_M", "GCTFKP", "MLPBaseline", "build_model", "count_parameters"]
-
-# Table 4 (Params); Table 6/7 variants are not given there.
-PAPER_PARAMS_M = {"gct-fkp": 0.52, "gct-fkp-small": 0.29, "mlp-1": 0.10, "mlp-2": 0.18, "mlp-3": 0.27, "mlp-4": 0.36}
-
-
-def count_parameters(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters() if p.requires_grad)
+__all__ = ["MODEL_NAMES", "TINY_KWARGS", "GCTFKP", "MLPBaseline", "build_model", "model_family"]
 
 
 class MLPBlock(nn.Sequential):
@@ -39,7 +37,7 @@ class MLPBlock(nn.Sequential):
         super().__init__(nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, out_features))
 
 
-class GCTFKP(nn.Module):
+class GCTFKP(PoseRegressor):
     """Graph convolution transformer for FKP regression (Fig. 3).
 
     Encoder: ChebGAC (3 -> 12, eqs. (9)-(12)), a SemGConv block (12 -> ``hidden``), then ``blocks``
@@ -104,25 +102,16 @@ class GCTFKP(nn.Module):
         else:
             self.head = nn.Linear(12 * hidden, 3 + self.rot_dim)
 
-    def message(self, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
-        return graph_geometric_message(self.geometry, leg_lengths_mm)
+    def encode(self, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
+        """``(B, 6)`` mm -> the scaled message ``(B, 12, 3)`` in the model's dtype."""
+        X = graph_geometric_message(self.geometry.to(device=leg_lengths_mm.device), leg_lengths_mm.double())
+        return ((X - self.input_shift.double()) / self.input_scale.double()).to(self.input_scale.dtype)
 
-    #: In eval mode, batches are cut into chunks of this many poses: the network is memory-bound on
-    #: a CPU, and a chunk whose activations stay in cache is faster than one pass over 4000 poses
-    #: (measured in benchmarks/bench_models.py).
-    inference_chunk: int = 512
-
-    def forward(self, X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``X (B, 12, 3)`` message (mm) -> ``(position_mm (B, 3), raw rotation (B, rot_dim))``."""
-        if X.dim() != 3 or X.shape[1:] != (12, 3):
-            raise ValueError(f"GCT-FKP takes graph-geometric messages of shape (B, 12, 3), got {tuple(X.shape)}")
-        if not self.training and X.shape[0] > self.inference_chunk:
-            outs = [self._forward(x) for x in X.split(self.inference_chunk)]
-            return torch.cat([o[0] for o in outs]), torch.cat([o[1] for o in outs])
-        return self._forward(X)
-
-    def _forward(self, X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = ((X.to(self.input_scale.dtype) - self.input_shift) / self.input_scale).transpose(0, 1).contiguous()
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, 12, 3)`` scaled message -> ``(raw position (B, 3), raw rotation (B, rot_dim))``."""
+        if x.dim() != 3 or x.shape[1:] != (12, 3):
+            raise ValueError(f"GCT-FKP takes scaled messages of shape (B, 12, 3), got {tuple(x.shape)}")
+        x = x.transpose(0, 1).contiguous()  # node-major (12, B, C): every graph product is one GEMM
         if self.chebgac is not None:
             x = self.chebgac(x)
         x = self.embed(x)
@@ -135,21 +124,14 @@ class GCTFKP(nn.Module):
         else:
             out = self.head(x.transpose(0, 1).flatten(1))
             p, r = out[:, :3], out[:, 3:]
-        return p * self.position_scale_mm, r
+        return p, r
 
-    def predict(self, leg_lengths_mm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(..., 6)`` leg lengths mm -> ``(position_mm (..., 3), rotation (..., 3, 3))``."""
-        lead = leg_lengths_mm.shape[:-1]
-        X = self.message(leg_lengths_mm.reshape(-1, 6).double()).to(self.input_scale.dtype)
-        p, r = self(X)
-        R = representation_to_matrix(self.rotation, r)
-        return p.reshape(lead + (3,)), R.reshape(lead + (3, 3))
-
-    def extra_repr(self) -> str:
-        return ", ".join(f"{k}={v}" for k, v in self.config.items())
+    def decode(self, raw) -> Pose:
+        p, r = raw
+        return Pose(p * self.position_scale_mm, representation_to_matrix(self.rotation, r))
 
 
-class MLPBaseline(nn.Module):
+class MLPBaseline(PoseRegressor):
     r"""The paper's MLP baseline: :math:`\mathbb R^6 \to (\mathrm{Linear + BN + ReLU}) \times N \to \mathbb R^6`.
 
     Input: the six actuator displacements l_oi of eq. (2) in mm. Output: position in mm and Euler
@@ -175,18 +157,34 @@ class MLPBaseline(nn.Module):
             d = width
         mods.append(nn.Linear(d, 6))
         self.net = nn.Sequential(*mods)
+        # Identity scaling (the paper's baselines see raw mm and emit mm and rad); buffers so that
+        # a standardised model carries its constants in its weights.
+        self.register_buffer("input_shift", torch.zeros(6))
+        self.register_buffer("input_scale", torch.ones(6))
+        self.register_buffer("output_shift", torch.zeros(6))
+        self.register_buffer("output_scale", torch.ones(6))
 
-    def forward(self, displacements_mm: torch.Tensor) -> torch.Tensor:
-        """``(B, 6)`` displacements -> ``(B, 6)`` = (x, y, z mm, rx, ry, rz rad)."""
-        if displacements_mm.dim() != 2 or displacements_mm.shape[1] != 6:
-            raise ValueError(f"the MLP takes leg displacements of shape (B, 6), got {tuple(displacements_mm.shape)}")
-        return self.net(displacements_mm)
+    def encode(self, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
+        """``(B, 6)`` mm -> scaled actuator displacements ``(B, 6)`` in the model's dtype."""
+        d = leg_displacements(self.geometry.to(device=leg_lengths_mm.device), leg_lengths_mm.double())
+        return ((d - self.input_shift.double()) / self.input_scale.double()).to(self.input_scale.dtype)
 
-    def predict(self, leg_lengths_mm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        lead = leg_lengths_mm.shape[:-1]
-        d = leg_displacements(self.geometry, leg_lengths_mm.reshape(-1, 6).double())
-        out = self(d.to(next(self.parameters()).dtype))
-        return out[:, :3].reshape(lead + (3,)), rotation_euler_to_matrix(out[:, 3:]).reshape(lead + (3, 3))
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, 6)`` scaled displacements -> ``(B, 6)`` raw outputs."""
+        if x.dim() != 2 or x.shape[1] != 6:
+            raise ValueError(f"the MLP takes leg displacements of shape (B, 6), got {tuple(x.shape)}")
+        return self.net(x)
+
+    def _unscale(self, raw: torch.Tensor) -> torch.Tensor:
+        return raw * self.output_scale + self.output_shift  # (x, y, z mm, rx, ry, rz rad)
+
+    def decode(self, raw: torch.Tensor) -> Pose:
+        out = self._unscale(raw)
+        return Pose(out[:, :3], rotation_euler_to_matrix(out[:, 3:]))
+
+    def loss(self, raw, target: FKDataset, *, beta: float = DEFAULT_BETA) -> torch.Tensor:
+        """The baselines' MSE on ``(x, y, z mm, rx, ry, rz rad)`` (``beta`` is not used)."""
+        return mse_pose_loss(self._unscale(raw), target.position_mm, target.euler_rad)
 
     def extra_repr(self) -> str:
         return f"layers={self.config['layers']}, width={self.config['width']}"
@@ -204,12 +202,27 @@ _GCT_VARIANTS = {
 }
 MODEL_NAMES = list(_GCT_VARIANTS) + [f"mlp-{n}" for n in range(1, 6)]
 
+#: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset).
+TINY_KWARGS = {"gct-fkp": {"hidden": 32, "blocks": 1}, "mlp": {"width": 64}}
 
-def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> nn.Module:
-    """A model by its CLI name (see :data:`MODEL_NAMES`); ``overrides`` change constructor arguments
-    (``hidden=48`` for a tiny GCT-FKP in tests, ``width=256`` for an MLP, ...)."""
+
+def model_family(name: str) -> str:
+    """``"gct-fkp"`` or ``"mlp"`` for a registered model name."""
     if name in _GCT_VARIANTS:
-        return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
+        return "gct-fkp"
     if name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
-        return MLPBaseline(geometry, layers=int(name[4:]), **overrides)
+        return "mlp"
     raise ValueError(f"unknown model {name!r}; choose from {MODEL_NAMES}")
+
+
+def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> PoseRegressor:
+    """A model by its registry name (see :data:`MODEL_NAMES`).
+
+    Args:
+        name: e.g. ``"gct-fkp"``, ``"gct-fkp-small"``, ``"mlp-1"``.
+        geometry: the platform (Table 2 by default).
+        overrides: constructor arguments (``hidden=48`` for a small GCT-FKP, ``width=256`` for an MLP).
+    """
+    if model_family(name) == "gct-fkp":
+        return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
+    return MLPBaseline(geometry, layers=int(name[4:]), **overrides)

@@ -1,0 +1,344 @@
+"""Forward kinematics (leg lengths -> pose): one entry point, :func:`forward_kinematics`.
+
+A batched Newton-Raphson solve on the six leg-length residuals with the analytic Jacobian of
+:mod:`gspfk.ik`, updating the rotation on SO(3) (``R <- exp([dw]x) R``, never on Euler angles),
+from initial values chosen by one contract (``init``):
+
+* ``"home"``: x = 0, R = I;
+* ``"randn"``: the paper's random initial value, ``torch.randn`` for the position (mm) and for XYZ
+  Euler angles (rad), i.e. about 1 mm and 1 rad off the origin;
+* a ``(position_mm, rotation)`` pair, broadcastable to the batch (rotation as matrix or wxyz);
+* any object with ``predict(leg_lengths_mm) -> (position_mm, rotation)``: a trained model of
+  :mod:`gspfk.nn` (the paper's "learned initial value + Newton-Raphson", section 4.4(b)), or your
+  own. Weights on disk become such an object through ``gspfk.load_model(path)``; this module never
+  imports the learning stack.
+
+:func:`solve_trajectory` warm-starts each step of a trajectory from the previous solution. The
+float64 NumPy twin for one pose at a time is :class:`gspfk.fk_numpy.SinglePoseSolver`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, fields
+
+import torch
+
+from .geometry import GSPGeometry
+from .ik import Pose, as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
+from .rotations import euler_to_matrix, geodesic_angle, matrix_to_quaternion, so3_exp
+
+__all__ = ["FKSolution", "forward_kinematics", "initial_pose", "solve_trajectory", "success_mask"]
+
+METHODS = ("newton", "lm")
+
+
+@dataclass
+class FKSolution:
+    """Result of :func:`forward_kinematics`, batched like the leg lengths ``(...)``.
+
+    Attributes:
+        position_mm: ``(..., 3)``.
+        rotation: ``(..., 3, 3)``.
+        converged: ``(...)`` bool: the max leg residual of the solve fell below ``tol_mm``. A pose
+            with ``converged = False`` is the last iterate, *not* a solution.
+        iterations: ``(...)`` int: Newton steps taken for that pose.
+        residual_mm: ``(...)`` max |l_i(pose) - l_i| over the six legs of the pose *as returned*
+            (in the dtype of the leg lengths), mm.
+    """
+
+    position_mm: torch.Tensor
+    rotation: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    residual_mm: torch.Tensor
+
+    @property
+    def quaternion(self) -> torch.Tensor:
+        """``(..., 4)`` wxyz."""
+        return matrix_to_quaternion(self.rotation)
+
+    @property
+    def pose(self) -> Pose:
+        """``(position_mm, rotation)``."""
+        return Pose(self.position_mm, self.rotation)
+
+    def __len__(self) -> int:
+        return self.converged.numel()
+
+    def __repr__(self) -> str:
+        n = self.converged.numel()
+        k = int(self.converged.sum())
+        it = self.iterations.double().mean().item() if n else float("nan")
+        return f"FKSolution(batch={tuple(self.converged.shape)}, converged={k}/{n}, mean_iterations={it:.2f})"
+
+
+# ---------------------------------------------------------------------------- initial values
+def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, generator=None) -> Pose:
+    """Initial values for :func:`forward_kinematics`, by the contract of the module docstring.
+
+    Args:
+        init: ``"home"``, ``"randn"``, a ``(position_mm, rotation)`` pair or an object with ``predict``.
+        geom: the platform.
+        leg_lengths_mm: ``(..., 6)`` target leg lengths, mm.
+        generator: the ``torch.Generator`` of ``"randn"``.
+
+    Returns:
+        :class:`~gspfk.ik.Pose` ``(position_mm (..., 3), rotation (..., 3, 3) or (..., 4))``.
+
+    Raises:
+        TypeError: an ``init`` that is none of these (a path names ``gspfk.load_model``).
+    """
+    check_leg_lengths(leg_lengths_mm)
+    batch = leg_lengths_mm.shape[:-1]
+    dt, dev = leg_lengths_mm.dtype, leg_lengths_mm.device
+    if isinstance(init, str) and init == "home":
+        eye = torch.eye(3, dtype=dt, device=dev).expand(batch + (3, 3))
+        return Pose(torch.zeros(batch + (3,), dtype=dt, device=dev), eye)
+    if isinstance(init, str) and init == "randn":
+        pos = torch.randn(batch + (3,), generator=generator, dtype=torch.float64)
+        eul = torch.randn(batch + (3,), generator=generator, dtype=torch.float64)
+        return Pose(pos.to(dtype=dt, device=dev), euler_to_matrix(eul).to(dtype=dt, device=dev))
+    if isinstance(init, (tuple, list)) and len(init) == 2:
+        return Pose(init[0], init[1])
+    if hasattr(init, "predict"):
+        position_mm, rotation = init.predict(leg_lengths_mm)
+        return Pose(position_mm.to(dtype=dt, device=dev), rotation.to(dtype=dt, device=dev))
+    if isinstance(init, (str, os.PathLike)):
+        raise TypeError(
+            f"init={init!r}: initial values are 'home', 'randn', a (position_mm, rotation) pair or an object "
+            "with predict(leg_lengths_mm); turn weights on disk into a model with gspfk.load_model(path)"
+        )
+    raise TypeError(f"unsupported init of type {type(init).__name__}; see gspfk.fk.initial_pose")
+
+
+# ---------------------------------------------------------------------------- the solver
+def _lm_step(Js: torch.Tensor, r: torch.Tensor, lam: torch.Tensor) -> torch.Tensor:
+    """Levenberg-Marquardt step ``-(J^T J + lam diag(J^T J) + eps I)^-1 J^T r`` (Marquardt scaling)."""
+    Jt = Js.transpose(-1, -2)
+    JtJ = Jt @ Js
+    d = JtJ.diagonal(dim1=-2, dim2=-1)
+    A = JtJ + torch.diag_embed(lam[:, None] * d + 1e-12 * lam[:, None])
+    return torch.linalg.solve_ex(A, -(Jt @ r.unsqueeze(-1)))[0].squeeze(-1)
+
+
+def _newton(g, target, x, R, *, tol_mm, max_iter, method, det_min, damping):
+    """The solve itself, on flat ``(n, 6)``, ``(n, 3)``, ``(n, 3, 3)`` tensors, without autograd.
+    Returns ``(x, R, err, iters)``."""
+    n = target.shape[0]
+    cdtype, dev = target.dtype, target.device
+    # Scale rotation columns by a platform radius so that the singularity test compares like with
+    # like: rows of the scaled Jacobian are O(1), so |det| <= 8 (Hadamard) and a tiny |det| means
+    # a near-singular configuration in any units.
+    scale = torch.ones(6, dtype=cdtype, device=dev)
+    scale[3:] = torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean()
+    diverged_mm = 1e3 * float(target.abs().max().clamp_min(1.0)) if n else 1.0
+    res = leg_vectors(g, x, R).lengths_mm - target
+    err = res.abs().amax(-1)
+    iters = torch.zeros(n, dtype=torch.long, device=dev)
+    active = err >= tol_mm
+    lam = torch.full((n,), damping, dtype=cdtype, device=dev)
+    for _ in range(max_iter):
+        n_active = int(active.sum())
+        if n_active == 0:
+            break
+        # Gather the still-active poses only once they are a minority; for small batches and
+        # early iterations masking the whole batch is cheaper than indexing.
+        gather = n_active < n // 2
+        idx = active.nonzero().squeeze(-1) if gather else None
+        xa, Ra, ra = (x[idx], R[idx], res[idx]) if gather else (x, R, res)
+        tgt = target[idx] if gather else target
+        Js = jacobian_from_vectors(leg_vectors(g, xa, Ra)) / scale
+        if method == "newton":
+            LU, piv, info = torch.linalg.lu_factor_ex(Js)
+            det = LU.diagonal(dim1=-2, dim2=-1).prod(-1).abs()
+            near_sing = (info != 0) | ~(det > det_min)
+            step = torch.linalg.lu_solve(LU, piv, -ra.unsqueeze(-1)).squeeze(-1)
+            if bool(near_sing.any()):
+                lam_a = torch.where(near_sing, torch.full_like(det, damping), torch.zeros_like(det))
+                step = torch.where(near_sing[:, None], _lm_step(Js, ra, lam_a), step)
+        else:
+            lam_a = lam[idx] if gather else lam
+            step = _lm_step(Js, ra, lam_a)
+        step = step / scale
+        ok = torch.isfinite(step).all(-1)
+        step = torch.where(ok[:, None], step, torch.zeros_like(step))
+        x_new = xa + step[:, :3]
+        R_new = so3_exp(step[:, 3:]) @ Ra
+        r_new = leg_vectors(g, x_new, R_new).lengths_mm - tgt
+        e_new = r_new.abs().amax(-1)
+        if method == "lm":
+            accept = ok & ((r_new * r_new).sum(-1) < (ra * ra).sum(-1))
+            lam_new = torch.where(accept, (lam_a / 10).clamp_min(1e-12), lam_a * 10)
+            stalled = lam_new > 1e12
+        else:
+            accept = ok & torch.isfinite(e_new)
+            # A plain Newton iterate that has run off (legs a thousand times longer than asked
+            # for) will not come back; stop it rather than let it overflow.
+            stalled = ~accept | (e_new > diverged_mm)
+        act = active[idx] if gather else active
+        accept = accept & act
+        x_n = torch.where(accept[:, None], x_new, xa)
+        R_n = torch.where(accept[:, None, None], R_new, Ra)
+        r_n = torch.where(accept[:, None], r_new, ra)
+        e_n = torch.where(accept, e_new, err[idx] if gather else err)
+        still = act & (e_n >= tol_mm) & ~stalled
+        if gather:
+            x[idx], R[idx], res[idx], err[idx] = x_n, R_n, r_n, e_n
+            iters[idx] += 1
+            active[idx] = still
+            if method == "lm":
+                lam[idx] = lam_new
+        else:
+            iters += act.long()
+            x, R, res, err, active = x_n, R_n, r_n, e_n, still
+            if method == "lm":
+                lam = torch.where(act, lam_new, lam)
+    return x, R, err, iters
+
+
+def forward_kinematics(
+    geom: GSPGeometry,
+    leg_lengths_mm: torch.Tensor,
+    init="home",
+    *,
+    tol_mm: float = 1e-4,
+    max_iter: int = 50,
+    method: str = "newton",
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype | None = torch.float64,
+    det_min: float = 1e-8,
+    damping: float = 1e-3,
+) -> FKSolution:
+    """Solve the FKP: the pose whose six leg lengths are ``leg_lengths_mm``.
+
+    Every pose of the batch stops as soon as its max leg residual is below ``tol_mm`` (it then no
+    longer moves), when ``max_iter`` steps are spent, or when a step is not finite or runs off.
+
+    Args:
+        geom: the platform.
+        leg_lengths_mm: ``(..., 6)`` target leg lengths of eq. (3), mm (add the home lengths to
+            displacements first, :func:`gspfk.ik.leg_lengths_from_displacements`).
+        init: initial values, see the module docstring (``"home"`` by default).
+        tol_mm: precision level on the max leg residual, mm (the paper's 1e-1 ... 1e-4).
+        max_iter: iteration cap (the paper's 50), >= 0.
+        method: ``"newton"``: the plain Newton step, replaced by a Levenberg-Marquardt step
+            ``(J^T J + damping diag(J^T J)) d = -J^T r`` only where |det| of the column-scaled
+            Jacobian (rows O(1)) is below ``det_min``; ``"lm"``: adaptive Levenberg-Marquardt (a step
+            is taken only if it lowers the residual), more robust from poor initial values.
+        generator: random generator for ``init="randn"``.
+        dtype: computation dtype (float64 by default; ``None`` keeps the input's). Results are cast
+            back to the dtype of ``leg_lengths_mm``.
+
+    Returns:
+        :class:`FKSolution`. Unreachable leg lengths (no pose produces them) give
+        ``converged = False`` with finite values, never an exception or NaN.
+
+    Gradients: the solve runs without autograd; the returned pose carries the implicit-function
+    gradient ``d pose / d l* = J^{-1}`` (one differentiable Newton step at the solution), so a
+    loss on the pose back-propagates into ``leg_lengths_mm`` and the geometry's hinge points (and
+    into the initial pose not at all, as it should for a converged solve).
+    """
+    check_leg_lengths(leg_lengths_mm)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if not tol_mm > 0:
+        raise ValueError(f"tol_mm must be positive, got {tol_mm}")
+    if not (isinstance(max_iter, int) and max_iter >= 0):
+        raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+    x0, R0 = initial_pose(init, geom, leg_lengths_mm, generator=generator)
+    out_dtype = leg_lengths_mm.dtype
+    cdtype = dtype or out_dtype
+    dev = leg_lengths_mm.device
+    R0 = as_rotation_matrix(R0).to(dtype=cdtype, device=dev)
+    x0 = check_position(x0).to(dtype=cdtype, device=dev)
+    batch = torch.broadcast_shapes(leg_lengths_mm.shape[:-1], x0.shape[:-1], R0.shape[:-2])
+    g = geom.to(dtype=cdtype, device=dev)
+    target = leg_lengths_mm.detach().to(cdtype).expand(batch + (6,)).reshape(-1, 6)
+    x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()
+    R = R0.detach().expand(batch + (3, 3)).reshape(-1, 3, 3).clone()
+    with torch.no_grad():
+        x, R, err, iters = _newton(
+            g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping
+        )
+    converged = err < tol_mm
+
+    x_out, R_out = x, R
+    needs_grad = torch.is_grad_enabled() and (
+        leg_lengths_mm.requires_grad
+        or any(t.requires_grad for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
+    )
+    if needs_grad:
+        # Implicit-function gradient: one Newton step with autograd at the (fixed) solution.
+        tgt = leg_lengths_mm.to(cdtype).expand(batch + (6,)).reshape(-1, 6)
+        r = leg_vectors(g, x, R).lengths_mm - tgt  # g came from geom.to(): it carries geom's graph
+        with torch.no_grad():  # d pose / d l* = J^-1 at the solution: J itself needs no graph
+            J = jacobian_from_vectors(leg_vectors(g, x, R))
+        step = torch.linalg.solve_ex(J, -r.unsqueeze(-1))[0].squeeze(-1)
+        x_out = x + step[:, :3]
+        R_out = so3_exp(step[:, 3:]) @ R
+
+    x_out, R_out = x_out.to(out_dtype), R_out.to(out_dtype)
+    if out_dtype != cdtype:
+        # The residual of the pose handed back, not of the float64 iterate it was rounded from.
+        with torch.no_grad():
+            err = (leg_vectors(g, x_out.detach().to(cdtype), R_out.detach().to(cdtype)).lengths_mm - target)
+            err = err.abs().amax(-1)
+    return FKSolution(
+        position_mm=x_out.reshape(batch + (3,)),
+        rotation=R_out.reshape(batch + (3, 3)),
+        converged=converged.reshape(batch),
+        iterations=iters.reshape(batch),
+        residual_mm=err.reshape(batch).to(out_dtype),
+    )
+
+
+def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home", **kwargs) -> FKSolution:
+    """Warm-started FK along a trajectory.
+
+    Args:
+        geom: the platform.
+        leg_lengths_mm: ``(T, ..., 6)`` leg lengths, one set per time step, mm.
+        init: initial values of step 0 (as :func:`forward_kinematics`); step t starts from the
+            solution of step t - 1.
+        kwargs: passed to :func:`forward_kinematics` (``tol_mm``, ``max_iter``, ``method``, ...).
+
+    Returns:
+        :class:`FKSolution` of shape ``(T, ...)``.
+    """
+    check_leg_lengths(leg_lengths_mm)
+    if leg_lengths_mm.dim() < 2:
+        raise ValueError(f"leg_lengths_mm must have shape (T, ..., 6), got {tuple(leg_lengths_mm.shape)}")
+    sols = []
+    prev = init
+    for t in range(leg_lengths_mm.shape[0]):
+        sol = forward_kinematics(geom, leg_lengths_mm[t], prev, **kwargs)
+        sols.append(sol)
+        prev = (sol.position_mm, sol.rotation)
+    return FKSolution(*(torch.stack([getattr(s, f.name) for s in sols]) for f in fields(FKSolution)))
+
+
+def success_mask(
+    sol: FKSolution,
+    gt_position_mm: torch.Tensor,
+    gt_rotation: torch.Tensor,
+    *,
+    tol_mm: float = 1.0,
+    tol_deg: float = 1.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Which solves found the ground truth.
+
+    Args:
+        sol: a solution batched like the ground truth.
+        gt_position_mm: ``(..., 3)``; gt_rotation: ``(..., 3, 3)``.
+        tol_mm, tol_deg: Table 5's "<1 mm and <1 deg" by default.
+
+    Returns:
+        ``(success, other_mode)``, both ``(...)`` bool: converged *and* within the tolerances of the
+        ground truth; converged to another pose with the same legs (another assembly mode).
+    """
+    near = (torch.linalg.norm(sol.position_mm.double() - gt_position_mm.double(), dim=-1) < tol_mm) & (
+        geodesic_angle(sol.rotation.double(), gt_rotation.double()) < math.radians(tol_deg)
+    )
+    return sol.converged & near, sol.converged & ~near
