@@ -1,4 +1,4 @@
-"""Shared helpers for the benchmark scripts: timing, machine description, JSON + table output."""
+"""Shared helpers for the benchmark scripts: timing, machine description, table + JSON output."""
 
 from __future__ import annotations
 
@@ -6,9 +6,12 @@ import json
 import os
 import platform
 import statistics
-import time
+from pathlib import Path
 
 import torch
+import torch.utils.benchmark as tbench
+
+RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def machine() -> dict:
@@ -28,26 +31,40 @@ def machine() -> dict:
     }
 
 
-def timeit(fn, repeats: int = 5, warmup: int = 1, sync=None) -> dict:
-    """Median and min wall time of ``fn()`` in seconds over ``repeats`` runs."""
+def timeit(fn, repeats: int = 5, warmup: int = 1) -> dict:
+    """Median and min wall time of ``fn()`` in seconds over ``repeats`` single calls.
+
+    ``torch.utils.benchmark.Timer`` does the timing (it synchronises CUDA around each call). It is
+    given the process's own thread count: its default of one thread would hide the very thread
+    effects the solver benchmarks measure. Single calls rather than ``blocked_autorange`` because a
+    call here takes from 50 us to 0.5 s and the spread between calls is part of the result.
+    """
+    timer = tbench.Timer(stmt="fn()", globals={"fn": fn}, num_threads=torch.get_num_threads())
     for _ in range(warmup):
         fn()
-    ts = []
-    for _ in range(repeats):
-        if sync:
-            sync()
-        t = time.perf_counter()
-        fn()
-        if sync:
-            sync()
-        ts.append(time.perf_counter() - t)
+    ts = [timer.timeit(1).times[0] for _ in range(repeats)]
     return {"median_s": statistics.median(ts), "min_s": min(ts), "repeats": repeats}
 
 
-def emit(result: dict, rows: list[list], header: list[str]) -> None:
-    """Print a plain table, then the JSON document (last line, machine-readable)."""
+def add_output_argument(ap, name: str) -> None:
+    ap.add_argument(
+        "--out-json",
+        default=str(RESULTS / f"{name}.json"),
+        help=f"where to write the JSON record (default benchmarks/results/{name}.json; '-' for none)",
+    )
+
+
+def emit(result: dict, rows: list[list], header: list[str], out_json: str | None = None) -> None:
+    """Print a plain table and the JSON document (last line), and write the JSON to ``out_json``."""
     widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(header)] if rows else []
     print("  ".join(str(h).ljust(w) for h, w in zip(header, widths, strict=True)))
     for r in rows:
         print("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
-    print(json.dumps(result))
+    text = json.dumps(result)
+    print(text)
+    if out_json and out_json != "-":
+        path = Path(out_json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(result, indent=1) + "\n")
+        tmp.replace(path)

@@ -1,6 +1,6 @@
 """Time generating the paper's 500,000-pose dataset (sampling + IK + split), and the cache round trip.
 
-    python benchmarks/bench_dataset.py [--n 500000] [--repeats 3]
+    python -m benchmarks.bench_dataset [--n 500000] [--repeats 3]
 
 Prints a table and a JSON line. Seed 0, float64, on the CPU.
 """
@@ -8,21 +8,20 @@ Prints a table and a JSON line. Seed 0, float64, on the CPU.
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import emit, machine, timeit  # noqa: E402
+import gspfk
+from gspfk.data import DatasetSpec, _build, load_or_make_dataset
 
-import gspfk  # noqa: E402
-from gspfk.data import DatasetSpec, _build, load_or_make_dataset  # noqa: E402
+from ._common import add_output_argument, emit, machine, timeit
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=500_000)
     ap.add_argument("--repeats", type=int, default=3)
+    add_output_argument(ap, "dataset")
     a = ap.parse_args(argv)
     geom = gspfk.GSPGeometry.paper()
     spec = DatasetSpec(n=a.n)
@@ -42,7 +41,7 @@ def main(argv=None) -> None:
         "machine": machine(),
     }
     rows = [[k, f"{v:.3f}"] for k, v in res.items() if k.endswith("_s")]
-    emit(res, rows, ["step", "seconds"])
+    emit(res, rows, ["step", "seconds"], a.out_json)
 
 
 if __name__ == "__main__":

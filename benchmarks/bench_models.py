@@ -1,11 +1,12 @@
 """Train-step time, inference time at batch 4000 and peak memory of each model (Table 4's columns).
 
-    python benchmarks/bench_models.py [--models gct-fkp,gct-fkp-small,mlp-1,...] [--device cpu]
+    python -m benchmarks.bench_models [--models gct-fkp,gct-fkp-small,mlp-1,...] [--device cpu]
 
-"frozen" is the same network through ``gspfk.nn.freeze_for_inference`` (TorchScript freeze +
-oneDNN fusion, CPU only). Each model is measured in its own subprocess so that peak RSS (CPU) or peak CUDA memory is its
-own. Float32, random weights (speed does not depend on training), seed 0. Paper, Table 4 (RTX 3090):
-GCT-FKP 382.2 ms, small 235.3 ms, MLP 1-4 layers 20.1-35.9 ms for 4000 poses.
+Inference is timed through the model contract, ``model.predict(leg_lengths_mm)`` (encode, network,
+decode, in chunks); "frozen" is ``gspfk.nn.freeze_for_inference(model).predict`` (TorchScript
+freeze + oneDNN fusion, CPU only). Each model is measured in its own subprocess so that peak RSS
+(CPU) or peak CUDA memory is its own. Float32, random weights (speed does not depend on training),
+seed 0. The paper's Table 4 (RTX 3090, ``gspfk.paper.TABLE4``) is printed beside ours.
 """
 
 from __future__ import annotations
@@ -17,10 +18,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import emit, machine, timeit  # noqa: E402
+from gspfk.paper import TABLE4
 
-PAPER_MS = {"gct-fkp": 382.2, "gct-fkp-small": 235.3, "mlp-1": 20.1, "mlp-2": 26.5, "mlp-3": 31.3, "mlp-4": 35.9}
+from ._common import add_output_argument, emit, machine, timeit
+
+ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = "gct-fkp,gct-fkp-small,gct-fkp-no-chebgac,gct-fkp-single-decoder,mlp-1,mlp-2,mlp-3,mlp-4,mlp-5"
 
 
@@ -28,43 +30,35 @@ def measure(name: str, device: str, batch: int, train_batch: int, repeats: int) 
     import torch
 
     import gspfk
-    from gspfk.nn import PAPER_PARAMS_M, build_model, count_parameters
-    from gspfk.train import _loss, model_input
+    from gspfk.nn import build_model, count_parameters
 
     torch.manual_seed(0)
     dev = torch.device(device)
-    sync = torch.cuda.synchronize if dev.type == "cuda" else None
     model = build_model(name).to(dev)
     geom = gspfk.GSPGeometry.paper()
-    x, e, R = gspfk.sample_poses(batch, generator=torch.Generator().manual_seed(0))
-    legs = gspfk.inverse_kinematics(geom, x, R)
-    inp = model_input(model, legs).float().to(dev)
+    data = gspfk.make_dataset(geom, max(batch, train_batch), seed=0)
+    legs = data.leg_lengths_mm[:batch].float().to(dev)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     model.eval()
-    with torch.inference_mode():
-        inf = timeit(lambda: model(inp), repeats=repeats, warmup=2, sync=sync)
+    inf = timeit(lambda: model.predict(legs), repeats=repeats, warmup=2)
     frozen = frozen_min = None
     if dev.type == "cpu":
         from gspfk.nn import freeze_for_inference
 
-        f = freeze_for_inference(model, inp)
-        ft = timeit(lambda: f(inp), repeats=repeats, warmup=2)
+        f = freeze_for_inference(model)
+        ft = timeit(lambda: f.predict(legs), repeats=repeats, warmup=2)
         frozen, frozen_min = ft["median_s"] * 1e3, ft["min_s"] * 1e3
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
-    ti, tp, tR, te = (
-        inp[:train_batch],
-        x[:train_batch].float().to(dev),
-        R[:train_batch].float().to(dev),
-        e[:train_batch].float().to(dev),
-    )
+    batch_data = data[:train_batch].to(dtype=torch.float32, device=dev)
+    inputs = model.encode(batch_data.leg_lengths_mm)
 
     def step():
         opt.zero_grad()
-        _loss(model, ti, tp, tR, te, 200.0).backward()
+        model.loss(model(inputs), batch_data).backward()
         opt.step()
 
-    tr = timeit(step, repeats=repeats, warmup=2, sync=sync)
+    tr = timeit(step, repeats=repeats, warmup=2)
     peak = (
         torch.cuda.max_memory_allocated() / 2**20
         if dev.type == "cuda"
@@ -73,13 +67,13 @@ def measure(name: str, device: str, batch: int, train_batch: int, repeats: int) 
     return {
         "model": name,
         "params": count_parameters(model),
-        "paper_params_M": PAPER_PARAMS_M.get(name),
+        "paper_params_M": TABLE4.get(name, {}).get("params_m"),
         "inference_ms_batch": inf["median_s"] * 1e3,
         "inference_us_per_pose": inf["median_s"] * 1e6 / batch,
         "inference_min_ms_batch": inf["min_s"] * 1e3,
         "frozen_inference_ms_batch": frozen,
         "frozen_inference_min_ms_batch": frozen_min,
-        "paper_inference_ms": PAPER_MS.get(name),
+        "paper_inference_ms": TABLE4.get(name, {}).get("runtime_ms"),
         "train_step_ms": tr["median_s"] * 1e3,
         "train_batch": train_batch,
         "peak_memory_MiB": peak,
@@ -95,15 +89,16 @@ def main(argv=None) -> None:
     ap.add_argument("--train-batch", type=int, default=4000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--one", help=argparse.SUPPRESS)
+    add_output_argument(ap, "models")
     a = ap.parse_args(argv)
     if a.one:
         print(json.dumps(measure(a.one, a.device, a.batch, a.train_batch, a.repeats)))
         return
     results = []
     for name in a.models.split(","):
-        cmd = [sys.executable, __file__, "--one", name, "--device", a.device, "--batch", str(a.batch)]
-        cmd += ["--train-batch", str(a.train_batch), "--repeats", str(a.repeats)]
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        cmd = [sys.executable, "-m", "benchmarks.bench_models", "--one", name, "--device", a.device]
+        cmd += ["--batch", str(a.batch), "--train-batch", str(a.train_batch), "--repeats", str(a.repeats)]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT).stdout
         results.append(json.loads(out.strip().splitlines()[-1]))
     rows = [
         [
@@ -130,7 +125,9 @@ def main(argv=None) -> None:
         f"step ms @{a.train_batch}",
         "peak MiB",
     ]
-    emit({"benchmark": "models", "device": a.device, "results": results, "machine": machine()}, rows, header)
+    emit(
+        {"benchmark": "models", "device": a.device, "results": results, "machine": machine()}, rows, header, a.out_json
+    )
 
 
 if __name__ == "__main__":

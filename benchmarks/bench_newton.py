@@ -1,41 +1,45 @@
 """Batched Newton-Raphson FK vs a per-pose Python loop of the same solver; single-pose latency.
 
-    python benchmarks/bench_newton.py [--n 4000] [--n-loop 4000] [--tol 1e-4]
+    python -m benchmarks.bench_newton [--n 4000] [--n-loop 4000] [--tol-mm 1e-4]
 
-From the home pose, on Table 1 poses (seed 0), float64 on the CPU. The paper reports 18.3 s for
-4000 poses with GCT-FKP initial values (Table 5) and 6.1-26.7 ms per pose (Table 4).
+From the home pose, on Table 1 poses (seed 0), float64 on the CPU. The paper's figures
+(``gspfk.paper.TABLE5``: 18.3 s for 4000 poses with GCT-FKP initial values; ``TABLE4``: 6.1-26.7 ms
+per pose) are printed beside ours. Single-pose latencies are medians of ``time.perf_counter`` around
+one call each (below the resolution where ``torch.utils.benchmark.Timer``'s per-call set-up is free).
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import torch  # noqa: E402
-from _common import emit, machine, timeit  # noqa: E402
+import torch
 
-import gspfk  # noqa: E402
+import gspfk
+from gspfk.paper import TABLE4, TABLE5
+
+from ._common import add_output_argument, emit, machine, timeit
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=4000)
     ap.add_argument("--n-loop", type=int, default=4000, help="poses solved one by one in the loop")
-    ap.add_argument("--tol", type=float, default=1e-4)
+    ap.add_argument("--tol-mm", type=float, default=1e-4)
     ap.add_argument("--repeats", type=int, default=5)
+    add_output_argument(ap, "newton")
     a = ap.parse_args(argv)
     geom = gspfk.GSPGeometry.paper()
     x, _, R = gspfk.sample_poses(a.n, generator=torch.Generator().manual_seed(0))
     legs = gspfk.inverse_kinematics(geom, x, R)
-    res = {"benchmark": "newton", "n": a.n, "tol_mm": a.tol, "machine": machine()}
+    res = {"benchmark": "newton", "n": a.n, "tol_mm": a.tol_mm, "machine": machine()}
+    res["paper_gct_fkp_plus_nr_4000_s"] = TABLE5["GCT-FKP+NR"]["runtime_s"]
+    res["paper_nr_ms_per_pose_gct_fkp_init"] = TABLE4["gct-fkp"]["nr_ms"]
     rows = []
     for method in ("newton", "lm"):
-        sol = gspfk.forward_kinematics(geom, legs, "home", tol=a.tol, method=method)
-        t = timeit(lambda m=method: gspfk.forward_kinematics(geom, legs, "home", tol=a.tol, method=m), a.repeats)
+        sol = gspfk.forward_kinematics(geom, legs, "home", tol_mm=a.tol_mm, method=method)
+        t = timeit(lambda m=method: gspfk.forward_kinematics(geom, legs, "home", tol_mm=a.tol_mm, method=m), a.repeats)
         res[f"{method}_batch_s"] = t["median_s"]
         res[f"{method}_converged"] = float(sol.converged.double().mean())
         res[f"{method}_mean_iterations"] = float(sol.iterations.double().mean())
@@ -46,7 +50,7 @@ def main(argv=None) -> None:
     n_loop = min(a.n_loop, a.n)
     t0 = time.perf_counter()
     for i in range(n_loop):
-        gspfk.forward_kinematics(geom, legs[i], "home", tol=a.tol)
+        gspfk.forward_kinematics(geom, legs[i], "home", tol_mm=a.tol_mm)
     loop_s = time.perf_counter() - t0
     res["loop_s"] = loop_s
     res["loop_poses"] = n_loop
@@ -60,12 +64,12 @@ def main(argv=None) -> None:
     near = (x[:m] + 0.5, R[:m])
     for i in range(m):
         t = time.perf_counter()
-        gspfk.forward_kinematics(geom, legs[i], "home", tol=a.tol)
+        gspfk.forward_kinematics(geom, legs[i], "home", tol_mm=a.tol_mm)
         singles.append(time.perf_counter() - t)
         t = time.perf_counter()
-        gspfk.forward_kinematics(geom, legs[i], (near[0][i], near[1][i]), tol=a.tol)
+        gspfk.forward_kinematics(geom, legs[i], (near[0][i], near[1][i]), tol_mm=a.tol_mm)
         warms.append(time.perf_counter() - t)
-    solver = gspfk.SinglePoseSolver(geom, tol=a.tol)
+    solver = gspfk.SinglePoseSolver(geom, tol_mm=a.tol_mm)
     legs_np = legs.numpy()
     np_cold, np_warm = [], []
     for i in range(m):
@@ -84,7 +88,8 @@ def main(argv=None) -> None:
     rows.append(["SinglePoseSolver (numpy) from home", f"{res['single_pose_numpy_home_median_ms']:.3f} ms", ""])
     rows.append(["SinglePoseSolver (numpy) warm start", f"{res['single_pose_numpy_warm_median_ms']:.3f} ms", ""])
     rows.append(["batching gain per pose", f"{res['batching_gain_per_pose']:.0f}x", ""])
-    emit(res, rows, ["what", "time", "per pose"])
+    rows.append(["paper: GCT-FKP + NR, 4000 poses (Table 5)", f"{TABLE5['GCT-FKP+NR']['runtime_s']} s", ""])
+    emit(res, rows, ["what", "time", "per pose"], a.out_json)
 
 
 if __name__ == "__main__":

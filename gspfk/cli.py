@@ -73,6 +73,21 @@ def _solve(args) -> int:
     return 0 if sol.converged else 1
 
 
+def _count(min_value: int):
+    """argparse type: an integer >= ``min_value`` (a bad size is a usage error, exit 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if v < min_value:
+            raise argparse.ArgumentTypeError(f"must be >= {min_value}, got {v}")
+        return v
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .nn.models import MODEL_NAMES
     from .train import PRESETS
@@ -84,13 +99,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--model", default="gct-fkp", choices=MODEL_NAMES)
     t.add_argument("--out", required=True, help="output directory (checkpoint.pt, metrics.csv)")
     t.add_argument("--preset", default="cpu", choices=list(PRESETS), help="cpu (default), paper or fast")
-    t.add_argument("--epochs", type=int)
-    t.add_argument("--batch-size", type=int)
+    t.add_argument("--epochs", type=_count(1))
+    t.add_argument("--batch-size", type=_count(1))
     t.add_argument("--lr", type=float)
     t.add_argument("--beta", type=float)
-    t.add_argument("--n-total", type=int, help="poses generated (8:2 train/test)")
-    t.add_argument("--n-train", type=int, help="training poses used (default: the whole training split)")
-    t.add_argument("--n-eval", type=int, help="test poses evaluated after every epoch")
+    t.add_argument("--n-total", type=_count(2), help="poses generated (8:2 train/test)")
+    t.add_argument("--n-train", type=_count(1), help="training poses used (default: the whole training split)")
+    t.add_argument("--n-eval", type=_count(0), help="test poses evaluated after every epoch")
     t.add_argument("--seed", type=int)
     t.add_argument("--data-seed", type=int)
     t.add_argument("--device", help="auto (default), cpu, cuda, mps")
@@ -101,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="Table 3 metrics of a checkpoint")
     e.add_argument("checkpoint")
-    e.add_argument("--n-test", type=int)
+    e.add_argument("--n-test", type=_count(1), help="number of test poses")
     e.add_argument("--seed", type=int, help="evaluate on fresh poses drawn with this seed")
     e.add_argument("--cache-dir")
     e.add_argument("--json", action="store_true", help="print the pose_metrics dict as JSON")
@@ -111,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("legs", type=float, nargs=6, metavar="L_MM", help="the six leg lengths, mm")
     s.add_argument("--init", default="home", help="initial value: home (default), randn or a checkpoint path")
     s.add_argument("--tol-mm", type=float, default=1e-4, help="precision on the max leg residual, mm (1e-4)")
-    s.add_argument("--max-iter", type=int, default=50, help="Newton iteration cap (50)")
+    s.add_argument("--max-iter", type=_count(1), default=50, help="Newton iteration cap (50)")
     s.add_argument("--pivot", default="base", choices=["base", "platform"])
     s.set_defaults(func=_solve)
     return p
@@ -121,9 +136,15 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError) as e:
+    except (ValueError, TypeError, FileNotFoundError) as e:  # includes CheckpointMismatchError
         print(f"gspfk {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"gspfk {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `gspfk evaluate ... | head`: the reader left; nothing to report
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

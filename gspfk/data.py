@@ -17,10 +17,9 @@ import os
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import torch
-
-from typing import NamedTuple
 
 from .geometry import GSPGeometry
 from .graph import graph_geometric_message

@@ -10,8 +10,9 @@ from initial values chosen by one contract (``init``):
 * a ``(position_mm, rotation)`` pair, broadcastable to the batch (rotation as matrix or wxyz);
 * any object with ``predict(leg_lengths_mm) -> (position_mm, rotation)``: a trained model of
   :mod:`gspfk.nn` (the paper's "learned initial value + Newton-Raphson", section 4.4(b)), or your
-  own. Weights on disk become such an object through ``gspfk.load_model(path)``; this module never
-  imports the learning stack.
+  own; its rotations are projected onto SO(3) (SVD) in the dtype of the leg lengths. Weights on
+  disk become such an object through ``gspfk.load_model(path)``; this module never imports the
+  learning stack.
 
 :func:`solve_trajectory` warm-starts each step of a trajectory from the previous solution. The
 float64 NumPy twin for one pose at a time is :class:`gspfk.fk_numpy.SinglePoseSolver`.
@@ -27,7 +28,7 @@ import torch
 
 from .geometry import GSPGeometry
 from .ik import Pose, as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
-from .rotations import euler_to_matrix, geodesic_angle, matrix_to_quaternion, so3_exp
+from .rotations import euler_to_matrix, geodesic_angle, matrix_to_quaternion, rotation_9d_to_matrix, so3_exp
 
 __all__ = ["FKSolution", "forward_kinematics", "initial_pose", "solve_trajectory", "success_mask"]
 
@@ -104,7 +105,10 @@ def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, gener
         return Pose(init[0], init[1])
     if hasattr(init, "predict"):
         position_mm, rotation = init.predict(leg_lengths_mm)
-        return Pose(position_mm.to(dtype=dt, device=dev), rotation.to(dtype=dt, device=dev))
+        # A float32 network's rotations are ~1e-6 off orthonormal, and Newton's left-multiplied
+        # updates would keep that error: project them onto SO(3) (SVD) in the caller's dtype.
+        rotation = rotation_9d_to_matrix(rotation.to(dtype=dt, device=dev).reshape(batch + (9,)))
+        return Pose(position_mm.to(dtype=dt, device=dev), rotation)
     if isinstance(init, (str, os.PathLike)):
         raise TypeError(
             f"init={init!r}: initial values are 'home', 'randn', a (position_mm, rotation) pair or an object "
@@ -283,7 +287,7 @@ def forward_kinematics(
     if out_dtype != cdtype:
         # The residual of the pose handed back, not of the float64 iterate it was rounded from.
         with torch.no_grad():
-            err = (leg_vectors(g, x_out.detach().to(cdtype), R_out.detach().to(cdtype)).lengths_mm - target)
+            err = leg_vectors(g, x_out.detach().to(cdtype), R_out.detach().to(cdtype)).lengths_mm - target
             err = err.abs().amax(-1)
     return FKSolution(
         position_mm=x_out.reshape(batch + (3,)),

@@ -114,8 +114,9 @@ def as_rotation_matrix(rotation: torch.Tensor, *, check: bool = True) -> torch.T
             err = (rotation.transpose(-1, -2) @ rotation - eye).abs().amax(dim=(-1, -2))
             tol = max(ORTHONORMAL_TOL, 100 * torch.finfo(rotation.dtype).eps)
             if (err > tol).any():
+                worst = float(err.max())
                 raise ValueError(
-                    f"rotation matrices must be orthonormal (max |R^T R - I| <= {tol:.1e}); found {float(err.max()):.3g}"
+                    f"rotation matrices must be orthonormal (max |R^T R - I| <= {tol:.1e}); found {worst:.3g}"
                 )
             if (torch.linalg.det(rotation) <= 0).any():
                 raise ValueError("rotation matrices must have det +1; found a reflection (det -1)")

@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from .data import DatasetSpec, FKDataset, atomic_write, load_or_make_dataset, make_dataset
+from .data import DatasetSpec, atomic_write, load_or_make_dataset, make_dataset
 from .geometry import GSPGeometry
 from .losses import DEFAULT_BETA
 from .metrics import pose_metrics
@@ -49,7 +49,7 @@ CHECKPOINT_FORMAT = "gspfk-checkpoint-v1"
 PRESETS = {
     "paper": dict(epochs=800, batch_size=4000, lr=1e-3, n_total=500_000, n_eval=100_000),
     "cpu": dict(epochs=15, batch_size=500, lr=1e-3, n_total=50_000, n_eval=10_000),
-    "fast": dict(epochs=3, batch_size=200, lr=1e-3, n_total=5_000, n_eval=1_000),
+    "fast": dict(epochs=3, batch_size=200, lr=1e-3, n_total=4_000, n_eval=800),
 }
 
 
@@ -89,7 +89,9 @@ class TrainConfig:
         if self.n_total < 2:
             raise ValueError(f"n_total must be >= 2 (a training and a test split), got {self.n_total}")
         if self.n_train is not None and not (isinstance(self.n_train, int) and self.n_train >= 1):
-            raise ValueError(f"n_train must be an integer >= 1 (or None: the whole training split), got {self.n_train!r}")
+            raise ValueError(
+                f"n_train must be an integer >= 1 (or None: the whole training split), got {self.n_train!r}"
+            )
         if not (isinstance(self.n_eval, int) and self.n_eval >= 0):
             raise ValueError(f"n_eval must be an integer >= 0, got {self.n_eval!r}")
         if not self.lr > 0:

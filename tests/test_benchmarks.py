@@ -1,5 +1,5 @@
-"""Each benchmark script runs end to end on tiny sizes and prints its JSON line (no timing asserted:
-speed claims live in the benchmarks' own output, not in tests)."""
+"""Each benchmark runs end to end on tiny sizes as ``python -m benchmarks.NAME`` and writes its JSON
+record (no timing asserted: speed claims live in the benchmarks' own output, not in tests)."""
 
 import json
 import subprocess
@@ -8,33 +8,40 @@ from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.slow
 
 
-def _run(script, *args):
-    out = subprocess.run([sys.executable, str(BENCH / script), *args], check=True, capture_output=True, text=True)
-    first_json = next(line for line in out.stdout.splitlines() if line.startswith("{"))
-    return json.loads(first_json), out.stdout
+def _run(name, tmp_path, *args):
+    out_json = tmp_path / f"{name}.json"
+    cmd = [sys.executable, "-m", f"benchmarks.{name}", *args, "--out-json", str(out_json)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=ROOT)
+    return json.loads(out_json.read_text()), out.stdout
 
 
-def test_bench_dataset():
-    res, _ = _run("bench_dataset.py", "--n", "2000", "--repeats", "1")
+def test_bench_dataset(tmp_path):
+    res, _ = _run("bench_dataset", tmp_path, "--n", "2000", "--repeats", "1")
     assert res["n_poses"] == 2000 and res["generate_s"] > 0
 
 
-def test_bench_newton():
-    res, _ = _run("bench_newton.py", "--n", "64", "--n-loop", "8", "--repeats", "1")
+def test_bench_newton(tmp_path):
+    res, text = _run("bench_newton", tmp_path, "--n", "64", "--n-loop", "8", "--repeats", "1")
     assert res["newton_converged"] == 1.0 and res["batching_gain_per_pose"] > 0
+    assert res["paper_gct_fkp_plus_nr_4000_s"] == 18.3 and "Table 5" in text
 
 
 @pytest.mark.parametrize("method", ["newton", "lm"])
-def test_bench_newton_study(method):
-    res, text = _run("bench_newton_study.py", "--n", "64", "--method", method)
+def test_bench_newton_study(method, tmp_path):
+    res, text = _run("bench_newton_study", tmp_path, "--n", "64", "--method", method)
     assert {r["init"] for r in res["rows"]} == {"randn", "home"} and len(res["rows"]) == 8
-    assert "GCT-FKP (paper)" in text and "Ours+NR (paper)" in text
+    assert "gct-fkp (paper)" in text and "GCT-FKP+NR (paper)" in text
 
 
-def test_bench_models():
-    res, _ = _run("bench_models.py", "--models", "mlp-1", "--batch", "64", "--train-batch", "32", "--repeats", "1")
+def test_bench_models(tmp_path):
+    res, _ = _run(
+        "bench_models", tmp_path, "--models", "mlp-1", "--batch", "64", "--train-batch", "32", "--repeats", "1"
+    )
     (r,) = res["results"]
     assert r["model"] == "mlp-1" and r["params"] == 15006 and r["frozen_inference_ms_batch"] > 0
+    assert r["paper_inference_ms"] == 20.1

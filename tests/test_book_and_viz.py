@@ -20,13 +20,52 @@ def test_book_toc_lists_every_notebook_in_order():
     assert (ROOT / "book" / "notebooks").resolve() == (ROOT / "notebooks").resolve()
 
 
-def test_notebooks_are_stripped_and_import_gspfk():
+def _code_cells(nb_path):
     import json
 
-    for nb in (ROOT / "notebooks").glob("*.ipynb"):
-        cells = json.loads(nb.read_text())["cells"]
-        assert all(not c.get("outputs") for c in cells if c["cell_type"] == "code"), f"{nb.name} has outputs"
-        assert any("import gspfk" in "".join(c["source"]) for c in cells)
+    cells = json.loads(nb_path.read_text())["cells"]
+    return [c for c in cells if c["cell_type"] == "code"]
+
+
+def _notebook_ast(nb_path):
+    import ast
+
+    src = []
+    for c in _code_cells(nb_path):
+        lines = "".join(c["source"]).splitlines()
+        src.append("\n".join(ln for ln in lines if not ln.lstrip().startswith(("%", "!"))))
+    return ast.parse("\n\n".join(src), filename=nb_path.name)
+
+
+@pytest.mark.parametrize("nb", sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")), ids=lambda p: p.stem)
+def test_notebooks_are_stripped_import_gspfk_and_use_its_switch(nb):
+    import ast
+
+    assert all(not c.get("outputs") for c in _code_cells(nb)), f"{nb.name} has outputs"
+    tree = _notebook_ast(nb)
+    imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    imported |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    assert any(m == "gspfk" or m.startswith("gspfk.") for m in imported), f"{nb.name} does not import gspfk"
+    # one fast-mode switch: gspfk.FAST, never a notebook's own reading of the environment
+    strings = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+    assert "GSPFK_FAST" not in strings, f"{nb.name} reads GSPFK_FAST itself; use gspfk.FAST"
+    uses_fast = any(isinstance(n, ast.Attribute) and n.attr == "FAST" for n in ast.walk(tree))
+    assert uses_fast, f"{nb.name} does not read gspfk.FAST"
+    # each lesson checks something (its from-scratch version against the package, or a result)
+    assert any(isinstance(n, ast.Assert) for n in ast.walk(tree)), f"{nb.name} asserts nothing"
+
+
+def test_notebook_checker_can_fail(tmp_path):
+    import json
+
+    bad = tmp_path / "99_bad.ipynb"
+    cell = {"cell_type": "code", "metadata": {}, "outputs": [], "execution_count": None}
+    src = 'import os\nFAST = os.environ.get("GSPFK_FAST")  # import gspfk is only a comment\n'
+    bad.write_text(
+        json.dumps({"cells": [{**cell, "source": [src]}], "metadata": {}, "nbformat": 4, "nbformat_minor": 5})
+    )
+    with pytest.raises(AssertionError, match="does not import gspfk"):
+        test_notebooks_are_stripped_import_gspfk_and_use_its_switch(bad)
 
 
 def test_matplotlib_helpers_headless(tmp_path):
@@ -65,6 +104,7 @@ def test_meshcat_server_is_stopped():
     assert proc.poll() is not None
 
 
+@pytest.mark.browser
 def test_meshcat_page_renders_in_chromium(meshcat_page, tmp_path):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:

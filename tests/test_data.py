@@ -87,3 +87,27 @@ def test_spec_key_depends_on_everything():
     assert DatasetSpec(n=10).key() != DatasetSpec(n=11).key()
     assert DatasetSpec().key() != DatasetSpec(geometry=GSPGeometry.paper(pivot="platform").as_dict()).key()
     assert DatasetSpec().n_train == 400_000
+
+
+def test_failed_cache_write_keeps_the_dataset_and_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import errno
+
+    def full_disk(obj, f, *a, **k):
+        with open(f, "wb") as fh:
+            fh.write(b"partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    spec = DatasetSpec(n=200)
+    with pytest.warns(UserWarning, match="not cached"):
+        train, test = load_or_make_dataset(spec, tmp_path)
+    assert len(train) == 160 and len(test) == 40
+    assert list(tmp_path.iterdir()) == []  # no half-written cache, no .tmpPID file
+
+
+def test_sample_poses_returns_named_fields():
+    s = gspfk.sample_poses(5, generator=torch.Generator().manual_seed(0))
+    assert isinstance(s, gspfk.PoseSample)
+    assert s.position_mm.shape == (5, 3) and s.euler_rad.shape == (5, 3) and s.rotation.shape == (5, 3, 3)
+    with pytest.raises(ValueError, match="n must be"):
+        gspfk.sample_poses(-1)

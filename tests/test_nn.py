@@ -5,7 +5,20 @@ import torch
 
 import gspfk
 from gspfk import graph
-from gspfk.nn import GCTFKP, ChebGAC, ChebGConv, LAMGConv, MultiHeadAttention, SemGConv, build_model, count_parameters
+from gspfk.nn import (
+    GCTFKP,
+    MODEL_NAMES,
+    TINY_KWARGS,
+    ChebGAC,
+    ChebGConv,
+    LAMGConv,
+    MultiHeadAttention,
+    PoseRegressor,
+    SemGConv,
+    build_model,
+    count_parameters,
+    model_family,
+)
 
 # A 3-vertex path 0 - 1 - 2: small enough to compute every layer by hand.
 P3 = torch.tensor([[0.0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=torch.float64)
@@ -84,26 +97,72 @@ def test_gct_fkp_shapes_and_params():
     n = count_parameters(model)
     assert 0.45e6 < n < 0.55e6  # paper: 0.52M
     assert 0.24e6 < count_parameters(build_model("gct-fkp-small")) < 0.31e6  # paper: 0.29M
-    X = torch.randn(5, 12, 3) * 10 + 1000
-    p, r = model(X)
+    x = torch.randn(5, 12, 3)
+    p, r = model(x)
     assert p.shape == (5, 3) and r.shape == (5, 9)
     legs = gspfk.GSPGeometry.paper().home_leg_lengths_mm.expand(2, 4, 6)
-    pos, R = model.eval().predict(legs)
+    pos, R = model.predict(legs)
     assert pos.shape == (2, 4, 3) and R.shape == (2, 4, 3, 3)
-    assert torch.allclose(torch.det(R), torch.ones(2, 4), atol=1e-5)
+    torch.testing.assert_close(torch.det(R), torch.ones(2, 4, dtype=R.dtype), rtol=0, atol=1e-5)
     with pytest.raises(ValueError, match=r"\(B, 12, 3\)"):
         model(torch.zeros(5, 6))
 
 
-def test_eval_chunking_matches_one_pass():
+def _legs(n, seed=0, dtype=torch.float64):
+    geom = gspfk.GSPGeometry.paper()
+    x, _, R = gspfk.sample_poses(n, generator=torch.Generator().manual_seed(seed), dtype=dtype)
+    return gspfk.inverse_kinematics(geom, x, R)
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_every_registered_model_keeps_the_predict_contract(name):
     torch.manual_seed(0)
-    model = build_model("gct-fkp", hidden=16, blocks=1).eval()
-    X = torch.randn(300, 12, 3) * 10 + 1000
-    with torch.no_grad():
-        p1, r1 = model(X)
-        model.inference_chunk = 64
-        p2, r2 = model(X)
-    assert torch.allclose(p1, p2, atol=1e-4) and torch.allclose(r1, r2, atol=1e-5)
+    model = build_model(name, **TINY_KWARGS[model_family(name)])
+    assert isinstance(model, PoseRegressor)
+    model.train()
+    legs = _legs(7)
+    pos, R = model.predict(legs)
+    assert model.training  # restored afterwards
+    model.eval()
+    assert pos.shape == (7, 3) and R.shape == (7, 3, 3) and pos.dtype == R.dtype == torch.float64
+    assert not pos.requires_grad and torch.isfinite(pos).all()
+    torch.testing.assert_close(torch.det(R), torch.ones(7, dtype=R.dtype), rtol=0, atol=1e-5)
+    # the caller's dtype comes back; the model computes in its own
+    pos32, R32 = model.predict(legs.float())
+    assert pos32.dtype == R32.dtype == torch.float32
+    torch.testing.assert_close(pos32.double(), pos, rtol=0, atol=1e-4)
+    # encode -> forward -> decode is predict
+    raw = model(model.encode(legs))
+    torch.testing.assert_close(model.decode(raw).position_mm.double(), pos, rtol=0, atol=1e-4)
+    with pytest.raises(TypeError, match="floating"):
+        model.predict(legs.long())
+    with pytest.raises(ValueError, match=r"\(\.\.\., 6\)"):
+        model.predict(legs[:, :5])
+    with pytest.raises(ValueError, match="batch_size"):
+        model.predict(legs, batch_size=0)
+
+
+def test_predict_chunking_matches_one_pass():
+    torch.manual_seed(0)
+    model = build_model("gct-fkp", hidden=16, blocks=1)
+    legs = _legs(300)
+    p1, r1 = model.predict(legs, batch_size=300)
+    p2, r2 = model.predict(legs, batch_size=64)  # 300 = 4 x 64 + 44: a ragged last chunk
+    torch.testing.assert_close(p1, p2, rtol=0, atol=1e-4)
+    torch.testing.assert_close(r1, r2, rtol=0, atol=1e-5)
+    empty = model.predict(legs[:0])
+    assert empty.position_mm.shape == (0, 3) and empty.rotation.shape == (0, 3, 3)
+
+
+def test_scaling_buffers_travel_with_the_weights():
+    a = build_model("mlp-1", width=16)
+    a.input_scale.fill_(2.0)
+    a.output_shift[0] = 5.0
+    b = build_model("mlp-1", width=16)
+    b.load_state_dict(a.state_dict())
+    legs = _legs(4)
+    torch.testing.assert_close(a.predict(legs).position_mm, b.predict(legs).position_mm)
+    assert {"input_shift", "input_scale", "position_scale_mm"} <= set(build_model("gct-fkp").state_dict())
 
 
 @pytest.mark.parametrize(
@@ -120,7 +179,7 @@ def test_eval_chunking_matches_one_pass():
 )
 def test_variants_run(name):
     model = build_model(name, **({"hidden": 16, "blocks": 1} if name.startswith("gct") else {"width": 32}))
-    pos, R = model.eval().predict(gspfk.GSPGeometry.paper().home_leg_lengths_mm.expand(3, 6))
+    pos, R = model.predict(gspfk.GSPGeometry.paper().home_leg_lengths_mm.expand(3, 6))
     assert pos.shape == (3, 3) and R.shape == (3, 3, 3)
     assert torch.isfinite(pos).all()
 
@@ -134,18 +193,14 @@ def test_ablations_change_the_model():
 
 
 @pytest.mark.parametrize("name", ["gct-fkp", "mlp-2"])
-def test_frozen_inference_equals_eager(name):
+def test_frozen_model_predicts_like_eager(name):
     from gspfk.nn import freeze_for_inference
 
     torch.manual_seed(0)
-    kw = {"hidden": 16, "blocks": 1} if name.startswith("gct") else {"width": 32}
-    model = build_model(name, **kw).eval()
-    X = torch.randn(300, 12, 3) * 10 + 1000 if name.startswith("gct") else torch.randn(300, 6) * 50
-    frozen = freeze_for_inference(model, X, chunk=128)  # 300 = 2 x 128 + 44: a ragged last chunk
-    with torch.no_grad():
-        want = model(X)
-    got = frozen(X)
-    if isinstance(want, tuple):
-        assert all(torch.allclose(a, b, atol=1e-5) for a, b in zip(want, got, strict=True))
-    else:
-        assert torch.allclose(want, got, atol=1e-5)
+    model = build_model(name, **TINY_KWARGS[model_family(name)])
+    frozen = freeze_for_inference(model, chunk=128)
+    legs = _legs(300)  # 300 = 2 x 128 + 44: a ragged last chunk
+    want, got = model.predict(legs), frozen.predict(legs)
+    torch.testing.assert_close(got.position_mm, want.position_mm, rtol=0, atol=1e-4)
+    torch.testing.assert_close(got.rotation, want.rotation, rtol=0, atol=1e-4)
+    assert "FrozenModel" in repr(frozen)

@@ -1,13 +1,24 @@
-"""The README's Python example runs as written (with its checkpoint path pointed at a tiny run)."""
+"""The README's commands and example do what it says."""
 
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 from gspfk.train import TrainConfig, train
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
 
 
+def _bash_blocks():
+    return re.findall(r"```bash\n(.*?)```", README.read_text(), re.S)
+
+
+@pytest.mark.slow
 def test_readme_example_runs(tmp_path):
     code = re.search(r"```python\n(.*?)```", README.read_text(), re.S).group(1)
     cfg = TrainConfig(model="gct-fkp", model_kwargs={"hidden": 16, "blocks": 1}, epochs=1, n_total=500, n_eval=100)
@@ -15,11 +26,21 @@ def test_readme_example_runs(tmp_path):
     assert "runs/gct-fkp/checkpoint.pt" in code
     ns = {}
     exec(compile(code.replace("runs/gct-fkp/checkpoint.pt", str(ckpt)), "README.md", "exec"), ns)
-    # (the last solve starts from a barely trained model, so not every pose need converge)
-    assert ns["sol"].converged.shape == (4000,) and ns["ok"] and ns["position_mm"].shape == (4000, 3)
+    # (the solve from a barely trained model need not converge everywhere)
+    assert ns["sol"].converged.shape == (4000,) and ns["one"].converged and ns["position_mm"].shape == (4000, 3)
 
 
-def test_readme_test_command_is_the_ci_command():
-    ci = (README.parent / ".ci" / "run").read_text()
-    cmd = "python3 -m pytest --nbval-lax --nbval-current-env tests notebooks"
-    assert cmd in README.read_text() and cmd in ci
+@pytest.mark.slow
+def test_readme_test_command_collects_tests_and_notebooks_and_is_what_ci_runs():
+    (cmd,) = [b.strip() for b in _bash_blocks() if "pytest" in b]
+    ci_lines = [ln.strip() for ln in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert cmd in ci_lines, ".ci/run must run the README's test command as one of its lines"
+    argv = shlex.split(cmd)
+    assert argv[:3] == ["python3", "-m", "pytest"]
+    out = subprocess.run(
+        [sys.executable, *argv[1:], "--collect-only", "-q"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout
+    collected = [ln for ln in out.splitlines() if "::" in ln]
+    notebooks = {ln.split("::")[0] for ln in collected if ln.startswith("notebooks/")}
+    assert notebooks == {f"notebooks/{p.name}" for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")}
+    assert any(ln.startswith("tests/test_fk.py::") for ln in collected)

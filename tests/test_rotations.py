@@ -88,3 +88,21 @@ def test_shape_errors_name_the_shape():
         rot.rotation_9d_to_matrix(torch.zeros(4, 8))
     with pytest.raises(ValueError, match="unknown rotation representation"):
         rot.representation_dim("7d")
+
+
+@pytest.mark.parametrize("name", list(rot.REPRESENTATIONS))
+def test_rotation_heads_gradcheck_float64(name):
+    raw = torch.randn(3, rot.representation_dim(name), dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    raw.requires_grad_()
+    assert torch.autograd.gradcheck(lambda r: rot.representation_to_matrix(name, r), (raw,))
+
+
+@pytest.mark.parametrize("eps", [1e-3, 1e-6, 1e-9])
+def test_so3_log_near_pi(eps):
+    axis = torch.tensor([0.36, -0.48, 0.8], dtype=torch.float64)
+    axis = axis / axis.norm()
+    w = (math.pi - eps) * axis
+    got = rot.so3_log(rot.so3_exp(w))
+    # the axis-angle vector at pi - eps is unique; the log must recover it, not its antipode
+    torch.testing.assert_close(got, w, rtol=0, atol=1e-6)
+    torch.testing.assert_close(rot.so3_exp(got), rot.so3_exp(w), rtol=0, atol=1e-12)

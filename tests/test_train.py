@@ -74,3 +74,59 @@ def test_cli_train_and_evaluate(tmp_path, capsys, monkeypatch):
     assert m["trans_median_mm"] == pytest.approx(direct["trans_median_mm"]) and m["model"] == "mlp-1"
     assert cli.main(["evaluate", str(tmp_path / "missing.pt")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
+
+
+class _Boom:
+    """Unpickling this runs code; a checkpoint loader must never do that."""
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, ("touch pwned_by_checkpoint",))
+
+
+def test_crafted_checkpoint_runs_nothing(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    bad = tmp_path / "evil.pt"
+    torch.save({"format": "gspfk-checkpoint-v1", "payload": _Boom()}, bad)
+    with pytest.raises(CheckpointMismatchError, match="cannot be read"):
+        load_checkpoint(bad)
+    assert cli.main(["evaluate", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "evil.pt" in err and "Traceback" not in err
+    assert cli.main(["solve", *["1306.7"] * 6, "--init", str(bad)]) == 2
+    assert not (tmp_path / "pwned_by_checkpoint").exists()
+
+
+@pytest.mark.parametrize("content", [b"", b"not a checkpoint\n", b"PK\x03\x04truncated"])
+def test_corrupt_checkpoints_name_the_path(tmp_path, content):
+    p = tmp_path / "bad.pt"
+    p.write_bytes(content)
+    with pytest.raises(CheckpointMismatchError, match="bad.pt"):
+        load_checkpoint(p)
+    with pytest.raises(CheckpointMismatchError, match="not a file"):
+        load_checkpoint(tmp_path)
+
+
+@pytest.mark.parametrize(
+    "field,value", [("n_train", 0), ("n_train", -5), ("batch_size", 0), ("n_total", 0), ("epochs", 0), ("n_eval", -1)]
+)
+def test_train_config_validates_sizes(field, value):
+    with pytest.raises(ValueError, match=field):
+        TrainConfig(**{field: value})
+
+
+@pytest.mark.parametrize("argv", [["--n-train", "0"], ["--batch-size", "0"], ["--n-total", "0"], ["--epochs", "0"]])
+def test_cli_rejects_bad_sizes_with_exit_2(tmp_path, argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(["train", "--out", str(tmp_path / "x"), *argv])
+    assert e.value.code == 2 and argv[0] in capsys.readouterr().err
+
+
+def test_last_batch_of_one_trains_with_batchnorm(tmp_path):
+    # 401 training poses in batches of 100: a last batch of one would break BatchNorm
+    cfg = TrainConfig(
+        model="mlp-1", model_kwargs={"width": 16}, epochs=1, n_total=1000, n_train=401, batch_size=100, n_eval=50
+    )
+    res = train(cfg, None, progress=False, cache_dir=tmp_path)
+    assert torch.isfinite(torch.tensor(res.history[-1]["train_loss"]))

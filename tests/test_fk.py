@@ -18,13 +18,14 @@ def _data(n, seed=0, dtype=torch.float64, pivot="base"):
 @pytest.mark.parametrize("method", ["newton", "lm"])
 def test_from_home_recovers_table1_poses(tol, method):
     geom, x, R, legs = _data(300, seed=1)
-    sol = gspfk.forward_kinematics(geom, legs, "home", tol=tol, method=method)
+    sol = gspfk.forward_kinematics(geom, legs, "home", tol_mm=tol, method=method)
     assert sol.converged.all()
     assert (sol.residual_mm < tol).all()
     # the returned residual is the true one
-    assert torch.allclose(
+    torch.testing.assert_close(
         gspfk.inverse_kinematics(geom, sol.position_mm, sol.rotation).sub(legs).abs().amax(-1),
         sol.residual_mm,
+        rtol=0,
         atol=1e-9,
     )
     # pose error scales with the leg tolerance (|J^-1| is a few mm per mm here)
@@ -40,7 +41,7 @@ def test_from_perturbed_ground_truth(pivot):
     g = torch.Generator().manual_seed(3)
     x0 = x + torch.randn(x.shape, generator=g, dtype=torch.float64)
     R0 = rotations.so3_exp(0.02 * torch.randn(x.shape, generator=g, dtype=torch.float64)) @ R
-    sol = gspfk.forward_kinematics(geom, legs, (x0, R0), tol=1e-6)
+    sol = gspfk.forward_kinematics(geom, legs, (x0, R0), tol_mm=1e-6)
     assert sol.converged.all()
     assert (sol.position_mm - x).abs().max() < 1e-4
     assert rotations.geodesic_angle(sol.rotation, R).max() < 1e-7
@@ -65,7 +66,7 @@ def test_masks_iterations_and_batch_shape():
 
 def test_max_iter_cap_flags_not_converged():
     geom, x, R, legs = _data(50, seed=5)
-    sol = gspfk.forward_kinematics(geom, legs, "home", tol=1e-10, max_iter=2)
+    sol = gspfk.forward_kinematics(geom, legs, "home", tol_mm=1e-10, max_iter=2)
     assert not sol.converged.any() and torch.all(sol.iterations == 2)
     assert (sol.residual_mm > 1e-10).all()
 
@@ -93,14 +94,14 @@ def test_dtypes(dtype):
     geom, x, R, legs = _data(100, seed=6, dtype=dtype)
     sol = gspfk.forward_kinematics(geom, legs.to(dtype), "home")  # computes in float64
     assert sol.position_mm.dtype == dtype and sol.converged.all()
-    sol32 = gspfk.forward_kinematics(geom, legs.to(dtype), "home", tol=1e-2, dtype=None)  # native dtype
+    sol32 = gspfk.forward_kinematics(geom, legs.to(dtype), "home", tol_mm=1e-2, dtype=None)  # native dtype
     assert sol32.rotation.dtype == dtype and sol32.converged.all()
 
 
 def test_gradients_flow_through_refined_pose():
     geom, x, R, legs = _data(8, seed=7)
     legs = legs.clone().requires_grad_()
-    sol = gspfk.forward_kinematics(geom, legs, "home", tol=1e-10)
+    sol = gspfk.forward_kinematics(geom, legs, "home", tol_mm=1e-10)
     assert sol.converged.all()
     sol.position_mm.sum().backward()
     # implicit function theorem: d pose / d legs = J^-1 at the solution
@@ -143,22 +144,39 @@ def test_model_and_checkpoint_initialisers(tmp_path):
     assert sol.converged.shape == (20,)
     cfg = TrainConfig(model="mlp-1", epochs=1, model_kwargs={"width": 16}, n_total=500, n_eval=100, batch_size=100)
     res = train(cfg, tmp_path / "r", progress=False, cache_dir=tmp_path)
-    sol2 = gspfk.forward_kinematics(geom, legs, str(res.checkpoint))
+    sol2 = gspfk.forward_kinematics(geom, legs, gspfk.load_model(res.checkpoint))
     assert sol2.converged.shape == (20,)
-    with pytest.raises(ValueError, match="init must be"):
-        gspfk.forward_kinematics(geom, legs, "nowhere.pt")
+    # the core reads no files: a path is refused with a pointer to the loader
+    with pytest.raises(TypeError, match="load_model"):
+        gspfk.forward_kinematics(geom, legs, str(res.checkpoint))
 
 
-def test_single_pose_solver_matches_batched():
-    geom, x, R, legs = _data(30, seed=10)
-    solver = gspfk.SinglePoseSolver(geom)
-    batched = gspfk.forward_kinematics(geom, legs, "home")
-    for i in range(30):
-        xs, Rs, ok, it, res = solver.solve(legs[i].numpy())
-        assert ok and res < 1e-4 and it == int(batched.iterations[i])
-        assert abs(xs - batched.position_mm[i].numpy()).max() < 1e-6
-        assert abs(Rs - batched.rotation[i].numpy()).max() < 1e-9
-    xs, Rs, ok, it, res = solver.solve([100.0, 5000.0] * 3)
-    assert not ok and torch.isfinite(torch.as_tensor(xs)).all()
-    with pytest.raises(ValueError, match="6 finite"):
-        solver.solve([1.0] * 5)
+class _Oracle:
+    """Not a gspfk model: any object with predict() is an initial value."""
+
+    def __init__(self, x, R):
+        self.x, self.R = x, R
+
+    def predict(self, leg_lengths_mm):
+        return self.x + 0.3, self.R
+
+
+def test_any_object_with_predict_is_an_initialiser():
+    geom, x, R, legs = _data(20, seed=19)
+    sol = gspfk.forward_kinematics(geom, legs, _Oracle(x, R), tol_mm=1e-8)
+    assert sol.converged.all() and sol.iterations.max() <= 3
+    torch.testing.assert_close(sol.position_mm, x, rtol=0, atol=1e-6)
+
+
+def test_bad_solver_arguments():
+    geom, x, R, legs = _data(2, seed=20)
+    with pytest.raises(ValueError, match="tol_mm"):
+        gspfk.forward_kinematics(geom, legs, tol_mm=0)
+    with pytest.raises(ValueError, match="max_iter"):
+        gspfk.forward_kinematics(geom, legs, max_iter=-1)
+    with pytest.raises(ValueError, match="method"):
+        gspfk.forward_kinematics(geom, legs, method="bfgs")
+    with pytest.raises(TypeError, match="floating"):
+        gspfk.forward_kinematics(geom, legs.long())
+    with pytest.raises(TypeError, match="unsupported init"):
+        gspfk.forward_kinematics(geom, legs, 3)

@@ -42,19 +42,21 @@ def test_ik_against_independent_numpy(pivot):
 def test_ik_home_pose_and_quaternion_input():
     geom = GSPGeometry.paper()
     home = gspfk.inverse_kinematics(geom, torch.zeros(3, dtype=torch.float64), torch.eye(3, dtype=torch.float64))
-    assert torch.allclose(home, geom.home_leg_lengths_mm)
+    torch.testing.assert_close(home, geom.home_leg_lengths_mm)
     x, _, R = _poses(16, seed=2)
     q = rotations.matrix_to_quaternion(R)
-    assert torch.allclose(gspfk.inverse_kinematics(geom, x, q), gspfk.inverse_kinematics(geom, x, R), atol=1e-9)
+    torch.testing.assert_close(
+        gspfk.inverse_kinematics(geom, x, q), gspfk.inverse_kinematics(geom, x, R), rtol=0, atol=1e-9
+    )
     disp = gspfk.leg_displacements(geom, gspfk.inverse_kinematics(geom, x, R))
-    assert torch.allclose(gspfk.leg_lengths_from_displacements(geom, disp), gspfk.inverse_kinematics(geom, x, R))
+    torch.testing.assert_close(gspfk.leg_lengths_from_displacements(geom, disp), gspfk.inverse_kinematics(geom, x, R))
 
 
 def test_pivot_matters_and_literal_eq4():
     x, _, R = _poses(8, seed=3)
     base, plat = GSPGeometry.paper(), GSPGeometry.paper(pivot="platform")
     c = gspfk.top_hinge_points(base, x, R)
-    assert torch.allclose(c, torch.einsum("nij,kj->nki", R, base.top_points_mm) + x[:, None])
+    torch.testing.assert_close(c, torch.einsum("nij,kj->nki", R, base.top_points_mm) + x[:, None])
     assert not torch.allclose(gspfk.inverse_kinematics(base, x, R), gspfk.inverse_kinematics(plat, x, R))
 
 
@@ -64,7 +66,7 @@ def test_ik_batch_equals_loop_and_leading_shapes():
     batch = gspfk.inverse_kinematics(geom, x.reshape(3, 4, 3), R.reshape(3, 4, 3, 3))
     assert batch.shape == (3, 4, 6)
     loop = torch.stack([gspfk.inverse_kinematics(geom, x[i], R[i]) for i in range(12)])
-    assert torch.allclose(batch.reshape(12, 6), loop, rtol=0, atol=1e-10)
+    torch.testing.assert_close(batch.reshape(12, 6), loop, rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -94,6 +96,39 @@ def test_ik_bad_input():
         gspfk.graph_geometric_message(geom, torch.zeros(5))
 
 
+def test_rotation_inputs_are_checked():
+    geom = GSPGeometry.paper()
+    x = torch.zeros(3, dtype=torch.float64)
+    T = torch.eye(4, dtype=torch.float64)
+    T[:3, 3] = torch.tensor([1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="homogeneous transform"):
+        gspfk.inverse_kinematics(geom, x, T)
+    near = torch.eye(3, dtype=torch.float64)
+    near[0, 1] = 1e-4  # 1e-4 from orthonormal: refused (it would give FK a non-rotation)
+    with pytest.raises(ValueError, match="orthonormal"):
+        gspfk.inverse_kinematics(geom, x, near)
+    with pytest.raises(ValueError, match="det"):
+        gspfk.inverse_kinematics(geom, x, torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)))
+    with pytest.raises(TypeError, match="floating"):
+        gspfk.inverse_kinematics(geom, x, torch.eye(3, dtype=torch.long))
+    with pytest.raises(TypeError, match="floating"):
+        gspfk.inverse_kinematics(geom, torch.zeros(3, dtype=torch.long), torch.eye(3))
+    # four quaternions in a (4, 4) tensor are still quaternions
+    q = rotations.matrix_to_quaternion(_poses(4, seed=9).rotation)
+    assert gspfk.inverse_kinematics(geom, x, q).shape == (4, 6)
+    # float32 rotations built from float32 angles pass (their error is ~1e-7)
+    R32 = _poses(64, seed=10, dtype=torch.float32).rotation
+    assert gspfk.inverse_kinematics(geom, torch.zeros(3), R32).dtype == torch.float32
+
+
+def test_ik_gradcheck_float64():
+    geom = GSPGeometry.paper()
+    x, _, R = _poses(3, seed=11)
+    w = rotations.so3_log(R).requires_grad_()
+    x = x.clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda x, w: gspfk.inverse_kinematics(geom, x, rotations.so3_exp(w)), (x, w))
+
+
 @pytest.mark.parametrize("pivot", ["base", "platform"])
 def test_leg_jacobian_matches_autograd(pivot):
     geom = GSPGeometry.paper(pivot=pivot)
@@ -105,4 +140,4 @@ def test_leg_jacobian_matches_autograd(pivot):
             return gspfk.inverse_kinematics(geom, x[k] + d[:3], rotations.so3_exp(d[3:]) @ R[k])
 
         Jk = torch.autograd.functional.jacobian(f, torch.zeros(6, dtype=torch.float64))
-        assert torch.allclose(J[k], Jk, atol=1e-9)
+        torch.testing.assert_close(J[k], Jk, rtol=0, atol=1e-9)

@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+import torch
+
+import gspfk
+from gspfk.geometry import GSPGeometry
+
+
+@pytest.mark.parametrize("pivot", ["base", "platform"])
+def test_single_pose_solver_is_the_float64_twin_of_the_batched_solver(pivot):
+    geom = GSPGeometry.paper(pivot=pivot)
+    x, _, R = gspfk.sample_poses(30, generator=torch.Generator().manual_seed(10))
+    legs = gspfk.inverse_kinematics(geom, x, R)
+    solver = gspfk.SinglePoseSolver(geom)
+    batched = gspfk.forward_kinematics(geom, legs, "home")
+    for i in range(30):
+        sol = solver.solve(legs[i].numpy())
+        assert isinstance(sol, gspfk.SinglePoseSolution)
+        assert sol.converged and sol.residual_mm < 1e-4 and sol.iterations == int(batched.iterations[i])
+        np.testing.assert_allclose(sol.position_mm, batched.position_mm[i].numpy(), rtol=0, atol=1e-6)
+        np.testing.assert_allclose(sol.rotation, batched.rotation[i].numpy(), rtol=0, atol=1e-9)
+    warm = solver.solve(legs[0].numpy(), sol.position_mm, sol.rotation)
+    assert warm.converged
+
+
+def test_single_pose_solver_bad_input():
+    geom = GSPGeometry.paper()
+    solver = gspfk.SinglePoseSolver(geom)
+    sol = solver.solve([100.0, 5000.0] * 3)
+    assert not sol.converged and np.isfinite(sol.position_mm).all()
+    with pytest.raises(ValueError, match="6 finite"):
+        solver.solve([1.0] * 5)
+    home = geom.home_leg_lengths_mm.numpy()
+    with pytest.raises(ValueError, match="det"):
+        solver.solve(home, np.zeros(3), np.diag([1.0, 1.0, -1.0]))  # a reflection: a mirrored pose
+    with pytest.raises(ValueError, match="orthonormal"):
+        solver.solve(home, np.zeros(3), 1.01 * np.eye(3))
+    with pytest.raises(ValueError, match=r"\(3, 3\)"):
+        solver.solve(home, np.zeros(3), np.eye(4))
+    with pytest.raises(ValueError, match="tol_mm"):
+        gspfk.SinglePoseSolver(geom, tol_mm=0.0)
+    with pytest.raises(ValueError, match="max_iter"):
+        gspfk.SinglePoseSolver(geom, max_iter=0)
