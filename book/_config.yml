@@ -10,5 +10,20 @@ execute:
 only_build_toc_files: true
 exclude_patterns: ["_build", "**.ipynb_checkpoints"]
 sphinx:
+  extra_extensions:
+    - sphinx.ext.autodoc
+    - sphinx.ext.napoleon
+    - sphinx.ext.viewcode
   config:
     html_show_copyright: false
+    add_module_names: false
+    autodoc_member_order: bysource
+    autodoc_typehints: description
+    napoleon_google_docstring: true
+    napoleon_numpy_docstring: false
+    napoleon_use_ivar: true
+    # No network at build time, so no intersphinx: external types are left unlinked.
+    nitpick_ignore_regex:
+      - [py:class, "(torch|numpy|np|pathlib|os|collections|typing|nn)\\..*"]
+      - [py:class, "(Module|Path|Tensor|Generator|NamedTuple)"]
+      - [py:obj, "(torch|numpy|np)\\..*"]

@@ -64,7 +64,7 @@ def load_model(path, **kwargs):
     """A trained model from a checkpoint written by ``gspfk train``; see :func:`gspfk.weights.load_model`.
 
     The result has ``predict(leg_lengths_mm) -> (position_mm, rotation)``, so it can be passed to
-    :func:`forward_kinematics` as ``init``.
+    :func:`gspfk.fk.forward_kinematics` as ``init``.
     """
     from .weights import load_model as _load
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import torch
 
@@ -30,7 +31,7 @@ from .geometry import GSPGeometry
 from .ik import Pose, as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
 from .rotations import euler_to_matrix, geodesic_angle, matrix_to_quaternion, rotation_9d_to_matrix, so3_exp
 
-__all__ = ["FKSolution", "forward_kinematics", "initial_pose", "solve_trajectory", "success_mask"]
+__all__ = ["FKSolution", "SuccessMasks", "forward_kinematics", "initial_pose", "solve_trajectory", "success_mask"]
 
 METHODS = ("newton", "lm")
 
@@ -45,7 +46,7 @@ class FKSolution:
         converged: ``(...)`` bool: the max leg residual of the solve fell below ``tol_mm``. A pose
             with ``converged = False`` is the last iterate, *not* a solution.
         iterations: ``(...)`` int: Newton steps taken for that pose.
-        residual_mm: ``(...)`` max |l_i(pose) - l_i| over the six legs of the pose *as returned*
+        residual_mm: ``(...)`` ``max_i abs(l_i(pose) - l_i)`` over the six legs of the pose *as returned*
             (in the dtype of the leg lengths), mm.
     """
 
@@ -228,12 +229,14 @@ def forward_kinematics(
         tol_mm: precision level on the max leg residual, mm (the paper's 1e-1 ... 1e-4).
         max_iter: iteration cap (the paper's 50), >= 0.
         method: ``"newton"``: the plain Newton step, replaced by a Levenberg-Marquardt step
-            ``(J^T J + damping diag(J^T J)) d = -J^T r`` only where |det| of the column-scaled
+            ``(J^T J + damping diag(J^T J)) d = -J^T r`` only where ``abs(det)`` of the column-scaled
             Jacobian (rows O(1)) is below ``det_min``; ``"lm"``: adaptive Levenberg-Marquardt (a step
             is taken only if it lowers the residual), more robust from poor initial values.
         generator: random generator for ``init="randn"``.
         dtype: computation dtype (float64 by default; ``None`` keeps the input's). Results are cast
             back to the dtype of ``leg_lengths_mm``.
+        det_min: singularity threshold of ``method="newton"`` (see above).
+        damping: Levenberg-Marquardt damping where a step is damped.
 
     Returns:
         :class:`FKSolution`. Unreachable leg lengths (no pose produces them) give
@@ -323,6 +326,13 @@ def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home
     return FKSolution(*(torch.stack([getattr(s, f.name) for s in sols]) for f in fields(FKSolution)))
 
 
+class SuccessMasks(NamedTuple):
+    """What :func:`success_mask` returns, both ``(...)`` bool."""
+
+    success: torch.Tensor
+    other_mode: torch.Tensor
+
+
 def success_mask(
     sol: FKSolution,
     gt_position_mm: torch.Tensor,
@@ -330,7 +340,7 @@ def success_mask(
     *,
     tol_mm: float = 1.0,
     tol_deg: float = 1.0,
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> SuccessMasks:
     """Which solves found the ground truth.
 
     Args:
@@ -339,10 +349,10 @@ def success_mask(
         tol_mm, tol_deg: Table 5's "<1 mm and <1 deg" by default.
 
     Returns:
-        ``(success, other_mode)``, both ``(...)`` bool: converged *and* within the tolerances of the
-        ground truth; converged to another pose with the same legs (another assembly mode).
+        :class:`SuccessMasks` ``(success, other_mode)``: converged *and* within the tolerances of
+        the ground truth; converged to another pose with the same legs (another assembly mode).
     """
     near = (torch.linalg.norm(sol.position_mm.double() - gt_position_mm.double(), dim=-1) < tol_mm) & (
         geodesic_angle(sol.rotation.double(), gt_rotation.double()) < math.radians(tol_deg)
     )
-    return sol.converged & near, sol.converged & ~near
+    return SuccessMasks(sol.converged & near, sol.converged & ~near)

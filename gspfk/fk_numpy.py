@@ -28,7 +28,7 @@ class SinglePoseSolution:
         rotation: ``(3, 3)`` float64.
         converged: max leg residual below ``tol_mm``.
         iterations: Newton steps taken.
-        residual_mm: max |l_i(pose) - l_i| over the six legs, mm.
+        residual_mm: ``max_i abs(l_i(pose) - l_i)`` over the six legs, mm.
     """
 
     position_mm: np.ndarray

@@ -8,7 +8,7 @@ Conventions
 * The 18 physical connections: 6 legs A_i - B_i, the base hexagon A_1-A_2-...-A_6-A_1 and the top
   hexagon B_1-...-B_6-B_1 (the ring order of Table 2, as in the authors' code).
 * A pose (x, R) places the top hinge points at ``c_i = R (b_i - p) + p + x`` where ``p`` is the
-  rotation pivot, :attr:`GSPGeometry.pivot_mm`. The literal eq. (4), ``c_i = T [b_i; 1] = R b_i + x``
+  rotation pivot, ``GSPGeometry.pivot_mm``. The literal eq. (4), ``c_i = T [b_i; 1] = R b_i + x``
   applied to the Table 2 coordinates (B_z = 800 mm), is the case ``p = 0``: rotation about the base
   origin O_A. That is the default and the convention of the dataset of :mod:`gspfk.data` (a re-run
   of the paper's MLP matched Table 3 better with it than with a platform-centred pivot, see
@@ -31,7 +31,7 @@ import torch
 
 __all__ = ["GSPGeometry", "PAPER_BASE_POINTS_MM", "PAPER_TOP_POINTS_MM", "ring_edges"]
 
-# Table 2 of the paper, rows i = 1..6, with the erratum A_5y = -923.7 (printed +923.7).
+#: Table 2 of the paper, base hinge points A_1..A_6 (mm), with the erratum A_5y = -923.7 (printed +923.7).
 PAPER_BASE_POINTS_MM = (
     (-250.0, 1414.5, 0.0),
     (250.0, 1414.5, 0.0),
@@ -40,6 +40,7 @@ PAPER_BASE_POINTS_MM = (
     (-1100.0, -923.7, 0.0),  # erratum: Table 2 prints +923.7
     (-1350.0, -490.7, 0.0),
 )
+#: Table 2, top hinge points B_1..B_6 at the home pose (mm).
 PAPER_TOP_POINTS_MM = (
     (-525.0, 418.5, 800.0),
     (525.0, 418.5, 800.0),
@@ -208,12 +209,12 @@ class GSPGeometry:
 
     @property
     def base_edge_lengths_mm(self) -> torch.Tensor:
-        """``(6,)``: |A_i - A_{i+1}| (cyclic), constant."""
+        """``(6,)``: ``norm(A_i - A_{i+1})`` (cyclic), constant."""
         return torch.linalg.norm(self.base_points_mm - self.base_points_mm.roll(-1, 0), dim=-1)
 
     @property
     def top_edge_lengths_mm(self) -> torch.Tensor:
-        """``(6,)``: |B_i - B_{i+1}| (cyclic), constant for a rigid platform."""
+        """``(6,)``: ``norm(B_i - B_{i+1})`` (cyclic), constant for a rigid platform."""
         return torch.linalg.norm(self.top_points_mm - self.top_points_mm.roll(-1, 0), dim=-1)
 
     @property

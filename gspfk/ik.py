@@ -27,9 +27,14 @@ from .geometry import GSPGeometry
 from .rotations import quaternion_to_matrix
 
 __all__ = [
-    "Pose",
+    "ORTHONORMAL_TOL",
+    "QUATERNION_NORM_TOL",
     "LegVectors",
+    "Pose",
     "as_rotation_matrix",
+    "check_leg_lengths",
+    "check_position",
+    "jacobian_from_vectors",
     "inverse_kinematics",
     "leg_displacements",
     "leg_jacobian",

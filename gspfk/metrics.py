@@ -19,6 +19,7 @@ from .rotations import geodesic_angle
 
 __all__ = ["TABLE3_KEYS", "PoseErrors", "accuracy_curve", "pose_errors", "pose_metrics"]
 
+#: The eight Table 3 columns, in the paper's order (translation Md, Mn, Acc 0.5, Acc 1; rotation ...).
 TABLE3_KEYS = (
     "trans_median_mm",
     "trans_mean_mm",

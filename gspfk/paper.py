@@ -1,7 +1,7 @@
 """The paper's numbers, as data, and the protocols that produce our side of its tables.
 
 Every number GCT-FKP reports that gspfk compares against lives here, keyed by gspfk's model names
-(:data:`gspfk.nn.MODEL_NAMES`); benchmarks, notebooks, the README and tests read them from here.
+(:data:`gspfk.nn.models.MODEL_NAMES`); benchmarks, notebooks, the README and tests read them from here.
 
 * :data:`TABLE1` workspace, :data:`TABLE2_A5Y_PRINTED_MM` (the erratum; the corrected points are
   :data:`gspfk.geometry.PAPER_BASE_POINTS_MM`), :data:`SECTION_4_3` training settings;
@@ -46,13 +46,13 @@ __all__ = [
 ]
 
 # ---------------------------------------------------------------------------- the paper's numbers
-#: Table 1: the workspace box (each coordinate uniform and independent) and the dataset size.
+#: Table 1, the workspace box (each coordinate uniform and independent) and the dataset size.
 TABLE1 = {"position_range_mm": 50.0, "angle_range_deg": 30.0, "n_poses": 500_000, "train_fraction": 0.8}
 
 #: Table 2 prints A_5y = +923.7 mm; it must be -923.7 (mirror symmetry; see :mod:`gspfk.geometry`).
 TABLE2_A5Y_PRINTED_MM = 923.7
 
-#: Section 4.3: the training settings of GCT-FKP.
+#: Section 4.3, the training settings of GCT-FKP.
 SECTION_4_3 = {"optimizer": "Adam", "lr": 1e-3, "batch_size": 4000, "epochs": 800, "beta": 200.0, "gpu": "RTX 3090"}
 
 
@@ -60,7 +60,7 @@ def _row(*values) -> dict[str, float]:
     return dict(zip(TABLE3_KEYS, values, strict=True))
 
 
-#: Table 3: translation Md / Mn (mm, per-axis absolute error), Acc 0.5 / 1 mm (%); rotation Md / Mn
+#: Table 3, translation Md / Mn (mm, per-axis absolute error), Acc 0.5 / 1 mm (%); rotation Md / Mn
 #: (deg, geodesic), Acc 0.5 / 1 deg (%). Keys as :data:`gspfk.metrics.TABLE3_KEYS`.
 TABLE3 = {
     "mlp-1": _row(2.33, 3.17, 11.9, 26.3, 5.51, 6.32, 2.1, 7.3),
@@ -72,7 +72,7 @@ TABLE3 = {
     "gct-fkp": _row(0.47, 0.70, 53.4, 81.9, 0.44, 0.52, 57.6, 96.7),
 }
 
-#: Table 4 (batch 4000, RTX 3090 for the networks, i7-11800H for NR): parameters (millions),
+#: Table 4, batch 4000, RTX 3090 for the networks, i7-11800H for NR. Parameters (millions),
 #: network runtime (ms per 4000 poses), average time (us per pose), average NR runtime (ms per pose)
 #: at precision 1e-1 / 1e-2 / 1e-3 / 1e-4 mm, E-trans (mm, mean Euclidean, eq. (20)), E-rot (deg,
 #: eq. (21)) and NR success rate at 1e-4 mm (%). ``None`` where the paper prints a dash.
@@ -93,8 +93,8 @@ TABLE4 = {
                     e_trans_mm=1.1, e_rot_deg=0.52, success_pct=99.3),
 }  # fmt: skip
 
-#: Table 5 (batch 4000, success = "<1 mm and <1 deg"): runtime (s), success rate (%) or accuracy
-#: (%), devices.
+#: Table 5, batch 4000, success meaning "<1 mm and <1 deg". Runtime (s), success rate (%) or
+#: accuracy (%), devices.
 TABLE5 = {
     "NR": dict(runtime_s=89.5, success_pct=41.2, acc_pct=None, devices="CPU"),
     "MLP": dict(runtime_s=26.5e-3, success_pct=None, acc_pct=7.3, devices="GPU"),
@@ -103,14 +103,14 @@ TABLE5 = {
     "GCT-FKP+NR": dict(runtime_s=18.3, success_pct=100.0, acc_pct=None, devices="GPU+CPU"),
 }
 
-#: Table 6: ablations (800 epochs each), Table 3's columns.
+#: Table 6, the ablations (800 epochs each), in Table 3's columns.
 TABLE6 = {
     "gct-fkp-no-chebgac": _row(0.49, 0.74, 51.5, 80.1, 0.46, 0.53, 56.2, 95.3),
     "gct-fkp-single-decoder": _row(0.48, 0.72, 51.9, 80.6, 0.45, 0.53, 57.0, 95.8),
     "gct-fkp": _row(0.47, 0.70, 53.4, 81.9, 0.44, 0.52, 57.6, 96.7),
 }
 
-#: Table 7: rotation error of GCT-FKP per rotation head: Md, Mn (deg), Acc 0.5, 1 deg (%).
+#: Table 7, rotation error of GCT-FKP per rotation head. Md, Mn (deg), Acc 0.5, 1 deg (%).
 TABLE7 = {
     "gct-fkp-euler": dict(rot_median_deg=5.05, rot_mean_deg=5.53, **{"rot_acc_0.5deg": 3.3, "rot_acc_1deg": 8.6}),
     "gct-fkp-quaternion": dict(rot_median_deg=1.65, rot_mean_deg=1.90, **{"rot_acc_0.5deg": 6.5, "rot_acc_1deg": 24.7}),
@@ -119,7 +119,7 @@ TABLE7 = {
     "gct-fkp": dict(rot_median_deg=0.44, rot_mean_deg=0.52, **{"rot_acc_0.5deg": 57.6, "rot_acc_1deg": 96.7}),
 }
 
-#: Fig. 8: Newton from torch.randn, MLP and GCT-FKP initial values, max 50 iterations, precision
+#: Fig. 8, Newton from torch.randn, MLP and GCT-FKP initial values, max 50 iterations, precision
 #: levels 1e-1 ... 1e-4 mm. Its bars are not printed as numbers; the text gives the success rates
 #: at 1e-4 mm (those of Table 4).
 FIG8 = {
@@ -172,7 +172,7 @@ def newton_study(
         seed: seed of ``"randn"``.
 
     Returns:
-        One dict per (initialiser, precision): ``success_pct`` (converged and within 1 mm / 1 deg),
+        A list with one dict per initialiser and precision level, holding ``success_pct`` (converged and within 1 mm / 1 deg),
         ``other_mode_pct`` (converged to another assembly mode), ``not_converged_pct``,
         ``mean_iterations``, ``solve_s``, ``init_s``, and the E-trans / E-rot of the initial values.
     """
@@ -208,6 +208,7 @@ def newton_study(
 
 
 # ---------------------------------------------------------------------------- formatting
+#: The header line over :func:`format_table3_row` lines.
 TABLE3_HEADER = (
     f"{'method':<24} {'Md mm':>7} {'Mn mm':>7} {'<0.5mm':>7} {'<1mm':>7} | "
     f"{'Md deg':>7} {'Mn deg':>7} {'<0.5d':>7} {'<1deg':>7}"

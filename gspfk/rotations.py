@@ -159,7 +159,7 @@ def euler_to_matrix(euler_rad: torch.Tensor) -> torch.Tensor:
 
 
 def matrix_to_euler(R: torch.Tensor) -> torch.Tensor:
-    """``(..., 3, 3) -> (..., 3)``, the inverse of :func:`euler_to_matrix` for |ry| < 90 deg."""
+    """``(..., 3, 3) -> (..., 3)``, the inverse of :func:`euler_to_matrix` for ``abs(ry) < 90 deg``."""
     _check_last(R, (3, 3), "R")
     return pkt.matrix_to_euler_angles(R, EULER_CONVENTION)
 

@@ -18,6 +18,7 @@ import io
 import os
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 from pathlib import Path
 
 import torch
@@ -34,6 +35,7 @@ from .version import __version__
 __all__ = [
     "PRESETS",
     "CheckpointMismatchError",
+    "LoadedCheckpoint",
     "TrainConfig",
     "TrainResult",
     "evaluate",
@@ -44,7 +46,7 @@ __all__ = [
 
 CHECKPOINT_FORMAT = "gspfk-checkpoint-v1"
 
-#: Training presets. ``"fast"`` also shrinks the model (:data:`gspfk.nn.TINY_KWARGS`) unless
+#: Training presets. ``"fast"`` also shrinks the model (:data:`gspfk.nn.models.TINY_KWARGS`) unless
 #: ``model_kwargs`` are given: it is what tests and notebooks in fast mode (``gspfk.FAST``) run.
 PRESETS = {
     "paper": dict(epochs=800, batch_size=4000, lr=1e-3, n_total=500_000, n_eval=100_000),
@@ -116,7 +118,15 @@ class TrainConfig:
 
 @dataclass
 class TrainResult:
-    model: torch.nn.Module
+    """What :func:`train` returns.
+
+    Attributes:
+        model: the trained model, in eval mode.
+        history: one dict per epoch (``epoch``, ``train_loss``, ``epoch_s`` and the Table 3 metrics).
+        checkpoint: path of ``checkpoint.pt``, or ``None`` without ``out_dir``.
+    """
+
+    model: PoseRegressor
     history: list[dict]
     checkpoint: Path | None
 
@@ -164,8 +174,15 @@ def _read_checkpoint(path: Path) -> dict:
     return ckpt
 
 
-def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_overrides):
-    """Load a checkpoint written by :func:`train`; returns ``(model, checkpoint_dict)``.
+class LoadedCheckpoint(NamedTuple):
+    """What :func:`load_checkpoint` returns: the model (eval mode) and the checkpoint's dict."""
+
+    model: PoseRegressor
+    checkpoint: dict
+
+
+def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_overrides) -> LoadedCheckpoint:
+    """Load a checkpoint written by :func:`train`; returns :class:`LoadedCheckpoint` ``(model, checkpoint)``.
 
     Loading never unpickles code (``weights_only=True``).
 
@@ -199,7 +216,7 @@ def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_
     except (RuntimeError, ValueError, TypeError) as e:
         raise CheckpointMismatchError(f"{path}: weights do not fit model {name!r}: {e}") from None
     net.to(map_location).eval()
-    return net, ckpt
+    return LoadedCheckpoint(net, ckpt)
 
 
 # ---------------------------------------------------------------------------- training

@@ -29,6 +29,7 @@ from .ik import as_rotation_matrix, check_position, leg_vectors
 
 __all__ = ["JOINTS_PER_LEG", "leg_joint_names", "leg_joint_values", "make_urdf"]
 
+#: The six movable joints of each leg, in chain order.
 JOINTS_PER_LEG = ("u1", "u2", "slide", "roll", "u3", "u4")
 _AXES = {"u1": "1 0 0", "u2": "0 1 0", "slide": "0 0 1", "roll": "0 0 1", "u3": "1 0 0", "u4": "0 1 0"}
 

@@ -68,6 +68,19 @@ def test_notebook_checker_can_fail(tmp_path):
         test_notebooks_are_stripped_import_gspfk_and_use_its_switch(bad)
 
 
+def test_api_reference_documents_every_module():
+    api = (ROOT / "book" / "api.md").read_text()
+    documented = set(re.findall(r"automodule:: (gspfk[\w.]*)", api))
+    modules = {
+        "gspfk." + ".".join(p.relative_to(ROOT / "gspfk").with_suffix("").parts)
+        for p in (ROOT / "gspfk").rglob("*.py")
+        if p.name not in ("__init__.py", "__main__.py", "version.py")
+    }
+    assert modules <= documented, f"missing from book/api.md: {sorted(modules - documented)}"
+    toc = (ROOT / "book" / "_toc.yml").read_text()
+    assert "file: api" in toc
+
+
 def test_matplotlib_helpers_headless(tmp_path):
     geom = gspfk.GSPGeometry.paper()
     ax = gspfk.viz.plot_platform(geom, torch.tensor([10.0, 0, 5]), torch.eye(3, dtype=torch.float64))

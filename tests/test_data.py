@@ -12,7 +12,7 @@ def test_sampling_ranges():
     x, e, R = gspfk.sample_poses(20000, generator=torch.Generator().manual_seed(0))
     assert x.abs().max() <= 50 and x.abs().max() > 49.9
     assert e.abs().max() <= math.radians(30) and e.abs().max() > math.radians(29.9)
-    assert torch.allclose(gspfk.rotations.euler_to_matrix(e), R)
+    torch.testing.assert_close(gspfk.rotations.euler_to_matrix(e), R, rtol=1e-05, atol=1e-08)
     assert abs(x.mean()) < 1.0
 
 
@@ -25,10 +25,10 @@ def test_message_layout():
     assert torch.equal(X[:, :6, 0], legs) and torch.equal(X[:, 6:, 0], legs)
     A, B = geom.base_points_mm, geom.top_points_mm
     for i in range(6):
-        assert torch.allclose(X[0, i, 1], (A[i] - A[i - 1]).norm())
-        assert torch.allclose(X[0, i, 2], (A[i] - A[(i + 1) % 6]).norm())
-        assert torch.allclose(X[0, 6 + i, 1], (B[i] - B[i - 1]).norm())
-        assert torch.allclose(X[0, 6 + i, 2], (B[i] - B[(i + 1) % 6]).norm())
+        torch.testing.assert_close(X[0, i, 1], (A[i] - A[i - 1]).norm(), rtol=1e-05, atol=1e-08)
+        torch.testing.assert_close(X[0, i, 2], (A[i] - A[(i + 1) % 6]).norm(), rtol=1e-05, atol=1e-08)
+        torch.testing.assert_close(X[0, 6 + i, 1], (B[i] - B[i - 1]).norm(), rtol=1e-05, atol=1e-08)
+        torch.testing.assert_close(X[0, 6 + i, 2], (B[i] - B[(i + 1) % 6]).norm(), rtol=1e-05, atol=1e-08)
     # constant columns do not depend on the pose
     assert torch.equal(X[0, :, 1:], X[-1, :, 1:])
     assert X.dtype == legs.dtype
@@ -43,7 +43,9 @@ def test_dataset_determinism_same_bytes():
     for ta, tb in zip(a.tensors(), b.tensors(), strict=True):
         assert ta.numpy().tobytes() == tb.numpy().tobytes()
     assert not torch.equal(a.position_mm, c.position_mm)
-    assert torch.allclose(gspfk.inverse_kinematics(geom, a.position_mm, a.rotation), a.leg_lengths_mm)
+    torch.testing.assert_close(
+        gspfk.inverse_kinematics(geom, a.position_mm, a.rotation), a.leg_lengths_mm, rtol=1e-05, atol=1e-08
+    )
 
 
 def test_split_and_cache_roundtrip(tmp_path):

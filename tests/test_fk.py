@@ -107,7 +107,7 @@ def test_gradients_flow_through_refined_pose():
     # implicit function theorem: d pose / d legs = J^-1 at the solution
     J = gspfk.leg_jacobian(geom, x, R)
     want = torch.linalg.inv(J)[:, :3, :].sum(1)
-    assert torch.allclose(legs.grad, want, atol=1e-6)
+    torch.testing.assert_close(legs.grad, want, atol=1e-06, rtol=1e-05)
 
 
 def test_randn_initial_value_is_poor_and_seeded():

@@ -15,7 +15,9 @@ def test_erratum_a5y_negative():
 def test_mirror_symmetry(which):
     pts = getattr(GSPGeometry.paper(), which)
     for i, j in mirror_pairs():
-        assert torch.allclose(pts[i] * torch.tensor([-1.0, 1.0, 1.0], dtype=pts.dtype), pts[j])
+        torch.testing.assert_close(
+            pts[i] * torch.tensor([-1.0, 1.0, 1.0], dtype=pts.dtype), pts[j], rtol=1e-05, atol=1e-08
+        )
 
 
 def test_home_leg_lengths_and_pair_spacing():
@@ -24,10 +26,10 @@ def test_home_leg_lengths_and_pair_spacing():
     assert home.min() > 1306.64 and home.max() < 1306.78
     # base hinge pairs (1,2), (3,4), (5,6) are 500 mm apart; top pairs 1050/200 mm
     e = geom.base_edge_lengths_mm
-    assert torch.allclose(e[[0, 2, 4]], torch.full((3,), 500.0, dtype=e.dtype), atol=0.02)
+    torch.testing.assert_close(e[[0, 2, 4]], torch.full((3,), 500.0, dtype=e.dtype), atol=0.02, rtol=1e-05)
     t = geom.top_edge_lengths_mm
-    assert torch.allclose(t[[0, 2, 4]], torch.full((3,), 1050.0, dtype=t.dtype), atol=0.2)
-    assert torch.allclose(t[[1, 3, 5]], torch.full((3,), 200.0, dtype=t.dtype), atol=0.01)
+    torch.testing.assert_close(t[[0, 2, 4]], torch.full((3,), 1050.0, dtype=t.dtype), atol=0.2, rtol=1e-05)
+    torch.testing.assert_close(t[[1, 3, 5]], torch.full((3,), 200.0, dtype=t.dtype), atol=0.01, rtol=1e-05)
 
 
 def test_printed_table_would_break_symmetry():
@@ -43,7 +45,7 @@ def test_edges_and_pivots():
     assert GSPGeometry.paper().pivot_name == "base"
     plat = GSPGeometry.paper(pivot="platform")
     assert plat.pivot_name == "platform"
-    assert torch.allclose(plat.pivot_mm, plat.top_points_mm.mean(0))
+    torch.testing.assert_close(plat.pivot_mm, plat.top_points_mm.mean(0), rtol=1e-05, atol=1e-08)
     with pytest.raises(ValueError, match="pivot"):
         GSPGeometry.paper(pivot="middle")
 

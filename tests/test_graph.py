@@ -56,7 +56,9 @@ def test_prism_laplacian_closed_form():
 
     L = graph.normalized_laplacian(graph.adjacency())
     want = sorted(1 - (2 * math.cos(2 * math.pi * j / 6) + s) / 3 for j in range(6) for s in (1, -1))
-    assert torch.allclose(torch.linalg.eigvalsh(L), torch.tensor(want, dtype=torch.float64), atol=1e-12)
+    torch.testing.assert_close(
+        torch.linalg.eigvalsh(L), torch.tensor(want, dtype=torch.float64), atol=1e-12, rtol=1e-05
+    )
 
 
 def test_chebyshev_recurrence():
@@ -68,5 +70,5 @@ def test_chebyshev_recurrence():
     ev, V = torch.linalg.eigh(Lt)
     theta = torch.arccos(ev.clamp(-1, 1))
     for k in range(4):
-        assert torch.allclose(V.T @ T[k] @ V, torch.diag(torch.cos(k * theta)), atol=1e-10)
+        torch.testing.assert_close(V.T @ T[k] @ V, torch.diag(torch.cos(k * theta)), atol=1e-10, rtol=1e-05)
     assert graph.chebyshev_polynomials(Lt, 2).shape[0] == 2  # the paper's K = 2: T0, T1 only

@@ -33,11 +33,11 @@ def test_chebgconv_by_hand():
     conv = ChebGConv(2, 4, P3, K=2).double()
     # normalized Laplacian of P3 has eigenvalues 0, 1, 2 -> L~ = L - I = -D^-1/2 A D^-1/2
     Lt = torch.tensor([[0, -S, 0], [-S, 0, -S], [0, -S, 0]], dtype=torch.float64)
-    assert torch.allclose(conv.cheb[1].double(), Lt, atol=1e-7)
+    torch.testing.assert_close(conv.cheb[1].double(), Lt, atol=1e-07, rtol=1e-05)
     x = _x()
     W0, W1, b = conv.weight[0], conv.weight[1], conv.bias
     want = torch.stack([x[:, i] @ W0 + Lt @ x[:, i] @ W1 + b for i in range(2)], dim=1)
-    assert torch.allclose(conv(x), want, atol=1e-6)
+    torch.testing.assert_close(conv(x), want, atol=1e-06, rtol=1e-05)
     assert "K=2" in repr(conv)
 
 
@@ -45,12 +45,12 @@ def test_semgconv_by_hand():
     conv = SemGConv(2, 3, P3 + torch.eye(3, dtype=torch.float64)).double()
     # M = 1 everywhere: row softmax over {self, neighbours} is uniform
     adj = torch.tensor([[1 / 2, 1 / 2, 0], [1 / 3, 1 / 3, 1 / 3], [0, 1 / 2, 1 / 2]], dtype=torch.float64)
-    assert torch.allclose(conv.soft_adjacency(), adj)
+    torch.testing.assert_close(conv.soft_adjacency(), adj, rtol=1e-05, atol=1e-08)
     x = _x()
     W0, W1, b = conv.W[0], conv.W[1], conv.bias
     off = adj - torch.diag(adj.diagonal())
     want = torch.stack([torch.diag(adj.diagonal()) @ x[:, i] @ W0 + off @ x[:, i] @ W1 + b for i in range(2)], 1)
-    assert torch.allclose(conv(x), want, atol=1e-10)
+    torch.testing.assert_close(conv(x), want, atol=1e-10, rtol=1e-05)
 
 
 def test_lamgconv_by_hand():
@@ -60,19 +60,19 @@ def test_lamgconv_by_hand():
     norm = d[:, None] * A_hat * d[None, :]
     x = _x()
     want = torch.relu(torch.stack([norm @ conv.linear(x[:, i]) for i in range(2)], 1))
-    assert torch.allclose(conv(x), want, atol=1e-10)
+    torch.testing.assert_close(conv(x), want, atol=1e-10, rtol=1e-05)
 
 
 def test_chebgac_uses_1_2_3_hops_and_fusion():
     gac = ChebGAC(3, 12).double()
     for branch, k in zip(gac.branches, (1, 2, 3), strict=True):
         Lt = graph.scaled_laplacian(graph.k_hop_adjacency(k))
-        assert torch.allclose(branch.cheb[1].double(), Lt, atol=1e-6)
+        torch.testing.assert_close(branch.cheb[1].double(), Lt, atol=1e-06, rtol=1e-05)
         assert branch.cheb.shape[0] == 2  # T0, T1 (paper), not T0..T2 (authors' code)
     x = _x(B=4, N=12, C=3)
     y1, y2, y3 = (b(x) for b in gac.branches)
     want = torch.relu(gac.fuse(torch.cat([y1, y2, y3], -1)) + y1 * y2 + y2 * y3)
-    assert torch.allclose(gac(x), want)
+    torch.testing.assert_close(gac(x), want, rtol=1e-05, atol=1e-08)
 
 
 def test_attention_by_hand():
@@ -88,7 +88,7 @@ def test_attention_by_hand():
             heads.append(a @ v[:, b, sl])
         outs.append(torch.cat(heads, -1))
     want = mha.out(torch.stack(outs, 1))
-    assert torch.allclose(mha(x), want, atol=1e-10)
+    torch.testing.assert_close(mha(x), want, atol=1e-10, rtol=1e-05)
 
 
 def test_gct_fkp_shapes_and_params():

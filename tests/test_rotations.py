@@ -18,25 +18,27 @@ def test_heads_give_rotations(name):
     raw = torch.randn(64, rot.representation_dim(name), generator=torch.Generator().manual_seed(1), dtype=torch.float64)
     R = rot.representation_to_matrix(name, raw)
     eye = torch.eye(3, dtype=torch.float64)
-    assert torch.allclose(R.transpose(-1, -2) @ R, eye.expand_as(R), atol=1e-10)
-    assert torch.allclose(torch.det(R), torch.ones(64, dtype=torch.float64), atol=1e-10)
+    torch.testing.assert_close(R.transpose(-1, -2) @ R, eye.expand_as(R), atol=1e-10, rtol=1e-05)
+    torch.testing.assert_close(torch.det(R), torch.ones(64, dtype=torch.float64), atol=1e-10, rtol=1e-05)
 
 
 def test_round_trips():
     R = _R(50)
-    assert torch.allclose(rot.rotation_quaternion_to_matrix(3.0 * rot.matrix_to_quaternion(R)), R, atol=1e-10)
-    assert torch.allclose(rot.rotation_6d_to_matrix(pkt.matrix_to_rotation_6d(R)), R, atol=1e-10)
-    assert torch.allclose(rot.rotation_9d_to_matrix(R.reshape(-1, 9)), R, atol=1e-10)
+    torch.testing.assert_close(
+        rot.rotation_quaternion_to_matrix(3.0 * rot.matrix_to_quaternion(R)), R, atol=1e-10, rtol=1e-05
+    )
+    torch.testing.assert_close(rot.rotation_6d_to_matrix(pkt.matrix_to_rotation_6d(R)), R, atol=1e-10, rtol=1e-05)
+    torch.testing.assert_close(rot.rotation_9d_to_matrix(R.reshape(-1, 9)), R, atol=1e-10, rtol=1e-05)
     e = (torch.rand(50, 3, dtype=torch.float64) - 0.5) * 2  # |ry| < 1 rad: inside the Euler chart
-    assert torch.allclose(rot.matrix_to_euler(rot.euler_to_matrix(e)), e, atol=1e-10)
+    torch.testing.assert_close(rot.matrix_to_euler(rot.euler_to_matrix(e)), e, atol=1e-10, rtol=1e-05)
     # 10D: A = I - q q^T has q as the eigenvector of its smallest eigenvalue
     q = rot.matrix_to_quaternion(R)
     A = torch.eye(4, dtype=torch.float64) - q[:, :, None] * q[:, None, :]
     i, j = torch.triu_indices(4, 4)
-    assert torch.allclose(rot.rotation_10d_to_matrix(A[:, i, j]), R, atol=1e-9)
+    torch.testing.assert_close(rot.rotation_10d_to_matrix(A[:, i, j]), R, atol=1e-09, rtol=1e-05)
     w = torch.randn(20, 3, dtype=torch.float64)
     w = w / w.norm(dim=-1, keepdim=True) * torch.rand(20, 1, dtype=torch.float64) * 3.0
-    assert torch.allclose(rot.so3_log(rot.so3_exp(w)), w, atol=1e-9)
+    torch.testing.assert_close(rot.so3_log(rot.so3_exp(w)), w, atol=1e-09, rtol=1e-05)
 
 
 def test_euler_convention_is_xyz_intrinsic():
@@ -44,7 +46,7 @@ def test_euler_convention_is_xyz_intrinsic():
     Rx = pkt.axis_and_angle_to_matrix_33(torch.tensor([1.0, 0, 0], dtype=torch.float64), e[0:1])[0]
     Ry = pkt.axis_and_angle_to_matrix_33(torch.tensor([0, 1.0, 0], dtype=torch.float64), e[1:2])[0]
     Rz = pkt.axis_and_angle_to_matrix_33(torch.tensor([0, 0, 1.0], dtype=torch.float64), e[2:3])[0]
-    assert torch.allclose(rot.euler_to_matrix(e), Rx @ Ry @ Rz, atol=1e-12)
+    torch.testing.assert_close(rot.euler_to_matrix(e), Rx @ Ry @ Rz, atol=1e-12, rtol=1e-05)
 
 
 def test_svd_head_fixes_reflections():
@@ -65,11 +67,13 @@ def test_geodesic_angle_exact(dtype):
         got = rot.geodesic_angle(R, R @ dR).double()
         rtol = 1e-6 if dtype == torch.float64 else 2e-3
         atol = 0 if dtype == torch.float64 else 2e-6
-        assert torch.allclose(got, torch.full_like(got, th), rtol=rtol, atol=atol), deg
+        torch.testing.assert_close(got, torch.full_like(got, th), rtol=rtol, atol=atol, msg=deg)
     half = rot.so3_exp(axis * math.pi)
-    assert torch.allclose(
+    torch.testing.assert_close(
         rot.geodesic_angle(torch.eye(3, dtype=torch.float64).expand(10, 3, 3), half),
         torch.full((10,), math.pi, dtype=torch.float64),
+        rtol=1e-05,
+        atol=1e-08,
     )
 
 
@@ -80,7 +84,9 @@ def test_geodesic_angle_gradient_finite_at_zero():
     assert torch.isfinite(w.grad).all()
     w2 = torch.full((4, 3), 1e-3, dtype=torch.float64, requires_grad=True)
     rot.geodesic_angle(R, rot.so3_exp(w2) @ R).sum().backward()
-    assert torch.allclose(w2.grad, torch.full((4, 3), 1 / math.sqrt(3), dtype=torch.float64), atol=1e-6)
+    torch.testing.assert_close(
+        w2.grad, torch.full((4, 3), 1 / math.sqrt(3), dtype=torch.float64), atol=1e-06, rtol=1e-05
+    )
 
 
 def test_shape_errors_name_the_shape():

@@ -22,14 +22,18 @@ def test_leg_chains_close_on_ik_hinge_points(pivot):
     q = leg_joint_values(geom, x, R)  # (32, 6, 6)
     c = gspfk.top_hinge_points(geom, x, R)
     legs = gspfk.inverse_kinematics(geom, x, R)
-    assert torch.allclose(q[..., 2] * 1000, legs)
+    torch.testing.assert_close(q[..., 2] * 1000, legs, rtol=1e-05, atol=1e-08)
     for i in range(1, 7):
         chain = pk.build_serial_chain_from_urdf(text, f"leg{i}_top", "base_link").to(dtype=torch.float64)
         assert chain.get_joint_parameter_names() == leg_joint_names(i)
         T = chain.forward_kinematics(q[:, i - 1]).get_matrix()
         # pytorch-kinematics parses URDF origins in float32: about 1e-5 mm of rounding
-        assert torch.allclose(T[:, :3, 3] * 1000, c[:, i - 1], atol=1e-4), f"leg {i} misses its hinge point"
-        assert torch.allclose(T[:, :3, :3], R, atol=1e-9), f"leg {i} end frame is not the platform's"
+        torch.testing.assert_close(
+            T[:, :3, 3] * 1000, c[:, i - 1], atol=0.0001, rtol=1e-05, msg=f"leg {i} misses its hinge point"
+        )
+        torch.testing.assert_close(
+            T[:, :3, :3], R, atol=1e-09, rtol=1e-05, msg=f"leg {i} end frame is not the platform's"
+        )
 
 
 def test_platform_frame():

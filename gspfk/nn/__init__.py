@@ -1,4 +1,4 @@
-"""Network modules: the model contract (:class:`PoseRegressor`), graph layers (eqs. (7)-(15)) and
+"""Network modules: the model contract (:class:`~gspfk.nn.base.PoseRegressor`), graph layers (eqs. (7)-(15)) and
 models (GCT-FKP, variants, MLP baselines)."""
 
 from .base import PoseRegressor, count_parameters

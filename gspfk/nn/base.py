@@ -44,8 +44,8 @@ def count_parameters(model: nn.Module) -> int:
 class PoseRegressor(nn.Module):
     """Base class of the pose regressors (GCT-FKP family, MLPs, ...).
 
-    Subclasses implement :meth:`encode`, ``forward`` and :meth:`decode`, and set :attr:`config`
-    (their constructor arguments, stored in checkpoints) and :attr:`rotation` (the representation
+    Subclasses implement :meth:`encode`, ``forward`` and :meth:`decode`, and set ``config``
+    (their constructor arguments, stored in checkpoints) and ``rotation`` (the representation
     of their rotation head).
     """
 

@@ -200,6 +200,7 @@ _GCT_VARIANTS = {
     "gct-fkp-6d": {"rotation": "6d"},
     "gct-fkp-10d": {"rotation": "10d"},
 }
+#: Every registered model name (the CLI's ``--model`` choices).
 MODEL_NAMES = list(_GCT_VARIANTS) + [f"mlp-{n}" for n in range(1, 6)]
 
 #: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset).
