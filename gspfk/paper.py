@@ -174,7 +174,8 @@ def newton_study(
     Returns:
         A list with one dict per initialiser and precision level, holding ``success_pct``
         (converged and within 1 mm / 1 deg), ``other_mode_pct`` (converged to another assembly
-        mode), ``not_converged_pct``, ``mean_iterations``, ``solve_s``, ``init_s``, and the E-trans / E-rot of the initial values.
+        mode), ``not_converged_pct``, ``mean_iterations``, ``solve_s``, ``init_s``, and the E-trans /
+        E-rot of the initial values.
     """
     rows = []
     for name, init in inits.items():
