@@ -27,13 +27,14 @@ from typing import NamedTuple
 
 import torch
 
+from .assembly import nearby_modes
 from .geometry import GSPGeometry
 from .ik import Pose, as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
+from .newton import METHODS, newton_solve
 from .rotations import euler_to_matrix, geodesic_angle, matrix_to_quaternion, rotation_9d_to_matrix, so3_exp
+from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = ["FKSolution", "SuccessMasks", "forward_kinematics", "initial_pose", "solve_trajectory", "success_mask"]
-
-METHODS = ("newton", "lm")
 
 
 @dataclass
@@ -48,6 +49,11 @@ class FKSolution:
         iterations: ``(...)`` int: Newton steps taken for that pose.
         residual_mm: ``(...)`` ``max_i abs(l_i(pose) - l_i)`` over the six legs of the pose *as returned*
             (in the dtype of the leg lengths), mm.
+        ambiguous: ``(...)`` bool: the leg lengths do not determine the pose here. Either another
+            solution with the same legs lies inside the workspace box (a few mm away, across the
+            singular surface det J = 0), or the pose sits on that surface (J numerically singular).
+            About 5 poses in 100,000 of the Table 1 box are ambiguous; ``gspfk.assembly_modes``
+            lists every solution.
     """
 
     position_mm: torch.Tensor
@@ -55,6 +61,11 @@ class FKSolution:
     converged: torch.Tensor
     iterations: torch.Tensor
     residual_mm: torch.Tensor
+    ambiguous: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        if self.ambiguous is None:
+            self.ambiguous = torch.zeros_like(self.converged)
 
     @property
     def quaternion(self) -> torch.Tensor:
@@ -72,8 +83,12 @@ class FKSolution:
     def __repr__(self) -> str:
         n = self.converged.numel()
         k = int(self.converged.sum())
+        a = int(self.ambiguous.sum())
         it = self.iterations.double().mean().item() if n else float("nan")
-        return f"FKSolution(batch={tuple(self.converged.shape)}, converged={k}/{n}, mean_iterations={it:.2f})"
+        return (
+            f"FKSolution(batch={tuple(self.converged.shape)}, converged={k}/{n}, ambiguous={a}, "
+            f"mean_iterations={it:.2f})"
+        )
 
 
 # ---------------------------------------------------------------------------- initial values
@@ -118,91 +133,6 @@ def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, gener
     raise TypeError(f"unsupported init of type {type(init).__name__}; see gspfk.fk.initial_pose")
 
 
-# ---------------------------------------------------------------------------- the solver
-def _lm_step(Js: torch.Tensor, r: torch.Tensor, lam: torch.Tensor) -> torch.Tensor:
-    """Levenberg-Marquardt step ``-(J^T J + lam diag(J^T J) + eps I)^-1 J^T r`` (Marquardt scaling)."""
-    Jt = Js.transpose(-1, -2)
-    JtJ = Jt @ Js
-    d = JtJ.diagonal(dim1=-2, dim2=-1)
-    A = JtJ + torch.diag_embed(lam[:, None] * d + 1e-12 * lam[:, None])
-    return torch.linalg.solve_ex(A, -(Jt @ r.unsqueeze(-1)))[0].squeeze(-1)
-
-
-def _newton(g, target, x, R, *, tol_mm, max_iter, method, det_min, damping):
-    """The solve itself, on flat ``(n, 6)``, ``(n, 3)``, ``(n, 3, 3)`` tensors, without autograd.
-    Returns ``(x, R, err, iters)``."""
-    n = target.shape[0]
-    cdtype, dev = target.dtype, target.device
-    # Scale rotation columns by a platform radius so that the singularity test compares like with
-    # like: rows of the scaled Jacobian are O(1), so |det| <= 8 (Hadamard) and a tiny |det| means
-    # a near-singular configuration in any units.
-    scale = torch.ones(6, dtype=cdtype, device=dev)
-    scale[3:] = torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean()
-    diverged_mm = 1e3 * float(target.abs().max().clamp_min(1.0)) if n else 1.0
-    res = leg_vectors(g, x, R).lengths_mm - target
-    err = res.abs().amax(-1)
-    iters = torch.zeros(n, dtype=torch.long, device=dev)
-    active = err >= tol_mm
-    lam = torch.full((n,), damping, dtype=cdtype, device=dev)
-    for _ in range(max_iter):
-        n_active = int(active.sum())
-        if n_active == 0:
-            break
-        # Gather the still-active poses only once they are a minority; for small batches and
-        # early iterations masking the whole batch is cheaper than indexing.
-        gather = n_active < n // 2
-        idx = active.nonzero().squeeze(-1) if gather else None
-        xa, Ra, ra = (x[idx], R[idx], res[idx]) if gather else (x, R, res)
-        tgt = target[idx] if gather else target
-        Js = jacobian_from_vectors(leg_vectors(g, xa, Ra)) / scale
-        if method == "newton":
-            LU, piv, info = torch.linalg.lu_factor_ex(Js)
-            det = LU.diagonal(dim1=-2, dim2=-1).prod(-1).abs()
-            near_sing = (info != 0) | ~(det > det_min)
-            step = torch.linalg.lu_solve(LU, piv, -ra.unsqueeze(-1)).squeeze(-1)
-            if bool(near_sing.any()):
-                lam_a = torch.where(near_sing, torch.full_like(det, damping), torch.zeros_like(det))
-                step = torch.where(near_sing[:, None], _lm_step(Js, ra, lam_a), step)
-        else:
-            lam_a = lam[idx] if gather else lam
-            step = _lm_step(Js, ra, lam_a)
-        step = step / scale
-        ok = torch.isfinite(step).all(-1)
-        step = torch.where(ok[:, None], step, torch.zeros_like(step))
-        x_new = xa + step[:, :3]
-        R_new = so3_exp(step[:, 3:]) @ Ra
-        r_new = leg_vectors(g, x_new, R_new).lengths_mm - tgt
-        e_new = r_new.abs().amax(-1)
-        if method == "lm":
-            accept = ok & ((r_new * r_new).sum(-1) < (ra * ra).sum(-1))
-            lam_new = torch.where(accept, (lam_a / 10).clamp_min(1e-12), lam_a * 10)
-            stalled = lam_new > 1e12
-        else:
-            accept = ok & torch.isfinite(e_new)
-            # A plain Newton iterate that has run off (legs a thousand times longer than asked
-            # for) will not come back; stop it rather than let it overflow.
-            stalled = ~accept | (e_new > diverged_mm)
-        act = active[idx] if gather else active
-        accept = accept & act
-        x_n = torch.where(accept[:, None], x_new, xa)
-        R_n = torch.where(accept[:, None, None], R_new, Ra)
-        r_n = torch.where(accept[:, None], r_new, ra)
-        e_n = torch.where(accept, e_new, err[idx] if gather else err)
-        still = act & (e_n >= tol_mm) & ~stalled
-        if gather:
-            x[idx], R[idx], res[idx], err[idx] = x_n, R_n, r_n, e_n
-            iters[idx] += 1
-            active[idx] = still
-            if method == "lm":
-                lam[idx] = lam_new
-        else:
-            iters += act.long()
-            x, R, res, err, active = x_n, R_n, r_n, e_n, still
-            if method == "lm":
-                lam = torch.where(act, lam_new, lam)
-    return x, R, err, iters
-
-
 def forward_kinematics(
     geom: GSPGeometry,
     leg_lengths_mm: torch.Tensor,
@@ -213,6 +143,7 @@ def forward_kinematics(
     method: str = "newton",
     generator: torch.Generator | None = None,
     dtype: torch.dtype | None = torch.float64,
+    box: WorkspaceBox | None = TABLE1_BOX,
     det_min: float = 1e-8,
     damping: float = 1e-3,
 ) -> FKSolution:
@@ -235,6 +166,10 @@ def forward_kinematics(
         generator: random generator for ``init="randn"``.
         dtype: computation dtype (float64 by default; ``None`` keeps the input's). Results are cast
             back to the dtype of ``leg_lengths_mm``.
+        box: the workspace the platform works in (Table 1 by default). A pose that did not
+            converge, or converged outside the box, is solved again from starts inside it, and
+            ``ambiguous`` says where another solution lies inside it. ``None``: plain Newton,
+            no second tries, ``ambiguous`` all False.
         det_min: singularity threshold of ``method="newton"`` (see above).
         damping: Levenberg-Marquardt damping where a step is damped.
 
@@ -243,9 +178,10 @@ def forward_kinematics(
         ``converged = False`` with finite values, never an exception or NaN.
 
     Gradients: the solve runs without autograd; the returned pose carries the implicit-function
-    gradient ``d pose / d l* = J^{-1}`` (one differentiable Newton step at the solution), so a
-    loss on the pose back-propagates into ``leg_lengths_mm`` and the geometry's hinge points (and
-    into the initial pose not at all, as it should for a converged solve).
+    derivatives (``d pose / d l* = J^{-1}``, and exact second derivatives under
+    ``create_graph=True``; two differentiable Newton steps at the solution), so a loss on the pose
+    back-propagates into ``leg_lengths_mm`` and the geometry's hinge points (and into the initial
+    pose not at all, as it should for a converged solve).
     """
     check_leg_lengths(leg_lengths_mm)
     if method not in METHODS:
@@ -266,9 +202,13 @@ def forward_kinematics(
     x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()
     R = R0.detach().expand(batch + (3, 3)).reshape(-1, 3, 3).clone()
     with torch.no_grad():
-        x, R, err, iters = _newton(
+        x, R, err, iters = newton_solve(
             g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping
         )
+        ambiguous = torch.zeros_like(err, dtype=torch.bool)
+        if box is not None and target.shape[0] and max_iter > 0:
+            x, R, err, iters = _rescue(g, target, x, R, err, iters, box, tol_mm=tol_mm, max_iter=max_iter)
+            ambiguous = _ambiguous(g, target, x, R, err < tol_mm, box)
     converged = err < tol_mm
 
     x_out, R_out = x, R
@@ -277,14 +217,20 @@ def forward_kinematics(
         or any(t.requires_grad for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
     )
     if needs_grad:
-        # Implicit-function gradient: one Newton step with autograd at the (fixed) solution.
+        # Implicit-function derivatives, to second order. Step 1 is a Newton step with J held
+        # constant: its value is the solution and its derivative d pose / d l* = J^{-1} is exact.
+        # Step 2 is a full Newton step (J with its graph) from that: Newton's map has zero
+        # derivative at a root, so step 2 keeps the first derivative and makes the second exact
+        # too (``create_graph=True`` gives true Hessians, not the zeros a constant J would).
         tgt = leg_lengths_mm.to(cdtype).expand(batch + (6,)).reshape(-1, 6)
         r = leg_vectors(g, x, R).lengths_mm - tgt  # g came from geom.to(): it carries geom's graph
-        with torch.no_grad():  # d pose / d l* = J^-1 at the solution: J itself needs no graph
+        with torch.no_grad():
             J = jacobian_from_vectors(leg_vectors(g, x, R))
         step = torch.linalg.solve_ex(J, -r.unsqueeze(-1))[0].squeeze(-1)
-        x_out = x + step[:, :3]
-        R_out = so3_exp(step[:, 3:]) @ R
+        x1, R1 = x + step[:, :3], so3_exp(step[:, 3:]) @ R
+        v1 = leg_vectors(g, x1, R1)
+        step = torch.linalg.solve_ex(jacobian_from_vectors(v1), -(v1.lengths_mm - tgt).unsqueeze(-1))[0].squeeze(-1)
+        x_out, R_out = x1 + step[:, :3], so3_exp(step[:, 3:]) @ R1
 
     x_out, R_out = x_out.to(out_dtype), R_out.to(out_dtype)
     if out_dtype != cdtype:
@@ -298,7 +244,65 @@ def forward_kinematics(
         converged=converged.reshape(batch),
         iterations=iters.reshape(batch),
         residual_mm=err.reshape(batch).to(out_dtype),
+        ambiguous=ambiguous.reshape(batch),
     )
+
+
+#: ``|det|`` of the column-scaled Jacobian (rows O(1), ``|det| <= 8``) below which a converged pose
+#: is searched for a second solution nearby. Measured on 10^6 Table 1 poses: every pose with a
+#: second in-box solution had ``|det| <= 0.082`` at the solution found; 0.25 leaves a margin of 3
+#: and sends about 0.1% of the poses to the search.
+AMBIGUITY_DET = 0.25
+#: Below this ``|det|`` the pose is on the singular surface: the legs do not fix it locally.
+SINGULAR_DET = 1e-6
+
+
+def _scaled_det(g, x, R) -> torch.Tensor:
+    radius = torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean()
+    scale = torch.ones(6, dtype=x.dtype, device=x.device)
+    scale[3:] = radius
+    return torch.linalg.det(jacobian_from_vectors(leg_vectors(g, x, R)) / scale).abs()
+
+
+def _ambiguous(g, target, x, R, converged, box) -> torch.Tensor:
+    det = _scaled_det(g, x, R)
+    ambiguous = converged & (det < SINGULAR_DET)
+    suspect = (converged & (det < AMBIGUITY_DET) & ~ambiguous).nonzero().squeeze(-1)
+    if suspect.numel():
+        found, _, _ = nearby_modes(g, target[suspect], x[suspect], R[suspect], box=box)
+        ambiguous[suspect] = found.to(ambiguous.device)
+    return ambiguous
+
+
+def _rescue(g, target, x, R, err, iters, box, *, tol_mm, max_iter):
+    """Second tries for poses that did not converge or converged outside the box (Newton from
+    home can run off, or jump to a far assembly mode, for about 6 poses in 10^6): Levenberg-
+    Marquardt from home, then Newton from starts spread through the box. A converged in-box
+    solution replaces what the first solve found."""
+    bad = ((err >= tol_mm) | ~box.contains(x, R)).nonzero().squeeze(-1)
+    if bad.numel() == 0:
+        return x, R, err, iters
+    n, dt, dev = bad.numel(), x.dtype, x.device
+    gen = torch.Generator().manual_seed(0)
+    k = 32
+    u = 2 * torch.rand(k, 6, generator=gen, dtype=torch.float64) - 1
+    sx = torch.cat([torch.zeros(1, 3, dtype=torch.float64), u[:, :3] * box.position_range_mm])
+    sR = torch.cat(
+        [torch.eye(3, dtype=torch.float64)[None], euler_to_matrix(u[:, 3:] * math.radians(box.angle_range_deg))]
+    )
+    sx, sR = sx.to(dtype=dt, device=dev), sR.to(dtype=dt, device=dev)
+    m = sx.shape[0]
+    tgt = target[bad].repeat_interleave(m, 0)
+    xs, Rs = sx.repeat(n, 1), sR.repeat(n, 1, 1)
+    xs, Rs, es, its = newton_solve(g, tgt, xs, Rs, tol_mm=tol_mm, max_iter=max_iter, method="lm")
+    good = ((es < tol_mm) & box.contains(xs, Rs)).reshape(n, m)
+    has = good.any(-1)
+    first = good.to(torch.uint8).argmax(-1)  # home first, then the spread starts
+    pick = torch.arange(n, device=dev) * m + first
+    sel = bad[has]
+    x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
+    iters[sel] += its.reshape(n, m).sum(-1)[has]
+    return x, R, err, iters
 
 
 def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home", **kwargs) -> FKSolution:

@@ -187,7 +187,10 @@ def newton_study(
         e_rot = math.degrees(float(geodesic_angle(R0.double(), gt_rotation.double()).mean()))
         for tol_mm in tols_mm:
             t0 = time.perf_counter()
-            sol = forward_kinematics(geom, leg_lengths_mm, (x0, R0), tol_mm=tol_mm, max_iter=max_iter, method=method)
+            # box=None: the plain method from this initial value, no second tries (what Fig. 8 measures)
+            sol = forward_kinematics(
+                geom, leg_lengths_mm, (x0, R0), tol_mm=tol_mm, max_iter=max_iter, method=method, box=None
+            )
             solve_s = time.perf_counter() - t0
             ok, other = success_mask(sol, gt_position_mm, gt_rotation)
             rows.append(

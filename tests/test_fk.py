@@ -112,13 +112,17 @@ def test_gradients_flow_through_refined_pose():
 
 def test_randn_initial_value_is_poor_and_seeded():
     geom, x, R, legs = _data(400, seed=8)
-    a = gspfk.forward_kinematics(geom, legs, "randn", generator=torch.Generator().manual_seed(0))
-    b = gspfk.forward_kinematics(geom, legs, "randn", generator=torch.Generator().manual_seed(0))
+    # box=None: the plain method from the paper's random start, without second tries
+    a = gspfk.forward_kinematics(geom, legs, "randn", generator=torch.Generator().manual_seed(0), box=None)
+    b = gspfk.forward_kinematics(geom, legs, "randn", generator=torch.Generator().manual_seed(0), box=None)
     assert torch.equal(a.position_mm, b.position_mm)
     ok, branch = gspfk.success_mask(a, x, R)
     home = gspfk.forward_kinematics(geom, legs, "home")
     assert ok.double().mean() < 0.8 <= gspfk.success_mask(home, x, R)[0].double().mean()
     assert (ok & branch).sum() == 0
+    # with the default box, poses the random start loses are solved again from inside the box
+    rescued = gspfk.forward_kinematics(geom, legs, "randn", generator=torch.Generator().manual_seed(0))
+    assert gspfk.success_mask(rescued, x, R).success.all()
 
 
 def test_warm_started_trajectory():
@@ -180,3 +184,16 @@ def test_bad_solver_arguments():
         gspfk.forward_kinematics(geom, legs.long())
     with pytest.raises(TypeError, match="unsupported init"):
         gspfk.forward_kinematics(geom, legs, 3)
+
+
+def test_fk_second_derivatives_are_exact_not_zero():
+    geom, x, R, legs = _data(2, seed=21)
+    legs = legs.clone().requires_grad_()
+
+    def position(legs):
+        return gspfk.forward_kinematics(geom, legs, "home", tol_mm=1e-11).position_mm
+
+    assert torch.autograd.gradgradcheck(position, (legs,), atol=1e-6)
+    (g,) = torch.autograd.grad(position(legs)[:, 0].sum(), legs, create_graph=True)
+    (h,) = torch.autograd.grad(g.pow(2).sum(), legs)
+    assert h.abs().max() > 0  # a constant-J implicit step would give exactly zero here

@@ -11,7 +11,20 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "gspfk"
 
-CORE = {"geometry", "rotations", "ik", "fk", "fk_numpy", "graph", "data", "settings", "version"}
+CORE = {
+    "geometry",
+    "rotations",
+    "ik",
+    "workspace",
+    "newton",
+    "assembly",
+    "fk",
+    "fk_numpy",
+    "graph",
+    "data",
+    "settings",
+    "version",
+}
 LEARNING = {"nn", "losses", "metrics", "train"}
 TOP = {"paper", "weights", "viz", "urdf", "cli", "__main__"}
 ALLOWED = {"core": CORE, "learning": CORE | LEARNING, "top": CORE | LEARNING | TOP}

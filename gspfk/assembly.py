@@ -1,0 +1,241 @@
+"""All assembly modes: every real forward-kinematics solution for a set of six leg lengths.
+
+A general 6-6 platform has up to 40 complex FK solutions; the real ones are its *assembly modes*.
+Leg lengths alone cannot tell them apart. :func:`assembly_modes` finds them by batched many-start
+Levenberg-Marquardt (starts spread over positions within a few platform sizes and rotations uniform
+on SO(3)), polishes each converged start with Newton to ``tol_mm`` and keeps the distinct ones.
+Each mode carries the sign of ``det J`` (the side of the singular surface it lies on; home has
+det J > 0 here) and whether it lies inside a workspace box (Table 1 by default).
+
+Because the base hinge points of the Table 2 platform are coplanar, reflecting a solution through
+the base plane gives another one (the platform below the base): modes come in such pairs.
+
+:func:`nearby_modes` is the cheap, local version used by ``forward_kinematics`` to decide whether a
+solution is *ambiguous*: it searches only around one solution, along the direction in which the
+Jacobian is nearly singular, where a second solution with the same legs can hide a few mm away.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from .geometry import GSPGeometry
+from .ik import check_leg_lengths, jacobian_from_vectors, leg_vectors
+from .newton import newton_solve
+from .rotations import geodesic_angle, quaternion_to_matrix, so3_exp
+from .workspace import TABLE1_BOX, WorkspaceBox
+
+__all__ = ["AssemblyModes", "assembly_modes", "nearby_modes"]
+
+
+@dataclass
+class AssemblyModes:
+    """The distinct FK solutions of one set of leg lengths, ``M`` of them.
+
+    Attributes:
+        position_mm: ``(M, 3)``.
+        rotation: ``(M, 3, 3)``.
+        det_sign: ``(M,)`` int, the sign of ``det J`` at each mode (+1 on the home side).
+        in_box: ``(M,)`` bool: inside the workspace box asked for.
+        residual_mm: ``(M,)`` max leg residual of each mode, mm.
+    """
+
+    position_mm: torch.Tensor
+    rotation: torch.Tensor
+    det_sign: torch.Tensor
+    in_box: torch.Tensor
+    residual_mm: torch.Tensor
+
+    def __len__(self) -> int:
+        return self.position_mm.shape[0]
+
+    def __repr__(self) -> str:
+        return (
+            f"AssemblyModes(n={len(self)}, in_box={int(self.in_box.sum())}, "
+            f"det>0: {int((self.det_sign > 0).sum())}, det<0: {int((self.det_sign < 0).sum())})"
+        )
+
+
+def _random_rotations(n: int, generator, dtype) -> torch.Tensor:
+    q = torch.randn(n, 4, generator=generator, dtype=torch.float64)
+    return quaternion_to_matrix(q / q.norm(dim=-1, keepdim=True)).to(dtype)
+
+
+def _polish(g, target, x, R, tol_mm: float, max_iter: int = 20):
+    """Plain Newton from nearby poses to ``tol_mm`` (flat batches), without autograd."""
+    return newton_solve(g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method="newton", det_min=1e-12, damping=1e-3)
+
+
+def _dedupe(x: torch.Tensor, R: torch.Tensor, tol_mm: float, tol_rad: float) -> torch.Tensor:
+    """Indices of the distinct poses (greedy, first kept)."""
+    keep: list[int] = []
+    for i in range(x.shape[0]):
+        if keep:
+            k = torch.tensor(keep)
+            same = (torch.linalg.norm(x[k] - x[i], dim=-1) < tol_mm) & (
+                geodesic_angle(R[k], R[i].expand(len(keep), 3, 3)) < tol_rad
+            )
+            if bool(same.any()):
+                continue
+        keep.append(i)
+    return torch.tensor(keep, dtype=torch.long)
+
+
+def _modes_from_candidates(g, legs, x, R, ok, box, tol_mm, dedupe_mm, dedupe_rad) -> AssemblyModes:
+    x, R = x[ok], R[ok]
+    if x.shape[0]:
+        idx = _dedupe(x, R, dedupe_mm, dedupe_rad)
+        x, R = x[idx], R[idx]
+    v = leg_vectors(g, x, R)
+    det = torch.linalg.det(jacobian_from_vectors(v)) if x.shape[0] else x.new_zeros(0)
+    res = (v.lengths_mm - legs).abs().amax(-1) if x.shape[0] else x.new_zeros(0)
+    in_box = box.contains(x, R) if x.shape[0] else torch.zeros(0, dtype=torch.bool)
+    # home side first, then by distance from home: a stable order for printing and tests
+    order = sorted(range(x.shape[0]), key=lambda i: (-float(det[i].sign()), float(x[i].norm())))
+    o = torch.tensor(order, dtype=torch.long)
+    return AssemblyModes(x[o], R[o], det.sign().long()[o], in_box[o], res[o])
+
+
+def assembly_modes(
+    geom: GSPGeometry,
+    leg_lengths_mm: torch.Tensor,
+    *,
+    n_starts: int = 2000,
+    box: WorkspaceBox = TABLE1_BOX,
+    position_spread_mm: float = 1500.0,
+    tol_mm: float = 1e-10,
+    generator: torch.Generator | None = None,
+    extra_starts: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> AssemblyModes | list[AssemblyModes]:
+    """Every real FK solution found for each set of leg lengths.
+
+    Args:
+        geom: the platform.
+        leg_lengths_mm: ``(6,)`` or ``(B, 6)`` leg lengths, mm.
+        n_starts: random starts per set of legs (positions uniform in ``+-position_spread_mm``,
+            rotations uniform on SO(3)); the home pose is always added.
+        box: the workspace box that ``in_box`` refers to.
+        position_spread_mm: half-width of the box the start positions are drawn from.
+        tol_mm: every returned mode reproduces the legs to this max residual, mm.
+        generator: random generator of the starts (seed it for reproducible searches).
+        extra_starts: optional ``(position_mm (S, 3), rotation (S, 3, 3))`` added to every set's starts.
+
+    Returns:
+        :class:`AssemblyModes` for ``(6,)`` input, a list of them (one per set) for ``(B, 6)``.
+
+    A search can only miss modes, never invent them: more starts find the same set or a larger one
+    (the tests check that the set is stable when ``n_starts`` doubles).
+    """
+    check_leg_lengths(leg_lengths_mm)
+    if leg_lengths_mm.dim() > 2:
+        raise ValueError(f"leg_lengths_mm must have shape (6,) or (B, 6), got {tuple(leg_lengths_mm.shape)}")
+    if not (isinstance(n_starts, int) and n_starts >= 1):
+        raise ValueError(f"n_starts must be an integer >= 1, got {n_starts!r}")
+    single = leg_lengths_mm.dim() == 1
+    legs = leg_lengths_mm.detach().double().cpu().reshape(-1, 6)
+    B = legs.shape[0]
+    g = geom.to(dtype=torch.float64, device="cpu")
+    gen = generator if generator is not None else torch.Generator().manual_seed(0)
+    x0 = (2 * torch.rand(B, n_starts, 3, generator=gen, dtype=torch.float64) - 1) * position_spread_mm
+    R0 = _random_rotations(B * n_starts, gen, torch.float64).reshape(B, n_starts, 3, 3)
+    starts_x = [x0, torch.zeros(B, 1, 3, dtype=torch.float64)]
+    starts_R = [R0, torch.eye(3, dtype=torch.float64).expand(B, 1, 3, 3)]
+    if extra_starts is not None:
+        ex, eR = extra_starts
+        starts_x.append(ex.double().cpu().reshape(1, -1, 3).expand(B, -1, 3))
+        starts_R.append(eR.double().cpu().reshape(1, -1, 3, 3).expand(B, -1, 3, 3))
+    x0, R0 = torch.cat(starts_x, 1), torch.cat(starts_R, 1)
+    K = x0.shape[1]
+    target = legs[:, None].expand(B, K, 6).reshape(-1, 6)
+    with torch.no_grad():
+        # LM from far away; then Newton polishes what came close (quadratic convergence near a root)
+        x, R, err, _ = newton_solve(
+            g, target, x0.reshape(-1, 3).clone(), R0.reshape(-1, 3, 3).clone(),
+            tol_mm=1e-6, max_iter=200, method="lm", det_min=1e-8, damping=1e-3,
+        )  # fmt: skip
+        close = err < 1e-3
+        x, R = x[close], R[close]
+        x, R, err, _ = _polish(g, target[close], x, R, tol_mm)
+    ok = err < tol_mm
+    owner = torch.arange(B).repeat_interleave(K)[close]
+    out = [
+        _modes_from_candidates(g, legs[b], x[owner == b], R[owner == b], ok[owner == b], box, tol_mm, 1e-3, 1e-5)
+        for b in range(B)
+    ]
+    return out[0] if single else out
+
+
+def nearby_modes(
+    geom: GSPGeometry,
+    leg_lengths_mm: torch.Tensor,
+    position_mm: torch.Tensor,
+    rotation: torch.Tensor,
+    *,
+    box: WorkspaceBox | None = None,
+    steps_mm=(2.0, 4.0, 8.0, 16.0, 32.0, 64.0),
+    tol_mm: float = 1e-9,
+    distinct_mm: float = 1e-2,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Other solutions near given ones, searched along the Jacobian's weakest direction.
+
+    Near the singular surface det J = 0 two solutions with the same legs approach each other along
+    the right singular vector of the smallest singular value of J (column-scaled so that rotations
+    and translations compare). From each solution, Levenberg-Marquardt is started at
+    ``+-s`` along that direction for every ``s`` in ``steps_mm`` (and along the two weakest
+    directions), and every converged start that lands elsewhere is a second solution.
+
+    Args:
+        geom: the platform.
+        leg_lengths_mm: ``(N, 6)``.
+        position_mm, rotation: ``(N, 3)``, ``(N, 3, 3)``: one solution per set of legs.
+        steps_mm: start offsets along the weak directions (scaled units: mm, and mm at the platform radius).
+        tol_mm: leg residual a second solution must reach, mm.
+        distinct_mm: a solution closer than this (position, or rotation times the platform
+            radius) counts as the same one.
+
+    Returns:
+        ``(found (N,) bool, other_position_mm (N, 3), other_rotation (N, 3, 3))``: for each input,
+        whether another solution was found, and the nearest such (the input pose where none was).
+    """
+    n = leg_lengths_mm.shape[0]
+    g = geom.to(dtype=torch.float64, device="cpu")
+    legs = leg_lengths_mm.detach().double().cpu()
+    x, R = position_mm.detach().double().cpu(), rotation.detach().double().cpu()
+    found = torch.zeros(n, dtype=torch.bool)
+    ox, oR = x.clone(), R.clone()
+    if n == 0:
+        return found, ox, oR
+    radius = float(torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean())
+    scale = torch.tensor([1.0, 1.0, 1.0, radius, radius, radius], dtype=torch.float64)
+    with torch.no_grad():
+        Js = jacobian_from_vectors(leg_vectors(g, x, R)) / scale
+        _, _, Vh = torch.linalg.svd(Js)
+        dirs = Vh[:, -2:, :]  # (n, 2, 6): the two weakest directions, scaled coordinates
+        s = torch.tensor([float(v) for v in steps_mm], dtype=torch.float64)
+        offsets = torch.cat([s, -s])  # (2S,)
+        d = (offsets[None, None, :, None] * dirs[:, :, None, :]).reshape(n, -1, 6) / scale  # (n, 4S, 6)
+        k = d.shape[1]
+        xs = (x[:, None] + d[..., :3]).reshape(-1, 3)
+        Rs = (so3_exp(d[..., 3:]) @ R[:, None]).reshape(-1, 3, 3)
+        target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
+        xs, Rs, err, _ = newton_solve(
+            g, target, xs, Rs, tol_mm=tol_mm, max_iter=60, method="lm", det_min=1e-8, damping=1e-3
+        )
+        xs, Rs, err = xs.reshape(n, k, 3), Rs.reshape(n, k, 3, 3), err.reshape(n, k)
+        dist = torch.maximum(
+            torch.linalg.norm(xs - x[:, None], dim=-1),
+            radius * geodesic_angle(Rs, R[:, None].expand(n, k, 3, 3)),
+        )
+        other = (err < tol_mm) & (dist > distinct_mm)
+        if box is not None:
+            other &= box.contains(xs, Rs)
+        found = other.any(-1)
+        dist = torch.where(other, dist, torch.full_like(dist, math.inf))
+        j = dist.argmin(-1)
+        sel = torch.arange(n)
+        ox = torch.where(found[:, None], xs[sel, j], x)
+        oR = torch.where(found[:, None, None], Rs[sel, j], R)
+    return found, ox, oR

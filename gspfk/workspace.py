@@ -1,0 +1,60 @@
+"""The workspace box of Table 1 and membership tests.
+
+A pose is inside the box when ``|x|, |y|, |z| <= position_range_mm`` and its XYZ Euler angles
+(``R = Rx Ry Rz``, see :mod:`gspfk.rotations`) satisfy ``|rx|, |ry|, |rz| <= angle_range_deg``.
+:data:`TABLE1_BOX` is the paper's (+-50 mm, +-30 deg); :func:`gspfk.data.sample_poses` draws from
+such a box and :func:`gspfk.assembly.assembly_modes` and ``FKSolution.ambiguous`` ask whether
+another solution lies in one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from .rotations import matrix_to_euler
+
+__all__ = ["TABLE1_BOX", "WorkspaceBox"]
+
+
+@dataclass(frozen=True)
+class WorkspaceBox:
+    """An axis-aligned box in (x, y, z, rx, ry, rz) about the home pose.
+
+    Attributes:
+        position_range_mm: half-width of the box in x, y and z, mm.
+        angle_range_deg: half-width in each XYZ Euler angle, deg.
+    """
+
+    position_range_mm: float = 50.0
+    angle_range_deg: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not (self.position_range_mm > 0 and 0 < self.angle_range_deg < 90):
+            raise ValueError(
+                "a workspace box needs position_range_mm > 0 and 0 < angle_range_deg < 90 (Euler XYZ is "
+                f"unique there), got {self.position_range_mm}, {self.angle_range_deg}"
+            )
+
+    def contains(self, position_mm: torch.Tensor, rotation: torch.Tensor, *, slack: float = 1e-9) -> torch.Tensor:
+        """Which poses lie inside the box.
+
+        Args:
+            position_mm: ``(..., 3)``.
+            rotation: ``(..., 3, 3)``.
+            slack: relative tolerance on the box edges (a pose sampled on the edge counts as inside).
+
+        Returns:
+            ``(...)`` bool.
+        """
+        euler = matrix_to_euler(rotation.double())
+        # Beyond |ry| = 90 deg the XYZ angles wrap; such a pose is far outside a box of < 90 deg.
+        ok_pos = (position_mm.double().abs() <= self.position_range_mm * (1 + slack)).all(-1)
+        ok_rot = (euler.abs() <= math.radians(self.angle_range_deg) * (1 + slack)).all(-1)
+        return ok_pos & ok_rot
+
+
+#: Table 1 of the paper: +-50 mm and +-30 deg.
+TABLE1_BOX = WorkspaceBox(50.0, 30.0)

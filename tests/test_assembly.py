@@ -1,0 +1,113 @@
+"""All assembly modes, and FK that says when the legs do not determine the pose."""
+
+import pytest
+import torch
+
+import gspfk
+from gspfk.assembly import assembly_modes, nearby_modes
+from gspfk.rotations import geodesic_angle
+from gspfk.workspace import TABLE1_BOX, WorkspaceBox
+
+GEOM = gspfk.GSPGeometry.paper()
+
+
+@pytest.fixture(scope="module")
+def table1_100k():
+    p = gspfk.sample_poses(100_000, generator=torch.Generator().manual_seed(0))
+    return p, gspfk.inverse_kinematics(GEOM, p.position_mm, p.rotation)
+
+
+def _mirror(x, R):
+    """The platform reflected through the (planar) base: same legs for Table 2's coplanar hinges."""
+    M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=x.dtype))
+    return M @ R @ torch.tensor([0.0, 0.0, 1600.0], dtype=x.dtype) + M @ x, M @ R @ M
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", [0, 15620])
+def test_assembly_modes(table1_100k, index):
+    p, legs = table1_100k
+    modes = assembly_modes(GEOM, legs[index], n_starts=1000, generator=torch.Generator().manual_seed(1))
+    m = len(modes)
+    assert 2 <= m <= 40 and m % 2 == 0  # at most 40 (complex) solutions for a 6-6; mirror pairs
+    # every mode satisfies IK to 1e-9 mm
+    ik = gspfk.inverse_kinematics(GEOM, modes.position_mm, modes.rotation)
+    assert (ik - legs[index]).abs().max() < 1e-9 and modes.residual_mm.max() < 1e-9
+    # distinct
+    d = torch.cdist(modes.position_mm, modes.position_mm) + torch.eye(m, dtype=torch.float64) * 1e9
+    assert d.min() > 1e-3
+    # the true pose is among them, and in the box
+    dist = torch.linalg.norm(modes.position_mm - p.position_mm[index], dim=-1)
+    j = int(dist.argmin())
+    assert dist[j] < 1e-6 and geodesic_angle(modes.rotation[j], p.rotation[index]) < 1e-8 and modes.in_box[j]
+    # the set is closed under the base-plane mirror
+    for k in range(m):
+        xm, _ = _mirror(modes.position_mm[k], modes.rotation[k])
+        assert torch.linalg.norm(modes.position_mm - xm, dim=-1).min() < 1e-4
+    # stable when the number of starts doubles
+    more = assembly_modes(GEOM, legs[index], n_starts=2000, generator=torch.Generator().manual_seed(2))
+    assert len(more) == m
+    assert torch.cdist(more.position_mm, modes.position_mm).min(-1).values.max() < 1e-4
+    # det J signs: both sides of the singular surface occur; the true pose of 15620 is on the far side
+    assert set(modes.det_sign.tolist()) == {-1, 1}
+    if index == 15620:
+        assert int(modes.in_box.sum()) == 2 and int(modes.det_sign[j]) == -1
+
+
+def test_assembly_modes_batched_and_bad_input(table1_100k):
+    _, legs = table1_100k
+    out = assembly_modes(GEOM, legs[:2], n_starts=200)
+    assert isinstance(out, list) and len(out) == 2 and all(len(m) >= 2 for m in out)
+    assert "AssemblyModes(n=" in repr(out[0])
+    with pytest.raises(ValueError, match="n_starts"):
+        assembly_modes(GEOM, legs[0], n_starts=0)
+    with pytest.raises(ValueError, match=r"\(6,\) or \(B, 6\)"):
+        assembly_modes(GEOM, legs[:4].reshape(2, 2, 6))
+
+
+@pytest.mark.slow
+def test_ambiguous_poses_are_flagged_and_nothing_unflagged_is_wrong(table1_100k):
+    p, legs = table1_100k
+    sol = gspfk.forward_kinematics(GEOM, legs)
+    assert sol.converged.all()
+    ok, _ = gspfk.success_mask(sol, p.position_mm, p.rotation)
+    assert not (sol.converged & ~sol.ambiguous & ~ok).any()  # never converged, unflagged and wrong
+    assert sol.ambiguous[15620] and sol.ambiguous[40587]  # the two known ones (another mode in the box)
+    assert sol.ambiguous.double().mean() < 1e-4  # tiny: ~5e-5 in truth
+    # the second solution the flag speaks of is real and in the box
+    idx = torch.tensor([15620, 40587])
+    found, ox, oR = nearby_modes(GEOM, legs[idx], sol.position_mm[idx], sol.rotation[idx], box=TABLE1_BOX)
+    assert found.all()
+    torch.testing.assert_close(gspfk.inverse_kinematics(GEOM, ox, oR), legs[idx], rtol=0, atol=1e-8)
+    # without a box there is no notion of ambiguity, and the solve is plain Newton
+    plain = gspfk.forward_kinematics(GEOM, legs[:1000], box=None)
+    assert not plain.ambiguous.any()
+
+
+@pytest.mark.slow
+def test_second_tries_rescue_runaway_and_far_branch_solves():
+    # found on 10^6 poses (seed 1): from home, plain Newton runs off for 171223 and converges to a
+    # mode 1.6 m away (outside the box) for 587227
+    p = gspfk.sample_poses(1_000_000, generator=torch.Generator().manual_seed(1))
+    idx = torch.tensor([171223, 587227])
+    x, R = p.position_mm[idx], p.rotation[idx]
+    legs = gspfk.inverse_kinematics(GEOM, x, R)
+    plain = gspfk.forward_kinematics(GEOM, legs, box=None)
+    ok, _ = gspfk.success_mask(plain, x, R)
+    assert not ok.any()
+    sol = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-10)
+    ok6, _ = gspfk.success_mask(sol, x, R, tol_mm=1e-6, tol_deg=1e-6)
+    assert ok6.all() and not sol.ambiguous.any()
+
+
+def test_workspace_box():
+    p = gspfk.sample_poses(1000, generator=torch.Generator().manual_seed(3))
+    assert TABLE1_BOX.contains(p.position_mm, p.rotation).all()
+    small = WorkspaceBox(40.0, 25.0)
+    inside = small.contains(p.position_mm, p.rotation)
+    assert 0 < int(inside.sum()) < 1000
+    far = p.position_mm.clone()
+    far[:, 2] = 51.0
+    assert not TABLE1_BOX.contains(far, p.rotation).any()
+    with pytest.raises(ValueError, match="angle_range_deg"):
+        WorkspaceBox(10.0, 95.0)
