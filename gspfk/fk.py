@@ -20,6 +20,7 @@ float64 NumPy twin for one pose at a time is :class:`gspfk.fk_numpy.SinglePoseSo
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from dataclasses import dataclass, fields
@@ -28,6 +29,7 @@ from typing import NamedTuple
 import torch
 
 from .assembly import nearby_modes
+from .fk_numpy import SinglePoseSolver
 from .geometry import GSPGeometry
 from .ik import Pose, as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
 from .newton import METHODS, newton_solve
@@ -183,13 +185,35 @@ def forward_kinematics(
     back-propagates into ``leg_lengths_mm`` and the geometry's hinge points (and into the initial
     pose not at all, as it should for a converged solve).
     """
-    check_leg_lengths(leg_lengths_mm)
+    if not (isinstance(leg_lengths_mm, torch.Tensor) and leg_lengths_mm.dim() == 1 and leg_lengths_mm.shape[0] == 6):
+        check_leg_lengths(leg_lengths_mm)  # (one pose: SinglePoseSolver checks finiteness, cheaper)
+    elif not leg_lengths_mm.is_floating_point():
+        raise TypeError(f"leg_lengths_mm must have a floating dtype, got {leg_lengths_mm.dtype}")
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if not tol_mm > 0:
         raise ValueError(f"tol_mm must be positive, got {tol_mm}")
     if not (isinstance(max_iter, int) and max_iter >= 0):
         raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+    needs_grad = torch.is_grad_enabled() and (
+        leg_lengths_mm.requires_grad
+        or any(t.requires_grad for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
+    )
+    if (
+        leg_lengths_mm.dim() == 1
+        and not needs_grad
+        and method == "newton"
+        and leg_lengths_mm.device.type == "cpu"
+        and (dtype is None or dtype == torch.float64)
+        and max_iter >= 1
+        and (isinstance(init, str) and init == "home" or _single_pair(init))
+    ):
+        # One pose, no gradient: the float64 NumPy twin is ~10x faster than torch's dispatch
+        x0, R0 = (None, None) if isinstance(init, str) else (init[0], as_rotation_matrix(init[1]))
+        fast = _single_pose_numpy(geom, leg_lengths_mm, x0, R0, tol_mm=tol_mm, max_iter=max_iter, box=box)
+        if fast is not None:
+            return fast
+    check_leg_lengths(leg_lengths_mm)
     x0, R0 = initial_pose(init, geom, leg_lengths_mm, generator=generator)
     out_dtype = leg_lengths_mm.dtype
     cdtype = dtype or out_dtype
@@ -201,7 +225,7 @@ def forward_kinematics(
     target = leg_lengths_mm.detach().to(cdtype).expand(batch + (6,)).reshape(-1, 6)
     x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()
     R = R0.detach().expand(batch + (3, 3)).reshape(-1, 3, 3).clone()
-    with torch.no_grad():
+    with torch.no_grad(), _intra_op_threads(1 if target.shape[0] <= SMALL_SOLVE_POSES else torch.get_num_threads()):
         x, R, err, iters = newton_solve(
             g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping
         )
@@ -212,10 +236,6 @@ def forward_kinematics(
     converged = err < tol_mm
 
     x_out, R_out = x, R
-    needs_grad = torch.is_grad_enabled() and (
-        leg_lengths_mm.requires_grad
-        or any(t.requires_grad for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
-    )
     if needs_grad:
         # Implicit-function derivatives, to second order. Step 1 is a Newton step with J held
         # constant: its value is the solution and its derivative d pose / d l* = J^{-1} is exact.
@@ -255,6 +275,67 @@ def forward_kinematics(
 AMBIGUITY_DET = 0.25
 #: Below this ``|det|`` the pose is on the singular surface: the legs do not fix it locally.
 SINGULAR_DET = 1e-6
+
+
+#: Batches up to this many poses are solved with one intra-op thread. Measured beside a busy process
+#: on 2 cores (``python -m benchmarks.bench_fk``): 4000 poses took 53 ms with 1 thread and 132 ms
+#: with 2; small tensors gain nothing from a second thread even on a quiet machine.
+SMALL_SOLVE_POSES = 16384
+
+
+@contextlib.contextmanager
+def _intra_op_threads(n: int):
+    """Temporarily set torch's intra-op thread count (a process-wide setting; restored on exit)."""
+    old = torch.get_num_threads()
+    if n == old:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def _numpy_solver(geom: GSPGeometry, tol_mm: float, max_iter: int) -> SinglePoseSolver:
+    # one NumPy copy of the hinge points per geometry (keyed on the tensors' storage and version,
+    # so an in-place edit of the geometry is seen)
+    key = tuple((t.data_ptr(), t._version) for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
+    cached = getattr(geom, "_numpy_solver_cache", None)
+    if cached is None or cached[0] != key:
+        cached = (key, SinglePoseSolver(geom, tol_mm=tol_mm, max_iter=max(max_iter, 1)))
+        geom._numpy_solver_cache = cached
+    return cached[1]
+
+
+def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):
+    """One pose without autograd through the NumPy twin; ``None`` when the torch path must decide
+    (not converged, outside the box, or close enough to the singular surface to need the
+    ambiguity search)."""
+    solver = _numpy_solver(geom, tol_mm, max_iter)
+    legs = leg_lengths_mm.detach().double().numpy()
+    x_np = x0.detach().double().numpy() if x0 is not None else None
+    R_np = R0.detach().double().numpy() if R0 is not None else None
+    s = solver.solve(legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter)
+    if not s.converged:
+        return None
+    if box is not None:
+        R = s.rotation
+        euler = (math.atan2(-R[1, 2], R[2, 2]), math.asin(max(-1.0, min(1.0, R[0, 2]))), math.atan2(-R[0, 1], R[0, 0]))
+        lim = math.radians(box.angle_range_deg) * (1 + 1e-9)
+        if max(abs(v) for v in s.position_mm) > box.position_range_mm * (1 + 1e-9) or max(map(abs, euler)) > lim:
+            return None
+        if solver.scaled_abs_det(s.position_mm, s.rotation) < AMBIGUITY_DET:
+            return None
+    dt = leg_lengths_mm.dtype
+    return FKSolution(
+        position_mm=torch.from_numpy(s.position_mm).to(dt),
+        rotation=torch.from_numpy(s.rotation).to(dt),
+        converged=torch.tensor(True),
+        iterations=torch.tensor(s.iterations),
+        residual_mm=torch.tensor(s.residual_mm, dtype=dt),
+        ambiguous=torch.tensor(False),
+    )
 
 
 def _scaled_det(g, x, R) -> torch.Tensor:
@@ -303,6 +384,17 @@ def _rescue(g, target, x, R, err, iters, box, *, tol_mm, max_iter):
     x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
     iters[sel] += its.reshape(n, m).sum(-1)[has]
     return x, R, err, iters
+
+
+def _single_pair(init) -> bool:
+    """A ``(position (3,), rotation (3, 3) | (4,))`` pair of CPU tensors for one pose."""
+    return (
+        isinstance(init, (tuple, list))
+        and len(init) == 2
+        and all(isinstance(t, torch.Tensor) and t.device.type == "cpu" and not t.requires_grad for t in init)
+        and tuple(init[0].shape) == (3,)
+        and tuple(init[1].shape) in ((3, 3), (4,))
+    )
 
 
 def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home", **kwargs) -> FKSolution:

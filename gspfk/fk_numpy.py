@@ -10,6 +10,7 @@ when gradients are needed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,14 +40,33 @@ class SinglePoseSolution:
 
 
 def _so3_exp(w: np.ndarray) -> np.ndarray:
-    th2 = float(w @ w)
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
+    th2 = wx * wx + wy * wy + wz * wz
     if th2 < 1e-8:
         a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
     else:
-        th = th2**0.5
-        a, b = np.sin(th) / th, (1.0 - np.cos(th)) / th2
-    return np.eye(3) + a * K + b * (K @ K)
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    # I + a [w]x + b [w]x^2, with [w]x^2 = w w^T - |w|^2 I, written out: NumPy's per-call overhead
+    # (~1 us) dominates 3x3 arithmetic, so fewer calls is faster
+    c = 1.0 - b * th2
+    return np.array(
+        [
+            [c + b * wx * wx, b * wx * wy - a * wz, b * wx * wz + a * wy],
+            [b * wx * wy + a * wz, c + b * wy * wy, b * wy * wz - a * wx],
+            [b * wx * wz - a * wy, b * wy * wz + a * wx, c + b * wz * wz],
+        ]
+    )
+
+
+def _jacobian(arm: np.ndarray, leg: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Rows ``[u_i^T, (r_i x u_i)^T]``, the cross product by columns (np.cross costs ~10 us a call)."""
+    u = leg / lengths[:, None]
+    cross = arm[:, _I1] * u[:, _I2] - arm[:, _I2] * u[:, _I1]
+    return np.concatenate((u, cross), axis=1)
+
+
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 class SinglePoseSolver:
@@ -73,13 +93,16 @@ class SinglePoseSolver:
         self.pivot_mm = geom.pivot_mm.detach().double().cpu().numpy()
         self.arm_home_mm = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
         self.tol_mm, self.max_iter = float(tol_mm), max_iter
+        self.radius_mm = float(np.linalg.norm(self.arm_home_mm, axis=1).mean())
 
     @staticmethod
     def _check_start(position_mm, rotation) -> tuple[np.ndarray, np.ndarray]:
         x = np.zeros(3) if position_mm is None else np.array(position_mm, dtype=np.float64)
-        R = np.eye(3) if rotation is None else np.array(rotation, dtype=np.float64)
         if x.shape != (3,) or not np.isfinite(x).all():
             raise ValueError(f"position_mm must be 3 finite values, got shape {x.shape}")
+        if rotation is None:
+            return x, np.eye(3)
+        R = np.array(rotation, dtype=np.float64)
         if R.shape != (3, 3) or not np.isfinite(R).all():
             raise ValueError(f"rotation must be a finite (3, 3) matrix, got shape {R.shape}")
         err = np.abs(R.T @ R - np.eye(3)).max()
@@ -89,13 +112,30 @@ class SinglePoseSolver:
             raise ValueError("rotation must have det +1; a reflection would give a mirrored pose")
         return x, R
 
-    def solve(self, leg_lengths_mm, position_mm=None, rotation=None) -> SinglePoseSolution:
+    def scaled_abs_det(self, position_mm: np.ndarray, rotation: np.ndarray) -> float:
+        """``|det|`` of the column-scaled Jacobian (as ``gspfk.fk`` uses for its ambiguity test)."""
+        arm = self.arm_home_mm @ rotation.T
+        leg = arm + (self.pivot_mm + position_mm) - self.base_mm
+        J = _jacobian(arm, leg, np.sqrt((leg * leg).sum(1)))
+        J[:, 3:] /= self.radius_mm
+        return abs(float(np.linalg.det(J)))
+
+    def solve(
+        self,
+        leg_lengths_mm,
+        position_mm=None,
+        rotation=None,
+        *,
+        tol_mm: float | None = None,
+        max_iter: int | None = None,
+    ) -> SinglePoseSolution:
         """Solve for the pose with these six leg lengths.
 
         Args:
             leg_lengths_mm: ``(6,)`` target leg lengths, mm (any array-like).
             position_mm: ``(3,)`` initial position; home (0) if omitted.
             rotation: ``(3, 3)`` initial rotation; I if omitted.
+            tol_mm, max_iter: override the solver's for this call.
 
         Returns:
             :class:`SinglePoseSolution`.
@@ -105,22 +145,23 @@ class SinglePoseSolver:
         """
         L = np.asarray(leg_lengths_mm, dtype=np.float64)
         if L.shape != (6,) or not np.isfinite(L).all():
-            raise ValueError(f"leg_lengths_mm must be 6 finite values, got shape {L.shape}")
+            raise ValueError(f"leg_lengths_mm must be 6 finite values (no NaN or inf), got shape {L.shape}")
         x, R = self._check_start(position_mm, rotation)
+        tol = self.tol_mm if tol_mm is None else float(tol_mm)
+        cap = self.max_iter if max_iter is None else int(max_iter)
         limit = 1e3 * max(float(np.abs(L).max()), 1.0)
         err = float("inf")
-        for it in range(self.max_iter + 1):
+        for it in range(cap + 1):
             arm = self.arm_home_mm @ R.T  # rows R (b_i - p)
             leg = arm + (self.pivot_mm + x) - self.base_mm
             lengths = np.sqrt((leg * leg).sum(1))
             res = lengths - L
             err = float(np.abs(res).max())
-            if err < self.tol_mm:
+            if err < tol:
                 return SinglePoseSolution(x, R, True, it, err)
-            if it == self.max_iter or not err < limit:
+            if it == cap or not err < limit:
                 return SinglePoseSolution(x, R, False, it, err)
-            u = leg / lengths[:, None]
-            J = np.hstack([u, np.cross(arm, u)])
+            J = _jacobian(arm, leg, lengths)
             try:
                 step = np.linalg.solve(J, -res)
             except np.linalg.LinAlgError:  # singular: damped least squares instead
@@ -128,4 +169,4 @@ class SinglePoseSolver:
                 step = np.linalg.solve(JtJ + 1e-3 * np.diag(np.diag(JtJ)) + 1e-12 * np.eye(6), -J.T @ res)
             x = x + step[:3]
             R = _so3_exp(step[3:]) @ R
-        return SinglePoseSolution(x, R, False, self.max_iter, err)
+        return SinglePoseSolution(x, R, False, cap, err)

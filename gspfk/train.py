@@ -46,13 +46,22 @@ __all__ = [
 
 CHECKPOINT_FORMAT = "gspfk-checkpoint-v1"
 
+OPTIMIZERS = ("adam", "adamw")
+SCHEDULES = ("constant", "onecycle")
+
 #: Training presets. ``"fast"`` also shrinks the model (:data:`gspfk.nn.models.TINY_KWARGS`) unless
 #: ``model_kwargs`` are given: it is what tests and notebooks in fast mode (``gspfk.FAST``) run.
 PRESETS = {
     "paper": dict(epochs=800, batch_size=4000, lr=1e-3, n_total=500_000, n_eval=100_000),
     "cpu": dict(epochs=15, batch_size=500, lr=1e-3, n_total=50_000, n_eval=10_000),
     "fast": dict(epochs=3, batch_size=200, lr=1e-3, n_total=4_000, n_eval=800),
-}
+    # the recipe beyond the paper (issue "learned FK on a laptop"): AdamW, one-cycle, clipping,
+    # standardisation fitted on the training split; sized for about 15 minutes on 2 CPU cores
+    "laptop": dict(
+        epochs=40, batch_size=1024, lr=2e-3, n_total=500_000, n_eval=20_000, optimizer="adamw",
+        weight_decay=1e-5, schedule="onecycle", grad_clip=1.0, standardize=True,
+    ),
+}  # fmt: skip
 
 
 class CheckpointMismatchError(ValueError):
@@ -81,6 +90,13 @@ class TrainConfig:
     pivot: str = "base"
     device: str = "auto"
     dtype: str = "float32"
+    # the recipe (the paper's defaults: Adam at a constant rate, no clipping, fixed scaling)
+    optimizer: str = "adam"
+    weight_decay: float = 0.0
+    schedule: str = "constant"
+    warmup_fraction: float = 0.1
+    grad_clip: float | None = None
+    standardize: bool = False
 
     def __post_init__(self) -> None:
         model_family(self.model)  # raises ValueError for an unknown model
@@ -98,6 +114,30 @@ class TrainConfig:
             raise ValueError(f"n_eval must be an integer >= 0, got {self.n_eval!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if not 0 < self.warmup_fraction < 1:
+            raise ValueError(f"warmup_fraction must be in (0, 1), got {self.warmup_fraction}")
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise ValueError(f"grad_clip must be positive or None, got {self.grad_clip}")
+
+    def make_optimizer(self, params):
+        """The optimiser of the recipe (Adam as in the paper, or AdamW)."""
+        if self.optimizer == "adam":
+            return torch.optim.Adam(params, lr=self.lr, weight_decay=self.weight_decay)
+        return torch.optim.AdamW(params, lr=self.lr, weight_decay=self.weight_decay)
+
+    def make_schedule(self, opt, total_steps: int):
+        """``None`` (constant rate) or one-cycle: linear warm-up over ``warmup_fraction`` of the
+        steps to ``lr``, then cosine annealing to ``lr / 1e4``."""
+        if self.schedule == "constant":
+            return None
+        return torch.optim.lr_scheduler.OneCycleLR(
+            opt, max_lr=self.lr, total_steps=max(total_steps, 1), pct_start=self.warmup_fraction,
+            anneal_strategy="cos", div_factor=25.0, final_div_factor=400.0,
+        )  # fmt: skip
 
     @classmethod
     def preset(cls, name: str, **overrides) -> TrainConfig:
@@ -220,12 +260,18 @@ def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_
 
 
 # ---------------------------------------------------------------------------- training
-def _prepare(config: TrainConfig, model: PoseRegressor, device, dtype, cache_dir):
-    train_set, test_set = load_or_make_dataset(config.dataset_spec(), cache_dir)
+def _train_split(config: TrainConfig, cache_dir):
+    train_set, _ = load_or_make_dataset(config.dataset_spec(), cache_dir)
     if config.n_train is not None:
         if config.n_train > len(train_set):
             raise ValueError(f"n_train={config.n_train} exceeds the {len(train_set)} training poses of n_total")
         train_set = train_set[: config.n_train]
+    return train_set
+
+
+def _prepare(config: TrainConfig, model: PoseRegressor, device, dtype, cache_dir):
+    train_set = _train_split(config, cache_dir)
+    _, test_set = load_or_make_dataset(config.dataset_spec(), cache_dir)
     test_set = test_set[: config.n_eval]
     inputs = model.encode(train_set.leg_lengths_mm.to(device=device))
     return inputs, train_set.to(dtype=dtype, device=device), test_set
@@ -260,7 +306,7 @@ def train(
     geom = GSPGeometry.paper(pivot=config.pivot)
     torch.manual_seed(config.seed)
     model: PoseRegressor = build_model(config.model, geom, **config.model_kwargs).to(dtype=dtype, device=device)
-    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    opt = config.make_optimizer(model.parameters())
     history: list[dict] = []
     start_epoch = 0
     ckpt_path = csv_path = None
@@ -280,10 +326,21 @@ def train(
             opt.load_state_dict(old["optimizer"])
             history = old["history"]
             start_epoch = old["epoch"] + 1
+            resumed_schedule = old.get("schedule")
+        else:
+            resumed_schedule = None
+    else:
+        resumed_schedule = None
 
+    train_set = _train_split(config, cache_dir)
+    if config.standardize and start_epoch == 0:
+        model.fit_scaling(train_set)  # buffers: saved with the weights, restored on resume
     inputs, targets, test_set = _prepare(config, model, device, dtype, cache_dir)
     n = inputs.shape[0]
     steps = len(_batches(torch.arange(n), config.batch_size))
+    sched = config.make_schedule(opt, config.epochs * steps)
+    if sched is not None and resumed_schedule is not None:
+        sched.load_state_dict(resumed_schedule)
 
     def save(epoch: int) -> None:
         if ckpt_path is None:
@@ -297,6 +354,7 @@ def train(
             "epoch": epoch,
             "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
             "optimizer": opt.state_dict(),
+            "schedule": sched.state_dict() if sched is not None else None,
             "history": history,
         }
         atomic_write(ckpt_path, lambda p: torch.save(blob, p))
@@ -314,10 +372,16 @@ def train(
                 opt.zero_grad(set_to_none=True)
                 loss = model.loss(model(inputs[idx]), targets[idx], beta=config.beta)
                 loss.backward()
+                if config.grad_clip is not None:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
                 opt.step()
+                if sched is not None:
+                    sched.step()
                 total += float(loss.detach()) * idx.numel()
                 bar.update(1)
             row = {"epoch": epoch, "train_loss": total / n, "epoch_s": time.perf_counter() - t0}
+            row["wall_s"] = (history[-1]["wall_s"] if history else 0.0) + row["epoch_s"]
+            row["lr"] = opt.param_groups[0]["lr"]
             if len(test_set):
                 position_mm, rotation = model.predict(test_set.leg_lengths_mm, batch_size=4000)
                 row.update(pose_metrics(position_mm, rotation, test_set.position_mm, test_set.rotation))

@@ -76,6 +76,10 @@ class PoseRegressor(nn.Module):
         position_mm, rotation = self.decode(raw)
         return pose_loss(position_mm, rotation, target.position_mm, target.rotation, beta)
 
+    def fit_scaling(self, train: FKDataset) -> None:
+        """Fit input and output standardisation on a training split (the trainer's
+        ``standardize``); models with fixed physical scaling keep theirs (the default)."""
+
     # ------------------------------------------------------------------ helpers
     @property
     def dtype(self) -> torch.dtype:

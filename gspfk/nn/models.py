@@ -14,7 +14,10 @@ checkpoint carries them.
 
 from __future__ import annotations
 
+import math
+
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from .. import graph
@@ -27,7 +30,7 @@ from ..rotations import representation_dim, representation_to_matrix, rotation_e
 from .base import PoseRegressor
 from .layers import ChebGAC, ChebGConv, GraAttention, ResSemGConv, SemGConvBlock
 
-__all__ = ["MODEL_NAMES", "TINY_KWARGS", "GCTFKP", "MLPBaseline", "build_model", "model_family"]
+__all__ = ["MODEL_NAMES", "TINY_KWARGS", "GCTFKP", "MLPBaseline", "ResMLP", "build_model", "model_family"]
 
 
 class MLPBlock(nn.Sequential):
@@ -190,6 +193,98 @@ class MLPBaseline(PoseRegressor):
         return f"layers={self.config['layers']}, width={self.config['width']}"
 
 
+class ResidualBlock(nn.Module):
+    r"""Pre-norm residual block: :math:`h + W_2\,\mathrm{SiLU}(W_1\,\mathrm{LN}(h))`."""
+
+    def __init__(self, width: int, expansion: int = 2):
+        super().__init__()
+        self.norm = nn.LayerNorm(width)
+        self.fc1 = nn.Linear(width, expansion * width)
+        self.fc2 = nn.Linear(expansion * width, width)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return h + self.fc2(F.silu(self.fc1(self.norm(h))))
+
+
+class ResMLP(PoseRegressor):
+    r"""A residual MLP with a 9D SVD rotation head: the strong model beyond the paper.
+
+    .. math::
+
+        \tilde l = (l - \mu_l) / \sigma_l \;\to\; \mathrm{Linear}(6, w) \;\to\;
+        \mathrm{ResidualBlock}^{\times b} \;\to\; \mathrm{LN} \;\to\; \mathrm{Linear}(w, 3 + 9)
+
+    The position head is de-standardised (``position_mm = raw * sigma_x + mu_x``) and the 9 rotation
+    outputs are orthogonalised by eq. (16). The loss is the mean squared standardised position error
+    plus ``rotation_weight`` times the mean squared Frobenius rotation error. Scaling constants are
+    buffers: fitted on the training split by :meth:`fit_scaling` (the trainer's ``standardize``),
+    defaulting to the home legs and 100 mm, and Table 1's 50 / sqrt(3) mm.
+
+    Args:
+        geometry: the platform (Table 2 by default; only for the default scaling).
+        width: hidden width; blocks: residual blocks; expansion: inner width factor of a block.
+        rotation_weight: weight of the rotation term of the loss.
+    """
+
+    def __init__(
+        self,
+        geometry: GSPGeometry | None = None,
+        width: int = 192,
+        blocks: int = 3,
+        expansion: int = 2,
+        rotation_weight: float = 1.0,
+    ):
+        super().__init__()
+        geometry = geometry or GSPGeometry.paper()
+        self.config = dict(width=width, blocks=blocks, expansion=expansion, rotation_weight=rotation_weight)
+        self.rotation = "9d"
+        self.geometry = geometry.to(dtype=torch.float64, device="cpu")
+        self.register_buffer("input_shift", self.geometry.home_leg_lengths_mm.float().clone())
+        self.register_buffer("input_scale", torch.full((6,), 100.0))
+        self.register_buffer("position_shift_mm", torch.zeros(3))
+        self.register_buffer("position_scale_mm", torch.full((3,), 50.0 / math.sqrt(3.0)))
+        self.embed = nn.Linear(6, width)
+        self.blocks = nn.ModuleList(ResidualBlock(width, expansion) for _ in range(blocks))
+        self.norm = nn.LayerNorm(width)
+        self.head = nn.Linear(width, 3 + 9)
+
+    def fit_scaling(self, train: FKDataset) -> None:
+        legs, pos = train.leg_lengths_mm.double(), train.position_mm.double()
+        self.input_shift.copy_(legs.mean(0))
+        self.input_scale.copy_(legs.std(0).clamp_min(1e-6))
+        self.position_shift_mm.copy_(pos.mean(0))
+        self.position_scale_mm.copy_(pos.std(0).clamp_min(1e-6))
+
+    def encode(self, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
+        """``(B, 6)`` mm -> standardised leg lengths ``(B, 6)`` in the model's dtype."""
+        x = (leg_lengths_mm.double() - self.input_shift.double()) / self.input_scale.double()
+        return x.to(self.input_scale.dtype)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, 6)`` standardised legs -> ``(standardised position (B, 3), raw 9D rotation (B, 9))``."""
+        if x.dim() != 2 or x.shape[1] != 6:
+            raise ValueError(f"ResMLP takes standardised leg lengths of shape (B, 6), got {tuple(x.shape)}")
+        h = self.embed(x)
+        for block in self.blocks:
+            h = block(h)
+        out = self.head(self.norm(h))
+        return out[:, :3], out[:, 3:]
+
+    def decode(self, raw) -> Pose:
+        p, r = raw
+        return Pose(p * self.position_scale_mm + self.position_shift_mm, representation_to_matrix("9d", r))
+
+    def loss(self, raw, target: FKDataset, *, beta: float = DEFAULT_BETA) -> torch.Tensor:
+        """Mean squared standardised position error + ``rotation_weight`` x mean squared Frobenius
+        rotation error (``beta`` is not used)."""
+        p, r = raw
+        dp = p - (target.position_mm - self.position_shift_mm) / self.position_scale_mm
+        R = representation_to_matrix("9d", r)
+        return (dp * dp).sum(-1).mean() + self.config["rotation_weight"] * ((R - target.rotation) ** 2).sum(
+            (-2, -1)
+        ).mean()
+
+
 _GCT_VARIANTS = {
     "gct-fkp": {},
     "gct-fkp-small": {"blocks": 2},
@@ -201,10 +296,10 @@ _GCT_VARIANTS = {
     "gct-fkp-10d": {"rotation": "10d"},
 }
 #: Every registered model name (the CLI's ``--model`` choices).
-MODEL_NAMES = list(_GCT_VARIANTS) + [f"mlp-{n}" for n in range(1, 6)]
+MODEL_NAMES = list(_GCT_VARIANTS) + [f"mlp-{n}" for n in range(1, 6)] + ["resmlp"]
 
 #: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset).
-TINY_KWARGS = {"gct-fkp": {"hidden": 32, "blocks": 1}, "mlp": {"width": 64}}
+TINY_KWARGS = {"gct-fkp": {"hidden": 32, "blocks": 1}, "mlp": {"width": 64}, "resmlp": {"width": 32, "blocks": 1}}
 
 
 def model_family(name: str) -> str:
@@ -213,6 +308,8 @@ def model_family(name: str) -> str:
         return "gct-fkp"
     if name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
         return "mlp"
+    if name == "resmlp":
+        return "resmlp"
     raise ValueError(f"unknown model {name!r}; choose from {MODEL_NAMES}")
 
 
@@ -224,6 +321,9 @@ def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> 
         geometry: the platform (Table 2 by default).
         overrides: constructor arguments (``hidden=48`` for a small GCT-FKP, ``width=256`` for an MLP).
     """
-    if model_family(name) == "gct-fkp":
+    family = model_family(name)
+    if family == "gct-fkp":
         return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
+    if family == "resmlp":
+        return ResMLP(geometry, **overrides)
     return MLPBaseline(geometry, layers=int(name[4:]), **overrides)
