@@ -57,6 +57,7 @@ __all__ = [
     "leg_jacobian",
     "leg_lengths_from_displacements",
     "load_model",
+    "load_pretrained",
     "load_or_make_dataset",
     "make_dataset",
     "rotations",
@@ -65,6 +66,22 @@ __all__ = [
     "success_mask",
     "top_hinge_points",
 ]
+
+
+def __getattr__(name: str):
+    # the shipped weights live in the top layer; reading them loads the learning stack, on demand
+    if name == "PRETRAINED":
+        from .weights import PRETRAINED
+
+        return PRETRAINED
+    raise AttributeError(f"module 'gspfk' has no attribute {name!r}")
+
+
+def load_pretrained(name: str = "best", **kwargs):
+    """Shipped trained weights by name (``"best"``: the most accurate); see :func:`gspfk.weights.load_pretrained`."""
+    from .weights import load_pretrained as _load
+
+    return _load(name, **kwargs)
 
 
 def load_model(path, **kwargs):

@@ -124,8 +124,8 @@ def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, gener
     if hasattr(init, "predict"):
         position_mm, rotation = init.predict(leg_lengths_mm)
         # A float32 network's rotations are ~1e-6 off orthonormal, and Newton's left-multiplied
-        # updates would keep that error: project them onto SO(3) (SVD) in the caller's dtype.
-        rotation = rotation_9d_to_matrix(rotation.to(dtype=dt, device=dev).reshape(batch + (9,)))
+        # updates would keep that error: project them onto SO(3) in the caller's dtype.
+        rotation = _orthonormalize(rotation.to(dtype=dt, device=dev).reshape(batch + (3, 3)))
         return Pose(position_mm.to(dtype=dt, device=dev), rotation)
     if isinstance(init, (str, os.PathLike)):
         raise TypeError(
@@ -185,6 +185,40 @@ def forward_kinematics(
     back-propagates into ``leg_lengths_mm`` and the geometry's hinge points (and into the initial
     pose not at all, as it should for a converged solve).
     """
+    # Small tensors gain nothing from a second intra-op thread, and lose up to 20x beside a busy
+    # process: the whole call (checks, solve, box and ambiguity tests) runs on one thread.
+    n = leg_lengths_mm.numel() // 6 if isinstance(leg_lengths_mm, torch.Tensor) else 0
+    with _intra_op_threads(1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()):
+        return _forward_kinematics(
+            geom,
+            leg_lengths_mm,
+            init,
+            tol_mm=tol_mm,
+            max_iter=max_iter,
+            method=method,
+            generator=generator,
+            dtype=dtype,
+            box=box,
+            det_min=det_min,
+            damping=damping,
+        )
+
+
+def _forward_kinematics(
+    geom: GSPGeometry,
+    leg_lengths_mm: torch.Tensor,
+    init="home",
+    *,
+    tol_mm: float = 1e-4,
+    max_iter: int = 50,
+    method: str = "newton",
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype | None = torch.float64,
+    box: WorkspaceBox | None = TABLE1_BOX,
+    det_min: float = 1e-8,
+    damping: float = 1e-3,
+) -> FKSolution:
+    """The body of :func:`forward_kinematics` (same arguments)."""
     if not (isinstance(leg_lengths_mm, torch.Tensor) and leg_lengths_mm.dim() == 1 and leg_lengths_mm.shape[0] == 6):
         check_leg_lengths(leg_lengths_mm)  # (one pose: SinglePoseSolver checks finiteness, cheaper)
     elif not leg_lengths_mm.is_floating_point():
@@ -225,7 +259,7 @@ def forward_kinematics(
     target = leg_lengths_mm.detach().to(cdtype).expand(batch + (6,)).reshape(-1, 6)
     x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()
     R = R0.detach().expand(batch + (3, 3)).reshape(-1, 3, 3).clone()
-    with torch.no_grad(), _intra_op_threads(1 if target.shape[0] <= SMALL_SOLVE_POSES else torch.get_num_threads()):
+    with torch.no_grad():
         x, R, err, iters = newton_solve(
             g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping
         )
@@ -384,6 +418,23 @@ def _rescue(g, target, x, R, err, iters, box, *, tol_mm, max_iter):
     x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
     iters[sel] += its.reshape(n, m).sum(-1)[has]
     return x, R, err, iters
+
+
+def _orthonormalize(R: torch.Tensor) -> torch.Tensor:
+    """The nearest rotation to each nearly orthonormal ``R``: two Newton-Schulz polar steps
+    ``R <- R (3 I - R^T R) / 2`` (error e -> ~e^2 each; 1e-6 -> 1e-24) where ``R`` is within 0.1 of
+    orthonormal, an SVD (eq. (16)) elsewhere. 10x cheaper than an SVD for 4000 poses."""
+    eye = torch.eye(3, dtype=R.dtype, device=R.device)
+    err = (R.transpose(-1, -2) @ R - eye).abs().amax((-1, -2))
+    near = (err < 0.1) & (torch.linalg.det(R) > 0)
+    out = R
+    for _ in range(2):
+        out = 0.5 * out @ (3 * eye - out.transpose(-1, -2) @ out)
+    if not bool(near.all()):
+        far = ~near
+        out = out.clone()
+        out[far] = rotation_9d_to_matrix(R[far].reshape(-1, 9))
+    return out
 
 
 def _single_pair(init) -> bool:

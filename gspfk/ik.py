@@ -164,7 +164,9 @@ def leg_vectors(geom: GSPGeometry, position_mm: torch.Tensor, rotation: torch.Te
     Returns:
         :class:`LegVectors` ``(arm_mm, leg_mm, lengths_mm)``.
     """
-    arm = torch.einsum("...ij,kj->...ki", rotation, geom.top_points_mm - geom.pivot_mm)
+    # einsum returns a (.., 6, 3) view with strides (18, 1, 6); made contiguous, the sums and the
+    # norm over the last dim below run 5x faster (3.2 -> 0.6 ms for 4000 poses)
+    arm = torch.einsum("...ij,kj->...ki", rotation, geom.top_points_mm - geom.pivot_mm).contiguous()
     leg = arm + (geom.pivot_mm + position_mm.unsqueeze(-2)) - geom.base_points_mm
     return LegVectors(arm, leg, torch.linalg.norm(leg, dim=-1))
 

@@ -14,8 +14,6 @@ from dataclasses import dataclass
 
 import torch
 
-from .rotations import matrix_to_euler
-
 __all__ = ["TABLE1_BOX", "WorkspaceBox"]
 
 
@@ -49,10 +47,15 @@ class WorkspaceBox:
         Returns:
             ``(...)`` bool.
         """
-        euler = matrix_to_euler(rotation.double())
-        # Beyond |ry| = 90 deg the XYZ angles wrap; such a pose is far outside a box of < 90 deg.
+        R = rotation.double()
+        # R = Rx Ry Rz: R[0, 2] = sin ry, and rx, rz from the last column and the first row (as
+        # gspfk.rotations.matrix_to_euler, written out: this runs on every FK result)
+        lim = math.radians(self.angle_range_deg) * (1 + slack)
+        ry = torch.asin(R[..., 0, 2].clamp(-1.0, 1.0))
+        rx = torch.atan2(-R[..., 1, 2], R[..., 2, 2])
+        rz = torch.atan2(-R[..., 0, 1], R[..., 0, 0])
+        ok_rot = (ry.abs() <= lim) & (rx.abs() <= lim) & (rz.abs() <= lim)
         ok_pos = (position_mm.double().abs() <= self.position_range_mm * (1 + slack)).all(-1)
-        ok_rot = (euler.abs() <= math.radians(self.angle_range_deg) * (1 + slack)).all(-1)
         return ok_pos & ok_rot
 
 

@@ -111,3 +111,13 @@ def test_workspace_box():
     assert not TABLE1_BOX.contains(far, p.rotation).any()
     with pytest.raises(ValueError, match="angle_range_deg"):
         WorkspaceBox(10.0, 95.0)
+
+
+def test_box_membership_agrees_with_matrix_to_euler():
+    from gspfk.rotations import matrix_to_euler
+
+    g = torch.Generator().manual_seed(5)
+    R = gspfk.rotations.euler_to_matrix((2 * torch.rand(2000, 3, generator=g, dtype=torch.float64) - 1) * 0.8)
+    x = torch.zeros(2000, 3, dtype=torch.float64)
+    want = (matrix_to_euler(R).abs() <= torch.deg2rad(torch.tensor(30.0, dtype=torch.float64))).all(-1)
+    assert torch.equal(TABLE1_BOX.contains(x, R), want) and 0 < int(want.sum()) < 2000

@@ -326,4 +326,7 @@ def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> 
         return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
     if family == "resmlp":
         return ResMLP(geometry, **overrides)
-    return MLPBaseline(geometry, layers=int(name[4:]), **overrides)
+    layers = overrides.pop("layers", int(name[4:]))
+    if layers != int(name[4:]):
+        raise ValueError(f"model {name!r} has {int(name[4:])} hidden layers, not layers={layers}")
+    return MLPBaseline(geometry, layers=layers, **overrides)

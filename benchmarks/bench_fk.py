@@ -1,0 +1,165 @@
+"""Exact FK: the hybrid solver (learned initial value + Newton), the single-pose path, and the
+batched solve beside a busy process.
+
+    python -m benchmarks.bench_fk [--model NAME|PATH] [--n 4000] [--n-check 100000]
+
+* hybrid: ``forward_kinematics(geom, legs, init=model, tol_mm=1e-9)`` for ``--n`` Table 1 poses,
+  end to end (network + Newton + box and ambiguity checks), against the home start; then the
+  exactness check on ``--n-check`` fresh poses: every pose not flagged ambiguous within 1e-6 mm
+  and 1e-6 deg of the truth, and how often the learned start lands on the true branch where the
+  legs are ambiguous.
+* single pose: ``forward_kinematics`` for one set of legs (NumPy twin, no gradient), the same
+  through torch (``requires_grad``, the gradient path), and ``SinglePoseSolver.solve``.
+* busy: the 4000-pose solve with 1 and 2 intra-op threads, on a quiet machine and beside a
+  process that keeps one core busy (the policy of ``gspfk.fk.SMALL_SOLVE_POSES`` is 1 thread).
+
+Timings: median and min of ``--repeats`` calls (``torch.utils.benchmark.Timer``); single-pose
+latencies are medians of ``time.perf_counter`` around single calls on 200 poses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import statistics
+import time
+
+import torch
+
+import gspfk
+from gspfk.fk import SMALL_SOLVE_POSES
+
+from ._common import add_output_argument, emit, machine, timeit
+
+
+def _spin(stop):
+    x = 0
+    while not stop.is_set():
+        for i in range(10_000):
+            x += i * i
+
+
+def _model(name: str | None):
+    if name is None:
+        return gspfk.load_pretrained("best") if gspfk.PRETRAINED else None
+    if name in gspfk.PRETRAINED:
+        return gspfk.load_pretrained(name)
+    return gspfk.load_model(name)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--model", help="shipped weights name or checkpoint path (default: the best shipped)")
+    ap.add_argument("--n", type=int, default=4000)
+    ap.add_argument("--n-check", type=int, default=100_000)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--no-busy", action="store_true", help="skip the busy-process measurement")
+    add_output_argument(ap, "fk")
+    a = ap.parse_args(argv)
+    geom = gspfk.GSPGeometry.paper()
+    res = {"benchmark": "fk", "n": a.n, "machine": machine(), "small_solve_poses": SMALL_SOLVE_POSES}
+    rows = []
+    poses = gspfk.sample_poses(a.n, generator=torch.Generator().manual_seed(0))
+    legs = gspfk.inverse_kinematics(geom, poses.position_mm, poses.rotation)
+
+    # ---------------------------------------------------------------- hybrid
+    model = _model(a.model)
+    inits = {"home": "home"}
+    if model is not None:
+        model.predict(legs[:8])
+        inits[getattr(model, "registry_name", "model")] = model
+    for name, init in inits.items():
+        t = timeit(lambda i=init: gspfk.forward_kinematics(geom, legs, i, tol_mm=1e-9), repeats=a.repeats)
+        sol = gspfk.forward_kinematics(geom, legs, init, tol_mm=1e-9)
+        res[f"hybrid_{name}_ms"] = t["median_s"] * 1e3
+        res[f"hybrid_{name}_min_ms"] = t["min_s"] * 1e3
+        res[f"hybrid_{name}_iterations"] = float(sol.iterations.double().mean())
+        rows.append([f"{name} + Newton to 1e-9 mm, {a.n} poses", f"{t['median_s'] * 1e3:.1f} / {t['min_s'] * 1e3:.1f} ms",
+                     f"{sol.iterations.double().mean():.2f} iterations"])  # fmt: skip
+        if init is not model:
+            continue
+        t = timeit(lambda: model.predict(legs), repeats=a.repeats)
+        res["network_ms"] = t["median_s"] * 1e3
+        rows.append([f"  of which the network ({name})", f"{t['median_s'] * 1e3:.1f} ms", ""])
+
+    if a.n_check:
+        check = gspfk.sample_poses(a.n_check, generator=torch.Generator().manual_seed(7))
+        legs_c = gspfk.inverse_kinematics(geom, check.position_mm, check.rotation)
+        for name, init in inits.items():
+            sol = gspfk.forward_kinematics(geom, legs_c, init, tol_mm=1e-9)
+            exact = gspfk.success_mask(sol, check.position_mm, check.rotation, tol_mm=1e-6, tol_deg=1e-6).success
+            bad = ~sol.ambiguous & ~exact
+            amb = sol.ambiguous
+            true_branch = gspfk.success_mask(sol, check.position_mm, check.rotation).success & amb
+            res[f"check_{name}"] = {
+                "n": a.n_check,
+                "ambiguous": int(amb.sum()),
+                "ambiguous_share": float(amb.double().mean()),
+                "not_ambiguous_and_off_by_more_than_1e-6": int(bad.sum()),
+                "ambiguous_on_true_branch": int(true_branch.sum()),
+            }
+            rows.append([f"{name}: {a.n_check} fresh poses", f"{int(bad.sum())} unflagged beyond 1e-6 mm/deg",
+                         f"ambiguous {int(amb.sum())}, true branch there {int(true_branch.sum())}"])  # fmt: skip
+
+    # ---------------------------------------------------------------- single pose
+    m = min(200, a.n)
+    solver = gspfk.SinglePoseSolver(geom)
+    legs_np = legs.numpy()
+    fast, grad, twin = [], [], []
+    for i in range(m):
+        t0 = time.perf_counter()
+        gspfk.forward_kinematics(geom, legs[i])
+        fast.append(time.perf_counter() - t0)
+        lg = legs[i].clone().requires_grad_()
+        t0 = time.perf_counter()
+        gspfk.forward_kinematics(geom, lg)
+        grad.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        solver.solve(legs_np[i])
+        twin.append(time.perf_counter() - t0)
+    for key, ts, label in (
+        ("single_pose_us", fast, "forward_kinematics, one pose, no gradient"),
+        ("single_pose_grad_us", grad, "forward_kinematics, one pose, requires_grad"),
+        ("single_pose_numpy_us", twin, "SinglePoseSolver.solve"),
+    ):
+        res[key] = statistics.median(ts) * 1e6
+        rows.append([label, f"{res[key]:.0f} us (median of {m})", ""])
+
+    # ---------------------------------------------------------------- threads, quiet and busy
+    def solve_with(threads):
+        old = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            # the solver's own policy would pick 1 thread; bypass it to measure both
+            gspfk.fk.SMALL_SOLVE_POSES, keep = (0 if threads > 1 else 10**9), gspfk.fk.SMALL_SOLVE_POSES
+            try:
+                return timeit(lambda: gspfk.forward_kinematics(geom, legs, box=None), repeats=a.repeats)
+            finally:
+                gspfk.fk.SMALL_SOLVE_POSES = keep
+        finally:
+            torch.set_num_threads(old)
+
+    conditions = ["quiet"] if a.no_busy else ["quiet", "busy"]
+    for cond in conditions:
+        stop = proc = None
+        if cond == "busy":
+            stop = mp.Event()
+            proc = mp.Process(target=_spin, args=(stop,), daemon=True)
+            proc.start()
+            time.sleep(0.5)
+        try:
+            for threads in (1, 2):
+                t = solve_with(threads)
+                res[f"solve_{cond}_{threads}thread_ms"] = t["median_s"] * 1e3
+                rows.append(
+                    [f"home Newton, {a.n} poses, {cond}, {threads} thread(s)", f"{t['median_s'] * 1e3:.1f} ms", ""]
+                )
+        finally:
+            if proc is not None:
+                stop.set()
+                proc.join(timeout=5)
+    emit(res, rows, ["what", "time", "note"], a.out_json)
+
+
+if __name__ == "__main__":
+    main()
