@@ -74,8 +74,10 @@ def main(argv=None) -> None:
         res[f"hybrid_{name}_ms"] = t["median_s"] * 1e3
         res[f"hybrid_{name}_min_ms"] = t["min_s"] * 1e3
         res[f"hybrid_{name}_iterations"] = float(sol.iterations.double().mean())
-        rows.append([f"{name} + Newton to 1e-9 mm, {a.n} poses", f"{t['median_s'] * 1e3:.1f} / {t['min_s'] * 1e3:.1f} ms",
-                     f"{sol.iterations.double().mean():.2f} iterations"])  # fmt: skip
+        ms = f"{t['median_s'] * 1e3:.1f} / {t['min_s'] * 1e3:.1f} ms"
+        rows.append(
+            [f"{name} + Newton to 1e-9 mm, {a.n} poses", ms, f"{sol.iterations.double().mean():.2f} iterations"]
+        )
         if init is not model:
             continue
         t = timeit(lambda: model.predict(legs), repeats=a.repeats)
