@@ -19,6 +19,8 @@ from pathlib import Path
 
 import torch
 
+import gspfk
+from gspfk.metrics import pose_errors
 from gspfk.paper import TABLE3_HEADER, format_table3_row, table3_row
 from gspfk.train import TrainConfig, train
 from gspfk.weights import PRETRAINED_DIR, save_pretrained
@@ -30,10 +32,38 @@ RECIPES = {
     # the strong model: residual MLP + 9D SVD head, the laptop recipe, ~12 min on 2 cores
     "resmlp": ("laptop", dict(model="resmlp", epochs=90)),
     # a small, fast one for the hybrid solver (learned start + Newton): ~3 min on 2 cores
-    "resmlp-fast": ("laptop", dict(model="resmlp", model_kwargs={"width": 64, "blocks": 2}, epochs=30)),
+    # (6D head: Gram-Schmidt costs a fraction of the 9D head's SVD at inference)
+    "resmlp-fast": (
+        "laptop",
+        dict(model="resmlp", model_kwargs={"width": 64, "blocks": 2, "rotation": "6d"}, epochs=30),
+    ),
+    # the faithful GCT-FKP (paper text) under the laptop recipe, ~40 min on 2 cores; beta = 50 rather
+    # than the paper's 200 moves weight from rotation (which beats the paper early) to translation
+    "gct-fkp": ("laptop", dict(model="gct-fkp", epochs=14, batch_size=512, beta=50.0)),
     # the paper's 1-layer MLP baseline, its settings but 100 epochs (the paper: 800)
     "mlp-1": ("paper", dict(model="mlp-1", epochs=100)),
 }
+
+
+def error_tails(model, n: int, seed: int) -> dict:
+    """The 99.9th percentile and the maximum of the errors, and where the worst poses lie: the
+    condition number of the leg Jacobian there (the Table 1 box reaches the singular surface)."""
+    geom = gspfk.GSPGeometry.paper()
+    test = gspfk.make_dataset(geom, n, seed=seed)
+    position_mm, rotation = model.predict(test.leg_lengths_mm)
+    e = pose_errors(position_mm, rotation, test.position_mm, test.rotation)
+    ax, rot = e.axis_abs_mm.amax(-1), e.rot_deg
+    cond = torch.linalg.cond(gspfk.leg_jacobian(geom, test.position_mm, test.rotation))
+    worst = torch.topk(ax, 10).indices
+    return {
+        "trans_axis_p99.9_mm": float(torch.quantile(e.axis_abs_mm.flatten(), 0.999)),
+        "trans_axis_max_mm": float(ax.max()),
+        "rot_p99.9_deg": float(torch.quantile(rot, 0.999)),
+        "rot_max_deg": float(rot.max()),
+        "cond_median": float(cond.median()),
+        "cond_at_10_worst_translation": [float(c) for c in cond[worst]],
+        "cond_p99.9": float(torch.quantile(cond, 0.999)),
+    }
 
 
 def main(argv=None) -> None:
@@ -49,6 +79,7 @@ def main(argv=None) -> None:
     result = train(config, run, progress=not a.quiet)
     wall_s = sum(r["epoch_s"] for r in result.history)
     metrics = table3_row(result.model, n=a.n_test, seed=2024)
+    tails = error_tails(result.model, n=a.n_test, seed=2024)
     command = f"python -m benchmarks.make_pretrained {a.name}"
     meta = {
         "command": command,
@@ -57,6 +88,7 @@ def main(argv=None) -> None:
         "epochs": len(result.history),
         "machine": machine(),
         "metrics": metrics,
+        "tails": tails,
         "test_poses": {"n": a.n_test, "seed": 2024, "protocol": "gspfk.paper.table3_row"},
     }
     path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)
@@ -64,6 +96,7 @@ def main(argv=None) -> None:
     print(f"{path} ({path.stat().st_size / 1e6:.2f} MB), trained in {wall_s / 60:.1f} min")
     print(TABLE3_HEADER)
     print(format_table3_row(a.name, metrics))
+    print({k: v for k, v in tails.items() if not isinstance(v, list)})
 
 
 if __name__ == "__main__":

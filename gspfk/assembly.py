@@ -175,7 +175,9 @@ def nearby_modes(
     rotation: torch.Tensor,
     *,
     box: WorkspaceBox | None = None,
-    steps_mm=(2.0, 4.0, 8.0, 16.0, 32.0, 64.0),
+    steps_mm=(3.0, 6.0, 12.0, 24.0, 48.0),
+    n_directions: int = 1,
+    max_iter: int = 30,
     tol_mm: float = 1e-9,
     distinct_mm: float = 1e-2,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -213,7 +215,7 @@ def nearby_modes(
     with torch.no_grad():
         Js = jacobian_from_vectors(leg_vectors(g, x, R)) / scale
         _, _, Vh = torch.linalg.svd(Js)
-        dirs = Vh[:, -2:, :]  # (n, 2, 6): the two weakest directions, scaled coordinates
+        dirs = Vh[:, -n_directions:, :]  # (n, d, 6): the weakest directions, scaled coordinates
         s = torch.tensor([float(v) for v in steps_mm], dtype=torch.float64)
         offsets = torch.cat([s, -s])  # (2S,)
         d = (offsets[None, None, :, None] * dirs[:, :, None, :]).reshape(n, -1, 6) / scale  # (n, 4S, 6)
@@ -222,7 +224,7 @@ def nearby_modes(
         Rs = (so3_exp(d[..., 3:]) @ R[:, None]).reshape(-1, 3, 3)
         target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
         xs, Rs, err, _ = newton_solve(
-            g, target, xs, Rs, tol_mm=tol_mm, max_iter=60, method="lm", det_min=1e-8, damping=1e-3
+            g, target, xs, Rs, tol_mm=tol_mm, max_iter=max_iter, method="lm", det_min=1e-8, damping=1e-3
         )
         xs, Rs, err = xs.reshape(n, k, 3), Rs.reshape(n, k, 3, 3), err.reshape(n, k)
         dist = torch.maximum(

@@ -26,6 +26,7 @@ import os
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from .assembly import nearby_modes
@@ -252,7 +253,8 @@ def _forward_kinematics(
     out_dtype = leg_lengths_mm.dtype
     cdtype = dtype or out_dtype
     dev = leg_lengths_mm.device
-    R0 = as_rotation_matrix(R0).to(dtype=cdtype, device=dev)
+    # a learned start was just projected onto SO(3) by initial_pose: no need to check it again
+    R0 = (R0 if hasattr(init, "predict") else as_rotation_matrix(R0)).to(dtype=cdtype, device=dev)
     x0 = check_position(x0).to(dtype=cdtype, device=dev)
     batch = torch.broadcast_shapes(leg_lengths_mm.shape[:-1], x0.shape[:-1], R0.shape[:-2])
     g = geom.to(dtype=cdtype, device=dev)
@@ -260,13 +262,15 @@ def _forward_kinematics(
     x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()
     R = R0.detach().expand(batch + (3, 3)).reshape(-1, 3, 3).clone()
     with torch.no_grad():
-        x, R, err, iters = newton_solve(
-            g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping
-        )
+        x, R, err, iters, det = newton_solve(
+            g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping,
+            return_det=True,
+        )  # fmt: skip
         ambiguous = torch.zeros_like(err, dtype=torch.bool)
         if box is not None and target.shape[0] and max_iter > 0:
-            x, R, err, iters = _rescue(g, target, x, R, err, iters, box, tol_mm=tol_mm, max_iter=max_iter)
-            ambiguous = _ambiguous(g, target, x, R, err < tol_mm, box)
+            x, R, err, iters, rescued = _rescue(g, target, x, R, err, iters, box, tol_mm=tol_mm, max_iter=max_iter)
+            det[rescued] = float("nan")
+            ambiguous = _ambiguous(g, target, x, R, err < tol_mm, box, det)
     converged = err < tol_mm
 
     x_out, R_out = x, R
@@ -359,7 +363,15 @@ def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):
         lim = math.radians(box.angle_range_deg) * (1 + 1e-9)
         if max(abs(v) for v in s.position_mm) > box.position_range_mm * (1 + 1e-9) or max(map(abs, euler)) > lim:
             return None
-        if solver.scaled_abs_det(s.position_mm, s.rotation) < AMBIGUITY_DET:
+        # |det| at the last Newton iterate (1e-4 mm from the solution at most): the threshold has
+        # a margin of 3, and the torch path re-tests any pose that comes near it
+        J = solver.last_jacobian
+        det = (
+            solver.scaled_abs_det(s.position_mm, s.rotation)
+            if J is None
+            else abs(float(np.linalg.det(J))) / solver.radius_mm**3
+        )
+        if det < AMBIGUITY_DET:
             return None
     dt = leg_lengths_mm.dtype
     return FKSolution(
@@ -379,8 +391,16 @@ def _scaled_det(g, x, R) -> torch.Tensor:
     return torch.linalg.det(jacobian_from_vectors(leg_vectors(g, x, R)) / scale).abs()
 
 
-def _ambiguous(g, target, x, R, converged, box) -> torch.Tensor:
-    det = _scaled_det(g, x, R)
+def _ambiguous(g, target, x, R, converged, box, det=None) -> torch.Tensor:
+    # |det| from the solver's last step where it took one (1e-4 mm from the solution at most; the
+    # threshold's margin of 3 covers that), computed afresh elsewhere
+    if det is None:
+        det = _scaled_det(g, x, R)
+    else:
+        fresh = torch.isnan(det)
+        if bool(fresh.any()):
+            det = det.clone()
+            det[fresh] = _scaled_det(g, x[fresh], R[fresh])
     ambiguous = converged & (det < SINGULAR_DET)
     suspect = (converged & (det < AMBIGUITY_DET) & ~ambiguous).nonzero().squeeze(-1)
     if suspect.numel():
@@ -396,7 +416,7 @@ def _rescue(g, target, x, R, err, iters, box, *, tol_mm, max_iter):
     solution replaces what the first solve found."""
     bad = ((err >= tol_mm) | ~box.contains(x, R)).nonzero().squeeze(-1)
     if bad.numel() == 0:
-        return x, R, err, iters
+        return x, R, err, iters, bad
     n, dt, dev = bad.numel(), x.dtype, x.device
     gen = torch.Generator().manual_seed(0)
     k = 32
@@ -417,7 +437,7 @@ def _rescue(g, target, x, R, err, iters, box, *, tol_mm, max_iter):
     sel = bad[has]
     x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
     iters[sel] += its.reshape(n, m).sum(-1)[has]
-    return x, R, err, iters
+    return x, R, err, iters, sel
 
 
 def _orthonormalize(R: torch.Tensor) -> torch.Tensor:
@@ -425,11 +445,12 @@ def _orthonormalize(R: torch.Tensor) -> torch.Tensor:
     ``R <- R (3 I - R^T R) / 2`` (error e -> ~e^2 each; 1e-6 -> 1e-24) where ``R`` is within 0.1 of
     orthonormal, an SVD (eq. (16)) elsewhere. 10x cheaper than an SVD for 4000 poses."""
     eye = torch.eye(3, dtype=R.dtype, device=R.device)
-    err = (R.transpose(-1, -2) @ R - eye).abs().amax((-1, -2))
-    near = (err < 0.1) & (torch.linalg.det(R) > 0)
-    out = R
-    for _ in range(2):
-        out = 0.5 * out @ (3 * eye - out.transpose(-1, -2) @ out)
+    gram = R.transpose(-1, -2) @ R
+    # det of a 3x3 as the triple product of its columns (torch.linalg.det factors an LU per matrix)
+    det = (torch.linalg.cross(R[..., :, 0], R[..., :, 1], dim=-1) * R[..., :, 2]).sum(-1)
+    near = ((gram - eye).abs().amax((-1, -2)) < 0.1) & (det > 0)
+    out = 0.5 * R @ (3 * eye - gram)
+    out = 0.5 * out @ (3 * eye - out.transpose(-1, -2) @ out)
     if not bool(near.all()):
         far = ~near
         out = out.clone()

@@ -68,6 +68,19 @@ def _jacobian(arm: np.ndarray, leg: np.ndarray, lengths: np.ndarray) -> np.ndarr
 
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
+try:  # NumPy's own gufunc behind np.linalg.solve: 1.5 us a call instead of 6 (no wrapper checks)
+    from numpy.linalg import _umath_linalg
+
+    def _solve6(J: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _umath_linalg.solve1(J, b)
+except (ImportError, AttributeError):  # pragma: no cover - a NumPy without it
+
+    def _solve6(J: np.ndarray, b: np.ndarray) -> np.ndarray:
+        try:
+            return np.linalg.solve(J, b)
+        except np.linalg.LinAlgError:
+            return np.full(6, np.nan)
+
 
 class SinglePoseSolver:
     """Newton-Raphson for **one** pose in float64 NumPy.
@@ -94,6 +107,10 @@ class SinglePoseSolver:
         self.arm_home_mm = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
         self.tol_mm, self.max_iter = float(tol_mm), max_iter
         self.radius_mm = float(np.linalg.norm(self.arm_home_mm, axis=1).mean())
+        leg0 = self.arm_home_mm + self.pivot_mm - self.base_mm
+        self.home_jacobian = _jacobian(self.arm_home_mm, leg0, np.sqrt((leg0 * leg0).sum(1)))
+        self.home_jacobian_inv = np.linalg.inv(self.home_jacobian)
+        self.last_jacobian: np.ndarray | None = None
 
     @staticmethod
     def _check_start(position_mm, rotation) -> tuple[np.ndarray, np.ndarray]:
@@ -151,22 +168,30 @@ class SinglePoseSolver:
         cap = self.max_iter if max_iter is None else int(max_iter)
         limit = 1e3 * max(float(np.abs(L).max()), 1.0)
         err = float("inf")
-        for it in range(cap + 1):
-            arm = self.arm_home_mm @ R.T  # rows R (b_i - p)
-            leg = arm + (self.pivot_mm + x) - self.base_mm
-            lengths = np.sqrt((leg * leg).sum(1))
-            res = lengths - L
-            err = float(np.abs(res).max())
-            if err < tol:
-                return SinglePoseSolution(x, R, True, it, err)
-            if it == cap or not err < limit:
-                return SinglePoseSolution(x, R, False, it, err)
-            J = _jacobian(arm, leg, lengths)
-            try:
-                step = np.linalg.solve(J, -res)
-            except np.linalg.LinAlgError:  # singular: damped least squares instead
-                JtJ = J.T @ J
-                step = np.linalg.solve(JtJ + 1e-3 * np.diag(np.diag(JtJ)) + 1e-12 * np.eye(6), -J.T @ res)
-            x = x + step[:3]
-            R = _so3_exp(step[3:]) @ R
+        home = position_mm is None and rotation is None
+        self.last_jacobian = None
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            for it in range(cap + 1):
+                arm = self.arm_home_mm @ R.T  # rows R (b_i - p)
+                leg = arm + (self.pivot_mm + x) - self.base_mm
+                lengths = np.sqrt((leg * leg).sum(1))
+                res = lengths - L
+                err = float(np.abs(res).max())
+                if err < tol:
+                    return SinglePoseSolution(x, R, True, it, err)
+                if it == cap or not err < limit:
+                    return SinglePoseSolution(x, R, False, it, err)
+                if it == 0 and home:
+                    # the first step from home uses J(home), factored once in the constructor:
+                    # the same iterate, without building and solving J
+                    J, step = self.home_jacobian, self.home_jacobian_inv @ -res
+                else:
+                    J = _jacobian(arm, leg, lengths)
+                    step = _solve6(J, -res)
+                if not np.isfinite(step).all():  # singular: damped least squares instead
+                    JtJ = J.T @ J
+                    step = np.linalg.solve(JtJ + 1e-3 * np.diag(np.diag(JtJ)) + 1e-12 * np.eye(6), -J.T @ res)
+                self.last_jacobian = J
+                x = x + step[:3]
+                R = _so3_exp(step[3:]) @ R
         return SinglePoseSolution(x, R, False, cap, err)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import torch
 
-from .ik import jacobian_from_vectors, leg_vectors
+from .ik import LegVectors, jacobian_from_vectors, leg_vectors
 from .rotations import so3_exp
 
 __all__ = ["METHODS", "newton_solve"]
@@ -27,7 +27,7 @@ def _lm_step(Js: torch.Tensor, r: torch.Tensor, lam: torch.Tensor) -> torch.Tens
     return torch.linalg.solve_ex(A, -(Jt @ r.unsqueeze(-1)))[0].squeeze(-1)
 
 
-def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=1e-8, damping=1e-3):
+def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=1e-8, damping=1e-3, return_det=False):
     """The batched solve on flat tensors, without input checks or autograd (call it under no_grad).
 
     Args:
@@ -36,8 +36,11 @@ def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=
         x, R: ``(n, 3)``, ``(n, 3, 3)`` initial poses (updated in place where convenient).
         tol_mm, max_iter, method, det_min, damping: as :func:`gspfk.fk.forward_kinematics`.
 
+        return_det: also return ``|det|`` of the column-scaled Jacobian at each pose's last Newton
+            step (NaN where no step was taken or ``method="lm"``).
+
     Returns:
-        ``(x, R, err_mm, iterations)``, flat.
+        ``(x, R, err_mm, iterations)`` (and ``det``), flat.
     """
     n = target.shape[0]
     cdtype, dev = target.dtype, target.device
@@ -47,8 +50,13 @@ def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=
     scale = torch.ones(6, dtype=cdtype, device=dev)
     scale[3:] = torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean()
     diverged_mm = 1e3 * float(target.abs().max().clamp_min(1.0)) if n else 1.0
-    res = leg_vectors(g, x, R).lengths_mm - target
+    v = leg_vectors(g, x, R)
+    # the leg vectors of the current iterates, kept so that each step's Jacobian reuses the ones
+    # its residual was computed from (one leg_vectors call a step instead of two)
+    arm, leg, lengths = v.arm_mm.clone(), v.leg_mm.clone(), v.lengths_mm.clone()
+    res = lengths - target
     err = res.abs().amax(-1)
+    last_det = torch.full((n,), float("nan"), dtype=cdtype, device=dev)
     iters = torch.zeros(n, dtype=torch.long, device=dev)
     active = err >= tol_mm
     lam = torch.full((n,), damping, dtype=cdtype, device=dev)
@@ -62,12 +70,17 @@ def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=
         idx = active.nonzero().squeeze(-1) if gather else None
         xa, Ra, ra = (x[idx], R[idx], res[idx]) if gather else (x, R, res)
         tgt = target[idx] if gather else target
-        Js = jacobian_from_vectors(leg_vectors(g, xa, Ra)) / scale
+        va = LegVectors(arm[idx], leg[idx], lengths[idx]) if gather else LegVectors(arm, leg, lengths)
+        Js = jacobian_from_vectors(va) / scale
         if method == "newton":
             LU, piv, info = torch.linalg.lu_factor_ex(Js)
             det = LU.diagonal(dim1=-2, dim2=-1).prod(-1).abs()
             near_sing = (info != 0) | ~(det > det_min)
             step = torch.linalg.lu_solve(LU, piv, -ra.unsqueeze(-1)).squeeze(-1)
+            if gather:
+                last_det[idx] = det
+            else:
+                last_det = torch.where(active, det, last_det)
             if bool(near_sing.any()):
                 lam_a = torch.where(near_sing, torch.full_like(det, damping), torch.zeros_like(det))
                 step = torch.where(near_sing[:, None], _lm_step(Js, ra, lam_a), step)
@@ -79,7 +92,8 @@ def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=
         step = torch.where(ok[:, None], step, torch.zeros_like(step))
         x_new = xa + step[:, :3]
         R_new = so3_exp(step[:, 3:]) @ Ra
-        r_new = leg_vectors(g, x_new, R_new).lengths_mm - tgt
+        v_new = leg_vectors(g, x_new, R_new)
+        r_new = v_new.lengths_mm - tgt
         e_new = r_new.abs().amax(-1)
         if method == "lm":
             accept = ok & ((r_new * r_new).sum(-1) < (ra * ra).sum(-1))
@@ -95,10 +109,14 @@ def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=
         x_n = torch.where(accept[:, None], x_new, xa)
         R_n = torch.where(accept[:, None, None], R_new, Ra)
         r_n = torch.where(accept[:, None], r_new, ra)
+        arm_n = torch.where(accept[:, None, None], v_new.arm_mm, va.arm_mm)
+        leg_n = torch.where(accept[:, None, None], v_new.leg_mm, va.leg_mm)
+        len_n = torch.where(accept[:, None], v_new.lengths_mm, va.lengths_mm)
         e_n = torch.where(accept, e_new, err[idx] if gather else err)
         still = act & (e_n >= tol_mm) & ~stalled
         if gather:
             x[idx], R[idx], res[idx], err[idx] = x_n, R_n, r_n, e_n
+            arm[idx], leg[idx], lengths[idx] = arm_n, leg_n, len_n
             iters[idx] += 1
             active[idx] = still
             if method == "lm":
@@ -106,6 +124,9 @@ def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=
         else:
             iters += act.long()
             x, R, res, err, active = x_n, R_n, r_n, e_n, still
+            arm, leg, lengths = arm_n, leg_n, len_n
             if method == "lm":
                 lam = torch.where(act, lam_new, lam)
+    if return_det:
+        return x, R, err, iters, last_det
     return x, R, err, iters

@@ -101,6 +101,8 @@ def save_pretrained(model: PoseRegressor, path: str | os.PathLike, *, name: str,
     weights = stem.with_suffix(".safetensors")
     atomic_write(weights, lambda p: save_file(tensors, str(p)))
     atomic_write(stem.with_suffix(".json"), lambda p: p.write_text(json.dumps(info, indent=1) + "\n"))
+    for p in (weights, stem.with_suffix(".json")):
+        p.chmod(0o644)  # package data: readable by every user of an install
     return weights
 
 

@@ -45,3 +45,9 @@ def test_bench_models(tmp_path):
     (r,) = res["results"]
     assert r["model"] == "mlp-1" and r["params"] == 15006 and r["frozen_inference_ms_batch"] > 0
     assert r["paper_inference_ms"] == 20.1
+
+
+def test_bench_fk(tmp_path):
+    res, text = _run("bench_fk", tmp_path, "--n", "64", "--n-check", "300", "--repeats", "1", "--no-busy")
+    assert res["check_home"]["not_ambiguous_and_off_by_more_than_1e-6"] == 0
+    assert res["single_pose_us"] > 0 and res["solve_quiet_1thread_ms"] > 0

@@ -44,3 +44,11 @@ def test_readme_test_command_collects_tests_and_notebooks_and_is_what_ci_runs():
     notebooks = {ln.split("::")[0] for ln in collected if ln.startswith("notebooks/")}
     assert notebooks == {f"notebooks/{p.name}" for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb")}
     assert any(ln.startswith("tests/test_fk.py::") for ln in collected)
+
+
+def test_readme_pretrained_table_is_generated_from_the_shipped_metadata():
+    from benchmarks.pretrained_table import readme_block, table
+
+    assert readme_block(README.read_text()) == table().strip(), (
+        "run: python -m benchmarks.pretrained_table --write-readme"
+    )

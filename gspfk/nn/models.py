@@ -207,6 +207,7 @@ class ResidualBlock(nn.Module):
 
 
 class ResMLP(PoseRegressor):
+
     r"""A residual MLP with a 9D SVD rotation head: the strong model beyond the paper.
 
     .. math::
@@ -224,7 +225,12 @@ class ResMLP(PoseRegressor):
         geometry: the platform (Table 2 by default; only for the default scaling).
         width: hidden width; blocks: residual blocks; expansion: inner width factor of a block.
         rotation_weight: weight of the rotation term of the loss.
+        rotation: the rotation head (``"9d"``, eq. (16); ``"6d"`` is cheaper at inference: Gram-Schmidt
+            instead of an SVD, for the fast initialiser of the hybrid solver).
     """
+
+    #: MLPs are compute-bound, not memory-bound like GCT-FKP: one chunk for a whole batch of 4000.
+    inference_chunk = 8192
 
     def __init__(
         self,
@@ -233,11 +239,15 @@ class ResMLP(PoseRegressor):
         blocks: int = 3,
         expansion: int = 2,
         rotation_weight: float = 1.0,
+        rotation: str = "9d",
     ):
         super().__init__()
         geometry = geometry or GSPGeometry.paper()
-        self.config = dict(width=width, blocks=blocks, expansion=expansion, rotation_weight=rotation_weight)
-        self.rotation = "9d"
+        self.config = dict(
+            width=width, blocks=blocks, expansion=expansion, rotation_weight=rotation_weight, rotation=rotation
+        )
+        self.rotation = rotation
+        self.rot_dim = representation_dim(rotation)
         self.geometry = geometry.to(dtype=torch.float64, device="cpu")
         self.register_buffer("input_shift", self.geometry.home_leg_lengths_mm.float().clone())
         self.register_buffer("input_scale", torch.full((6,), 100.0))
@@ -246,7 +256,7 @@ class ResMLP(PoseRegressor):
         self.embed = nn.Linear(6, width)
         self.blocks = nn.ModuleList(ResidualBlock(width, expansion) for _ in range(blocks))
         self.norm = nn.LayerNorm(width)
-        self.head = nn.Linear(width, 3 + 9)
+        self.head = nn.Linear(width, 3 + self.rot_dim)
 
     def fit_scaling(self, train: FKDataset) -> None:
         legs, pos = train.leg_lengths_mm.double(), train.position_mm.double()
@@ -272,14 +282,14 @@ class ResMLP(PoseRegressor):
 
     def decode(self, raw) -> Pose:
         p, r = raw
-        return Pose(p * self.position_scale_mm + self.position_shift_mm, representation_to_matrix("9d", r))
+        return Pose(p * self.position_scale_mm + self.position_shift_mm, representation_to_matrix(self.rotation, r))
 
     def loss(self, raw, target: FKDataset, *, beta: float = DEFAULT_BETA) -> torch.Tensor:
         """Mean squared standardised position error + ``rotation_weight`` x mean squared Frobenius
         rotation error (``beta`` is not used)."""
         p, r = raw
         dp = p - (target.position_mm - self.position_shift_mm) / self.position_scale_mm
-        R = representation_to_matrix("9d", r)
+        R = representation_to_matrix(self.rotation, r)
         return (dp * dp).sum(-1).mean() + self.config["rotation_weight"] * ((R - target.rotation) ** 2).sum(
             (-2, -1)
         ).mean()
