@@ -177,7 +177,7 @@ def nearby_modes(
     box: WorkspaceBox | None = None,
     steps_mm=(3.0, 6.0, 12.0, 24.0, 48.0),
     n_directions: int = 1,
-    max_iter: int = 30,
+    max_iter: int = 20,
     tol_mm: float = 1e-9,
     distinct_mm: float = 1e-2,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

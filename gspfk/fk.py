@@ -441,16 +441,20 @@ def _rescue(g, target, x, R, err, iters, box, *, tol_mm, max_iter):
 
 
 def _orthonormalize(R: torch.Tensor) -> torch.Tensor:
-    """The nearest rotation to each nearly orthonormal ``R``: two Newton-Schulz polar steps
-    ``R <- R (3 I - R^T R) / 2`` (error e -> ~e^2 each; 1e-6 -> 1e-24) where ``R`` is within 0.1 of
-    orthonormal, an SVD (eq. (16)) elsewhere. 10x cheaper than an SVD for 4000 poses."""
+    """The nearest rotation to each nearly orthonormal ``R``: a Newton-Schulz polar step
+    ``R <- R (3 I - R^T R) / 2`` (error e -> ~e^2: a float32 network's 1e-7 becomes 1e-14) where
+    ``R`` is within 1e-3 of orthonormal, an SVD (eq. (16)) elsewhere. The 3x3 products are written as
+    broadcast sums: batched GEMM pays per matrix, and this is 10x cheaper than an SVD."""
+
+    def mm(A, B):
+        return (A.unsqueeze(-1) * B.unsqueeze(-3)).sum(-2)
+
     eye = torch.eye(3, dtype=R.dtype, device=R.device)
-    gram = R.transpose(-1, -2) @ R
+    gram = mm(R.transpose(-1, -2), R)
     # det of a 3x3 as the triple product of its columns (torch.linalg.det factors an LU per matrix)
     det = (torch.linalg.cross(R[..., :, 0], R[..., :, 1], dim=-1) * R[..., :, 2]).sum(-1)
-    near = ((gram - eye).abs().amax((-1, -2)) < 0.1) & (det > 0)
-    out = 0.5 * R @ (3 * eye - gram)
-    out = 0.5 * out @ (3 * eye - out.transpose(-1, -2) @ out)
+    near = ((gram - eye).abs().amax((-1, -2)) < 1e-3) & (det > 0)
+    out = 0.5 * mm(R, 3 * eye - gram)
     if not bool(near.all()):
         far = ~near
         out = out.clone()

@@ -207,7 +207,6 @@ class ResidualBlock(nn.Module):
 
 
 class ResMLP(PoseRegressor):
-
     r"""A residual MLP with a 9D SVD rotation head: the strong model beyond the paper.
 
     .. math::
