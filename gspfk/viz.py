@@ -16,6 +16,7 @@ from .ik import top_hinge_points
 
 __all__ = [
     "close_visualizer",
+    "inline_html",
     "meshcat_platform",
     "meshcat_static_html",
     "plot_accuracy_curves",
@@ -221,11 +222,35 @@ def close_visualizer(vis) -> None:
             proc.kill()
 
 
-def meshcat_static_html(geom: GSPGeometry, position_mm=None, rotation=None) -> str:
-    """A self-contained HTML page of the platform at a pose: builds the scene, renders it and stops
-    the meshcat server again. Save it and open it in any browser, offline."""
-    vis = meshcat_platform(geom, position_mm, rotation)
+def meshcat_static_html(geom: GSPGeometry, position_mm=None, rotation=None, *, poses=None) -> str:
+    """A self-contained HTML page of the platform: builds the scene, renders it and stops the
+    meshcat server again. Save it and open it in any browser, offline, or show it inline with
+    :func:`inline_html`.
+
+    Args:
+        geom: the platform.
+        position_mm, rotation: one pose (home if omitted), or
+        poses: a list of ``(position_mm, rotation, color)`` drawn together (e.g. two assembly modes
+            with the same legs, or ground truth and a prediction).
+    """
+    poses = poses if poses is not None else [(position_mm, rotation, 0x3366CC)]
+    vis = None
     try:
+        for k, (x, R, color) in enumerate(poses):
+            vis = meshcat_platform(geom, x, R, vis=vis, prefix=f"gsp{k}", color=color)
         return vis.static_html()
     finally:
-        close_visualizer(vis)
+        if vis is not None:
+            close_visualizer(vis)
+
+
+def inline_html(html: str, height_px: int = 420):
+    """An ``IPython.display.HTML`` iframe holding a whole page (a meshcat scene) in a notebook cell
+    or a book page, self-contained (``srcdoc``), so it works offline."""
+    import html as _html
+
+    from IPython.display import HTML
+
+    return HTML(
+        f'<iframe srcdoc="{_html.escape(html, quote=True)}" style="width:100%;height:{height_px}px;border:0"></iframe>'
+    )
