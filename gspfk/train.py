@@ -286,6 +286,22 @@ def _batches(perm: torch.Tensor, batch_size: int) -> list[torch.Tensor]:
     return parts
 
 
+def _distributed(device: torch.device) -> tuple[int, int, torch.device]:
+    """``(rank, world_size, device)``; under ``torchrun`` (``WORLD_SIZE`` > 1) the process group is
+    initialised once, with NCCL on GPUs and gloo on CPUs, and each rank takes its local GPU."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1, device
+    import torch.distributed as dist
+
+    if device.type == "cuda":
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(device)
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    return dist.get_rank(), dist.get_world_size(), device
+
+
 def train(
     config: TrainConfig | None = None,
     out_dir: str | os.PathLike | None = None,
@@ -299,9 +315,15 @@ def train(
     Resuming continues exactly where the run stopped (same weights, optimiser state and per-epoch
     shuffles as an uninterrupted run). A checkpoint in ``out_dir`` from a run with other settings
     (anything but ``epochs`` and ``device``) raises :class:`CheckpointMismatchError`.
+
+    Under ``torchrun --nproc-per-node W`` the same call trains with DistributedDataParallel: every
+    global batch of ``batch_size`` poses (the same seeded batches as one process) is cut into W
+    equal shards, one per rank, and DDP averages the gradients, so the run follows the
+    single-process one step for step (exactly so for models without BatchNorm: ResMLP; BatchNorm
+    statistics stay per rank). Rank 0 writes the checkpoint and the log; both record the world size.
     """
     config = config or TrainConfig()
-    device = resolve_device(config.device)
+    rank, world, device = _distributed(resolve_device(config.device))
     dtype = getattr(torch, config.dtype)
     geom = GSPGeometry.paper(pivot=config.pivot)
     torch.manual_seed(config.seed)
@@ -312,7 +334,8 @@ def train(
     ckpt_path = csv_path = None
     if out_dir is not None:
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        if rank == 0:
+            out.mkdir(parents=True, exist_ok=True)
         ckpt_path, csv_path = out / "checkpoint.pt", out / "metrics.csv"
         if resume and ckpt_path.exists():
             old = _read_checkpoint(ckpt_path)
@@ -343,7 +366,7 @@ def train(
         sched.load_state_dict(resumed_schedule)
 
     def save(epoch: int) -> None:
-        if ckpt_path is None:
+        if ckpt_path is None or rank != 0:
             return
         blob = {
             "format": CHECKPOINT_FORMAT,
@@ -356,11 +379,19 @@ def train(
             "optimizer": opt.state_dict(),
             "schedule": sched.state_dict() if sched is not None else None,
             "history": history,
+            "world_size": world,
         }
         atomic_write(ckpt_path, lambda p: torch.save(blob, p))
         _write_csv(csv_path, history)
 
-    bar = tqdm(total=(config.epochs - start_epoch) * steps, disable=not progress, desc=config.model, unit="step")
+    net = model
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel
+
+        net = DistributedDataParallel(model)
+    bar = tqdm(
+        total=(config.epochs - start_epoch) * steps, disable=not progress or rank != 0, desc=config.model, unit="step"
+    )
     try:
         for epoch in range(start_epoch, config.epochs):
             model.train()
@@ -369,19 +400,28 @@ def train(
             perm = torch.randperm(n, generator=torch.Generator().manual_seed(config.seed * 1_000_003 + epoch))
             total = 0.0
             for idx in _batches(perm.to(device), config.batch_size):
+                if world > 1:  # this rank's equal shard of the global batch
+                    idx = idx[: idx.numel() - idx.numel() % world].chunk(world)[rank]
                 opt.zero_grad(set_to_none=True)
-                loss = model.loss(model(inputs[idx]), targets[idx], beta=config.beta)
+                loss = model.loss(net(inputs[idx]), targets[idx], beta=config.beta)
                 loss.backward()
                 if config.grad_clip is not None:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
                 opt.step()
                 if sched is not None:
                     sched.step()
-                total += float(loss.detach()) * idx.numel()
+                value = loss.detach()
+                if world > 1:  # the global batch's mean loss, for the log
+                    import torch.distributed as dist
+
+                    dist.all_reduce(value)
+                    value = value / world
+                total += float(value) * idx.numel() * world
                 bar.update(1)
             row = {"epoch": epoch, "train_loss": total / n, "epoch_s": time.perf_counter() - t0}
             row["wall_s"] = (history[-1]["wall_s"] if history else 0.0) + row["epoch_s"]
             row["lr"] = opt.param_groups[0]["lr"]
+            row["world_size"] = world
             if len(test_set):
                 position_mm, rotation = model.predict(test_set.leg_lengths_mm, batch_size=4000)
                 row.update(pose_metrics(position_mm, rotation, test_set.position_mm, test_set.rotation))

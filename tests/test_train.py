@@ -130,3 +130,35 @@ def test_last_batch_of_one_trains_with_batchnorm(tmp_path):
     )
     res = train(cfg, None, progress=False, cache_dir=tmp_path)
     assert torch.isfinite(torch.tensor(res.history[-1]["train_loss"]))
+
+
+@pytest.mark.slow
+def test_ddp_two_gloo_processes_match_one_process(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    worker = Path(__file__).parent / "helpers" / "ddp_worker.py"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2", str(worker)]
+    env = {**__import__("os").environ, "OMP_NUM_THREADS": "1"}
+    subprocess.run(
+        [*cmd, str(tmp_path), str(tmp_path / "cache")], check=True, capture_output=True, env=env, timeout=300
+    )
+    p0 = torch.load(tmp_path / "rank0.pt", weights_only=True)
+    p1 = torch.load(tmp_path / "rank1.pt", weights_only=True)
+    for k in p0:  # DDP keeps the ranks' parameters identical
+        assert torch.equal(p0[k], p1[k]), k
+    # one process on the same global batches gets the same parameters and the same losses
+    cfg = TrainConfig(
+        model="resmlp", model_kwargs={"width": 16, "blocks": 1}, epochs=2, batch_size=64, n_total=640, n_eval=64,
+        optimizer="adamw", schedule="onecycle", grad_clip=1.0, standardize=True, device="cpu",
+    )  # fmt: skip
+    single = train(cfg, None, progress=False, cache_dir=tmp_path / "cache")
+    for k, v in single.model.state_dict().items():
+        torch.testing.assert_close(p0[k], v, rtol=1e-4, atol=1e-5, msg=k)
+    h0 = torch.load(tmp_path / "history0.pt", weights_only=True)
+    for a, b in zip(h0, single.history, strict=True):
+        assert a["world_size"] == 2 and b["world_size"] == 1
+        assert a["train_loss"] == pytest.approx(b["train_loss"], rel=1e-4)
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    assert ckpt["world_size"] == 2
