@@ -64,12 +64,21 @@ def _solve(args) -> int:
     sol = forward_kinematics(geom, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter)
     out = {
         "converged": bool(sol.converged),
+        "ambiguous": bool(sol.ambiguous),
         "iterations": int(sol.iterations),
         "residual_mm": float(sol.residual_mm),
         "position_mm": sol.position_mm.tolist(),
         "quaternion_wxyz": matrix_to_quaternion(sol.rotation).tolist(),
     }
     print(json.dumps(out, indent=2))
+    if not sol.converged:
+        print(
+            f"gspfk solve: no pose reproduces these legs to {args.tol_mm} mm (unreachable, or not found in "
+            f"{args.max_iter} iterations); the last iterate is {sol.residual_mm:.3g} mm off",
+            file=sys.stderr,
+        )
+    elif sol.ambiguous:
+        print("gspfk solve: ambiguous: another pose with the same legs lies in the Table 1 box", file=sys.stderr)
     return 0 if sol.converged else 1
 
 

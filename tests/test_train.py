@@ -162,3 +162,15 @@ def test_ddp_two_gloo_processes_match_one_process(tmp_path):
         assert a["train_loss"] == pytest.approx(b["train_loss"], rel=1e-4)
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert ckpt["world_size"] == 2
+
+
+def test_cli_solve_reports_unreachable_and_ambiguous(capsys):
+    assert cli.main(["solve", *["100"] * 6]) == 1
+    assert "no pose reproduces these legs" in capsys.readouterr().err
+    import gspfk
+
+    p = gspfk.sample_poses(100_000, generator=torch.Generator().manual_seed(0))
+    legs = gspfk.inverse_kinematics(gspfk.GSPGeometry.paper(), p.position_mm[15620], p.rotation[15620])
+    assert cli.main(["solve", *[str(float(v)) for v in legs]]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["ambiguous"] is True and "ambiguous" in out.err
