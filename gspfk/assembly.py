@@ -177,8 +177,9 @@ def nearby_modes(
     box: WorkspaceBox | None = None,
     steps_mm=(3.0, 6.0, 12.0, 24.0, 48.0),
     n_directions: int = 1,
-    max_iter: int = 20,
-    tol_mm: float = 1e-9,
+    max_iter: int = 15,
+    method: str = "newton",
+    tol_mm: float = 1e-6,
     distinct_mm: float = 1e-2,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Other solutions near given ones, searched along the Jacobian's weakest direction.
@@ -224,7 +225,7 @@ def nearby_modes(
         Rs = (so3_exp(d[..., 3:]) @ R[:, None]).reshape(-1, 3, 3)
         target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
         xs, Rs, err, _ = newton_solve(
-            g, target, xs, Rs, tol_mm=tol_mm, max_iter=max_iter, method="lm", det_min=1e-8, damping=1e-3
+            g, target, xs, Rs, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=1e-8, damping=1e-3
         )
         xs, Rs, err = xs.reshape(n, k, 3), Rs.reshape(n, k, 3, 3), err.reshape(n, k)
         dist = torch.maximum(

@@ -52,3 +52,43 @@ def test_readme_pretrained_table_is_generated_from_the_shipped_metadata():
     assert readme_block(README.read_text()) == table().strip(), (
         "run: python -m benchmarks.pretrained_table --write-readme"
     )
+
+
+def _paper_numbers() -> set[float]:
+    from gspfk import paper
+
+    found: set[float] = set()
+
+    def walk(v):
+        if isinstance(v, dict):
+            for x in v.values():
+                walk(x)
+        elif isinstance(v, (list, tuple)):
+            for x in v:
+                walk(x)
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            found.add(round(float(v), 4))
+
+    for name in ("TABLE1", "TABLE3", "TABLE4", "TABLE5", "TABLE6", "TABLE7", "FIG8", "SECTION_4_3"):
+        walk(getattr(paper, name))
+    return found
+
+
+def test_readme_paper_column_quotes_gspfk_paper():
+    """Every number in a README table's 'paper' column is one of gspfk.paper's (the source of truth)."""
+    numbers = _paper_numbers()
+    text = README.read_text()
+    checked = 0
+    for table in re.findall(r"((?:^\|.*\|\n)+)", text, re.M):
+        rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in table.strip().splitlines()]
+        header = [h.lower() for h in rows[0]]
+        cols = [i for i, h in enumerate(header) if h.startswith("paper")]
+        for row in rows[2:]:
+            for i in cols:
+                for tok in re.findall(r"\d+\.\d+|\d+", row[i] if i < len(row) else ""):
+                    v = float(tok)
+                    if v in (1, 2, 3, 4, 800, 4000, 3090):  # table, layer and device names, not results
+                        continue
+                    assert round(v, 4) in numbers or round(v / 1000, 4) in numbers, f"README quotes {tok} ({row[0]})"
+                    checked += 1
+    assert checked >= 8
