@@ -62,6 +62,36 @@ def main(argv=None) -> None:
     poses = gspfk.sample_poses(a.n, generator=torch.Generator().manual_seed(0))
     legs = gspfk.inverse_kinematics(geom, poses.position_mm, poses.rotation)
 
+    # ---------------------------------------------------------------- single pose (first: before any
+    # multi-threaded torch work, whose idle OpenMP threads keep spinning for a while)
+    m = min(200, a.n)
+    solver = gspfk.SinglePoseSolver(geom)
+    legs_np = legs.numpy()
+    fast, grad, twin = [], [], []
+    # each path in its own loop (interleaved, the 3.5 ms gradient call evicts the others' caches)
+    for _ in range(2):  # the first pass warms up
+        fast.clear(), grad.clear(), twin.clear()
+        for i in range(m):
+            t0 = time.perf_counter()
+            gspfk.forward_kinematics(geom, legs[i])
+            fast.append(time.perf_counter() - t0)
+        for i in range(m):
+            t0 = time.perf_counter()
+            solver.solve(legs_np[i])
+            twin.append(time.perf_counter() - t0)
+        for i in range(m):
+            lg = legs[i].clone().requires_grad_()
+            t0 = time.perf_counter()
+            gspfk.forward_kinematics(geom, lg)
+            grad.append(time.perf_counter() - t0)
+    for key, ts, label in (
+        ("single_pose_us", fast, "forward_kinematics, one pose, no gradient"),
+        ("single_pose_grad_us", grad, "forward_kinematics, one pose, requires_grad"),
+        ("single_pose_numpy_us", twin, "SinglePoseSolver.solve"),
+    ):
+        res[key] = statistics.median(ts) * 1e6
+        rows.append([label, f"{res[key]:.0f} us (median of {m})", ""])
+
     # ---------------------------------------------------------------- hybrid
     model = _model(a.model)
     inits = {"home": "home"}
@@ -102,30 +132,6 @@ def main(argv=None) -> None:
             }
             rows.append([f"{name}: {a.n_check} fresh poses", f"{int(bad.sum())} unflagged beyond 1e-6 mm/deg",
                          f"ambiguous {int(amb.sum())}, true branch there {int(true_branch.sum())}"])  # fmt: skip
-
-    # ---------------------------------------------------------------- single pose
-    m = min(200, a.n)
-    solver = gspfk.SinglePoseSolver(geom)
-    legs_np = legs.numpy()
-    fast, grad, twin = [], [], []
-    for i in range(m):
-        t0 = time.perf_counter()
-        gspfk.forward_kinematics(geom, legs[i])
-        fast.append(time.perf_counter() - t0)
-        lg = legs[i].clone().requires_grad_()
-        t0 = time.perf_counter()
-        gspfk.forward_kinematics(geom, lg)
-        grad.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        solver.solve(legs_np[i])
-        twin.append(time.perf_counter() - t0)
-    for key, ts, label in (
-        ("single_pose_us", fast, "forward_kinematics, one pose, no gradient"),
-        ("single_pose_grad_us", grad, "forward_kinematics, one pose, requires_grad"),
-        ("single_pose_numpy_us", twin, "SinglePoseSolver.solve"),
-    ):
-        res[key] = statistics.median(ts) * 1e6
-        rows.append([label, f"{res[key]:.0f} us (median of {m})", ""])
 
     # ---------------------------------------------------------------- threads, quiet and busy
     def solve_with(threads):

@@ -20,7 +20,6 @@ float64 NumPy twin for one pose at a time is :class:`gspfk.fk_numpy.SinglePoseSo
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 from dataclasses import dataclass, fields
@@ -321,18 +320,23 @@ SINGULAR_DET = 1e-6
 SMALL_SOLVE_POSES = 16384
 
 
-@contextlib.contextmanager
-def _intra_op_threads(n: int):
-    """Temporarily set torch's intra-op thread count (a process-wide setting; restored on exit)."""
-    old = torch.get_num_threads()
-    if n == old:
-        yield
-        return
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
+class _intra_op_threads:
+    """Temporarily set torch's intra-op thread count (a process-wide setting; restored on exit).
+    A class, not a generator context manager: it sits on the ~200 us single-pose path."""
+
+    __slots__ = ("n", "old")
+
+    def __init__(self, n: int):
+        self.n = n
+
+    def __enter__(self):
+        self.old = torch.get_num_threads()
+        if self.n != self.old:
+            torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        if self.n != self.old:
+            torch.set_num_threads(self.old)
 
 
 def _numpy_solver(geom: GSPGeometry, tol_mm: float, max_iter: int) -> SinglePoseSolver:
@@ -344,6 +348,12 @@ def _numpy_solver(geom: GSPGeometry, tol_mm: float, max_iter: int) -> SinglePose
         cached = (key, SinglePoseSolver(geom, tol_mm=tol_mm, max_iter=max(max_iter, 1)))
         geom._numpy_solver_cache = cached
     return cached[1]
+
+
+try:  # NumPy's gufunc behind np.linalg.det, without the wrapper's checks (1.3 us instead of 4)
+    from numpy.linalg._umath_linalg import det as _det
+except ImportError:  # pragma: no cover
+    _det = np.linalg.det
 
 
 def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):
@@ -367,20 +377,19 @@ def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):
         # a margin of 3, and the torch path re-tests any pose that comes near it
         J = solver.last_jacobian
         det = (
-            solver.scaled_abs_det(s.position_mm, s.rotation)
-            if J is None
-            else abs(float(np.linalg.det(J))) / solver.radius_mm**3
+            solver.scaled_abs_det(s.position_mm, s.rotation) if J is None else abs(float(_det(J))) / solver.radius_mm**3
         )
         if det < AMBIGUITY_DET:
             return None
     dt = leg_lengths_mm.dtype
+    # scalar_tensor / from_numpy: ~1.5 us each where torch.tensor costs ~4 (this path is all overhead)
     return FKSolution(
         position_mm=torch.from_numpy(s.position_mm).to(dt),
         rotation=torch.from_numpy(s.rotation).to(dt),
-        converged=torch.tensor(True),
-        iterations=torch.tensor(s.iterations),
-        residual_mm=torch.tensor(s.residual_mm, dtype=dt),
-        ambiguous=torch.tensor(False),
+        converged=torch.scalar_tensor(True, dtype=torch.bool),
+        iterations=torch.scalar_tensor(s.iterations, dtype=torch.long),
+        residual_mm=torch.scalar_tensor(s.residual_mm, dtype=dt),
+        ambiguous=torch.scalar_tensor(False, dtype=torch.bool),
     )
 
 
