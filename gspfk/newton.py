@@ -14,7 +14,7 @@ from .rotations import so3_exp
 
 __all__ = ["METHODS", "newton_solve"]
 
-#: The solver's methods: plain Newton (damped only near singularities) and adaptive Levenberg-Marquardt.
+#: The methods of the solver, plain Newton (damped only near singularities) and adaptive Levenberg-Marquardt.
 METHODS = ("newton", "lm")
 
 

@@ -77,7 +77,7 @@ def save_pretrained(model: PoseRegressor, path: str | os.PathLike, *, name: str,
     """Write ``model`` as ``path.safetensors`` + ``path.json`` (atomically).
 
     Args:
-        model: a model built by :func:`gspfk.nn.build_model`.
+        model: a model built by :func:`gspfk.nn.models.build_model`.
         path: the file stem (``.../gct-fkp`` writes ``gct-fkp.safetensors`` and ``gct-fkp.json``).
         name: the model's registry name (``"gct-fkp"``, ``"resmlp"``, ...).
         meta: anything to record beside it (command, wall time, machine, metrics).

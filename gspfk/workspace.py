@@ -59,5 +59,5 @@ class WorkspaceBox:
         return ok_pos & ok_rot
 
 
-#: Table 1 of the paper: +-50 mm and +-30 deg.
+#: The box of the paper's Table 1, +-50 mm and +-30 deg.
 TABLE1_BOX = WorkspaceBox(50.0, 30.0)

@@ -228,7 +228,7 @@ class ResMLP(PoseRegressor):
             instead of an SVD, for the fast initialiser of the hybrid solver).
     """
 
-    #: MLPs are compute-bound, not memory-bound like GCT-FKP: one chunk for a whole batch of 4000.
+    #: One chunk for a whole batch of 4000 (MLPs are compute-bound, unlike the memory-bound GCT-FKP).
     inference_chunk = 8192
 
     def __init__(
