@@ -20,6 +20,7 @@ float64 NumPy twin for one pose at a time is :class:`gspfk.fk_numpy.SinglePoseSo
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, fields
@@ -135,6 +136,21 @@ def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, gener
     raise TypeError(f"unsupported init of type {type(init).__name__}; see gspfk.fk.initial_pose")
 
 
+def _one_thread_for_small_batches(fn):
+    """Run ``fn`` on one intra-op thread up to :data:`SMALL_SOLVE_POSES` poses: small tensors gain
+    nothing from a second thread, and lose up to 20x beside a busy process. The whole call (checks,
+    solve, box and ambiguity tests) runs inside."""
+
+    @functools.wraps(fn)
+    def wrapper(geom, leg_lengths_mm, *args, **kwargs):
+        n = leg_lengths_mm.numel() // 6 if isinstance(leg_lengths_mm, torch.Tensor) else 0
+        with _intra_op_threads(1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()):
+            return fn(geom, leg_lengths_mm, *args, **kwargs)
+
+    return wrapper
+
+
+@_one_thread_for_small_batches
 def forward_kinematics(
     geom: GSPGeometry,
     leg_lengths_mm: torch.Tensor,
@@ -185,40 +201,6 @@ def forward_kinematics(
     back-propagates into ``leg_lengths_mm`` and the geometry's hinge points (and into the initial
     pose not at all, as it should for a converged solve).
     """
-    # Small tensors gain nothing from a second intra-op thread, and lose up to 20x beside a busy
-    # process: the whole call (checks, solve, box and ambiguity tests) runs on one thread.
-    n = leg_lengths_mm.numel() // 6 if isinstance(leg_lengths_mm, torch.Tensor) else 0
-    with _intra_op_threads(1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()):
-        return _forward_kinematics(
-            geom,
-            leg_lengths_mm,
-            init,
-            tol_mm=tol_mm,
-            max_iter=max_iter,
-            method=method,
-            generator=generator,
-            dtype=dtype,
-            box=box,
-            det_min=det_min,
-            damping=damping,
-        )
-
-
-def _forward_kinematics(
-    geom: GSPGeometry,
-    leg_lengths_mm: torch.Tensor,
-    init="home",
-    *,
-    tol_mm: float = 1e-4,
-    max_iter: int = 50,
-    method: str = "newton",
-    generator: torch.Generator | None = None,
-    dtype: torch.dtype | None = torch.float64,
-    box: WorkspaceBox | None = TABLE1_BOX,
-    det_min: float = 1e-8,
-    damping: float = 1e-3,
-) -> FKSolution:
-    """The body of :func:`forward_kinematics` (same arguments)."""
     if not (isinstance(leg_lengths_mm, torch.Tensor) and leg_lengths_mm.dim() == 1 and leg_lengths_mm.shape[0] == 6):
         check_leg_lengths(leg_lengths_mm)  # (one pose: SinglePoseSolver checks finiteness, cheaper)
     elif not leg_lengths_mm.is_floating_point():
