@@ -40,6 +40,8 @@ RECIPES = {
     # the faithful GCT-FKP (paper text) under the laptop recipe, ~40 min on 2 cores; beta = 50 rather
     # than the paper's 200 moves weight from rotation (which beats the paper early) to translation
     "gct-fkp": ("laptop", dict(model="gct-fkp", epochs=14, batch_size=512, beta=50.0)),
+    # the small GCT-FKP of section 4.4(b), same recipe, 10 epochs (~15 min on 2 cores)
+    "gct-fkp-small": ("laptop", dict(model="gct-fkp-small", epochs=10, batch_size=512, beta=50.0)),
     # the paper's 1-layer MLP baseline, its settings but 100 epochs (the paper: 800)
     "mlp-1": ("paper", dict(model="mlp-1", epochs=100)),
 }
