@@ -297,8 +297,8 @@ SINGULAR_DET = 1e-6
 
 
 #: Batches up to this many poses are solved with one intra-op thread. Measured beside a busy process
-#: on 2 cores (``python -m benchmarks.bench_fk``): 4000 poses took 53 ms with 1 thread and 132 ms
-#: with 2; small tensors gain nothing from a second thread even on a quiet machine.
+#: on 2 cores (``python -m benchmarks.bench_fk``): 4000 poses took 29 ms with 1 thread and 47-124 ms
+#: with 2 (runs differ with the load); on a quiet machine 2 threads gain only 25% (23 ms).
 SMALL_SOLVE_POSES = 16384
 
 
