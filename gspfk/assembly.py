@@ -211,7 +211,7 @@ def nearby_modes(
     ox, oR = x.clone(), R.clone()
     if n == 0:
         return found, ox, oR
-    radius = float(torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean())
+    radius = float(g.platform_radius_mm)
     scale = torch.tensor([1.0, 1.0, 1.0, radius, radius, radius], dtype=torch.float64)
     with torch.no_grad():
         Js = jacobian_from_vectors(leg_vectors(g, x, R)) / scale

@@ -350,10 +350,7 @@ def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):
     if not s.converged:
         return None
     if box is not None:
-        R = s.rotation
-        euler = (math.atan2(-R[1, 2], R[2, 2]), math.asin(max(-1.0, min(1.0, R[0, 2]))), math.atan2(-R[0, 1], R[0, 0]))
-        lim = math.radians(box.angle_range_deg) * (1 + 1e-9)
-        if max(abs(v) for v in s.position_mm) > box.position_range_mm * (1 + 1e-9) or max(map(abs, euler)) > lim:
+        if not box.contains_one(s.position_mm, s.rotation):
             return None
         # |det| at the last Newton iterate (1e-4 mm from the solution at most): the threshold has
         # a margin of 3, and the torch path re-tests any pose that comes near it
@@ -376,7 +373,7 @@ def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):
 
 
 def _scaled_det(g, x, R) -> torch.Tensor:
-    radius = torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean()
+    radius = g.platform_radius_mm
     scale = torch.ones(6, dtype=x.dtype, device=x.device)
     scale[3:] = radius
     return torch.linalg.det(jacobian_from_vectors(leg_vectors(g, x, R)) / scale).abs()

@@ -106,7 +106,7 @@ class SinglePoseSolver:
         self.pivot_mm = geom.pivot_mm.detach().double().cpu().numpy()
         self.arm_home_mm = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
         self.tol_mm, self.max_iter = float(tol_mm), max_iter
-        self.radius_mm = float(np.linalg.norm(self.arm_home_mm, axis=1).mean())
+        self.radius_mm = float(geom.platform_radius_mm)
         leg0 = self.arm_home_mm + self.pivot_mm - self.base_mm
         self.home_jacobian = _jacobian(self.arm_home_mm, leg0, np.sqrt((leg0 * leg0).sum(1)))
         self.home_jacobian_inv = np.linalg.inv(self.home_jacobian)

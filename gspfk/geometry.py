@@ -218,6 +218,12 @@ class GSPGeometry:
         return torch.linalg.norm(self.top_points_mm - self.top_points_mm.roll(-1, 0), dim=-1)
 
     @property
+    def platform_radius_mm(self) -> torch.Tensor:
+        """``()``: mean distance of the top hinge points from the pivot, mm. The FK solvers divide
+        the rotation columns of the Jacobian by it, so that all six columns are in mm."""
+        return torch.linalg.norm(self.top_points_mm - self.pivot_mm, dim=-1).mean()
+
+    @property
     def home_leg_lengths_mm(self) -> torch.Tensor:
         """``(6,)``: leg lengths at the home pose (x = 0, R = I), the l-bar_i of eq. (3)."""
         return torch.linalg.norm(self.top_points_mm - self.base_points_mm, dim=-1)

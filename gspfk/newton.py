@@ -48,7 +48,7 @@ def newton_solve(g, target, x, R, *, tol_mm, max_iter, method="newton", det_min=
     # like: rows of the scaled Jacobian are O(1), so |det| <= 8 (Hadamard) and a tiny |det| means
     # a near-singular configuration in any units.
     scale = torch.ones(6, dtype=cdtype, device=dev)
-    scale[3:] = torch.linalg.norm(g.top_points_mm - g.pivot_mm, dim=-1).mean()
+    scale[3:] = g.platform_radius_mm
     diverged_mm = 1e3 * float(target.abs().max().clamp_min(1.0)) if n else 1.0
     v = leg_vectors(g, x, R)
     # the leg vectors of the current iterates, kept so that each step's Jacobian reuses the ones

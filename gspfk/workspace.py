@@ -58,6 +58,15 @@ class WorkspaceBox:
         ok_pos = (position_mm.double().abs() <= self.position_range_mm * (1 + slack)).all(-1)
         return ok_pos & ok_rot
 
+    def contains_one(self, position_mm, rotation, *, slack: float = 1e-9) -> bool:
+        """:meth:`contains` for one pose given as NumPy arrays or sequences (``(3,)``, ``(3, 3)``),
+        in plain Python: the single-pose FK path cannot afford tensor dispatch."""
+        R = rotation
+        lim = math.radians(self.angle_range_deg) * (1 + slack)
+        angles = (math.atan2(-R[1][2], R[2][2]), math.asin(max(-1.0, min(1.0, R[0][2]))), math.atan2(-R[0][1], R[0][0]))
+        inside = max(abs(float(v)) for v in position_mm) <= self.position_range_mm * (1 + slack)
+        return inside and max(map(abs, angles)) <= lim
+
 
 #: The box of the paper's Table 1, +-50 mm and +-30 deg.
 TABLE1_BOX = WorkspaceBox(50.0, 30.0)

@@ -121,3 +121,12 @@ def test_box_membership_agrees_with_matrix_to_euler():
     x = torch.zeros(2000, 3, dtype=torch.float64)
     want = (matrix_to_euler(R).abs() <= torch.deg2rad(torch.tensor(30.0, dtype=torch.float64))).all(-1)
     assert torch.equal(TABLE1_BOX.contains(x, R), want) and 0 < int(want.sum()) < 2000
+
+
+def test_box_membership_of_one_pose_agrees_with_the_batched_test():
+    g = torch.Generator().manual_seed(6)
+    R = gspfk.rotations.euler_to_matrix((2 * torch.rand(300, 3, generator=g, dtype=torch.float64) - 1) * 0.7)
+    x = (2 * torch.rand(300, 3, generator=g, dtype=torch.float64) - 1) * 60
+    batched = TABLE1_BOX.contains(x, R)
+    one = [TABLE1_BOX.contains_one(x[i].numpy(), R[i].numpy()) for i in range(300)]
+    assert one == batched.tolist() and 0 < int(batched.sum()) < 300
