@@ -42,6 +42,9 @@ RECIPES = {
     "gct-fkp": ("laptop", dict(model="gct-fkp", epochs=14, batch_size=512, beta=50.0)),
     # the small GCT-FKP of section 4.4(b), same recipe, 10 epochs (~15 min on 2 cores)
     "gct-fkp-small": ("laptop", dict(model="gct-fkp-small", epochs=10, batch_size=512, beta=50.0)),
+    # the network as the authors' code builds it (gspfk.nn.authors), the code's loss (cm, beta = 200),
+    # the same recipe and about the same minutes as gct-fkp (its epochs take twice as long: 8 epochs)
+    "gct-fkp-authors": ("laptop", dict(model="gct-fkp-authors", epochs=8, batch_size=512, beta=200.0)),
     # the paper's 1-layer MLP baseline, its settings but 100 epochs (the paper: 800)
     "mlp-1": ("paper", dict(model="mlp-1", epochs=100)),
 }

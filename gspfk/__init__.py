@@ -6,6 +6,7 @@ including those inside functions):
 * core (torch, pytorch-kinematics, NumPy only): :mod:`~gspfk.geometry`, :mod:`~gspfk.rotations`,
   :mod:`~gspfk.ik` (pose -> legs), :mod:`~gspfk.workspace`, :mod:`~gspfk.newton`,
   :mod:`~gspfk.assembly`, :mod:`~gspfk.fk` and :mod:`~gspfk.fk_numpy` (legs -> pose),
+  :mod:`~gspfk.calibration` (hinge points from measurements),
   :mod:`~gspfk.graph` (prism graph, eq. (6) message), :mod:`~gspfk.data`, :mod:`~gspfk.settings`;
 * learning: :mod:`~gspfk.nn`, :mod:`~gspfk.losses`, :mod:`~gspfk.metrics`, :mod:`~gspfk.train`;
 * top: :mod:`~gspfk.paper`, :mod:`~gspfk.weights`, :mod:`~gspfk.viz`, :mod:`~gspfk.urdf`,
@@ -16,6 +17,7 @@ including those inside functions):
 
 from . import graph, rotations
 from .assembly import AssemblyModes, assembly_modes
+from .calibration import Calibration, calibrate, calibrate_from_fk
 from .data import DatasetSpec, FKDataset, PoseSample, load_or_make_dataset, make_dataset, sample_poses
 from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory, success_mask
 from .fk_numpy import SinglePoseSolution, SinglePoseSolver
@@ -34,6 +36,9 @@ from .version import __version__
 from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = [
+    "Calibration",
+    "calibrate",
+    "calibrate_from_fk",
     "FAST",
     "TABLE1_BOX",
     "AssemblyModes",

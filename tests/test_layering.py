@@ -20,6 +20,7 @@ CORE = {
     "assembly",
     "fk",
     "fk_numpy",
+    "calibration",
     "graph",
     "data",
     "settings",

@@ -130,7 +130,8 @@ def test_every_registered_model_keeps_the_predict_contract(name):
     # the caller's dtype comes back; the model computes in its own
     pos32, R32 = model.predict(legs.float())
     assert pos32.dtype == R32.dtype == torch.float32
-    torch.testing.assert_close(pos32.double(), pos, rtol=0, atol=1e-4)
+    # relative too: an untrained gct-fkp-authors (raw inputs, no scaling) outputs metres
+    torch.testing.assert_close(pos32.double(), pos, rtol=1e-3, atol=1e-4)
     # encode -> forward -> decode is predict
     raw = model(model.encode(legs))
     torch.testing.assert_close(model.decode(raw).position_mm.double(), pos, rtol=0, atol=1e-4)

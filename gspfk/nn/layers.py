@@ -46,16 +46,26 @@ class ChebGConv(nn.Module):
         in_channels, out_channels: feature sizes.
         adjacency: ``(N, N)`` adjacency the Laplacian is built from (default: the physical graph).
         K: number of Chebyshev terms.
+        laplacian: ``(N, N)`` operator to take the polynomials of instead of the rescaled Laplacian of
+            ``adjacency`` (:mod:`gspfk.nn.authors` passes the authors' unscaled one).
     """
 
     def __init__(
-        self, in_channels: int, out_channels: int, adjacency: torch.Tensor | None = None, K: int = 2, bias=True
+        self,
+        in_channels: int,
+        out_channels: int,
+        adjacency: torch.Tensor | None = None,
+        K: int = 2,
+        bias=True,
+        laplacian: torch.Tensor | None = None,
     ):
         super().__init__()
         if adjacency is None:
             adjacency = graph.adjacency()
         self.in_channels, self.out_channels, self.K = in_channels, out_channels, K
-        cheb = graph.chebyshev_polynomials(graph.scaled_laplacian(adjacency.double()), K)
+        # ``laplacian`` overrides the rescaled Laplacian of ``adjacency`` (the authors' variant feeds its own)
+        L = graph.scaled_laplacian(adjacency.double()) if laplacian is None else laplacian.double()
+        cheb = graph.chebyshev_polynomials(L, K)
         self.register_buffer("cheb", cheb.float())
         self.weight = nn.Parameter(torch.empty(K, in_channels, out_channels))
         self.bias = nn.Parameter(torch.empty(out_channels)) if bias else None

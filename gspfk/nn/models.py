@@ -27,6 +27,7 @@ from ..graph import graph_geometric_message
 from ..ik import Pose, leg_displacements
 from ..losses import DEFAULT_BETA, mse_pose_loss
 from ..rotations import representation_dim, representation_to_matrix, rotation_euler_to_matrix
+from .authors import GCTFKPAuthors
 from .base import PoseRegressor
 from .layers import ChebGAC, ChebGConv, GraAttention, ResSemGConv, SemGConvBlock
 
@@ -305,16 +306,23 @@ _GCT_VARIANTS = {
     "gct-fkp-10d": {"rotation": "10d"},
 }
 #: Every registered model name (the CLI's ``--model`` choices).
-MODEL_NAMES = list(_GCT_VARIANTS) + [f"mlp-{n}" for n in range(1, 6)] + ["resmlp"]
+MODEL_NAMES = list(_GCT_VARIANTS) + ["gct-fkp-authors"] + [f"mlp-{n}" for n in range(1, 6)] + ["resmlp"]
 
 #: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset).
-TINY_KWARGS = {"gct-fkp": {"hidden": 32, "blocks": 1}, "mlp": {"width": 64}, "resmlp": {"width": 32, "blocks": 1}}
+TINY_KWARGS = {
+    "gct-fkp": {"hidden": 32, "blocks": 1},
+    "gct-fkp-authors": {"hidden": 32, "blocks": 2},
+    "mlp": {"width": 64},
+    "resmlp": {"width": 32, "blocks": 1},
+}
 
 
 def model_family(name: str) -> str:
-    """``"gct-fkp"`` or ``"mlp"`` for a registered model name."""
+    """``"gct-fkp"``, ``"gct-fkp-authors"``, ``"mlp"`` or ``"resmlp"`` for a registered model name."""
     if name in _GCT_VARIANTS:
         return "gct-fkp"
+    if name == "gct-fkp-authors":
+        return name
     if name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
         return "mlp"
     if name == "resmlp":
@@ -335,6 +343,8 @@ def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> 
         return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
     if family == "resmlp":
         return ResMLP(geometry, **overrides)
+    if family == "gct-fkp-authors":
+        return GCTFKPAuthors(geometry, **overrides)
     layers = overrides.pop("layers", int(name[4:]))
     if layers != int(name[4:]):
         raise ValueError(f"model {name!r} has {int(name[4:])} hidden layers, not layers={layers}")
