@@ -9,4 +9,5 @@ chapters:
   - file: notebooks/06_ablations_and_representations
   - file: notebooks/07_newton_raphson_refinement
   - file: notebooks/08_beyond_the_paper
+  - file: notebooks/09_calibration
   - file: api
