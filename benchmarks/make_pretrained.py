@@ -50,6 +50,36 @@ RECIPES = {
 }
 
 
+#: the per-epoch columns a shipped JSON keeps (``PRETRAINED[name]["history"]``: Fig. 7 on a time axis)
+HISTORY_KEYS = (
+    "epoch", "wall_s", "train_loss", "trans_median_mm", "trans_acc_0.5mm", "trans_acc_1mm",
+    "rot_median_deg", "rot_acc_0.5deg", "rot_acc_1deg",
+)  # fmt: skip
+
+
+def history_from_log(path: Path) -> list[dict]:
+    """The per-epoch rows of a run's ``metrics.csv``, reduced to :data:`HISTORY_KEYS`."""
+    import csv
+
+    with Path(path).open() as f:
+        rows = list(csv.DictReader(f))
+    return [{k: (int(r[k]) if k == "epoch" else float(r[k])) for k in HISTORY_KEYS if r.get(k)} for r in rows]
+
+
+def refresh_history(name: str) -> None:
+    """Rewrite ``gspfk/pretrained/NAME.json``'s history from ``benchmarks/results/train_NAME_metrics.csv``
+    (weights untouched)."""
+    import json
+
+    from gspfk.data import atomic_write
+
+    meta_path = PRETRAINED_DIR / f"{name}.json"
+    info = json.loads(meta_path.read_text())
+    info["history"] = history_from_log(RESULTS / f"train_{name}_metrics.csv")
+    atomic_write(meta_path, lambda p: p.write_text(json.dumps(info, indent=1) + "\n"))
+    meta_path.chmod(0o644)
+
+
 def error_tails(model, n: int, seed: int) -> dict:
     """The 99.9th percentile and the maximum of the errors, and where the worst poses lie: the
     condition number of the leg Jacobian there (the Table 1 box reaches the singular surface)."""
@@ -77,7 +107,11 @@ def main(argv=None) -> None:
     ap.add_argument("--runs", default="runs", help="where the run directories live")
     ap.add_argument("--n-test", type=int, default=100_000)
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--refresh-history", action="store_true", help="only copy the run's log into NAME.json")
     a = ap.parse_args(argv)
+    if a.refresh_history:
+        refresh_history(a.name)
+        return
     preset, overrides = RECIPES[a.name]
     config = TrainConfig.preset(preset, **overrides)
     run = Path(a.runs) / a.name
@@ -95,6 +129,7 @@ def main(argv=None) -> None:
         "metrics": metrics,
         "tails": tails,
         "test_poses": {"n": a.n_test, "seed": 2024, "protocol": "gspfk.paper.table3_row"},
+        "history": history_from_log(run / "metrics.csv"),
     }
     path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)
     shutil.copyfile(run / "metrics.csv", RESULTS / f"train_{a.name}_metrics.csv")

@@ -1,4 +1,4 @@
-"""Command line: ``gspfk train``, ``gspfk evaluate``, ``gspfk solve`` (also ``python -m gspfk``)."""
+"""Command line: ``gspfk reproduce``, ``train``, ``evaluate``, ``solve`` (also ``python -m gspfk``)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,10 @@ def _train(args) -> int:
         beta=args.beta,
     )
     config = TrainConfig.preset(args.preset, model=args.model, **overrides)
-    result = train(config, args.out, resume=not args.no_resume, progress=not args.quiet, cache_dir=args.cache_dir)
+    result = train(
+        config, args.out, resume=not args.no_resume, progress=not args.quiet, cache_dir=args.cache_dir,
+        threads=args.threads,
+    )  # fmt: skip
     last = result.history[-1] if result.history else None
     print(f"checkpoint: {result.checkpoint}")
     if last and "trans_median_mm" in last:
@@ -82,6 +85,13 @@ def _solve(args) -> int:
     return 0 if sol.converged else 1
 
 
+def _reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    reproduce(args.out, args.preset, progress=not args.quiet, threads=args.threads)
+    return 0
+
+
 def _count(min_value: int):
     """argparse type: an integer >= ``min_value`` (a bad size is a usage error, exit 2)."""
 
@@ -104,6 +114,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gspfk", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
+    r = sub.add_parser(
+        "reproduce",
+        help="the paper's Tables 3-7 and Figs. 6-8 beside ours, in DIR/report.md and report.html (resumable)",
+        description="Tables 3-7 and Figs. 6-8 of the paper, ours beside theirs. The cpu preset takes about "
+        "13 minutes on 2 CPU cores (shipped weights, plus short equal-step runs for Tables 6-7); an "
+        "interrupted run resumes from DIR. Example: gspfk reproduce --out results",
+    )
+    r.add_argument("--out", required=True, help="output directory: report.md, report.html, fig6-8.png, steps/, runs/")
+    r.add_argument(
+        "--preset",
+        default="cpu",
+        choices=["cpu", "fast", "paper"],
+        help="cpu (default, ~13 min on 2 cores), fast (tiny models, ~1 min), paper (the paper's scale: a GPU job)",
+    )
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.add_argument(
+        "--threads", type=_count(1), help="torch threads (default: one per core; 1 on a busy machine avoids stalls)"
+    )
+    r.set_defaults(func=_reproduce)
+
     t = sub.add_parser("train", help="train a model; resumes from DIR/checkpoint.pt")
     t.add_argument("--model", default="gct-fkp", choices=MODEL_NAMES)
     t.add_argument("--out", required=True, help="output directory (checkpoint.pt, metrics.csv)")
@@ -120,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", help="auto (default), cpu, cuda, mps")
     t.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if DIR holds a checkpoint")
+    t.add_argument(
+        "--threads", type=_count(1), help="torch threads (default: one per core; 1 on a busy machine avoids stalls)"
+    )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
 

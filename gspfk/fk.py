@@ -34,7 +34,8 @@ from .fk_numpy import SinglePoseSolver
 from .geometry import GSPGeometry
 from .ik import Pose, as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
 from .newton import METHODS, newton_solve
-from .rotations import euler_to_matrix, geodesic_angle, matrix_to_quaternion, rotation_9d_to_matrix, so3_exp
+from .rotations import euler_to_matrix, geodesic_angle, matrix_to_quaternion, orthonormalize, so3_exp
+from .settings import intra_op_threads
 from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = ["FKSolution", "SuccessMasks", "forward_kinematics", "initial_pose", "solve_trajectory", "success_mask"]
@@ -126,7 +127,7 @@ def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, gener
         position_mm, rotation = init.predict(leg_lengths_mm)
         # A float32 network's rotations are ~1e-6 off orthonormal, and Newton's left-multiplied
         # updates would keep that error: project them onto SO(3) in the caller's dtype.
-        rotation = _orthonormalize(rotation.to(dtype=dt, device=dev).reshape(batch + (3, 3)))
+        rotation = orthonormalize(rotation.to(dtype=dt, device=dev).reshape(batch + (3, 3)))
         return Pose(position_mm.to(dtype=dt, device=dev), rotation)
     if isinstance(init, (str, os.PathLike)):
         raise TypeError(
@@ -144,7 +145,7 @@ def _one_thread_for_small_batches(fn):
     @functools.wraps(fn)
     def wrapper(geom, leg_lengths_mm, *args, **kwargs):
         n = leg_lengths_mm.numel() // 6 if isinstance(leg_lengths_mm, torch.Tensor) else 0
-        with _intra_op_threads(1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()):
+        with intra_op_threads(1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()):
             return fn(geom, leg_lengths_mm, *args, **kwargs)
 
     return wrapper
@@ -302,25 +303,6 @@ SINGULAR_DET = 1e-6
 SMALL_SOLVE_POSES = 16384
 
 
-class _intra_op_threads:
-    """Temporarily set torch's intra-op thread count (a process-wide setting; restored on exit).
-    A class, not a generator context manager: it sits on the ~200 us single-pose path."""
-
-    __slots__ = ("n", "old")
-
-    def __init__(self, n: int):
-        self.n = n
-
-    def __enter__(self):
-        self.old = torch.get_num_threads()
-        if self.n != self.old:
-            torch.set_num_threads(self.n)
-
-    def __exit__(self, *exc):
-        if self.n != self.old:
-            torch.set_num_threads(self.old)
-
-
 def _numpy_solver(geom: GSPGeometry, tol_mm: float, max_iter: int) -> SinglePoseSolver:
     # one NumPy copy of the hinge points per geometry (keyed on the tensors' storage and version,
     # so an in-place edit of the geometry is seen)
@@ -426,28 +408,6 @@ def _rescue(g, target, x, R, err, iters, box, *, tol_mm, max_iter):
     x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
     iters[sel] += its.reshape(n, m).sum(-1)[has]
     return x, R, err, iters, sel
-
-
-def _orthonormalize(R: torch.Tensor) -> torch.Tensor:
-    """The nearest rotation to each nearly orthonormal ``R``: a Newton-Schulz polar step
-    ``R <- R (3 I - R^T R) / 2`` (error e -> ~e^2: a float32 network's 1e-7 becomes 1e-14) where
-    ``R`` is within 1e-3 of orthonormal, an SVD (eq. (16)) elsewhere. The 3x3 products are written as
-    broadcast sums: batched GEMM pays per matrix, and this is 10x cheaper than an SVD."""
-
-    def mm(A, B):
-        return (A.unsqueeze(-1) * B.unsqueeze(-3)).sum(-2)
-
-    eye = torch.eye(3, dtype=R.dtype, device=R.device)
-    gram = mm(R.transpose(-1, -2), R)
-    # det of a 3x3 as the triple product of its columns (torch.linalg.det factors an LU per matrix)
-    det = (torch.linalg.cross(R[..., :, 0], R[..., :, 1], dim=-1) * R[..., :, 2]).sum(-1)
-    near = ((gram - eye).abs().amax((-1, -2)) < 1e-3) & (det > 0)
-    out = 0.5 * mm(R, 3 * eye - gram)
-    if not bool(near.all()):
-        far = ~near
-        out = out.clone()
-        out[far] = rotation_9d_to_matrix(R[far].reshape(-1, 9))
-    return out
 
 
 def _single_pair(init) -> bool:

@@ -30,6 +30,7 @@ from .losses import DEFAULT_BETA
 from .metrics import pose_metrics
 from .nn.base import PoseRegressor
 from .nn.models import TINY_KWARGS, build_model, model_family
+from .settings import intra_op_threads
 from .version import __version__
 
 __all__ = [
@@ -309,8 +310,13 @@ def train(
     resume: bool = True,
     progress: bool = True,
     cache_dir=None,
+    threads: int | None = None,
 ) -> TrainResult:
     """Train ``config.model``; with ``out_dir``, checkpoint every epoch and resume from it.
+
+    ``threads``: torch intra-op threads for the run (default: torch's, one per core). On a machine
+    whose cores are busy, 1 avoids OpenMP's spin-waiting (see :class:`gspfk.settings.intra_op_threads`);
+    the results do not depend on it.
 
     Resuming continues exactly where the run stopped (same weights, optimiser state and per-epoch
     shuffles as an uninterrupted run). A checkpoint in ``out_dir`` from a run with other settings
@@ -322,7 +328,11 @@ def train(
     single-process one step for step (exactly so for models without BatchNorm: ResMLP; BatchNorm
     statistics stay per rank). Rank 0 writes the checkpoint and the log; both record the world size.
     """
-    config = config or TrainConfig()
+    with intra_op_threads(threads):
+        return _train(config or TrainConfig(), out_dir, resume=resume, progress=progress, cache_dir=cache_dir)
+
+
+def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_dir) -> TrainResult:
     rank, world, device = _distributed(resolve_device(config.device))
     dtype = getattr(torch, config.dtype)
     geom = GSPGeometry.paper(pivot=config.pivot)

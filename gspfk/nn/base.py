@@ -32,6 +32,7 @@ from torch import nn
 from ..data import FKDataset
 from ..ik import Pose, check_leg_lengths
 from ..losses import DEFAULT_BETA, pose_loss
+from ..rotations import orthonormalize
 
 __all__ = ["PoseRegressor", "count_parameters"]
 
@@ -125,10 +126,12 @@ class PoseRegressor(nn.Module):
         else:
             position_mm = flat.new_zeros(0, 3)
             rotation = flat.new_zeros(0, 3, 3)
-        return Pose(
-            position_mm.to(dtype=dt, device=dev).reshape(lead + (3,)),
-            rotation.to(dtype=dt, device=dev).reshape(lead + (3, 3)),
-        )
+        rotation = rotation.to(dtype=dt, device=dev)
+        if torch.finfo(dt).eps < torch.finfo(self.dtype).eps:
+            # a float32 network's rotations are orthonormal to ~1e-6; one polar step in the caller's
+            # precision makes them rotations there (to ~1e-14), so IK's checks accept them
+            rotation = orthonormalize(rotation)
+        return Pose(position_mm.to(dtype=dt, device=dev).reshape(lead + (3,)), rotation.reshape(lead + (3, 3)))
 
     def extra_repr(self) -> str:
         return ", ".join(f"{k}={v}" for k, v in self.config.items())

@@ -1,0 +1,485 @@
+"""``gspfk reproduce --out DIR``: the paper's Tables 3-7 and Figs. 6-8, ours beside theirs, in one report.
+
+What each part uses (and every row of the report names it):
+
+* **Table 3, Fig. 6, Fig. 7** – the shipped weights (:data:`gspfk.PRETRAINED`), evaluated on fresh
+  Table 1 poses (seed 2024, never a training seed); Fig. 7 comes from the shipped runs' own
+  per-epoch logs, on a wall-time axis.
+* **Tables 4 and 5, Fig. 8** – Newton-Raphson from each initialiser (home, ``torch.randn``, the
+  shipped networks) at the paper's four precision levels, on fresh poses (seed 2025).
+* **Tables 6 and 7** – training is the point, so they are trained here: the full GCT-FKP, its two
+  ablations and four rotation representations, each for the *same number of steps* with the same
+  recipe; the full model and the ChebGAC ablation with two seeds, so seed noise is visible. On the
+  default ``cpu`` preset these are short runs (about a minute each): they rank, they do not reach the
+  paper's accuracy.
+
+Presets: ``cpu`` (default, about 13 minutes on 2 CPU cores), ``fast`` (tiny models, for tests and
+fast mode, about a minute), ``paper`` (the paper's scale: 800 epochs of 400k poses at batch 4000 for
+every ablation; a GPU job).
+
+Resuming: every finished step is saved in ``DIR/steps/*.json`` and every training run checkpoints
+each epoch in ``DIR/runs/``; the same command after an interrupt picks up where it stopped. The
+report (``DIR/report.md``, ``DIR/report.html``, ``DIR/fig6.png``, ``fig7.png``, ``fig8.png``) is
+rewritten from the saved steps at the end of every run.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from .data import atomic_write, make_dataset
+from .geometry import GSPGeometry
+from .nn.base import count_parameters
+from .paper import FIG8, TABLE3, TABLE4, TABLE5, TABLE6, TABLE7, newton_study, table3_row
+from .settings import intra_op_threads, machine
+from .train import TrainConfig, train
+from .version import __version__
+from .weights import PRETRAINED, load_pretrained
+
+__all__ = ["REPRODUCE_PRESETS", "ReproducePreset", "reproduce"]
+
+TEST_SEED = 2024  # Table 3 / 6 / 7 test poses (never a training seed)
+NEWTON_SEED = 2025  # Tables 4-5 / Fig. 8 test poses
+
+
+@dataclass(frozen=True)
+class ReproducePreset:
+    """Sizes of one ``gspfk reproduce`` run."""
+
+    n_test: int  # Table 3 test poses
+    n_newton: int  # Tables 4-5 / Fig. 8 poses
+    train_preset: str  # the trainer preset of the Table 6-7 runs
+    train_overrides: dict = field(default_factory=dict)
+    n_ablation_test: int = 20_000
+    seeds: tuple = (0, 1)
+
+
+REPRODUCE_PRESETS = {
+    # short, equal-step runs under the laptop recipe: 32k training poses x 3 epochs at batch 512
+    # (189 steps), about a minute each on 2 cores; 9 runs
+    "cpu": ReproducePreset(
+        n_test=100_000,
+        n_newton=4000,
+        train_preset="laptop",
+        train_overrides=dict(n_total=40_000, epochs=3, batch_size=512, beta=50.0, n_eval=2_000),
+    ),
+    "fast": ReproducePreset(n_test=2_000, n_newton=300, train_preset="fast", n_ablation_test=1_000),
+    "paper": ReproducePreset(n_test=100_000, n_newton=100_000, train_preset="paper", n_ablation_test=100_000),
+}
+
+#: Table 6 rows and Table 7 rows: (registry name, seeds trained)
+TABLE6_RUNS = {"gct-fkp": 2, "gct-fkp-no-chebgac": 2, "gct-fkp-single-decoder": 1}
+TABLE7_RUNS = {"gct-fkp-euler": 1, "gct-fkp-quaternion": 1, "gct-fkp-6d": 1, "gct-fkp-10d": 1}
+NEWTON_INITS = ("home", "randn", "mlp-1", "gct-fkp-small", "gct-fkp", "resmlp-fast", "resmlp")
+
+
+# ---------------------------------------------------------------------------- steps
+def _shipped_command(name: str) -> str:
+    return f"gspfk.load_pretrained({name!r}) (made by `{PRETRAINED[name].get('command', '?')}`)"
+
+
+def _step_table3(p: ReproducePreset, out: Path) -> dict:
+    rows = {}
+    for name in sorted(PRETRAINED):
+        t0 = time.perf_counter()
+        m = table3_row(load_pretrained(name), n=p.n_test, seed=TEST_SEED)
+        rows[name] = {
+            "metrics": m,
+            "command": _shipped_command(name),
+            "eval_s": time.perf_counter() - t0,
+            "train_wall_min": PRETRAINED[name].get("train_wall_s", 0) / 60,
+        }
+    return {"n": p.n_test, "seed": TEST_SEED, "rows": rows}
+
+
+def _step_newton(p: ReproducePreset, out: Path) -> dict:
+    geom = GSPGeometry.paper()
+    test = make_dataset(geom, p.n_newton, seed=NEWTON_SEED)
+    inits, params = {}, {}
+    for name in NEWTON_INITS:
+        if name in ("home", "randn"):
+            inits[name], params[name] = name, None
+        elif name in PRETRAINED:
+            inits[name] = load_pretrained(name)
+            params[name] = count_parameters(inits[name]) / 1e6
+    # warm the solver before timing: first calls pay one-off dispatch setup
+    newton_study(geom, test.leg_lengths_mm[:64], test.position_mm[:64], test.rotation[:64], {"home": "home"})
+    rows = newton_study(geom, test.leg_lengths_mm, test.position_mm, test.rotation, inits)
+    return {"n": p.n_newton, "seed": NEWTON_SEED, "rows": rows, "params_m": params}
+
+
+def _run_config(p: ReproducePreset, name: str, seed: int) -> TrainConfig:
+    return TrainConfig.preset(p.train_preset, model=name, seed=seed, **p.train_overrides)
+
+
+def _step_ablation(p: ReproducePreset, out: Path, name: str, seed: int, progress: bool) -> dict:
+    config = _run_config(p, name, seed)
+    result = train(config, out / "runs" / f"{name}-s{seed}", progress=progress, cache_dir=out / "cache")
+    steps_per_epoch = max((config.n_train or int(0.8 * config.n_total)) // config.batch_size, 1)
+    return {
+        "model": name,
+        "seed": seed,
+        "metrics": table3_row(result.model, n=p.n_ablation_test, seed=TEST_SEED),
+        "train_wall_s": sum(r["epoch_s"] for r in result.history),
+        "epochs": len(result.history),
+        "steps": steps_per_epoch * len(result.history),
+        "config": dict(vars(config)),
+        "command": f"gspfk.reproduce(preset) run {name} seed {seed}",
+    }
+
+
+# ---------------------------------------------------------------------------- figures
+def _fig6(out: Path, n_poses: int = 8) -> Path | None:
+    """Fig. 6: ground truth against MLP-1 and GCT-FKP on test poses, errors magnified."""
+    import matplotlib.pyplot as plt
+
+    from .ik import leg_vectors
+
+    names = [n for n in ("mlp-1", "gct-fkp") if n in PRETRAINED]
+    if not names:
+        return None
+    geom = GSPGeometry.paper()
+    test = make_dataset(geom, n_poses, seed=TEST_SEED)
+    preds = {n: load_pretrained(n).predict(test.leg_lengths_mm) for n in names}
+    gain = 20.0
+    fig = plt.figure(figsize=(16, 7.5))
+    ring = list(range(6)) + [0]
+    A = geom.base_points_mm
+    for k in range(n_poses):
+        ax = fig.add_subplot(2, n_poses // 2, k + 1, projection="3d")
+        C_gt = leg_vectors(geom, test.position_mm[k], test.rotation[k]).leg_mm + A
+        ax.plot(*A[ring].T, color="0.5", lw=1.5)
+        for i in range(6):
+            ax.plot(*torch.stack([A[i], C_gt[i]]).T, color="0.7", lw=0.8)
+        ax.plot(*C_gt[ring].T, color="k", lw=2, label="ground truth")
+        for n, c in zip(names, ("C3", "C0"), strict=False):
+            C = leg_vectors(geom, preds[n][0][k], preds[n][1][k]).leg_mm + A
+            C_mag = C_gt + gain * (C - C_gt)
+            err = float(torch.linalg.norm(preds[n][0][k] - test.position_mm[k]))
+            ax.plot(*C_mag[ring].T, color=c, lw=1.5, ls="--", label=f"{n} ({err:.2f} mm)")
+        ax.view_init(elev=25, azim=-60)
+        ax.set_box_aspect((1, 1, 0.5))
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_zticks([])
+        ax.legend(fontsize=6, loc="upper left")
+        ax.set_title(f"test pose {k}", fontsize=8)
+    fig.suptitle(
+        f"Fig. 6: ground truth and predicted top platforms, prediction error magnified x{gain:g} (seed {TEST_SEED})"
+    )
+    plt.tight_layout()
+    path = out / "fig6.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fig7(out: Path) -> Path | None:
+    """Fig. 7: test accuracy during training (MLP-1 and GCT-FKP), on a wall-time axis."""
+    import matplotlib.pyplot as plt
+
+    names = [n for n in ("mlp-1", "gct-fkp") if PRETRAINED.get(n, {}).get("history")]
+    if not names:
+        return None
+    fig, axes = plt.subplots(2, len(names), figsize=(5.5 * len(names), 7), squeeze=False)
+    for j, n in enumerate(names):
+        hist = PRETRAINED[n]["history"]
+        t_min = [r["wall_s"] / 60 for r in hist]
+        for i, (kind, unit) in enumerate((("trans", "mm"), ("rot", "deg"))):
+            ax = axes[i][j]
+            for thr in ("0.5", "1"):
+                ax.plot(t_min, [r[f"{kind}_acc_{thr}{unit}"] for r in hist], marker=".", label=f"< {thr} {unit}")
+            key = "trans_acc_1mm" if kind == "trans" else "rot_acc_1deg"
+            ax.axhline(TABLE3[n][key], ls="--", c="k", lw=1, label=f"paper, < 1 {unit} (800 epochs)")
+            ax.set(
+                xlabel="training wall time (min, 2 CPU cores)",
+                ylabel="% of test poses",
+                ylim=(0, 101),
+                title=f"({'ab'[i] if j == 0 else 'cd'[i]}) {'translation' if kind == 'trans' else 'rotation'}, {n}",
+            )
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.suptitle("Fig. 7: accuracy of the test errors during training (the shipped runs' logs)")
+    plt.tight_layout()
+    path = out / "fig7.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fig8(out: Path, newton: dict) -> Path:
+    """Fig. 8: success rate and mean iterations of Newton-Raphson from each initialiser."""
+    import matplotlib.pyplot as plt
+
+    rows = newton["rows"]
+    tols = sorted({r["tol_mm"] for r in rows}, reverse=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for name in dict.fromkeys(r["init"] for r in rows):
+        rr = sorted((r for r in rows if r["init"] == name), key=lambda r: -r["tol_mm"])
+        axes[0].plot(range(len(tols)), [r["success_pct"] for r in rr], marker="o", label=name)
+        axes[1].plot(range(len(tols)), [r["mean_iterations"] for r in rr], marker="o", label=name)
+    for name, c in (("randn", "C1"), ("mlp-1", "C2"), ("gct-fkp", "C4")):
+        axes[0].scatter([len(tols) - 1], [TABLE4[name]["success_pct"]], marker="x", color=c, s=60, zorder=5)
+    for ax, lab in zip(axes, ("(a) success rate (%)", "(b) mean iterations"), strict=True):
+        ax.set_xticks(range(len(tols)), [f"{t:.0e}" for t in tols])
+        ax.set(xlabel="precision level (mm)", ylabel=lab)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, title="x: paper at 1e-4", title_fontsize=7)
+    fig.suptitle(
+        f"Fig. 8: Newton-Raphson from each initial value, {newton['n']} poses, max {FIG8['max_iter']} iterations"
+    )
+    plt.tight_layout()
+    path = out / "fig8.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- report
+_T3 = ("trans_median_mm", "trans_mean_mm", "trans_acc_0.5mm", "trans_acc_1mm")
+_R3 = ("rot_median_deg", "rot_mean_deg", "rot_acc_0.5deg", "rot_acc_1deg")
+
+
+_LABELS = {
+    "trans_median_mm": "Md mm", "trans_mean_mm": "Mn mm", "trans_acc_0.5mm": "<0.5 mm %", "trans_acc_1mm": "<1 mm %",
+    "rot_median_deg": "Md deg", "rot_mean_deg": "Mn deg", "rot_acc_0.5deg": "<0.5 deg %", "rot_acc_1deg": "<1 deg %",
+}  # fmt: skip
+
+
+def _header(keys) -> str:
+    return " | ".join(_LABELS[k] for k in keys)
+
+
+def _cells(m: dict, keys) -> str:
+    return " | ".join(f"{m[k]:.2f}" if "median" in k or "mean" in k else f"{m[k]:.1f}" for k in keys)
+
+
+def _table3_md(t3: dict) -> str:
+    lines = [f"| model | source | {_header(_T3 + _R3)} | made by |", "|" + "---|" * 11]
+    for name, r in t3["rows"].items():
+        lines.append(
+            f"| {name} | ours | {_cells(r['metrics'], _T3 + _R3)} | {r['command']}, "
+            f"{r['train_wall_min']:.0f} min training |"
+        )
+    for name, m in TABLE3.items():
+        lines.append(f"| {name} | paper | {_cells(m, _T3 + _R3)} | Table 3 |")
+    return "\n".join(lines)
+
+
+def _table4_md(nw: dict) -> str:
+    rows = nw["rows"]
+    lines = [
+        "| initial value | source | params | network ms (all poses) | NR ms/pose @1e-1 / 1e-2 / 1e-3 / 1e-4 | "
+        "E-trans mm | E-rot deg | success @1e-4 % |",
+        "|" + "---|" * 8,
+    ]
+    for name in dict.fromkeys(r["init"] for r in rows):
+        rr = sorted((r for r in rows if r["init"] == name), key=lambda r: -r["tol_mm"])
+        pm = nw["params_m"].get(name)
+        net = f"{rr[0]['init_s'] * 1e3:.1f}" if pm is not None else "-"
+        nr = " / ".join(f"{r['solve_s'] / r['n'] * 1e3:.4f}" for r in rr)
+        lines.append(
+            f"| {name} | ours | {'-' if pm is None else f'{pm:.2f}M'} | {net} | {nr} | "
+            f"{rr[0]['init_e_trans_mm']:.2f} | {rr[0]['init_e_rot_deg']:.2f} | {rr[-1]['success_pct']:.1f} |"
+        )
+    for name, p in TABLE4.items():
+        nr = " / ".join(f"{v:.1f}" for v in p["nr_ms"])
+        params = "-" if p["params_m"] is None else f"{p['params_m']:.2f}M"
+        net = "-" if p["runtime_ms"] is None else f"{p['runtime_ms']:.1f}"
+        e_t = p.get("e_trans_mm")
+        e_r = p.get("e_rot_deg")
+        lines.append(
+            f"| {name} | paper | {params} | {net} | {nr} | {'-' if e_t is None else e_t} | "
+            f"{'-' if e_r is None else e_r} | {p['success_pct']} |"
+        )
+    return "\n".join(lines)
+
+
+def _table5_md(nw: dict) -> str:
+    tight = min(r["tol_mm"] for r in nw["rows"])
+    lines = ["| method | source | poses | runtime | success % (NR) or acc. < 1 mm % (network) |", "|" + "---|" * 5]
+    for r in nw["rows"]:
+        if r["tol_mm"] == tight:
+            lines.append(
+                f"| {r['init']} + NR @{tight:.0e} | ours | {r['n']} | {(r['init_s'] + r['solve_s']) * 1e3:.1f} ms | "
+                f"{r['success_pct']:.1f} |"
+            )
+    for name, p in TABLE5.items():
+        rate = p["success_pct"] if p["success_pct"] is not None else p["acc_pct"]
+        rt = f"{p['runtime_s']:.1f} s" if p["runtime_s"] >= 1 else f"{p['runtime_s'] * 1e3:.1f} ms"
+        lines.append(f"| {name} | paper ({p['devices']}) | 4000 | {rt} | {rate} |")
+    return "\n".join(lines)
+
+
+def _ablation_md(runs: list[dict], paper: dict, keys, names) -> str:
+    lines = [f"| model | source | seed | steps | train min | {_header(keys)} |", "|" + "---|" * (5 + len(keys))]
+    for name in names:
+        mine = [r for r in runs if r["model"] == name]
+        for r in mine:
+            cells = _cells(r["metrics"], keys)
+            lines.append(f"| {name} | ours | {r['seed']} | {r['steps']} | {r['train_wall_s'] / 60:.1f} | {cells} |")
+        if len(mine) > 1:
+            spread = {k: max(r["metrics"][k] for r in mine) - min(r["metrics"][k] for r in mine) for k in keys}
+            lines.append(f"| {name} | ours, seed spread (max - min) | | | | {_cells(spread, keys)} |")
+        if name in paper:
+            lines.append(f"| {name} | paper (800 epochs) | | | | {_cells(paper[name], keys)} |")
+    return "\n".join(lines)
+
+
+def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict, wall_s: float) -> str:
+    runs = [v for k, v in steps.items() if k.startswith("run_")]
+    cfg = _run_config(p, "gct-fkp", 0)
+    steps_n = runs[0]["steps"] if runs else 0
+    mach = machine()
+    total_s = sum(v.get("step_s", 0.0) for v in steps.values())
+    toy = " (tiny models: a toy, for tests)" if p.train_preset == "fast" else ""
+    md = [
+        f"# GCT-FKP reproduced with gspfk {__version__}",
+        "",
+        f"Command: `gspfk reproduce --out {out.name} --preset {preset}`; the steps took {total_s / 60:.1f} min in "
+        f"all, {wall_s / 60:.1f} min of it in the last run (a resumed run reuses finished steps). "
+        f"Machine: {mach['cpu']}, {mach['cores']} cores, "
+        f"torch {mach['torch']}{', GPU ' + mach['cuda'] if mach['cuda'] else ', no GPU'}.",
+        "",
+        "Metrics: translation = per-axis absolute error (Table 3), E-trans = mean Euclidean error (eq. 20), "
+        "rotation = exact geodesic angle. Test poses are fresh Table 1 poses, never seen in training.",
+        "",
+        f"## Table 3: the shipped models on {steps['table3']['n']:,} fresh test poses (seed {TEST_SEED})",
+        "",
+        _table3_md(steps["table3"]),
+        "",
+    ]
+    if figs.get("fig6"):
+        md += ["## Fig. 6: predicted poses", "", "![Fig. 6](fig6.png)", ""]
+    if figs.get("fig7"):
+        md += [
+            "## Fig. 7: accuracy during training, on a time axis",
+            "",
+            "From the per-epoch logs of the shipped runs (`PRETRAINED[name]['history']`); the paper trained "
+            "800 epochs on an RTX 3090.",
+            "",
+            "![Fig. 7](fig7.png)",
+            "",
+        ]
+    nw = steps["newton"]
+    md += [
+        f"## Table 4: initial values for Newton-Raphson ({nw['n']:,} poses, seed {NEWTON_SEED}, max "
+        f"{FIG8['max_iter']} iterations)",
+        "",
+        "Network time: `predict` on all poses at once; NR: batched solve time divided by the number of poses. "
+        "The paper's NR ran pose by pose in Python on an i7-11800H, its networks on an RTX 3090.",
+        "",
+        _table4_md(nw),
+        "",
+        "## Table 5: the methods end to end",
+        "",
+        _table5_md(nw),
+        "",
+        "## Fig. 8: Newton-Raphson from each initial value",
+        "",
+        "![Fig. 8](fig8.png)",
+        "",
+        "## Table 6: ablations at one equal budget",
+        "",
+        f"Every run: trainer preset `{p.train_preset}`{toy} with {p.train_overrides or 'its defaults'}: "
+        f"{steps_n} optimiser steps of batch {cfg.batch_size}, the same for every row; evaluated on "
+        f"{p.n_ablation_test:,} fresh poses (seed {TEST_SEED}). Compare a difference between rows with the "
+        "seed spread of the rows trained twice.",
+        "",
+        _ablation_md(runs, TABLE6, _T3 + _R3, list(TABLE6_RUNS)),
+        "",
+        "## Table 7: rotation representations at the same budget",
+        "",
+        _ablation_md(runs, TABLE7, _R3, list(TABLE7_RUNS) + ["gct-fkp"]),
+        "",
+    ]
+    return "\n".join(md)
+
+
+def _html(markdown_text: str, out: Path) -> str:
+    import mistune
+
+    body = mistune.create_markdown(plugins=["table"])(markdown_text)
+
+    def embed(m):  # a self-contained page: images inline as base64
+        src = out / m.group(1)
+        if not src.is_file():
+            return m.group(0)
+        data = base64.b64encode(src.read_bytes()).decode()
+        return f'src="data:image/png;base64,{data}"'
+
+    body = re.sub(r'src="([^"]+\.png)"', embed, body)
+    style = (
+        "body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
+        "table{border-collapse:collapse;font-size:13px;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 7px}"
+        "th{background:#f2f2f2}img{max-width:100%}code{background:#f6f6f6;padding:0 3px}"
+    )
+    head = f'<meta charset="utf-8"><title>gspfk reproduce</title><style>{style}</style>'
+    return f"<!doctype html><html><head>{head}</head><body>{body}</body></html>\n"
+
+
+def reproduce(out_dir, preset: str = "cpu", *, progress: bool = True, threads: int | None = None, log=print) -> Path:
+    """Run (or resume) every step and write ``out_dir/report.md`` and ``report.html``.
+
+    Args:
+        out_dir: output directory (created; holds the steps, runs, figures and report).
+        preset: ``"cpu"`` (default), ``"fast"`` or ``"paper"`` (see :data:`REPRODUCE_PRESETS`).
+        progress: progress bars.
+        threads: torch intra-op threads (default: torch's; 1 on a machine whose cores are busy).
+        log: where one-line status messages go.
+
+    Returns:
+        The path of ``report.md``.
+    """
+    with intra_op_threads(threads):
+        return _reproduce(out_dir, preset, progress=progress, log=log)
+
+
+def _reproduce(out_dir, preset: str, *, progress: bool, log) -> Path:
+    from tqdm.auto import tqdm
+
+    if preset not in REPRODUCE_PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {list(REPRODUCE_PRESETS)}")
+    if not PRETRAINED:
+        raise FileNotFoundError("no shipped weights in this installation (gspfk/pretrained/ is empty)")
+    p = REPRODUCE_PRESETS[preset]
+    out = Path(out_dir)
+    (out / "steps").mkdir(parents=True, exist_ok=True)
+    marker = out / "steps" / "preset.json"
+    if marker.exists() and json.loads(marker.read_text())["preset"] != preset:
+        raise ValueError(f"{out} holds a run of another preset; use a new --out or the same --preset")
+    atomic_write(marker, lambda f: f.write_text(json.dumps({"preset": preset})))
+
+    todo = [("table3", lambda: _step_table3(p, out)), ("newton", lambda: _step_newton(p, out))]
+    for name, n_seeds in (TABLE6_RUNS | TABLE7_RUNS).items():
+        for seed in p.seeds[:n_seeds]:
+            todo.append((f"run_{name}_s{seed}", lambda n=name, s=seed: _step_ablation(p, out, n, s, progress)))
+    t0 = time.perf_counter()
+    steps = {}
+    bar = tqdm(todo, desc="gspfk reproduce", unit="step", disable=not progress)
+    for key, fn in bar:
+        path = out / "steps" / f"{key}.json"
+        bar.set_postfix_str(key)
+        if path.exists():
+            steps[key] = json.loads(path.read_text())
+            continue
+        t_step = time.perf_counter()
+        result = fn()
+        result["step_s"] = time.perf_counter() - t_step
+        atomic_write(path, lambda f, r=result: f.write_text(json.dumps(r, indent=1)))
+        steps[key] = result
+    bar.close()
+    figs = {"fig6": _fig6(out), "fig7": _fig7(out), "fig8": _fig8(out, steps["newton"])}
+    text = _report(out, preset, p, steps, figs, time.perf_counter() - t0)
+    md_path = out / "report.md"
+    atomic_write(md_path, lambda f: f.write_text(text))
+    atomic_write(out / "report.html", lambda f: f.write_text(_html(text, out)))
+    log(f"report: {md_path} and {out / 'report.html'}")
+    return md_path
