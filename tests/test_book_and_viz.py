@@ -16,7 +16,7 @@ def test_book_toc_lists_every_notebook_in_order():
     toc = (ROOT / "book" / "_toc.yml").read_text()
     listed = re.findall(r"file: notebooks/(\S+)", toc)
     on_disk = sorted(p.stem for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
-    assert listed == on_disk and len(on_disk) == 8
+    assert listed == on_disk and len(on_disk) == 9
     assert (ROOT / "book" / "notebooks").resolve() == (ROOT / "notebooks").resolve()
 
 
@@ -117,13 +117,12 @@ def test_meshcat_server_is_stopped():
     assert proc.poll() is not None
 
 
-@pytest.mark.browser
-def test_meshcat_page_renders_in_chromium(meshcat_page, tmp_path):
+def _screenshot(html: str, tmp_path):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip("Debian's chromium is not installed (.ci/run installs it)")
     page = tmp_path / "scene.html"
-    page.write_text(meshcat_page)
+    page.write_text(html)
     shot = tmp_path / "scene.png"
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -132,6 +131,70 @@ def test_meshcat_page_renders_in_chromium(meshcat_page, tmp_path):
     subprocess.run([chromium, *flags], check=True, capture_output=True, timeout=120)
     from matplotlib.image import imread
 
-    img = imread(shot)
+    return imread(shot)[..., :3]
+
+
+@pytest.mark.browser
+def test_meshcat_page_renders_in_chromium(meshcat_page, tmp_path):
+    img = _screenshot(meshcat_page, tmp_path)
     assert img.shape[0] == 600 and img.shape[1] == 800
-    assert img[..., :3].std() > 0.01  # not a blank page: the scene drew something
+    assert img.std() > 0.01  # not a blank page: the scene drew something
+
+
+@pytest.mark.browser
+def test_meshcat_camera_sees_the_platform_from_above(tmp_path):
+    """Pure-colour markers at three base hinges and above the platform: seen from above, the base
+    triangle A1-A3-A5 keeps its winding about +z on screen (from below it would be mirrored), and
+    the point above the platform projects higher than the base hinges."""
+    import meshcat.geometry as mg
+    import numpy as np
+
+    geom = gspfk.GSPGeometry.paper()
+    vis = gspfk.viz.meshcat_platform(geom, labels=False)
+    A = geom.base_points_mm.numpy() / 1000
+    marks = {(1, 0, 0): A[0], (0, 1, 0): A[2], (0, 0, 1): A[4], (1, 1, 0): np.array([0.0, 0.0, 1.0])}
+    for k, (rgb, p) in enumerate(marks.items()):
+        vis[f"mark/{k}"].set_object(
+            mg.Sphere(0.09), mg.MeshBasicMaterial(color=int(rgb[0] * 0xFF0000 + rgb[1] * 0xFF00 + rgb[2] * 0xFF))
+        )
+        T = np.eye(4)
+        T[:3, 3] = p
+        vis[f"mark/{k}"].set_transform(T)
+    html = vis.static_html()
+    gspfk.viz.close_visualizer(vis)
+    img = _screenshot(html, tmp_path)
+    px = {}
+    for rgb in marks:
+        ys, xs = np.nonzero(np.abs(img - np.array(rgb)).max(-1) < 0.15)
+        assert xs.size > 20, f"marker {rgb} not visible"
+        px[rgb] = np.array([xs.mean(), -ys.mean()])  # screen coordinates, y up
+
+    def winding(p, q, r):
+        return np.sign((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+
+    world = winding(A[0, :2], A[2, :2], A[4, :2])  # as seen from +z
+    screen = winding(px[(1, 0, 0)], px[(0, 1, 0)], px[(0, 0, 1)])
+    assert screen == world != 0
+    assert px[(1, 1, 0)][1] > max(px[(1, 0, 0)][1], px[(0, 1, 0)][1], px[(0, 0, 1)][1])
+
+
+def test_meshcat_trajectory_animation_is_in_the_page():
+    pytest.importorskip("meshcat")
+    geom = gspfk.GSPGeometry.paper()
+    t = torch.linspace(0, 1, 12, dtype=torch.float64)
+    x = torch.stack([20 * torch.sin(6.28 * t), 20 * torch.cos(6.28 * t), 10 * t], -1)
+    R = gspfk.rotations.so3_exp(torch.stack([0.1 * t, 0 * t, 0.2 * t], -1))
+    still = gspfk.viz.meshcat_static_html(geom, x[0], R[0])
+    moving = gspfk.viz.meshcat_static_html(geom, trajectory=(x, R))
+    assert len(moving) > len(still) + 1000  # the animation's tracks are packed into the page
+    with pytest.raises(ValueError, match="trajectory"):
+        gspfk.viz.meshcat_static_html(geom, trajectory=(x[:, :2], R))
+
+
+def test_leg_colours_follow_the_length_change():
+    geom = gspfk.GSPGeometry.paper()
+    home = geom.home_leg_lengths_mm
+    c = gspfk.viz.leg_colors(geom, home + torch.tensor([-300.0, 0, 300, 0, 0, 0], dtype=torch.float64))
+    red = lambda h: h >> 16  # noqa: E731
+    blue = lambda h: h & 0xFF  # noqa: E731
+    assert blue(c[0]) > red(c[0]) and red(c[2]) > blue(c[2]) and abs(red(c[1]) - blue(c[1])) < 40
