@@ -14,6 +14,8 @@ sphinx:
     - sphinx.ext.autodoc
     - sphinx.ext.napoleon
     - sphinx.ext.viewcode
+    # MathJax from the package instead of a CDN: the book's equations render offline
+    - sphinx-mathjax-offline
   config:
     html_show_copyright: false
     add_module_names: false

@@ -134,19 +134,36 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(func=_reproduce)
 
-    t = sub.add_parser("train", help="train a model; resumes from DIR/checkpoint.pt")
-    t.add_argument("--model", default="gct-fkp", choices=MODEL_NAMES)
+    t = sub.add_parser(
+        "train",
+        help="train a model; resumes from DIR/checkpoint.pt",
+        description="Train a model; checkpoints every epoch and resumes from OUT/checkpoint.pt. "
+        "Example: gspfk train --model gct-fkp --preset laptop --out runs/gct-fkp",
+    )
+    t.add_argument(
+        "--model",
+        default="gct-fkp",
+        choices=MODEL_NAMES,
+        metavar="MODEL",
+        help=f"one of {', '.join(MODEL_NAMES)} (default gct-fkp)",
+    )
     t.add_argument("--out", required=True, help="output directory (checkpoint.pt, metrics.csv)")
-    t.add_argument("--preset", default="cpu", choices=list(PRESETS), help="cpu (default), paper or fast")
-    t.add_argument("--epochs", type=_count(1))
-    t.add_argument("--batch-size", type=_count(1))
-    t.add_argument("--lr", type=float)
-    t.add_argument("--beta", type=float)
+    t.add_argument(
+        "--preset",
+        default="cpu",
+        choices=list(PRESETS),
+        help="cpu (default: 15 epochs of 40k poses), laptop (the recipe of the shipped weights), paper "
+        "(section 4.3: 800 epochs, batch 4000) or fast (tiny models, for tests)",
+    )
+    t.add_argument("--epochs", type=_count(1), help="passes over the training poses (preset's default)")
+    t.add_argument("--batch-size", type=_count(1), help="poses per optimiser step")
+    t.add_argument("--lr", type=float, help="learning rate (peak of the one-cycle schedule in the laptop preset)")
+    t.add_argument("--beta", type=float, help="weight of the rotation term of eq. (19) (the paper: 200)")
     t.add_argument("--n-total", type=_count(2), help="poses generated (8:2 train/test)")
     t.add_argument("--n-train", type=_count(1), help="training poses used (default: the whole training split)")
     t.add_argument("--n-eval", type=_count(0), help="test poses evaluated after every epoch")
-    t.add_argument("--seed", type=int)
-    t.add_argument("--data-seed", type=int)
+    t.add_argument("--seed", type=int, help="seed of the initial weights and the shuffles")
+    t.add_argument("--data-seed", type=int, help="seed of the generated poses")
     t.add_argument("--device", help="auto (default), cpu, cuda, mps")
     t.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if DIR holds a checkpoint")
@@ -156,15 +173,25 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
 
-    e = sub.add_parser("evaluate", help="Table 3 metrics of a checkpoint")
-    e.add_argument("checkpoint")
-    e.add_argument("--n-test", type=_count(1), help="number of test poses")
+    e = sub.add_parser(
+        "evaluate",
+        help="Table 3 metrics of a checkpoint",
+        description="Table 3 metrics (mm per axis, geodesic deg) of a training checkpoint. "
+        "Example: gspfk evaluate runs/gct-fkp/checkpoint.pt --n-test 100000 --seed 2024",
+    )
+    e.add_argument("checkpoint", help="a checkpoint.pt written by gspfk train")
+    e.add_argument("--n-test", type=_count(1), help="number of test poses (default: the run's test split)")
     e.add_argument("--seed", type=int, help="evaluate on fresh poses drawn with this seed")
-    e.add_argument("--cache-dir")
+    e.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     e.add_argument("--json", action="store_true", help="print the pose_metrics dict as JSON")
     e.set_defaults(func=_evaluate)
 
-    s = sub.add_parser("solve", help="forward kinematics of six leg lengths (mm)")
+    s = sub.add_parser(
+        "solve",
+        help="forward kinematics of six leg lengths (mm)",
+        description="Forward kinematics of six leg lengths in mm; prints the pose as JSON (position mm, wxyz "
+        "quaternion). Example: gspfk solve 1306.7 1306.7 1306.7 1306.7 1306.7 1306.7",
+    )
     s.add_argument("legs", type=float, nargs=6, metavar="L_MM", help="the six leg lengths, mm")
     s.add_argument("--init", default="home", help="initial value: home (default), randn or a checkpoint path")
     s.add_argument("--tol-mm", type=float, default=1e-4, help="precision on the max leg residual, mm (1e-4)")

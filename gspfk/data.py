@@ -178,7 +178,13 @@ def _checksum(tensors) -> str:
     return h.hexdigest()
 
 
-def _build(spec: DatasetSpec) -> tuple[FKDataset, FKDataset]:
+def _build(spec: DatasetSpec, progress: bool = False) -> tuple[FKDataset, FKDataset]:
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    if progress:
+        print(f"generating {spec.n:,} Table 1 poses and their leg lengths ...", end="", file=sys.stderr, flush=True)
     geom = GSPGeometry.from_dict(spec.geometry)
     ds = make_dataset(
         geom, spec.n, spec.seed, position_range_mm=spec.position_range_mm, angle_range_deg=spec.angle_range_deg
@@ -186,6 +192,8 @@ def _build(spec: DatasetSpec) -> tuple[FKDataset, FKDataset]:
     # Poses are i.i.d., but the split is a seeded permutation anyway so that a subset of the
     # training set is never correlated with the test set's sampling order.
     perm = torch.randperm(spec.n, generator=torch.Generator().manual_seed(int(spec.seed) + 1))
+    if progress:
+        print(f" done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     return ds[perm[: spec.n_train]], ds[perm[spec.n_train :]]
 
 
@@ -203,13 +211,14 @@ def load_or_make_dataset(
     regenerated (``on_mismatch="regenerate"``, with a warning) or refused with
     :class:`CacheMismatchError` (``on_mismatch="raise"``). Writes are atomic (temporary file, then
     rename), so an interrupted run never leaves a half-written cache. ``cache_dir=False`` disables
-    caching.
+    caching. ``progress``: one status line on stderr when poses are generated (0.6 s for 500k on 2
+    cores, so a line rather than a bar).
     """
     spec = spec or DatasetSpec()
     if on_mismatch not in ("regenerate", "raise"):
         raise ValueError("on_mismatch must be 'regenerate' or 'raise'")
     if cache_dir is False:
-        return _build(spec)
+        return _build(spec, progress)
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = cache / f"gspfk-fk-{spec.key()}.pt"
     if path.exists():
@@ -228,7 +237,7 @@ def load_or_make_dataset(
         if on_mismatch == "raise":
             raise CacheMismatchError(msg)
         warnings.warn(msg + "; regenerating", stacklevel=2)
-    train, test = _build(spec)
+    train, test = _build(spec, progress)
     blob = {
         "spec": spec.as_dict(),
         "train": list(train.tensors()),

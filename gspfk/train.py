@@ -261,8 +261,8 @@ def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_
 
 
 # ---------------------------------------------------------------------------- training
-def _train_split(config: TrainConfig, cache_dir):
-    train_set, _ = load_or_make_dataset(config.dataset_spec(), cache_dir)
+def _train_split(config: TrainConfig, cache_dir, progress: bool = False):
+    train_set, _ = load_or_make_dataset(config.dataset_spec(), cache_dir, progress=progress)
     if config.n_train is not None:
         if config.n_train > len(train_set):
             raise ValueError(f"n_train={config.n_train} exceeds the {len(train_set)} training poses of n_total")
@@ -270,8 +270,8 @@ def _train_split(config: TrainConfig, cache_dir):
     return train_set
 
 
-def _prepare(config: TrainConfig, model: PoseRegressor, device, dtype, cache_dir):
-    train_set = _train_split(config, cache_dir)
+def _prepare(config: TrainConfig, model: PoseRegressor, device, dtype, cache_dir, progress: bool = False):
+    train_set = _train_split(config, cache_dir, progress)
     _, test_set = load_or_make_dataset(config.dataset_spec(), cache_dir)
     test_set = test_set[: config.n_eval]
     inputs = model.encode(train_set.leg_lengths_mm.to(device=device))
@@ -368,7 +368,7 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
     train_set = _train_split(config, cache_dir)
     if config.standardize and start_epoch == 0:
         model.fit_scaling(train_set)  # buffers: saved with the weights, restored on resume
-    inputs, targets, test_set = _prepare(config, model, device, dtype, cache_dir)
+    inputs, targets, test_set = _prepare(config, model, device, dtype, cache_dir, progress and rank == 0)
     n = inputs.shape[0]
     steps = len(_batches(torch.arange(n), config.batch_size))
     sched = config.make_schedule(opt, config.epochs * steps)
@@ -433,6 +433,7 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
             row["lr"] = opt.param_groups[0]["lr"]
             row["world_size"] = world
             if len(test_set):
+                bar.set_postfix_str(f"epoch {epoch + 1}: evaluating {len(test_set):,} test poses")
                 position_mm, rotation = model.predict(test_set.leg_lengths_mm, batch_size=4000)
                 row.update(pose_metrics(position_mm, rotation, test_set.position_mm, test_set.rotation))
             history.append(row)
