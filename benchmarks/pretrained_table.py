@@ -33,7 +33,8 @@ def table() -> str:
     lines = [HEADER]
     for name, info in sorted(weights.PRETRAINED.items()):
         m, mach = info["metrics"], info.get("machine", {})
-        paper = TABLE3.get(info["model"]) if info["model"] != "resmlp" else None
+        # the authors' network is the paper's GCT-FKP as their code builds it: the paper's row is its row
+        paper = TABLE3.get("gct-fkp" if info["model"] == "gct-fkp-authors" else info["model"])
         p = "-"
         if paper is not None:
             p = f"{paper['trans_median_mm']} / {paper['trans_mean_mm']} mm, "

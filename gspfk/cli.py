@@ -107,6 +107,12 @@ def _count(min_value: int):
     return parse
 
 
+def _threads_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--threads", type=_count(1), help="torch threads (default: one per core; 1 on a busy machine avoids stalls)"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .nn.models import MODEL_NAMES
     from .train import PRESETS
@@ -129,9 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="cpu (default, ~13 min on 2 cores), fast (tiny models, ~1 min), paper (the paper's scale: a GPU job)",
     )
     r.add_argument("--quiet", action="store_true", help="no progress bars")
-    r.add_argument(
-        "--threads", type=_count(1), help="torch threads (default: one per core; 1 on a busy machine avoids stalls)"
-    )
+    _threads_option(r)
     r.set_defaults(func=_reproduce)
 
     t = sub.add_parser(
@@ -167,9 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", help="auto (default), cpu, cuda, mps")
     t.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if DIR holds a checkpoint")
-    t.add_argument(
-        "--threads", type=_count(1), help="torch threads (default: one per core; 1 on a busy machine avoids stalls)"
-    )
+    _threads_option(t)
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
 

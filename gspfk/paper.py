@@ -42,6 +42,7 @@ __all__ = [
     "newton_study",
     "table3_row",
     "table4_text",
+    "table5_rows",
     "table5_text",
 ]
 
@@ -227,19 +228,26 @@ def format_table3_row(name: str, m: dict) -> str:
     )
 
 
-def table5_text(rows: list[dict], n: int) -> str:
-    """Table 5 for our rows (network + NR at the tightest precision, whole batch), then the paper's."""
+def table5_rows(rows: list[dict]) -> tuple[float, list[tuple[str, float, float]], list[tuple[str, str, str, float]]]:
+    """Table 5's content: ``(tightest tol_mm, ours, paper's)``. Ours: ``(init, runtime_ms, success_pct)``
+    per initialiser at the tightest precision (network + NR, whole batch); the paper's:
+    ``(method, devices, runtime text, success or accuracy %)``."""
     tight = min(r["tol_mm"] for r in rows)
-    lines = [f"{'method (+NR @' + format(tight, '.0e') + ')':<24} {'poses':>6} {'runtime':>10} {'success %':>10}"]
-    for r in rows:
-        if r["tol_mm"] == tight:
-            lines.append(
-                f"{r['init']:<24} {n:>6} {(r['init_s'] + r['solve_s']) * 1e3:>8.1f} ms {r['success_pct']:>10.1f}"
-            )
+    ours = [(r["init"], (r["init_s"] + r["solve_s"]) * 1e3, r["success_pct"]) for r in rows if r["tol_mm"] == tight]
+    theirs = []
     for name, p in TABLE5.items():
         rate = p["success_pct"] if p["success_pct"] is not None else p["acc_pct"]
         rt = f"{p['runtime_s']:.1f} s" if p["runtime_s"] >= 1 else f"{p['runtime_s'] * 1e3:.1f} ms"
-        lines.append(f"{name + ' (paper)':<24} {4000:>6} {rt:>10} {rate:>10.1f}")
+        theirs.append((name, p["devices"], rt, rate))
+    return tight, ours, theirs
+
+
+def table5_text(rows: list[dict], n: int) -> str:
+    """Table 5 for our rows (network + NR at the tightest precision, whole batch), then the paper's."""
+    tight, ours, theirs = table5_rows(rows)
+    lines = [f"{'method (+NR @' + format(tight, '.0e') + ')':<24} {'poses':>6} {'runtime':>10} {'success %':>10}"]
+    lines += [f"{init:<24} {n:>6} {ms:>8.1f} ms {pct:>10.1f}" for init, ms, pct in ours]
+    lines += [f"{name + ' (paper)':<24} {4000:>6} {rt:>10} {rate:>10.1f}" for name, _, rt, rate in theirs]
     return "\n".join(lines)
 
 

@@ -37,7 +37,7 @@ import torch
 from .data import atomic_write, make_dataset
 from .geometry import GSPGeometry
 from .nn.base import count_parameters
-from .paper import FIG8, TABLE3, TABLE4, TABLE5, TABLE6, TABLE7, newton_study, table3_row
+from .paper import FIG8, TABLE3, TABLE4, TABLE6, TABLE7, newton_study, table3_row, table5_rows
 from .settings import intra_op_threads, machine
 from .train import TrainConfig, train
 from .version import __version__
@@ -136,6 +136,15 @@ def _step_ablation(p: ReproducePreset, out: Path, name: str, seed: int, progress
 
 
 # ---------------------------------------------------------------------------- figures
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    atomic_write(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
+    return path
+
+
 def _fig6(out: Path, n_poses: int = 8) -> Path | None:
     """Fig. 6: ground truth against MLP-1 and GCT-FKP on test poses, errors magnified."""
     import matplotlib.pyplot as plt
@@ -174,11 +183,7 @@ def _fig6(out: Path, n_poses: int = 8) -> Path | None:
     fig.suptitle(
         f"Fig. 6: ground truth and predicted top platforms, prediction error magnified x{gain:g} (seed {TEST_SEED})"
     )
-    plt.tight_layout()
-    path = out / "fig6.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "fig6.png")
 
 
 def _fig7(out: Path) -> Path | None:
@@ -207,11 +212,7 @@ def _fig7(out: Path) -> Path | None:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7)
     fig.suptitle("Fig. 7: accuracy of the test errors during training (the shipped runs' logs)")
-    plt.tight_layout()
-    path = out / "fig7.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "fig7.png")
 
 
 def _fig8(out: Path, newton: dict) -> Path:
@@ -235,11 +236,7 @@ def _fig8(out: Path, newton: dict) -> Path:
     fig.suptitle(
         f"Fig. 8: Newton-Raphson from each initial value, {newton['n']} poses, max {FIG8['max_iter']} iterations"
     )
-    plt.tight_layout()
-    path = out / "fig8.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, out / "fig8.png")
 
 
 # ---------------------------------------------------------------------------- report
@@ -303,18 +300,10 @@ def _table4_md(nw: dict) -> str:
 
 
 def _table5_md(nw: dict) -> str:
-    tight = min(r["tol_mm"] for r in nw["rows"])
+    tight, ours, theirs = table5_rows(nw["rows"])
     lines = ["| method | source | poses | runtime | success % (NR) or acc. < 1 mm % (network) |", "|" + "---|" * 5]
-    for r in nw["rows"]:
-        if r["tol_mm"] == tight:
-            lines.append(
-                f"| {r['init']} + NR @{tight:.0e} | ours | {r['n']} | {(r['init_s'] + r['solve_s']) * 1e3:.1f} ms | "
-                f"{r['success_pct']:.1f} |"
-            )
-    for name, p in TABLE5.items():
-        rate = p["success_pct"] if p["success_pct"] is not None else p["acc_pct"]
-        rt = f"{p['runtime_s']:.1f} s" if p["runtime_s"] >= 1 else f"{p['runtime_s'] * 1e3:.1f} ms"
-        lines.append(f"| {name} | paper ({p['devices']}) | 4000 | {rt} | {rate} |")
+    lines += [f"| {init} + NR @{tight:.0e} | ours | {nw['n']} | {ms:.1f} ms | {pct:.1f} |" for init, ms, pct in ours]
+    lines += [f"| {name} | paper ({dev}) | 4000 | {rt} | {rate} |" for name, dev, rt, rate in theirs]
     return "\n".join(lines)
 
 
