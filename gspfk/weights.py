@@ -95,7 +95,8 @@ def save_pretrained(model: PoseRegressor, path: str | os.PathLike, *, name: str,
         "model": name,
         "model_kwargs": dict(model.config),
         "geometry": model.geometry.as_dict(),
-        "dtype": str(next(iter(tensors.values())).dtype).replace("torch.", ""),
+        # the parameters' dtype (a state dict may begin with an integer buffer)
+        "dtype": str(next(model.parameters()).dtype).replace("torch.", ""),
         **(meta or {}),
     }
     weights = stem.with_suffix(".safetensors")
