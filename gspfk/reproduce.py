@@ -13,7 +13,7 @@ What each part uses (and every row of the report names it):
   default ``cpu`` preset these are short runs (about a minute each): they rank, they do not reach the
   paper's accuracy.
 
-Presets: ``cpu`` (default, about 13 minutes on 2 CPU cores), ``fast`` (tiny models, for tests and
+Presets: ``cpu`` (default, 7 minutes on an idle 2-core Xeon VM), ``fast`` (tiny models, for tests and
 fast mode, about a minute), ``paper`` (the paper's scale: 800 epochs of 400k poses at batch 4000 for
 every ablation; a GPU job).
 
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import re
 import time
 from dataclasses import dataclass, field
@@ -34,7 +35,7 @@ from pathlib import Path
 
 import torch
 
-from .data import atomic_write, make_dataset
+from .data import DatasetSpec, atomic_write, make_dataset
 from .geometry import GSPGeometry
 from .nn.base import count_parameters
 from .paper import FIG8, TABLE3, TABLE4, TABLE6, TABLE7, newton_study, table3_row, table5_rows
@@ -63,7 +64,7 @@ class ReproducePreset:
 
 REPRODUCE_PRESETS = {
     # short, equal-step runs under the laptop recipe: 32k training poses x 3 epochs at batch 512
-    # (189 steps), about a minute each on 2 cores; 9 runs
+    # (189 steps), under a minute each on 2 cores; 9 runs
     "cpu": ReproducePreset(
         n_test=100_000,
         n_newton=4000,
@@ -119,17 +120,24 @@ def _run_config(p: ReproducePreset, name: str, seed: int) -> TrainConfig:
     return TrainConfig.preset(p.train_preset, model=name, seed=seed, **p.train_overrides)
 
 
+def _steps(config: dict, epochs: int) -> int:
+    """Optimiser steps of a run: ceil(training poses / batch) per epoch (the trainer's batches; a last
+    batch of one pose joins the one before)."""
+    n = config["n_train"] or DatasetSpec(n=config["n_total"]).n_train
+    per_epoch = math.ceil(n / config["batch_size"]) - (1 if n % config["batch_size"] == 1 and n > 1 else 0)
+    return per_epoch * epochs
+
+
 def _step_ablation(p: ReproducePreset, out: Path, name: str, seed: int, progress: bool) -> dict:
     config = _run_config(p, name, seed)
     result = train(config, out / "runs" / f"{name}-s{seed}", progress=progress, cache_dir=out / "cache")
-    steps_per_epoch = max((config.n_train or int(0.8 * config.n_total)) // config.batch_size, 1)
     return {
         "model": name,
         "seed": seed,
         "metrics": table3_row(result.model, n=p.n_ablation_test, seed=TEST_SEED),
         "train_wall_s": sum(r["epoch_s"] for r in result.history),
         "epochs": len(result.history),
-        "steps": steps_per_epoch * len(result.history),
+        "steps": _steps(dict(vars(config)), len(result.history)),
         "config": dict(vars(config)),
         "command": f"gspfk.reproduce(preset) run {name} seed {seed}",
     }
@@ -312,8 +320,8 @@ def _ablation_md(runs: list[dict], paper: dict, keys, names) -> str:
     for name in names:
         mine = [r for r in runs if r["model"] == name]
         for r in mine:
-            cells = _cells(r["metrics"], keys)
-            lines.append(f"| {name} | ours | {r['seed']} | {r['steps']} | {r['train_wall_s'] / 60:.1f} | {cells} |")
+            cells, n_steps = _cells(r["metrics"], keys), _steps(r["config"], r["epochs"])
+            lines.append(f"| {name} | ours | {r['seed']} | {n_steps} | {r['train_wall_s'] / 60:.1f} | {cells} |")
         if len(mine) > 1:
             spread = {k: max(r["metrics"][k] for r in mine) - min(r["metrics"][k] for r in mine) for k in keys}
             lines.append(f"| {name} | ours, seed spread (max - min) | | | | {_cells(spread, keys)} |")
@@ -325,14 +333,14 @@ def _ablation_md(runs: list[dict], paper: dict, keys, names) -> str:
 def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict, wall_s: float) -> str:
     runs = [v for k, v in steps.items() if k.startswith("run_")]
     cfg = _run_config(p, "gct-fkp", 0)
-    steps_n = runs[0]["steps"] if runs else 0
+    steps_n = _steps(runs[0]["config"], runs[0]["epochs"]) if runs else 0
     mach = machine()
     total_s = sum(v.get("step_s", 0.0) for v in steps.values())
     toy = " (tiny models: a toy, for tests)" if p.train_preset == "fast" else ""
     md = [
         f"# GCT-FKP reproduced with gspfk {__version__}",
         "",
-        f"Command: `gspfk reproduce --out {out.name} --preset {preset}`; the steps took {total_s / 60:.1f} min in "
+        f"Command: `gspfk reproduce --out {out} --preset {preset}`; the steps took {total_s / 60:.1f} min in "
         f"all, {wall_s / 60:.1f} min of it in the last run (a resumed run reuses finished steps). "
         f"Machine: {mach['cpu']}, {mach['cores']} cores, "
         f"torch {mach['torch']}{', GPU ' + mach['cuda'] if mach['cuda'] else ', no GPU'}.",
