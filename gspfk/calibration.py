@@ -313,7 +313,7 @@ def calibrate_from_fk(
         max_iter, tol, damping: as in :func:`calibrate`.
 
     The Jacobian of the residual is the FK solution's own derivative with respect to the hinge points
-    (the implicit-function gradient of :func:`gspfk.forward_kinematics`), one vectorised backward pass.
+    (the implicit-function gradient of :func:`gspfk.fk.forward_kinematics`), one vectorised backward pass.
     """
     _check_common(geom, leg_lengths_mm, max_iter, tol, damping)
     legs = leg_lengths_mm.to(torch.float64)

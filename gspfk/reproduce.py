@@ -2,7 +2,7 @@
 
 What each part uses (and every row of the report names it):
 
-* **Table 3, Fig. 6, Fig. 7** – the shipped weights (:data:`gspfk.PRETRAINED`), evaluated on fresh
+* **Table 3, Fig. 6, Fig. 7** – the shipped weights (:data:`gspfk.weights.PRETRAINED`), evaluated on fresh
   Table 1 poses (seed 2024, never a training seed); Fig. 7 comes from the shipped runs' own
   per-epoch logs, on a wall-time axis.
 * **Tables 4 and 5, Fig. 8** – Newton-Raphson from each initialiser (home, ``torch.randn``, the
@@ -62,6 +62,7 @@ class ReproducePreset:
     seeds: tuple = (0, 1)
 
 
+#: The presets of ``gspfk reproduce``: ``cpu`` (default), ``fast`` (tests) and ``paper`` (a GPU job).
 REPRODUCE_PRESETS = {
     # short, equal-step runs under the laptop recipe: 32k training poses x 3 epochs at batch 512
     # (189 steps), under a minute each on 2 cores; 9 runs

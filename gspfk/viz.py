@@ -15,6 +15,7 @@ from .geometry import GSPGeometry
 from .ik import top_hinge_points
 
 __all__ = [
+    "LEG_COLOR_RANGE_MM",
     "close_visualizer",
     "inline_html",
     "meshcat_platform",
@@ -159,7 +160,7 @@ def plot_accuracy_curves(errors: dict, thresholds, xlabel: str, ax=None):
     return ax
 
 
-#: Leg-length change (mm) at the ends of the leg colour scale (blue: shorter than at home, red: longer).
+#: Leg-length change in mm at either end of the leg colour scale; blue is shorter than at home, red longer.
 LEG_COLOR_RANGE_MM = 300.0
 
 
