@@ -51,3 +51,12 @@ def test_bench_fk(tmp_path):
     res, text = _run("bench_fk", tmp_path, "--n", "64", "--n-check", "300", "--repeats", "1", "--no-busy")
     assert res["check_home"]["not_ambiguous_and_off_by_more_than_1e-6"] == 0
     assert res["single_pose_us"] > 0 and res["solve_quiet_1thread_ms"] > 0
+
+
+def test_bench_recipe(tmp_path):
+    plot = tmp_path / "recipe.png"
+    res, text = _run(
+        "bench_recipe", tmp_path, "--n-total", "600", "--epochs", "1", "--n-test", "200", "--plot", str(plot)
+    )
+    assert set(res["runs"]) == {"paper", "+adamw-onecycle", "+clip"} and plot.stat().st_size > 5000
+    assert res["runs"]["paper"]["parts"]["optimizer"] == "adam" and "+clip" in text
