@@ -33,7 +33,7 @@ import torch
 from .fk import forward_kinematics
 from .geometry import GSPGeometry
 from .ik import as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
-from .rotations import so3_exp, vee
+from .rotations import so3_exp, so3_log
 
 __all__ = [
     "Calibration",
@@ -81,21 +81,14 @@ def hinge_error_mm(a: GSPGeometry, b: GSPGeometry, *, align_top: bool = False) -
     return torch.linalg.norm(a.points_mm - b.points_mm.to(a.points_mm), dim=-1)
 
 
-def _rotation_error(R: torch.Tensor) -> torch.Tensor:
-    # so3_log without its near-pi branch, whose data-dependent test vmap cannot trace: calibration
-    # errors are far below 90 deg
-    v = vee(R)
-    s = torch.linalg.norm(v, dim=-1, keepdim=True).clamp_min(1e-300)
-    th = torch.atan2(s, 0.5 * (R.diagonal(dim1=-2, dim2=-1).sum(-1, keepdim=True) - 1.0))
-    return v * torch.where(s < 1e-6, 1.0 + th * th / 6.0, th / s)
-
-
 def _geometry(theta: torch.Tensor, pivot: torch.Tensor) -> GSPGeometry:
-    # No validation: called inside autograd transforms on every iteration; the result is checked
-    # by the GSPGeometry constructor once at the end.
-    g = object.__new__(GSPGeometry)
-    g.base_points_mm, g.top_points_mm, g.pivot_mm = theta[:18].view(6, 3), theta[18:36].view(6, 3), pivot
-    return g
+    return GSPGeometry._unchecked(theta[:18].view(6, 3), theta[18:36].view(6, 3), pivot)
+
+
+def _theta0(g0: GSPGeometry, n_offsets: int) -> torch.Tensor:
+    """The unknowns at the nominal platform: base and top hinge points, then zero offsets."""
+    zeros = torch.zeros(n_offsets, dtype=g0.dtype, device=g0.device)
+    return torch.cat([g0.base_points_mm.reshape(-1), g0.top_points_mm.reshape(-1), zeros])
 
 
 def _check_common(geom, leg_lengths_mm, max_iter, tol, damping):
@@ -112,14 +105,14 @@ def _check_common(geom, leg_lengths_mm, max_iter, tol, damping):
         raise ValueError(f"damping must be positive, got {damping}")
 
 
-def _levenberg_marquardt(residual_and_jacobian, theta, *, max_iter, tol, damping, on_iteration=None):
+def _levenberg_marquardt(residual_and_jacobian, theta, *, max_iter, tol, damping):
     """Minimise ``|r(theta)|^2`` by Levenberg-Marquardt with Marquardt's diagonal scaling: a step is
     kept only if it lowers the cost; the damping shrinks after a kept step and grows otherwise."""
     r, J = residual_and_jacobian(theta)
     cost = float(r @ r)
     history = [(cost / r.numel()) ** 0.5]
     lam, converged, it = damping, False, 0
-    for it in range(1, max_iter + 1):
+    for it in range(1, max_iter + 1):  # noqa: B007  (the count is returned)
         JtJ, Jtr = J.T @ J, J.T @ r
         diag = JtJ.diagonal().clamp_min(1e-12)
         for _ in range(20):
@@ -135,8 +128,6 @@ def _levenberg_marquardt(residual_and_jacobian, theta, *, max_iter, tol, damping
         theta, r, J, cost = theta + step, r_new, J_new, cost_new
         lam = max(lam / 10.0, 1e-12)
         history.append((cost / r.numel()) ** 0.5)
-        if on_iteration is not None:
-            on_iteration(it, history[-1])
         if decrease < tol:
             converged = True
             break
@@ -226,9 +217,8 @@ def calibrate(
         r = torch.func.vmap(one_pose, in_dims=(None, 0, 0))(theta, x, R) - legs
         return r.reshape(-1), jac(theta, x, R).reshape(-1, theta.numel())
 
-    theta0 = torch.cat([g0.base_points_mm.reshape(-1), g0.top_points_mm.reshape(-1), torch.zeros(n_off).to(legs)])
     theta, history, it, converged = _levenberg_marquardt(
-        residual_and_jacobian, theta0, max_iter=max_iter, tol=tol, damping=damping
+        residual_and_jacobian, _theta0(g0, n_off), max_iter=max_iter, tol=tol, damping=damping
     )
     return _result(geom, theta, n_off, history, it, converged)
 
@@ -238,10 +228,11 @@ def _fk_problem(geom, legs, x_meas, R_meas, n_off, rotation_scale_mm):
     g0 = geom.to(dtype=torch.float64, device=legs.device)
     pivot = g0.pivot_mm
 
-    def pose_error(x, R):
-        parts = [x - x_meas]
+    def pose_error(x, R, xm, Rm):
+        # batched (N poses) or one pose inside vmap alike
+        parts = [x - xm]
         if R_meas is not None:
-            parts.append(_rotation_error(R_meas.transpose(-1, -2) @ R) * rotation_scale_mm)
+            parts.append(so3_log(Rm.transpose(-1, -2) @ R, below_pi=True) * rotation_scale_mm)
         return torch.cat(parts, dim=-1)
 
     def newton_step(theta, xk, Rk, lk, xm, Rm):
@@ -251,11 +242,7 @@ def _fk_problem(geom, legs, x_meas, R_meas, n_off, rotation_scale_mm):
         v = leg_vectors(_geometry(theta, pivot), xk, Rk)
         r = v.lengths_mm - (lk - theta[36:] if n_off else lk)
         step = torch.linalg.solve(jacobian_from_vectors(v).detach(), -r)
-        x1, R1 = xk + step[:3], so3_exp(step[3:]) @ Rk
-        parts = [x1 - xm]
-        if R_meas is not None:
-            parts.append(_rotation_error(Rm.transpose(-1, -2) @ R1) * rotation_scale_mm)
-        return torch.cat(parts)
+        return pose_error(xk + step[:3], so3_exp(step[3:]) @ Rk, xm, Rm)
 
     jac = torch.func.vmap(torch.func.jacrev(newton_step), in_dims=(None, 0, 0, 0, 0, 0 if R_meas is not None else None))
     start = "home" if R_meas is None else (x_meas, R_meas)
@@ -270,19 +257,18 @@ def _fk_problem(geom, legs, x_meas, R_meas, n_off, rotation_scale_mm):
     def residual(theta):
         """The residual through forward_kinematics, differentiable by autograd (for tests)."""
         sol = solve(theta)
-        return pose_error(sol.position_mm, sol.rotation).reshape(-1)
+        return pose_error(sol.position_mm, sol.rotation, x_meas, R_meas).reshape(-1)
 
     def residual_and_jacobian(theta):
         sol = solve(theta)
         if not bool(sol.converged.all()):
             return torch.full((1,), float("inf"), dtype=theta.dtype), None
-        r = pose_error(sol.position_mm, sol.rotation)
+        r = pose_error(sol.position_mm, sol.rotation, x_meas, R_meas)
         Rm = R_meas if R_meas is not None else torch.eye(3, dtype=theta.dtype)
         J = jac(theta, sol.position_mm, sol.rotation, legs, x_meas, Rm)
         return r.reshape(-1), J.reshape(-1, theta.numel())
 
-    theta0 = torch.cat([g0.base_points_mm.reshape(-1), g0.top_points_mm.reshape(-1), torch.zeros(n_off).to(legs)])
-    return theta0, residual_and_jacobian, residual
+    return _theta0(g0, n_off), residual_and_jacobian, residual
 
 
 def calibrate_from_fk(
@@ -313,7 +299,8 @@ def calibrate_from_fk(
         max_iter, tol, damping: as in :func:`calibrate`.
 
     The Jacobian of the residual is the FK solution's own derivative with respect to the hinge points
-    (the implicit-function gradient of :func:`gspfk.fk.forward_kinematics`), one vectorised backward pass.
+    (the implicit-function gradient of :func:`gspfk.fk.forward_kinematics`: one Newton step with J held
+    constant, differentiated by ``torch.func.jacrev`` and vmapped over the poses).
     """
     _check_common(geom, leg_lengths_mm, max_iter, tol, damping)
     legs = leg_lengths_mm.to(torch.float64)

@@ -133,9 +133,16 @@ class GSPGeometry:
     # ------------------------------------------------------------------ conversions
     def to(self, dtype=None, device=None) -> GSPGeometry:
         """A copy with every tensor moved to ``dtype`` and/or ``device``."""
+        return GSPGeometry._unchecked(
+            *(t.to(dtype=dtype, device=device) for t in (self.base_points_mm, self.top_points_mm, self.pivot_mm))
+        )
+
+    @staticmethod
+    def _unchecked(base_points_mm, top_points_mm, pivot_mm) -> GSPGeometry:
+        # Without the constructor's checks: for tensors already checked (``to``) or traced by
+        # autograd transforms on every iteration (``gspfk.calibration``, checked once at the end).
         new = object.__new__(GSPGeometry)
-        for name in ("base_points_mm", "top_points_mm", "pivot_mm"):
-            setattr(new, name, getattr(self, name).to(dtype=dtype, device=device))
+        new.base_points_mm, new.top_points_mm, new.pivot_mm = base_points_mm, top_points_mm, pivot_mm
         return new
 
     @property

@@ -106,9 +106,12 @@ def so3_exp(w: torch.Tensor) -> torch.Tensor:
     )
 
 
-def so3_log(R: torch.Tensor) -> torch.Tensor:
+def so3_log(R: torch.Tensor, *, below_pi: bool = False) -> torch.Tensor:
     """``(..., 3, 3) -> (..., 3)`` axis-angle vector (radians), accurate near 0; uses
-    pytorch-kinematics' quaternion route near pi, where the antisymmetric part vanishes."""
+    pytorch-kinematics' quaternion route near pi, where the antisymmetric part vanishes.
+
+    ``below_pi=True`` promises every angle is well below pi (cos > -0.99) and skips that branch,
+    whose data-dependent test ``torch.func.vmap`` cannot trace (calibration's Jacobians use it)."""
     _check_last(R, (3, 3), "R")
     v = vee(R)
     s = _safe_norm(v)
@@ -117,6 +120,8 @@ def so3_log(R: torch.Tensor) -> torch.Tensor:
     small = s < 1e-6
     fac = torch.where(small, 1.0 + th * th / 6.0, th / torch.where(small, torch.ones_like(s), s))
     out = fac[..., None] * v
+    if below_pi:
+        return out
     near_pi = c < -0.99
     if near_pi.any():
         out = torch.where(near_pi[..., None], pkt.quaternion_to_axis_angle(pkt.matrix_to_quaternion(R)), out)
