@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
 import re
 import time
 from dataclasses import dataclass, field
@@ -35,12 +34,12 @@ from pathlib import Path
 
 import torch
 
-from .data import DatasetSpec, atomic_write, make_dataset
+from .data import atomic_write, make_dataset
 from .geometry import GSPGeometry
 from .nn.base import count_parameters
 from .paper import FIG8, TABLE3, TABLE4, TABLE6, TABLE7, newton_study, table3_row, table5_rows
 from .settings import intra_op_threads, machine
-from .train import TrainConfig, train
+from .train import TrainConfig, steps_per_epoch, train
 from .version import __version__
 from .weights import PRETRAINED, load_pretrained
 
@@ -121,24 +120,17 @@ def _run_config(p: ReproducePreset, name: str, seed: int) -> TrainConfig:
     return TrainConfig.preset(p.train_preset, model=name, seed=seed, **p.train_overrides)
 
 
-def _steps(config: dict, epochs: int) -> int:
-    """Optimiser steps of a run: ceil(training poses / batch) per epoch (the trainer's batches; a last
-    batch of one pose joins the one before)."""
-    n = config["n_train"] or DatasetSpec(n=config["n_total"]).n_train
-    per_epoch = math.ceil(n / config["batch_size"]) - (1 if n % config["batch_size"] == 1 and n > 1 else 0)
-    return per_epoch * epochs
-
-
 def _step_ablation(p: ReproducePreset, out: Path, name: str, seed: int, progress: bool) -> dict:
     config = _run_config(p, name, seed)
     result = train(config, out / "runs" / f"{name}-s{seed}", progress=progress, cache_dir=out / "cache")
+    n_train = config.n_train or config.dataset_spec().n_train
     return {
         "model": name,
         "seed": seed,
         "metrics": table3_row(result.model, n=p.n_ablation_test, seed=TEST_SEED),
         "train_wall_s": sum(r["epoch_s"] for r in result.history),
         "epochs": len(result.history),
-        "steps": _steps(dict(vars(config)), len(result.history)),
+        "steps": steps_per_epoch(n_train, config.batch_size) * len(result.history),
         "config": dict(vars(config)),
         "command": f"gspfk.reproduce(preset) run {name} seed {seed}",
     }
@@ -158,7 +150,7 @@ def _fig6(out: Path, n_poses: int = 8) -> Path | None:
     """Fig. 6: ground truth against MLP-1 and GCT-FKP on test poses, errors magnified."""
     import matplotlib.pyplot as plt
 
-    from .ik import leg_vectors
+    from .ik import top_hinge_points
 
     names = [n for n in ("mlp-1", "gct-fkp") if n in PRETRAINED]
     if not names:
@@ -172,13 +164,13 @@ def _fig6(out: Path, n_poses: int = 8) -> Path | None:
     A = geom.base_points_mm
     for k in range(n_poses):
         ax = fig.add_subplot(2, n_poses // 2, k + 1, projection="3d")
-        C_gt = leg_vectors(geom, test.position_mm[k], test.rotation[k]).leg_mm + A
+        C_gt = top_hinge_points(geom, test.position_mm[k], test.rotation[k])
         ax.plot(*A[ring].T, color="0.5", lw=1.5)
         for i in range(6):
             ax.plot(*torch.stack([A[i], C_gt[i]]).T, color="0.7", lw=0.8)
         ax.plot(*C_gt[ring].T, color="k", lw=2, label="ground truth")
         for n, c in zip(names, ("C3", "C0"), strict=False):
-            C = leg_vectors(geom, preds[n][0][k], preds[n][1][k]).leg_mm + A
+            C = top_hinge_points(geom, preds[n][0][k], preds[n][1][k])
             C_mag = C_gt + gain * (C - C_gt)
             err = float(torch.linalg.norm(preds[n][0][k] - test.position_mm[k]))
             ax.plot(*C_mag[ring].T, color=c, lw=1.5, ls="--", label=f"{n} ({err:.2f} mm)")
@@ -321,8 +313,8 @@ def _ablation_md(runs: list[dict], paper: dict, keys, names) -> str:
     for name in names:
         mine = [r for r in runs if r["model"] == name]
         for r in mine:
-            cells, n_steps = _cells(r["metrics"], keys), _steps(r["config"], r["epochs"])
-            lines.append(f"| {name} | ours | {r['seed']} | {n_steps} | {r['train_wall_s'] / 60:.1f} | {cells} |")
+            cells = _cells(r["metrics"], keys)
+            lines.append(f"| {name} | ours | {r['seed']} | {r['steps']} | {r['train_wall_s'] / 60:.1f} | {cells} |")
         if len(mine) > 1:
             spread = {k: max(r["metrics"][k] for r in mine) - min(r["metrics"][k] for r in mine) for k in keys}
             lines.append(f"| {name} | ours, seed spread (max - min) | | | | {_cells(spread, keys)} |")
@@ -334,7 +326,7 @@ def _ablation_md(runs: list[dict], paper: dict, keys, names) -> str:
 def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict, wall_s: float) -> str:
     runs = [v for k, v in steps.items() if k.startswith("run_")]
     cfg = _run_config(p, "gct-fkp", 0)
-    steps_n = _steps(runs[0]["config"], runs[0]["epochs"]) if runs else 0
+    steps_n = runs[0]["steps"] if runs else 0
     mach = machine()
     total_s = sum(v.get("step_s", 0.0) for v in steps.values())
     toy = " (tiny models: a toy, for tests)" if p.train_preset == "fast" else ""

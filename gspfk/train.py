@@ -42,6 +42,7 @@ __all__ = [
     "evaluate",
     "load_checkpoint",
     "resolve_device",
+    "steps_per_epoch",
     "train",
 ]
 
@@ -287,6 +288,12 @@ def _batches(perm: torch.Tensor, batch_size: int) -> list[torch.Tensor]:
     return parts
 
 
+def steps_per_epoch(n_poses: int, batch_size: int) -> int:
+    """Optimiser steps in one epoch over ``n_poses`` (the batches of :func:`train`: a last batch of one
+    pose joins the one before)."""
+    return len(_batches(torch.arange(n_poses), batch_size))
+
+
 def _distributed(device: torch.device) -> tuple[int, int, torch.device]:
     """``(rank, world_size, device)``; under ``torchrun`` (``WORLD_SIZE`` > 1) the process group is
     initialised once, with NCCL on GPUs and gloo on CPUs, and each rank takes its local GPU."""
@@ -370,7 +377,7 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
         model.fit_scaling(train_set)  # buffers: saved with the weights, restored on resume
     inputs, targets, test_set = _prepare(config, model, device, dtype, cache_dir, progress and rank == 0)
     n = inputs.shape[0]
-    steps = len(_batches(torch.arange(n), config.batch_size))
+    steps = steps_per_epoch(n, config.batch_size)
     sched = config.make_schedule(opt, config.epochs * steps)
     if sched is not None and resumed_schedule is not None:
         sched.load_state_dict(resumed_schedule)
