@@ -7,6 +7,7 @@ matplotlib is imported inside each function and never selects a backend itself: 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -179,22 +180,18 @@ def leg_colors(geom: GSPGeometry, leg_lengths_mm: torch.Tensor) -> list[int]:
     return [_hex(cmap(0.5 + 0.5 * max(-1.0, min(1.0, v / LEG_COLOR_RANGE_MM)))) for v in d]
 
 
-_LABEL_CACHE: dict[str, bytes] = {}
-
-
+@functools.cache
 def _label_png(text: str) -> bytes:
     # meshcat 0.3's viewer has no text geometry: a label is a PNG texture on a thin box
-    if text not in _LABEL_CACHE:
-        import io
+    import io
 
-        from matplotlib.figure import Figure
+    from matplotlib.figure import Figure
 
-        fig = Figure(figsize=(0.8, 0.4), dpi=100)
-        fig.text(0.5, 0.5, text, ha="center", va="center", fontsize=20, weight="bold", color="#111111")
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", transparent=True)
-        _LABEL_CACHE[text] = buf.getvalue()
-    return _LABEL_CACHE[text]
+    fig = Figure(figsize=(0.8, 0.4), dpi=100)
+    fig.text(0.5, 0.5, text, ha="center", va="center", fontsize=20, weight="bold", color="#111111")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", transparent=True)
+    return buf.getvalue()
 
 
 def _leg_transform(a, c):
@@ -239,7 +236,7 @@ def meshcat_platform(
 ):
     """Draw the platform at a pose in a meshcat scene (metres, z up) and return the Visualizer.
 
-    The base hexagon lies on meshcat's ground grid; the legs are cylinders coloured by their
+    The base hexagon stands on a floor at z = 0 (meshcat's own grid is hidden); the legs are cylinders coloured by their
     length change from home (:func:`leg_colors`: blue shorter, red longer); the hinge points are
     spheres labelled A1..A6 (base) and B1..B6 (top); the top platform (``color``) is one node,
     ``{prefix}/top``, so that :func:`meshcat_static_html` can animate it. The camera looks from
@@ -258,12 +255,11 @@ def meshcat_platform(
     A = geom.base_points_mm.cpu().double().numpy() / 1000
     B = geom.top_points_mm.cpu().double().numpy() / 1000  # home coordinates; the top node moves them
     T_top = _platform_transform(geom, x, R)
-    C = (T_top[:3, :3] @ B.T).T + T_top[:3, 3]
+    C_mm = top_hinge_points(geom, x, R).cpu().double()
+    C = C_mm.numpy() / 1000
 
     def put(path, p):
-        T = np.eye(4)
-        T[:3, 3] = p
-        vis[path].set_transform(T)
+        vis[path].set_transform(_translation(p))
 
     def label(path, text, p):
         tex = mg.ImageTexture(image=mg.PngImage(_label_png(text)))
@@ -277,8 +273,8 @@ def meshcat_platform(
             edge.set_object(mg.Cylinder(1.0, 0.4 * leg_radius_m), mg.MeshLambertMaterial(color=c))
             edge.set_transform(_leg_transform(P[i], P[j]))
     vis[f"{prefix}/top"].set_transform(T_top)
-    legs = torch.linalg.norm(torch.as_tensor(C - A) * 1000, dim=-1)
-    for i, c in enumerate(leg_colors(geom, legs)):
+    legs_mm = torch.linalg.norm(C_mm - geom.base_points_mm.cpu().double(), dim=-1)  # eq. (3)
+    for i, c in enumerate(leg_colors(geom, legs_mm)):
         node = vis[f"{prefix}/legs/{i + 1}"]
         node.set_object(mg.Cylinder(1.0, leg_radius_m), mg.MeshLambertMaterial(color=c))
         node.set_transform(_leg_transform(A[i], C[i]))
@@ -344,18 +340,13 @@ def meshcat_trajectory(vis, geom: GSPGeometry, position_mm, rotation, *, prefix=
     import meshcat.animation as ma
     import numpy as np
 
-    x = torch.as_tensor(position_mm, dtype=torch.float64)
-    R = torch.as_tensor(rotation, dtype=torch.float64)
-    if x.dim() != 2 or x.shape[-1] != 3 or R.shape != x.shape[:1] + (3, 3):
-        raise ValueError(
-            f"a trajectory is (T, 3) positions and (T, 3, 3) rotations, got {tuple(x.shape)}, {tuple(R.shape)}"
-        )
-    A = geom.base_points_mm.cpu().double().numpy() / 1000
-    B = geom.top_points_mm.cpu().double().numpy() / 1000
+    x, R = _check_trajectory(position_mm, rotation)
+    g = geom.to(dtype=torch.float64)
+    A = g.base_points_mm.cpu().numpy() / 1000
+    C_all = top_hinge_points(g, x, R).cpu().numpy() / 1000  # every frame at once
     anim = ma.Animation(default_framerate=fps)
     for k in range(x.shape[0]):
-        T_top = _platform_transform(geom, x[k], R[k])
-        C = (T_top[:3, :3] @ B.T).T + T_top[:3, 3]
+        T_top, C = _platform_transform(geom, x[k], R[k]), C_all[k]
         with anim.at_frame(vis, k) as frame:
             frame[f"{prefix}/top"].set_transform(T_top)
             for i in range(6):
