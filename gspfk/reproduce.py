@@ -189,29 +189,12 @@ def _fig6(out: Path, n_poses: int = 8) -> Path | None:
 
 def _fig7(out: Path) -> Path | None:
     """Fig. 7: test accuracy during training (MLP-1 and GCT-FKP), on a wall-time axis."""
-    import matplotlib.pyplot as plt
+    from .viz import plot_accuracy_during_training
 
-    names = [n for n in ("mlp-1", "gct-fkp") if PRETRAINED.get(n, {}).get("history")]
-    if not names:
+    histories = {n: PRETRAINED[n]["history"] for n in ("mlp-1", "gct-fkp") if PRETRAINED.get(n, {}).get("history")}
+    if not histories:
         return None
-    fig, axes = plt.subplots(2, len(names), figsize=(5.5 * len(names), 7), squeeze=False)
-    for j, n in enumerate(names):
-        hist = PRETRAINED[n]["history"]
-        t_min = [r["wall_s"] / 60 for r in hist]
-        for i, (kind, unit) in enumerate((("trans", "mm"), ("rot", "deg"))):
-            ax = axes[i][j]
-            for thr in ("0.5", "1"):
-                ax.plot(t_min, [r[f"{kind}_acc_{thr}{unit}"] for r in hist], marker=".", label=f"< {thr} {unit}")
-            key = "trans_acc_1mm" if kind == "trans" else "rot_acc_1deg"
-            ax.axhline(TABLE3[n][key], ls="--", c="k", lw=1, label=f"paper, < 1 {unit} (800 epochs)")
-            ax.set(
-                xlabel="training wall time (min, 2 CPU cores)",
-                ylabel="% of test poses",
-                ylim=(0, 101),
-                title=f"({'ab'[i] if j == 0 else 'cd'[i]}) {'translation' if kind == 'trans' else 'rotation'}, {n}",
-            )
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+    fig = plot_accuracy_during_training(histories, TABLE3)
     fig.suptitle("Fig. 7: accuracy of the test errors during training (the shipped runs' logs)")
     return _save(fig, out / "fig7.png")
 

@@ -24,6 +24,7 @@ __all__ = [
     "meshcat_static_html",
     "meshcat_trajectory",
     "plot_accuracy_curves",
+    "plot_accuracy_during_training",
     "plot_adjacency",
     "plot_graph",
     "plot_leg_length_histograms",
@@ -138,6 +139,45 @@ def plot_training_curves(histories: dict, keys=("train_loss", "trans_mean_mm", "
         ax.set_title(k)
         ax.set_yscale("log")
     axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def plot_accuracy_during_training(histories: dict, paper_rows: dict | None = None):
+    """Fig. 7 on a time axis: the share of test errors under 0.5 and 1 (mm per axis, deg) after every
+    epoch against the training wall time, translation on top and rotation below, one column per run.
+
+    Args:
+        histories: name -> per-epoch rows with ``wall_s`` and ``{trans,rot}_acc_{0.5,1}{mm,deg}``
+            (a training history, or ``gspfk.PRETRAINED[name]["history"]``).
+        paper_rows: name -> a Table 3 row (:data:`gspfk.paper.TABLE3`): its < 1 mm / < 1 deg accuracy is
+            drawn as a dashed line where the name has one.
+
+    Returns:
+        The matplotlib figure; panels are lettered column by column within a row, as in the paper.
+    """
+    import matplotlib.pyplot as plt
+
+    names = list(histories)
+    fig, axes = plt.subplots(2, len(names), figsize=(5.5 * len(names), 7), squeeze=False)
+    for j, n in enumerate(names):
+        hist = histories[n]
+        t_min = [r["wall_s"] / 60 for r in hist]
+        for i, (kind, unit, what) in enumerate((("trans", "mm", "translation"), ("rot", "deg", "rotation"))):
+            ax = axes[i][j]
+            for thr in ("0.5", "1"):
+                ax.plot(t_min, [r[f"{kind}_acc_{thr}{unit}"] for r in hist], marker=".", label=f"< {thr} {unit}")
+            if paper_rows and n in paper_rows:
+                ax.axhline(paper_rows[n][f"{kind}_acc_1{unit}"], ls="--", c="k", lw=1, label=f"paper, < 1 {unit}")
+            letter = chr(ord("a") + i * len(names) + j)
+            ax.set(
+                xlabel="training wall time (min)",
+                ylabel="% of test poses",
+                ylim=(0, 101),
+                title=f"({letter}) {what}, {n}",
+            )
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
 
