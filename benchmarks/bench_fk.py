@@ -1,17 +1,20 @@
 """Exact FK: the hybrid solver (learned initial value + Newton), the single-pose path, and the
 batched solve beside a busy process.
 
-    python -m benchmarks.bench_fk [--model NAME|PATH] [--n 4000] [--n-check 100000]
+    python -m benchmarks.bench_fk [--model NAME|PATH ...] [--n 4000] [--n-check 100000]
 
 * hybrid: ``forward_kinematics(geom, legs, init=model, tol_mm=1e-9)`` for ``--n`` Table 1 poses,
-  end to end (network + Newton + box and ambiguity checks), against the home start; then the
+  end to end (network + Newton + box and ambiguity checks), against the home start (also through
+  the torch loop instead of the compiled Newton kernel); then the
   exactness check on ``--n-check`` fresh poses: every pose not flagged ambiguous within 1e-6 mm
   and 1e-6 deg of the truth, and how often the learned start lands on the true branch where the
   legs are ambiguous.
 * single pose: ``forward_kinematics`` for one set of legs (NumPy twin, no gradient), the same
   through torch (``requires_grad``, the gradient path), and ``SinglePoseSolver.solve``.
-* busy: the 4000-pose solve with 1 and 2 intra-op threads, on a quiet machine and beside a
-  process that keeps one core busy (the policy of ``gspfk.fk.SMALL_SOLVE_POSES`` is 1 thread).
+* busy: the 4000-pose solve with 1 and 2 intra-op threads, through the compiled kernel
+  (:mod:`gspfk.newton_kernel`) and through torch's tensor operations (``GSPFK_NO_NUMBA=1``), and
+  the hybrid end to end, on a quiet machine and beside a process that keeps one core busy (the
+  policy of ``gspfk.fk.SMALL_SOLVE_POSES`` is 1 thread).
 
 Timings: median and min of ``--repeats`` calls (``torch.utils.benchmark.Timer``); single-pose
 latencies are medians of ``time.perf_counter`` around single calls on 200 poses.
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import statistics
 import time
 
@@ -28,6 +32,7 @@ import torch
 
 import gspfk
 from gspfk.fk import SMALL_SOLVE_POSES
+from gspfk.settings import intra_op_threads
 
 from ._common import add_output_argument, emit, machine, timeit
 
@@ -39,17 +44,24 @@ def _spin(stop):
             x += i * i
 
 
-def _model(name: str | None):
-    if name is None:
-        return gspfk.load_pretrained("best") if gspfk.PRETRAINED else None
-    if name in gspfk.PRETRAINED:
+#: the learned starts measured by default: the fastest shipped network, and the most accurate one
+DEFAULT_MODELS = ("resmlp-fast", "best")
+
+
+def _model(name: str):
+    if name in gspfk.PRETRAINED or name == "best":
         return gspfk.load_pretrained(name)
     return gspfk.load_model(name)
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--model", help="shipped weights name or checkpoint path (default: the best shipped)")
+    ap.add_argument(
+        "--model",
+        action="append",
+        help="learned start: shipped weights name or checkpoint path; repeat for several "
+        f"(default: {' and '.join(DEFAULT_MODELS)})",
+    )
     ap.add_argument("--n", type=int, default=4000)
     ap.add_argument("--n-check", type=int, default=100_000)
     ap.add_argument("--repeats", type=int, default=7)
@@ -93,11 +105,12 @@ def main(argv=None) -> None:
         rows.append([label, f"{res[key]:.0f} us (median of {m})", ""])
 
     # ---------------------------------------------------------------- hybrid
-    model = _model(a.model)
     inits = {"home": "home"}
-    if model is not None:
-        model.predict(legs[:8])
-        inits[getattr(model, "registry_name", "model")] = model
+    for name in a.model or DEFAULT_MODELS:
+        model = _model(name)
+        if model is not None:
+            model.predict(legs[:8])
+            inits[getattr(model, "pretrained_name", name)] = model
     for name, init in inits.items():
         t = timeit(lambda i=init: gspfk.forward_kinematics(geom, legs, i, tol_mm=1e-9), repeats=a.repeats)
         sol = gspfk.forward_kinematics(geom, legs, init, tol_mm=1e-9)
@@ -108,11 +121,22 @@ def main(argv=None) -> None:
         rows.append(
             [f"{name} + Newton to 1e-9 mm, {a.n} poses", ms, f"{sol.iterations.double().mean():.2f} iterations"]
         )
-        if init is not model:
+        if isinstance(init, str):
             continue
-        t = timeit(lambda: model.predict(legs), repeats=a.repeats)
-        res["network_ms"] = t["median_s"] * 1e3
+        # the network alone, on the one thread forward_kinematics gives it (SMALL_SOLVE_POSES)
+        with intra_op_threads(1 if a.n <= SMALL_SOLVE_POSES else torch.get_num_threads()):
+            t = timeit(lambda m=init: m.predict(legs), repeats=a.repeats)
+        res[f"network_{name}_ms"] = t["median_s"] * 1e3
         rows.append([f"  of which the network ({name})", f"{t['median_s'] * 1e3:.1f} ms", ""])
+    # the same home solve through torch's tensor operations instead of the compiled kernel
+    os.environ["GSPFK_NO_NUMBA"], keep_env = "1", os.environ.get("GSPFK_NO_NUMBA")
+    try:
+        t = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
+    finally:
+        os.environ.pop("GSPFK_NO_NUMBA") if keep_env is None else os.environ.update(GSPFK_NO_NUMBA=keep_env)
+    res["hybrid_home_torch_loop_ms"] = t["median_s"] * 1e3
+    rows.append([f"home + Newton to 1e-9 mm, {a.n} poses, torch loop", f"{t['median_s'] * 1e3:.1f} ms",
+                 "GSPFK_NO_NUMBA=1 (no compiled kernel)"])  # fmt: skip
 
     if a.n_check:
         check = gspfk.sample_poses(a.n_check, generator=torch.Generator().manual_seed(7))
@@ -134,9 +158,12 @@ def main(argv=None) -> None:
                          f"ambiguous {int(amb.sum())}, true branch there {int(true_branch.sum())}"])  # fmt: skip
 
     # ---------------------------------------------------------------- threads, quiet and busy
-    def solve_with(threads):
+    def solve_with(threads, torch_loop):
         old = torch.get_num_threads()
         torch.set_num_threads(threads)
+        keep_env = os.environ.get("GSPFK_NO_NUMBA")
+        if torch_loop:
+            os.environ["GSPFK_NO_NUMBA"] = "1"
         try:
             # the solver's own policy would pick 1 thread; bypass it to measure both
             gspfk.fk.SMALL_SOLVE_POSES, keep = (0 if threads > 1 else 10**9), gspfk.fk.SMALL_SOLVE_POSES
@@ -146,7 +173,11 @@ def main(argv=None) -> None:
                 gspfk.fk.SMALL_SOLVE_POSES = keep
         finally:
             torch.set_num_threads(old)
+            os.environ.pop("GSPFK_NO_NUMBA", None)
+            if keep_env is not None:
+                os.environ["GSPFK_NO_NUMBA"] = keep_env
 
+    learned = next((k for k, v in inits.items() if not isinstance(v, str)), None)
     conditions = ["quiet"] if a.no_busy else ["quiet", "busy"]
     for cond in conditions:
         stop = proc = None
@@ -156,12 +187,20 @@ def main(argv=None) -> None:
             proc.start()
             time.sleep(0.5)
         try:
-            for threads in (1, 2):
-                t = solve_with(threads)
-                res[f"solve_{cond}_{threads}thread_ms"] = t["median_s"] * 1e3
-                rows.append(
-                    [f"home Newton, {a.n} poses, {cond}, {threads} thread(s)", f"{t['median_s'] * 1e3:.1f} ms", ""]
-                )
+            for torch_loop in (True, False):
+                how = "torch loop" if torch_loop else "kernel"
+                for threads in (1, 2):
+                    t = solve_with(threads, torch_loop)
+                    key = f"solve_{cond}_{threads}thread{'_torch_loop' if torch_loop else ''}_ms"
+                    res[key] = t["median_s"] * 1e3
+                    rows.append([f"home Newton ({how}), {a.n} poses, {cond}, {threads} thread(s)",
+                                 f"{t['median_s'] * 1e3:.1f} ms", "box=None, tol 1e-4 mm"])  # fmt: skip
+            if learned is not None:
+                m = inits[learned]
+                t = timeit(lambda m=m: gspfk.forward_kinematics(geom, legs, m, tol_mm=1e-9), repeats=a.repeats)
+                res[f"hybrid_{learned}_{cond}_ms"] = t["median_s"] * 1e3
+                rows.append([f"{learned} + Newton to 1e-9 mm, {a.n} poses, {cond}", f"{t['median_s'] * 1e3:.1f} ms",
+                             "end to end, the default thread policy"])  # fmt: skip
         finally:
             if proc is not None:
                 stop.set()

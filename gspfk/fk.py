@@ -126,8 +126,12 @@ def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, gener
     if hasattr(init, "predict"):
         position_mm, rotation = init.predict(leg_lengths_mm)
         # A float32 network's rotations are ~1e-6 off orthonormal, and Newton's left-multiplied
-        # updates would keep that error: project them onto SO(3) in the caller's dtype.
-        rotation = orthonormalize(rotation.to(dtype=dt, device=dev).reshape(batch + (3, 3)))
+        # updates would keep that error: project them onto SO(3) in the caller's dtype, unless the
+        # model promises that its predict already did (gspfk's models: ``rotations_orthonormal``).
+        done = getattr(init, "rotations_orthonormal", False) is True and rotation.dtype == dt
+        rotation = rotation.to(dtype=dt, device=dev).reshape(batch + (3, 3))
+        if not done:
+            rotation = orthonormalize(rotation)
         return Pose(position_mm.to(dtype=dt, device=dev), rotation)
     if isinstance(init, (str, os.PathLike)):
         raise TypeError(

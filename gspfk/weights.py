@@ -144,7 +144,7 @@ def load_pretrained(name: str = "best", *, device="cpu") -> PoseRegressor:
 
     Returns:
         The model in eval mode, with ``predict(leg_lengths_mm) -> (position_mm, rotation)``; its
-        metadata is ``model.pretrained_info``.
+        metadata is ``model.pretrained_info``, its name in :data:`PRETRAINED` ``model.pretrained_name``.
     """
     if not PRETRAINED:
         raise FileNotFoundError(f"no shipped weights in {PRETRAINED_DIR}")
@@ -152,4 +152,6 @@ def load_pretrained(name: str = "best", *, device="cpu") -> PoseRegressor:
         name = min(PRETRAINED, key=lambda k: PRETRAINED[k].get("metrics", {}).get("trans_median_mm", float("inf")))
     if name not in PRETRAINED:
         raise KeyError(f"no shipped weights named {name!r}; choose from {sorted(PRETRAINED)} or 'best'")
-    return _load_safetensors(PRETRAINED_DIR / f"{name}.safetensors", device)
+    net = _load_safetensors(PRETRAINED_DIR / f"{name}.safetensors", device)
+    net.pretrained_name = name  # ("best" resolved)
+    return net

@@ -17,6 +17,7 @@ CORE = {
     "ik",
     "workspace",
     "newton",
+    "newton_kernel",
     "assembly",
     "fk",
     "fk_numpy",

@@ -205,3 +205,19 @@ def test_frozen_model_predicts_like_eager(name):
     torch.testing.assert_close(got.position_mm, want.position_mm, rtol=0, atol=1e-4)
     torch.testing.assert_close(got.rotation, want.rotation, rtol=0, atol=1e-4)
     assert "FrozenModel" in repr(frozen)
+
+
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_predict_keeps_its_rotations_orthonormal_promise(name):
+    # forward_kinematics skips its own projection for models with rotations_orthonormal: hold every
+    # model to it, untrained (random heads are the hardest case), for float32 and float64 callers
+    torch.manual_seed(0)
+    model = build_model(name, **TINY_KWARGS.get(name, {}))
+    assert model.rotations_orthonormal is True
+    # (float64: one polar step squares a float32 head's ~1e-6; trained heads give ~1e-14)
+    for dt, tol in ((torch.float64, 1e-10), (torch.float32, 1e-5)):
+        R = model.predict(_legs(64).to(dt)).rotation
+        assert R.dtype == dt
+        eye = torch.eye(3, dtype=dt)
+        assert (R.transpose(-1, -2) @ R - eye).abs().max() < tol, dt
+        assert (torch.linalg.det(R) > 0).all()

@@ -74,4 +74,5 @@ def test_load_pretrained_names():
         load_pretrained("no-such-model")
     best = load_pretrained("best")
     medians = {k: v["metrics"]["trans_median_mm"] for k, v in PRETRAINED.items()}
-    assert best.registry_name == PRETRAINED[min(medians, key=medians.get)]["model"]
+    assert best.pretrained_name == min(medians, key=medians.get)
+    assert best.registry_name == PRETRAINED[best.pretrained_name]["model"]

@@ -53,6 +53,11 @@ class PoseRegressor(nn.Module):
     #: Poses per chunk in :meth:`predict`: on a CPU these networks are memory-bound, and a chunk whose
     #: activations stay in cache is faster than one pass over 4000 poses (benchmarks/bench_models.py).
     inference_chunk: int = 512
+    #: :meth:`predict` returns rotations orthonormal to the precision of the caller's dtype (the
+    #: heads build rotations; a float32 network's are polished in float64 for float64 callers, to
+    #: 1e-14 for trained heads, 1e-11 at worst for random ones; tests/test_nn.py holds every model to it), so
+    #: ``gspfk.forward_kinematics`` does not project them again (2.5 ms on 4000 poses).
+    rotations_orthonormal: bool = True
     rotation: str = "9d"
     config: dict
 

@@ -1,0 +1,91 @@
+"""The compiled Newton kernel (gspfk.newton_kernel) against the torch loop it replaces."""
+
+import math
+
+import pytest
+import torch
+
+import gspfk
+from gspfk import newton_kernel
+from gspfk.newton import newton_solve
+from gspfk.rotations import euler_to_matrix
+
+pytestmark = pytest.mark.skipif(not newton_kernel.AVAILABLE, reason="numba is not installed")
+
+GEOM = gspfk.GSPGeometry.paper().to(dtype=torch.float64)
+
+
+def _problem(n, seed, start):
+    gen = torch.Generator().manual_seed(seed)
+    poses = gspfk.sample_poses(n, generator=gen)
+    legs = gspfk.inverse_kinematics(GEOM, poses.position_mm, poses.rotation)
+    if start == "home":
+        x, R = torch.zeros(n, 3, dtype=torch.float64), torch.eye(3, dtype=torch.float64).expand(n, 3, 3).clone()
+    elif start == "near":  # a learned start: ~1 mm and ~0.5 deg off
+        x = poses.position_mm + torch.randn(n, 3, generator=gen, dtype=torch.float64)
+        R = euler_to_matrix(0.01 * torch.randn(n, 3, generator=gen, dtype=torch.float64)) @ poses.rotation
+    else:  # anywhere in the box: some runs go to other assembly modes, some run off
+        u = 2 * torch.rand(n, 6, generator=gen, dtype=torch.float64) - 1
+        x, R = 300 * u[:, :3], euler_to_matrix(u[:, 3:] * math.radians(60))
+    return legs, x, R
+
+
+def _both(legs, x, R, **kw):
+    kw = dict(tol_mm=1e-9, max_iter=50, return_det=True) | kw
+    x0, R0 = x.clone(), R.clone()
+    fast = newton_solve(GEOM, legs, x.clone(), R.clone(), **kw)
+    assert torch.equal(x, x0) and torch.equal(R, R0)  # (the kernel copies its inputs)
+    slow = newton_solve(GEOM, legs, x.clone(), R.clone(), kernel=False, **kw)
+    return fast, slow
+
+
+@pytest.mark.parametrize("start", ["home", "near"])
+@pytest.mark.parametrize("det_min", [1e-8, 10.0])  # 10 > 8, Hadamard's bound: every step is the damped one
+def test_kernel_equals_torch_loop(start, det_min):
+    legs, x, R = _problem(3000, 1, start)
+    (xf, Rf, ef, itf, df), (xs, Rs, es, its, ds) = _both(legs, x, R, det_min=det_min)
+    assert torch.equal(ef < 1e-9, es < 1e-9)
+    assert (ef < 1e-9).float().mean() > (0.99 if det_min < 1 else 0.5)
+    assert torch.equal(itf, its)
+    torch.testing.assert_close(xf, xs, rtol=0, atol=1e-8)
+    torch.testing.assert_close(Rf, Rs, rtol=0, atol=1e-11)
+    torch.testing.assert_close(df, ds, rtol=1e-9, atol=0, equal_nan=True)
+
+
+def test_kernel_from_anywhere_matches_torch_loop():
+    # Far starts meet ill-conditioned Jacobians, which amplify rounding, and the runs are chaotic
+    # after that: compare one step pose by pose, and whole solves statistically.
+    legs, x, R = _problem(2000, 2, "anywhere")
+    (xf, *_), (xs, *_) = _both(legs, x, R, max_iter=1)
+    assert ((xf - xs).abs().amax(-1) < 1e-6).float().mean() > 0.995
+    (xf, Rf, ef, itf, df), (xs, Rs, es, its, ds) = _both(legs, x, R)
+    assert torch.isfinite(xf).all() and torch.isfinite(Rf).all()
+    share_f, share_s = (ef < 1e-9).double().mean(), (es < 1e-9).double().mean()
+    assert 0.2 < share_f < 0.9 and abs(share_f - share_s) < 0.01
+    assert abs(itf.double().mean() - its.double().mean()) < 0.5
+
+
+def test_kernel_edge_cases():
+    legs, x, R = _problem(4, 3, "home")
+    # unreachable legs: finite iterates, not converged, never an exception
+    far = torch.tensor([[100.0, 5000.0] * 3], dtype=torch.float64).expand(4, 6)  # (see test_fk)
+    xf, Rf, ef, itf, df = newton_solve(GEOM, far, x, R, tol_mm=1e-6, max_iter=50, return_det=True)
+    assert torch.isfinite(xf).all() and torch.isfinite(Rf).all() and (ef >= 1e-6).all()
+    # no steps: the start, its residual, det NaN
+    xf, Rf, ef, itf, df = newton_solve(GEOM, legs, x, R, tol_mm=1e-6, max_iter=0, return_det=True)
+    assert torch.equal(xf, x) and (itf == 0).all() and torch.isnan(df).all()
+    torch.testing.assert_close(ef, (GEOM.home_leg_lengths_mm - legs).abs().amax(-1).double())
+    # an empty batch
+    out = newton_solve(GEOM, legs[:0], x[:0], R[:0], tol_mm=1e-6, max_iter=5, return_det=True)
+    assert [t.shape[0] for t in out] == [0] * 5
+
+
+def test_forward_kinematics_with_and_without_kernel(monkeypatch):
+    legs, _, _ = _problem(500, 4, "home")
+    sol = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-9)
+    monkeypatch.setenv("GSPFK_NO_NUMBA", "1")
+    assert not newton_kernel.enabled()
+    ref = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-9)
+    for f in ("converged", "iterations", "ambiguous"):
+        assert torch.equal(getattr(sol, f), getattr(ref, f)), f
+    torch.testing.assert_close(sol.position_mm, ref.position_mm, rtol=0, atol=1e-9)
