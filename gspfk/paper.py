@@ -179,8 +179,12 @@ def newton_study(
         E-rot of the initial values.
     """
     rows = []
-    # one untimed solve first: the first call loads the compiled Newton kernel (gspfk.newton_kernel)
+    # untimed first calls: the first solve loads the compiled Newton kernel (gspfk.newton_kernel),
+    # a network's first forward pass sets up its kernels
     forward_kinematics(geom, leg_lengths_mm[:2], method=method, box=None)
+    for init in inits.values():
+        if hasattr(init, "predict"):
+            init.predict(leg_lengths_mm[:8])
     for name, init in inits.items():
         t0 = time.perf_counter()
         x0, R0 = initial_pose(init, geom, leg_lengths_mm, generator=torch.Generator().manual_seed(seed))

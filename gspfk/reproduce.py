@@ -110,8 +110,6 @@ def _step_newton(p: ReproducePreset, out: Path) -> dict:
         elif name in PRETRAINED:
             inits[name] = load_pretrained(name)
             params[name] = count_parameters(inits[name]) / 1e6
-    # warm the solver before timing: first calls pay one-off dispatch setup
-    newton_study(geom, test.leg_lengths_mm[:64], test.position_mm[:64], test.rotation[:64], {"home": "home"})
     rows = newton_study(geom, test.leg_lengths_mm, test.position_mm, test.rotation, inits)
     return {"n": p.n_newton, "seed": NEWTON_SEED, "rows": rows, "params_m": params}
 
