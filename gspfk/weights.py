@@ -21,6 +21,7 @@ import torch
 from .data import atomic_write
 from .geometry import GSPGeometry
 from .nn.base import PoseRegressor
+from .nn.inference import onnxruntime_available
 from .nn.models import build_model
 from .train import CheckpointMismatchError, load_checkpoint
 
@@ -154,4 +155,6 @@ def load_pretrained(name: str = "best", *, device="cpu") -> PoseRegressor:
         raise KeyError(f"no shipped weights named {name!r}; choose from {sorted(PRETRAINED)} or 'best'")
     net = _load_safetensors(PRETRAINED_DIR / f"{name}.safetensors", device)
     net.pretrained_name = name  # ("best" resolved)
+    if onnxruntime_available() and net.device.type == "cpu":
+        net.inference_backend = "onnxruntime"  # fixed weights: one export serves every predict
     return net

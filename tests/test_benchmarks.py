@@ -60,3 +60,10 @@ def test_bench_recipe(tmp_path):
     )
     assert set(res["runs"]) == {"paper", "+adamw-onecycle", "+clip"} and plot.stat().st_size > 5000
     assert res["runs"]["paper"]["parts"]["optimizer"] == "adam" and "+clip" in text
+
+
+def test_bench_inference(tmp_path):
+    res, text = _run("bench_inference", tmp_path, "--models", "resmlp-fast", "--n", "64", "--repeats", "1",
+                     "--no-compile", "--no-busy")  # fmt: skip
+    r = res["results"]["resmlp-fast"]
+    assert {"default_quiet", "eager_quiet", "torchscript_quiet"} <= set(r) and r["eager_quiet"]["median_ms"] > 0

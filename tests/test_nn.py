@@ -221,3 +221,57 @@ def test_predict_keeps_its_rotations_orthonormal_promise(name):
         eye = torch.eye(3, dtype=dt)
         assert (R.transpose(-1, -2) @ R - eye).abs().max() < tol, dt
         assert (torch.linalg.det(R) > 0).all()
+
+
+# ---------------------------------------------------------------- ONNX Runtime inference backend
+ort_needed = pytest.mark.skipif(not gspfk.nn.onnxruntime_available(), reason="onnxruntime / onnx not installed")
+
+
+@ort_needed
+@pytest.mark.parametrize("name", MODEL_NAMES)
+def test_onnxruntime_predict_equals_eager(name):
+    torch.manual_seed(0)
+    model = build_model(name, **TINY_KWARGS.get(name, {})).eval()
+    legs = _legs(600)  # > one 512-pose chunk: a second chunk of another batch size
+    ref = model.predict(legs)
+    model.inference_backend = "onnxruntime"
+    out = model.predict(legs)
+    assert type(model.__dict__["_ort_network"]).__name__ == "_OrtNetwork"  # it did not fall back
+    # float32 rounding, amplified by untrained weights: relative to the outputs' scale
+    atol_mm = 1e-3 * float(ref.position_mm.abs().max())
+    torch.testing.assert_close(out.position_mm, ref.position_mm, rtol=0, atol=atol_mm)
+    torch.testing.assert_close(out.rotation, ref.rotation, rtol=0, atol=2e-4)
+    small = model.predict(legs[:3])
+    torch.testing.assert_close(small.position_mm, ref.position_mm[:3], rtol=0, atol=atol_mm)
+
+
+@ort_needed
+def test_onnxruntime_follows_weight_changes_and_falls_back(monkeypatch):
+    torch.manual_seed(0)
+    model = build_model("resmlp", width=16, blocks=1)
+    model.inference_backend = "onnxruntime"
+    legs = _legs(50)
+    first = model.predict(legs).position_mm
+    net = model.__dict__["_ort_network"]
+    assert model.predict(legs[:5]) is not None and model.__dict__["_ort_network"] is net  # no re-export
+    with torch.no_grad():
+        w = next(model.parameters())
+        w.add_(torch.randn(w.shape, generator=torch.Generator().manual_seed(1)))  # in place: the version moves
+    second = model.predict(legs).position_mm
+    assert model.__dict__["_ort_network"] is not net
+    assert not torch.allclose(first, second)
+    model.inference_backend = "eager"
+    torch.testing.assert_close(model.predict(legs).position_mm, second, rtol=0, atol=1e-3)
+
+    # an export that fails: one warning, eager results, and the model stays eager afterwards
+    def broken(*a, **k):
+        raise RuntimeError("no exporter here")
+
+    monkeypatch.setattr(torch.onnx, "export", broken)
+    fresh = build_model("resmlp", width=16, blocks=1)
+    fresh.inference_backend = "onnxruntime"
+    with pytest.warns(RuntimeWarning, match="no exporter here"):
+        out = fresh.predict(legs)
+    assert fresh.inference_backend == "eager"
+    fresh.inference_backend = "eager"
+    torch.testing.assert_close(out.position_mm, fresh.predict(legs).position_mm)

@@ -75,4 +75,6 @@ def test_load_pretrained_names():
     best = load_pretrained("best")
     medians = {k: v["metrics"]["trans_median_mm"] for k, v in PRETRAINED.items()}
     assert best.pretrained_name == min(medians, key=medians.get)
+    # shipped weights predict through ONNX Runtime where it is installed (gspfk.nn.inference)
+    assert best.inference_backend == ("onnxruntime" if gspfk.nn.onnxruntime_available() else "eager")
     assert best.registry_name == PRETRAINED[best.pretrained_name]["model"]

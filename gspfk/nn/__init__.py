@@ -2,7 +2,7 @@
 models (GCT-FKP, variants, MLP baselines)."""
 
 from .base import PoseRegressor, count_parameters
-from .inference import FrozenModel, freeze_for_inference
+from .inference import FrozenModel, freeze_for_inference, onnxruntime_available, onnxruntime_network
 from .layers import ChebGAC, ChebGConv, GraAttention, GraphNet, LAMGConv, MultiHeadAttention, ResSemGConv, SemGConv
 from .models import GCTFKP, MODEL_NAMES, TINY_KWARGS, MLPBaseline, build_model, model_family
 
@@ -25,4 +25,6 @@ __all__ = [
     "count_parameters",
     "freeze_for_inference",
     "model_family",
+    "onnxruntime_available",
+    "onnxruntime_network",
 ]

@@ -58,6 +58,10 @@ class PoseRegressor(nn.Module):
     #: 1e-14 for trained heads, 1e-11 at worst for random ones; tests/test_nn.py holds every model to it), so
     #: ``gspfk.forward_kinematics`` does not project them again (2.5 ms on 4000 poses).
     rotations_orthonormal: bool = True
+    #: How :meth:`predict` runs the network: ``"eager"`` (torch) or ``"onnxruntime"`` (an in-memory
+    #: ONNX export, re-exported when the weights change; see :mod:`gspfk.nn.inference`). Shipped
+    #: weights load with ``"onnxruntime"`` where it is installed; set it on your own models.
+    inference_backend: str = "eager"
     rotation: str = "9d"
     config: dict
 
@@ -107,7 +111,12 @@ class PoseRegressor(nn.Module):
             :class:`~gspfk.ik.Pose` ``(position_mm (..., 3), rotation (..., 3, 3))`` in the dtype
             and on the device of ``leg_lengths_mm``.
         """
-        return self._predict(leg_lengths_mm, batch_size, self)
+        network = self
+        if self.inference_backend == "onnxruntime":
+            from .inference import onnxruntime_network  # (same layer; inference imports this module)
+
+            network = onnxruntime_network(self)
+        return self._predict(leg_lengths_mm, batch_size, network)
 
     def _predict(self, leg_lengths_mm: torch.Tensor, batch_size: int | None, network: Callable) -> Pose:
         check_leg_lengths(leg_lengths_mm)

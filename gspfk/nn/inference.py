@@ -1,4 +1,14 @@
-"""A frozen, CPU-optimised snapshot of a trained model for batched inference.
+"""CPU inference backends for trained models: ONNX Runtime (the default ``predict`` path of shipped
+weights) and a frozen TorchScript snapshot.
+
+``onnxruntime_network(model)`` exports the eval-mode network to ONNX (in memory, once per set of
+weights: the export is keyed on the parameters' storage and version counters, so training or
+``load_state_dict`` afterwards triggers a fresh export) and runs it in an ONNX Runtime session with
+as many intra-op threads as torch has at the call. On 2 CPU cores it ran GCT-FKP's network on 4000
+poses in ~350-375 ms where eager torch took ~400-500, and beside a busy process in ~500 ms where
+eager torch took ~1500 (``python -m benchmarks.bench_inference``). A model uses it from
+``predict`` when ``model.inference_backend == "onnxruntime"`` (what ``gspfk.load_pretrained``
+sets where onnxruntime is installed); a failed export warns once and falls back to eager.
 
 ``freeze_for_inference(model)`` traces the eval-mode network on one chunk, freezes it (weights become
 constants) and lets ``torch.jit.optimize_for_inference`` fuse it (oneDNN on CPUs): about 20% faster
@@ -9,6 +19,8 @@ not seen; freeze again after training or loading.
 
 from __future__ import annotations
 
+import importlib.util
+import io
 import warnings
 
 import torch
@@ -16,7 +28,100 @@ import torch
 from ..ik import Pose
 from .base import PoseRegressor
 
-__all__ = ["FrozenModel", "freeze_for_inference"]
+__all__ = ["FrozenModel", "freeze_for_inference", "onnxruntime_available", "onnxruntime_network"]
+
+#: ONNX Runtime's worker threads spin-wait for work by default. Beside a process that keeps one of
+#: 2 cores busy that made GCT-FKP's 4000 poses take 940 ms instead of 506 with spinning off; on a
+#: quiet machine spinning gains ~6% (352 vs 375 ms). Off: no 2x cliff on a busy laptop.
+ORT_ALLOW_SPINNING = False
+
+
+def onnxruntime_available() -> bool:
+    """``onnxruntime`` and ``onnx`` (torch's exporter needs it) are installed."""
+    return all(importlib.util.find_spec(m) is not None for m in ("onnxruntime", "onnx"))
+
+
+def _weights_key(model: torch.nn.Module) -> tuple:
+    return tuple((t.data_ptr(), t._version, t.dtype) for t in (*model.parameters(), *model.buffers()))
+
+
+class _OrtNetwork:
+    """``network(x) -> raw outputs`` of ``model.forward``, through ONNX Runtime sessions (one per
+    thread count) on one in-memory export."""
+
+    def __init__(self, model: PoseRegressor):
+        geom = model.geometry.to(device=model.device)
+        example = model.encode(geom.home_leg_lengths_mm.expand(8, 6))
+        was_training = model.training
+        model.eval()
+        try:
+            with torch.no_grad(), warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the exporter's deprecation and tracer notes
+                ref = model(example)
+                self.is_tuple = isinstance(ref, (tuple, list))
+                n_out = len(ref) if self.is_tuple else 1
+                names = [f"out{i}" for i in range(n_out)]
+                buf = io.BytesIO()
+                torch.onnx.export(
+                    model, (example,), buf, input_names=["x"], output_names=names,
+                    dynamic_axes={"x": {0: "batch"}, **{k: {0: "batch"} for k in names}},
+                    dynamo=False, opset_version=17,
+                )  # fmt: skip
+        finally:
+            model.train(was_training)
+        self.onnx = buf.getvalue()
+        self.key = _weights_key(model)
+        self.sessions = {}
+        # the export must reproduce the eager network: checked once, on the example
+        out = self(example)
+        for a, b in zip(out if self.is_tuple else (out,), ref if self.is_tuple else (ref,), strict=True):
+            if a.shape != b.shape or not torch.allclose(a, b, rtol=1e-3, atol=1e-4):
+                raise RuntimeError("the ONNX export does not reproduce the eager network")
+
+    def session(self):
+        import onnxruntime as ort
+
+        threads = torch.get_num_threads()
+        if threads not in self.sessions:
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = threads
+            so.inter_op_num_threads = 1
+            so.add_session_config_entry("session.intra_op.allow_spinning", "1" if ORT_ALLOW_SPINNING else "0")
+            so.log_severity_level = 3
+            self.sessions[threads] = ort.InferenceSession(self.onnx, so, providers=["CPUExecutionProvider"])
+        return self.sessions[threads]
+
+    def __call__(self, x: torch.Tensor):
+        out = self.session().run(None, {"x": x.detach().contiguous().numpy()})
+        out = tuple(torch.from_numpy(o) for o in out)
+        return out if self.is_tuple else out[0]
+
+
+def onnxruntime_network(model: PoseRegressor):
+    """The network of ``model`` as an ONNX Runtime callable, exported on first use and again
+    whenever the weights change; ``model`` itself (eager) where that cannot be done: not a float32
+    CPU model, onnxruntime missing, or a failed export (warned once per model).
+
+    Args:
+        model: a :class:`~gspfk.nn.base.PoseRegressor`.
+
+    Returns:
+        A callable ``network(x) -> raw outputs``, as ``model.forward``.
+    """
+    if model.device.type != "cpu" or model.dtype != torch.float32 or not onnxruntime_available():
+        return model
+    cached = model.__dict__.get("_ort_network")
+    if cached is not None and cached.key == _weights_key(model):
+        return cached
+    try:
+        net = _OrtNetwork(model)
+    except Exception as e:  # noqa: BLE001 - any exporter or runtime failure means: stay eager
+        warnings.warn(f"ONNX Runtime inference unavailable for {type(model).__name__} ({e}); using eager torch",
+                      RuntimeWarning, stacklevel=3)  # fmt: skip
+        model.inference_backend = "eager"
+        return model
+    model.__dict__["_ort_network"] = net
+    return net
 
 
 class FrozenModel:

@@ -160,15 +160,25 @@ class SemGConv(nn.Module):
         logits = logits.masked_scatter(self.mask, self.M)
         return torch.softmax(logits, dim=1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, out_scale: torch.Tensor | None = None, out_shift: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``(N, B, C_in) -> (N, B, C_out)``; ``out_scale``, ``out_shift`` (``(C_out,)``) return
+        ``X' * out_scale + out_shift`` with the affine map folded into W and b (an eval-mode BatchNorm
+        after the convolution: no pass over the output of its own)."""
         N, B, _ = x.shape
         adj = self.soft_adjacency().to(x.dtype)
         eye = self.eye.to(x.dtype)
-        h0 = x @ self.W[0].to(x.dtype)
-        h1 = x @ self.W[1].to(x.dtype)
+        W, bias = self.W.to(x.dtype), self.bias
+        if out_scale is not None:
+            W = W * out_scale
+            bias = out_shift if bias is None else torch.addcmul(out_shift, bias, out_scale)
+        h0 = x @ W[0]
+        h1 = x @ W[1]
         out = ((adj * (1 - eye)) @ h1.view(N, -1)).view(N, B, self.out_channels)
         out = out.addcmul_(adj.diagonal().view(N, 1, 1), h0)
-        return out + self.bias if self.bias is not None else out
+        # (in place: autograd needs neither the matmul's output nor this sum's)
+        return out.add_(bias) if bias is not None else out
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.in_channels}, {self.out_channels}, edges={int(self.mask.sum())})"
@@ -183,8 +193,18 @@ class SemGConvBlock(nn.Module):
         self.bn = nn.BatchNorm1d(out_channels)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        bn = self.bn
+        if not bn.training and bn.track_running_stats and bn.running_var is not None:
+            # eval: BatchNorm is the affine map y * s + t, folded into the convolution's weights
+            s = (bn.running_var + bn.eps).rsqrt()
+            if bn.affine:
+                s = s * bn.weight
+            t = -bn.running_mean * s
+            if bn.affine:
+                t = t + bn.bias
+            return F.relu(self.conv(x, s.to(x.dtype), t.to(x.dtype)), inplace=True)
         x = self.conv(x)
-        return F.relu(self.bn(x.view(-1, x.shape[-1])), inplace=True).view(x.shape)
+        return F.relu(bn(x.view(-1, x.shape[-1])), inplace=True).view(x.shape)
 
 
 class ResSemGConv(nn.Module):

@@ -1,0 +1,126 @@
+"""Inference backends for the shipped networks: 4000 poses through ``predict``, quiet and beside a
+busy process (Table 4's runtime column; the paper's GCT-FKP took 382.2 ms on an RTX 3090).
+
+    python -m benchmarks.bench_inference [--models gct-fkp,gct-fkp-small,gct-fkp-authors,resmlp]
+                                         [--n 4000] [--repeats 5] [--no-compile] [--no-busy]
+
+Backends, each through the model contract (``predict``: encode, network, decode, in chunks):
+
+* ``default``: what ``gspfk.load_pretrained(name).predict`` does, ONNX Runtime where installed
+  (``gspfk.nn.inference``, worker threads not spinning);
+* ``ort-spin``: the same session with ONNX Runtime's default spin-waiting threads;
+* ``eager``: torch, ``model.inference_backend = "eager"``;
+* ``torchscript``: ``gspfk.nn.freeze_for_inference`` (trace, freeze, oneDNN fusion);
+* ``torch.compile``: inductor on the network (needs a C++ compiler; the first call's compile time
+  is reported; ``--no-compile`` skips it).
+
+Float32 shipped weights, seed 0 poses, median and min of ``--repeats`` calls.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import time
+import warnings
+
+import torch
+
+import gspfk
+from gspfk.nn import inference
+
+from ._common import add_output_argument, emit, machine, timeit
+
+PAPER_MS = {"gct-fkp": 382.2, "gct-fkp-small": 235.3}
+
+
+def _spin(stop):
+    x = 0
+    while not stop.is_set():
+        for i in range(10_000):
+            x += i * i
+
+
+def _backends(name: str, legs: torch.Tensor, compile_: bool) -> dict:
+    """name -> predict callable (set up and warmed up) and its one-off setup seconds."""
+    model = gspfk.load_pretrained(name)
+    out = {}
+    t0 = time.perf_counter()
+    model.predict(legs[:8])
+    out["default"] = (model.predict, time.perf_counter() - t0)
+
+    eager = gspfk.load_pretrained(name)
+    eager.inference_backend = "eager"
+    out["eager"] = (eager.predict, 0.0)
+
+    if inference.onnxruntime_available():
+        spin = gspfk.load_pretrained(name)
+        spin.inference_backend = "onnxruntime"
+        inference.ORT_ALLOW_SPINNING, keep = True, inference.ORT_ALLOW_SPINNING
+        try:
+            spin.predict(legs[:8])  # (the session is created here, with spinning threads)
+        finally:
+            inference.ORT_ALLOW_SPINNING = keep
+        out["ort-spin"] = (spin.predict, 0.0)
+
+    t0 = time.perf_counter()
+    frozen = gspfk.nn.freeze_for_inference(eager)
+    frozen.predict(legs[:8])
+    out["torchscript"] = (frozen.predict, time.perf_counter() - t0)
+
+    if compile_:
+        net = gspfk.load_pretrained(name)
+        net.inference_backend = "eager"
+        compiled = torch.compile(net, dynamic=False)
+        t0 = time.perf_counter()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                net._predict(legs, None, compiled)  # full and ragged chunk shapes compile here
+            out["torch.compile"] = (lambda x: net._predict(x, None, compiled), time.perf_counter() - t0)
+        except Exception as e:  # noqa: BLE001 - no compiler, or inductor cannot lower a layer
+            print(f"torch.compile skipped for {name}: {type(e).__name__}: {e}")
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--models", default="gct-fkp,gct-fkp-small,gct-fkp-authors,resmlp")
+    ap.add_argument("--n", type=int, default=4000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-compile", action="store_true", help="skip torch.compile (slow to compile)")
+    ap.add_argument("--no-busy", action="store_true", help="skip the busy-process measurement")
+    add_output_argument(ap, "inference")
+    a = ap.parse_args(argv)
+    geom = gspfk.GSPGeometry.paper()
+    poses = gspfk.sample_poses(a.n, generator=torch.Generator().manual_seed(0))
+    legs = gspfk.inverse_kinematics(geom, poses.position_mm, poses.rotation).float()
+    res = {"benchmark": "inference", "n": a.n, "machine": machine(), "paper_ms": PAPER_MS, "results": {}}
+    rows = []
+    for name in a.models.split(","):
+        backends = _backends(name, legs, compile_=not a.no_compile and name == "gct-fkp")
+        res["results"][name] = {}
+        for cond in ["quiet"] + ([] if a.no_busy else ["busy"]):
+            stop = proc = None
+            if cond == "busy":
+                stop = mp.Event()
+                proc = mp.Process(target=_spin, args=(stop,), daemon=True)
+                proc.start()
+                time.sleep(0.5)
+            try:
+                for backend, (fn, setup_s) in backends.items():
+                    t = timeit(lambda f=fn: f(legs), repeats=a.repeats)
+                    rec = {"median_ms": t["median_s"] * 1e3, "min_ms": t["min_s"] * 1e3, "setup_s": setup_s}
+                    res["results"][name][f"{backend}_{cond}"] = rec
+                    setup = f"first call {setup_s:.1f} s" if setup_s > 0.05 else ""
+                    rows.append([name, backend, cond, f"{rec['median_ms']:.0f} / {rec['min_ms']:.0f}",
+                                 PAPER_MS.get(name, "-"), setup])  # fmt: skip
+            finally:
+                if proc is not None:
+                    stop.set()
+                    proc.join(timeout=5)
+    emit(res, rows, ["model", "backend", "machine", "ms median / min", "paper ms (RTX 3090)", "note"], a.out_json)
+
+
+if __name__ == "__main__":
+    main()
