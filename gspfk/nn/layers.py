@@ -251,8 +251,9 @@ class LAMGConv(nn.Module):
         return d[:, None] * A_hat * d[None, :]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        N, B, _ = x.shape
-        out = (self.normalized_adjacency().to(x.dtype) @ self.linear(x).view(N, -1)).view(N, B, self.out_channels)
+        N, B, C = x.shape
+        h = self.linear(x.reshape(N * B, C))  # (2-D: see MultiHeadAttention.forward)
+        out = (self.normalized_adjacency().to(x.dtype) @ h.view(N, -1)).view(N, B, self.out_channels)
         return F.relu(out, inplace=True) if self.activation else out
 
     def __repr__(self) -> str:
@@ -285,9 +286,12 @@ class MultiHeadAttention(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         N, B, C = x.shape
-        q, k, v = self.qkv(x).view(N, B, 3, self.heads, C // self.heads).permute(2, 1, 3, 0, 4)
+        # Linear layers on 2-D views: the same GEMMs in torch, and an ONNX export with the bias
+        # fused into Gemm (3-D inputs export as MatMul + a separate Add pass)
+        qkv = self.qkv(x.reshape(N * B, C))
+        q, k, v = qkv.view(N, B, 3, self.heads, C // self.heads).permute(2, 1, 3, 0, 4)
         h = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
-        return self.out(h.permute(2, 0, 1, 3).reshape(N, B, C))
+        return self.out(h.permute(2, 0, 1, 3).reshape(N * B, C)).view(N, B, C)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.channels}, heads={self.heads})"
