@@ -31,8 +31,8 @@ import torch
 
 __all__ = ["AVAILABLE", "enabled", "newton_solve_kernel"]
 
-#: numba is installed: the compiled kernel can run (it is imported on first use, not with gspfk:
-#: ``import numba`` alone takes 0.4 s).
+#: True where numba is installed and the compiled kernel can run (numba is imported on first use,
+#: not with gspfk, as ``import numba`` alone takes 0.4 s).
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
