@@ -9,7 +9,9 @@ before:
 * ``paper``: Adam, constant lr 1e-3 (section 4.3), no clipping;
 * ``+adamw-onecycle``: AdamW (weight decay 1e-5) with one-cycle to 2e-3 (warm-up 10%, cosine);
 * ``+clip``: gradient clipping at norm 1: the ``laptop`` recipe (``standardize`` does nothing for
-  GCT-FKP, whose scaling is fixed; it matters for ``resmlp``).
+  GCT-FKP, whose scaling is fixed; it matters for ``resmlp``);
+* ``+ema``: an exponential moving average of the weights (decay 0.99, ~100 steps), evaluated
+  instead of the last iterate (``TrainConfig.ema_decay``).
 
 Writes ``benchmarks/results/recipe.json`` and ``recipe.png`` (test accuracy after every epoch against
 training wall time). Budget-bound: a short run says which parts help early, not at 800 epochs.
@@ -29,6 +31,7 @@ VARIANTS = {
     "paper": dict(optimizer="adam", lr=1e-3, schedule="constant", grad_clip=None, weight_decay=0.0),
     "+adamw-onecycle": dict(optimizer="adamw", lr=2e-3, schedule="onecycle", grad_clip=None, weight_decay=1e-5),
     "+clip": dict(optimizer="adamw", lr=2e-3, schedule="onecycle", grad_clip=1.0, weight_decay=1e-5),
+    "+ema": dict(optimizer="adamw", lr=2e-3, schedule="onecycle", grad_clip=1.0, weight_decay=1e-5, ema_decay=0.99),
 }
 
 

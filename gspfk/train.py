@@ -99,6 +99,10 @@ class TrainConfig:
     warmup_fraction: float = 0.1
     grad_clip: float | None = None
     standardize: bool = False
+    #: exponential moving average of the weights (``torch.optim.swa_utils``), updated every step:
+    #: ``w_ema <- d w_ema + (1 - d) w``; evaluation, the checkpoint's weights and the returned model
+    #: are the average. ``None``: no averaging.
+    ema_decay: float | None = None
 
     def __post_init__(self) -> None:
         model_family(self.model)  # raises ValueError for an unknown model
@@ -124,6 +128,8 @@ class TrainConfig:
             raise ValueError(f"warmup_fraction must be in (0, 1), got {self.warmup_fraction}")
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise ValueError(f"grad_clip must be positive or None, got {self.grad_clip}")
+        if self.ema_decay is not None and not 0 < self.ema_decay < 1:
+            raise ValueError(f"ema_decay must be in (0, 1) or None, got {self.ema_decay}")
 
     def make_optimizer(self, params):
         """The optimiser of the recipe (Adam as in the paper, or AdamW)."""
@@ -362,20 +368,31 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
                     f"{ckpt_path} was written by a run with other settings ({'; '.join(diffs)}); "
                     "use another output directory or resume=False (--no-resume)"
                 )
-            model.load_state_dict(old["state_dict"])
+            # with averaging, "state_dict" holds the average and "train_state_dict" the iterate
+            model.load_state_dict(old.get("train_state_dict") or old["state_dict"])
             opt.load_state_dict(old["optimizer"])
             history = old["history"]
             start_epoch = old["epoch"] + 1
             resumed_schedule = old.get("schedule")
         else:
-            resumed_schedule = None
+            old = resumed_schedule = None
     else:
-        resumed_schedule = None
+        old = resumed_schedule = None
 
     train_set = _train_split(config, cache_dir)
     if config.standardize and start_epoch == 0:
         model.fit_scaling(train_set)  # buffers: saved with the weights, restored on resume
     inputs, targets, test_set = _prepare(config, model, device, dtype, cache_dir, progress and rank == 0)
+    ema = None
+    if config.ema_decay is not None:
+        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+        # use_buffers: BatchNorm statistics and scaling buffers follow the average too
+        ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
+        if old is not None and "train_state_dict" in old:
+            ema.module.load_state_dict(old["state_dict"])
+            ema.n_averaged.fill_(int(old.get("ema_n_averaged", 1)))
+    evaluated = model if ema is None else ema.module
     n = inputs.shape[0]
     steps = steps_per_epoch(n, config.batch_size)
     sched = config.make_schedule(opt, config.epochs * steps)
@@ -392,12 +409,15 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
             "geometry": geom.as_dict(),
             "dataset_spec": config.dataset_spec().as_dict(),
             "epoch": epoch,
-            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "state_dict": {k: v.detach().cpu() for k, v in evaluated.state_dict().items()},
             "optimizer": opt.state_dict(),
             "schedule": sched.state_dict() if sched is not None else None,
             "history": history,
             "world_size": world,
         }
+        if ema is not None:
+            blob["train_state_dict"] = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+            blob["ema_n_averaged"] = int(ema.n_averaged)
         atomic_write(ckpt_path, lambda p: torch.save(blob, p))
         _write_csv(csv_path, history)
 
@@ -427,6 +447,8 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
                 opt.step()
                 if sched is not None:
                     sched.step()
+                if ema is not None:
+                    ema.update_parameters(model)
                 value = loss.detach()
                 if world > 1:  # the global batch's mean loss, for the log
                     import torch.distributed as dist
@@ -441,7 +463,7 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
             row["world_size"] = world
             if len(test_set):
                 bar.set_postfix_str(f"epoch {epoch + 1}: evaluating {len(test_set):,} test poses")
-                position_mm, rotation = model.predict(test_set.leg_lengths_mm, batch_size=4000)
+                position_mm, rotation = evaluated.predict(test_set.leg_lengths_mm, batch_size=4000)
                 row.update(pose_metrics(position_mm, rotation, test_set.position_mm, test_set.rotation))
             history.append(row)
             bar.set_postfix(loss=f"{row['train_loss']:.4g}", trans_mm=f"{row.get('trans_mean_mm', float('nan')):.3g}")
@@ -452,8 +474,8 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
         print(f"\ninterrupted: the last checkpoint holds epoch {done}; run the same command again to resume")
         raise
     bar.close()
-    model.eval()
-    return TrainResult(model, history, ckpt_path)
+    evaluated.eval()
+    return TrainResult(evaluated, history, ckpt_path)
 
 
 def evaluate(checkpoint, n_test: int | None = None, seed: int | None = None, cache_dir=None) -> dict:

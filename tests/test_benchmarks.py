@@ -58,7 +58,7 @@ def test_bench_recipe(tmp_path):
     res, text = _run(
         "bench_recipe", tmp_path, "--n-total", "600", "--epochs", "1", "--n-test", "200", "--plot", str(plot)
     )
-    assert set(res["runs"]) == {"paper", "+adamw-onecycle", "+clip"} and plot.stat().st_size > 5000
+    assert set(res["runs"]) == {"paper", "+adamw-onecycle", "+clip", "+ema"} and plot.stat().st_size > 5000
     assert res["runs"]["paper"]["parts"]["optimizer"] == "adam" and "+clip" in text
 
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from gspfk import cli
-from gspfk.train import CheckpointMismatchError, TrainConfig, evaluate, load_checkpoint, train
+from gspfk.train import CheckpointMismatchError, TrainConfig, evaluate, load_checkpoint, steps_per_epoch, train
 
 TINY = dict(model_kwargs={"hidden": 32, "blocks": 1}, n_total=2500, n_eval=500, batch_size=100, lr=2e-3)
 
@@ -35,6 +35,28 @@ def test_resume_gives_the_same_next_step(tmp_path):
     for (k, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
     assert resumed.history[-1]["train_loss"] == full.history[-1]["train_loss"]
+
+
+def test_weight_averaging_is_what_is_evaluated_saved_and_resumed(tmp_path):
+    kw = dict(model="resmlp", **{**TINY, "model_kwargs": {"width": 16, "blocks": 1}, "n_total": 1000}, ema_decay=0.9)
+    full = train(TrainConfig(epochs=3, **kw), tmp_path / "a", progress=False, cache_dir=tmp_path)
+    blob = torch.load(full.checkpoint, weights_only=True)
+    avg, it = blob["state_dict"], blob["train_state_dict"]
+    assert blob["ema_n_averaged"] == 3 * steps_per_epoch(800, kw["batch_size"])
+    assert any(not torch.equal(avg[k], it[k]) for k in avg)  # the average is not the last iterate
+    for k, v in full.model.state_dict().items():  # the returned model is the average
+        assert torch.equal(v, avg[k]), k
+    # evaluated as saved: the logged metrics are the loaded checkpoint's
+    loaded = load_checkpoint(full.checkpoint).model
+    legs = full.model.geometry.home_leg_lengths_mm.expand(3, 6)
+    torch.testing.assert_close(loaded.predict(legs).position_mm, full.model.predict(legs).position_mm)
+    # an interrupted run resumes the average as well as the iterate
+    train(TrainConfig(epochs=2, **kw), tmp_path / "b", progress=False, cache_dir=tmp_path)
+    resumed = train(TrainConfig(epochs=3, **kw), tmp_path / "b", progress=False, cache_dir=tmp_path)
+    for (k, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+    with pytest.raises(ValueError, match="ema_decay"):
+        TrainConfig(ema_decay=1.0)
 
 
 def test_mismatched_checkpoints_raise(tmp_path):
