@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
+from . import newton_kernel
 from .assembly import nearby_modes
 from .fk_numpy import SinglePoseSolver
 from .geometry import GSPGeometry
@@ -324,36 +325,60 @@ except ImportError:  # pragma: no cover
     _det = np.linalg.det
 
 
+def _kernel_geometry(geom: GSPGeometry) -> newton_kernel.KernelGeometry:
+    # (cached like _numpy_solver)
+    key = tuple((t.data_ptr(), t._version) for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
+    cached = getattr(geom, "_kernel_geometry_cache", None)
+    if cached is None or cached[0] != key:
+        cached = (key, newton_kernel.KernelGeometry(geom))
+        geom._kernel_geometry_cache = cached
+    return cached[1]
+
+
 def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):
-    """One pose without autograd through the NumPy twin; ``None`` when the torch path must decide
-    (not converged, outside the box, or close enough to the singular surface to need the
-    ambiguity search)."""
-    solver = _numpy_solver(geom, tol_mm, max_iter)
+    """One pose without autograd through the compiled kernel (or the NumPy twin without numba);
+    ``None`` when the torch path must decide (not converged, outside the box, or close enough to
+    the singular surface to need the ambiguity search)."""
     legs = leg_lengths_mm.detach().double().numpy()
     x_np = x0.detach().double().numpy() if x0 is not None else None
     R_np = R0.detach().double().numpy() if R0 is not None else None
-    s = solver.solve(legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter)
-    if not s.converged:
-        return None
-    if box is not None:
-        if not box.contains_one(s.position_mm, s.rotation):
+    if newton_kernel.enabled():
+        if not np.isfinite(legs).all():
+            raise ValueError("leg_lengths_mm must be finite (no NaN or inf)")
+        x_np, R_np = SinglePoseSolver._check_start(x_np, R_np)  # (copies: the kernel writes into them)
+        err, iterations, det = newton_kernel.solve_one(
+            _kernel_geometry(geom), legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter
+        )
+        if not err < tol_mm:
             return None
-        # |det| at the last Newton iterate (1e-4 mm from the solution at most): the threshold has
-        # a margin of 3, and the torch path re-tests any pose that comes near it
+        position_mm, rotation = x_np, R_np
+        if iterations == 0:
+            det = _numpy_solver(geom, tol_mm, max_iter).scaled_abs_det(x_np, R_np)  # (no step, no det)
+    else:
+        solver = _numpy_solver(geom, tol_mm, max_iter)
+        s = solver.solve(legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter)
+        if not s.converged:
+            return None
+        position_mm, rotation, err, iterations = s.position_mm, s.rotation, s.residual_mm, s.iterations
         J = solver.last_jacobian
         det = (
             solver.scaled_abs_det(s.position_mm, s.rotation) if J is None else abs(float(_det(J))) / solver.radius_mm**3
         )
+    if box is not None:
+        if not box.contains_one(position_mm, rotation):
+            return None
+        # |det| at the last Newton iterate (1e-4 mm from the solution at most): the threshold has
+        # a margin of 3, and the torch path re-tests any pose that comes near it
         if det < AMBIGUITY_DET:
             return None
     dt = leg_lengths_mm.dtype
     # scalar_tensor / from_numpy: ~1.5 us each where torch.tensor costs ~4 (this path is all overhead)
     return FKSolution(
-        position_mm=torch.from_numpy(s.position_mm).to(dt),
-        rotation=torch.from_numpy(s.rotation).to(dt),
+        position_mm=torch.from_numpy(position_mm).to(dt),
+        rotation=torch.from_numpy(rotation).to(dt),
         converged=torch.scalar_tensor(True, dtype=torch.bool),
-        iterations=torch.scalar_tensor(s.iterations, dtype=torch.long),
-        residual_mm=torch.scalar_tensor(s.residual_mm, dtype=dt),
+        iterations=torch.scalar_tensor(iterations, dtype=torch.long),
+        residual_mm=torch.scalar_tensor(err, dtype=dt),
         ambiguous=torch.scalar_tensor(False, dtype=torch.bool),
     )
 

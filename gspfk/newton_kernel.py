@@ -29,7 +29,7 @@ import os
 import numpy as np
 import torch
 
-__all__ = ["AVAILABLE", "enabled", "newton_solve_kernel"]
+__all__ = ["AVAILABLE", "KernelGeometry", "enabled", "newton_solve_kernel", "solve_one"]
 
 #: True where numba is installed and the compiled kernel can run (numba is imported on first use,
 #: not with gspfk, as ``import numba`` alone takes 0.4 s).
@@ -218,6 +218,39 @@ def _compiled():
     return numba.njit(**opts)(_kernel)
 
 
+class KernelGeometry:
+    """The platform as the kernel reads it: float64 NumPy arrays, made once per geometry."""
+
+    __slots__ = ("arm0", "base", "pivot", "radius")
+
+    def __init__(self, g):
+        self.base = np.ascontiguousarray(g.base_points_mm.detach().cpu().numpy(), dtype=np.float64)
+        self.pivot = np.ascontiguousarray(g.pivot_mm.detach().cpu().numpy(), dtype=np.float64)
+        self.arm0 = np.ascontiguousarray((g.top_points_mm - g.pivot_mm).detach().cpu().numpy(), dtype=np.float64)
+        self.radius = float(np.linalg.norm(self.arm0, axis=1).mean())
+
+
+def solve_one(kg: KernelGeometry, leg_lengths_mm: np.ndarray, x: np.ndarray, R: np.ndarray, *, tol_mm: float,
+              max_iter: int, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+    """One pose through the kernel, NumPy in and out, no checks (``gspfk.fk``'s single-pose path:
+    ~10 us where the torch loop costs ~1.5 ms and the NumPy twin ~0.12 ms).
+
+    Args:
+        kg: the platform.
+        leg_lengths_mm: ``(6,)`` float64.
+        x, R: ``(3,)``, ``(3, 3)`` float64 start, overwritten with the result.
+
+    Returns:
+        ``(err_mm, iterations, det)`` as Python numbers; the pose is in ``x`` and ``R``.
+    """
+    tgt = leg_lengths_mm.reshape(1, 6)
+    out_err, out_it, out_det = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1)
+    diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0)
+    _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x.reshape(1, 3), R.reshape(1, 3, 3), float(tol_mm),
+                int(max_iter), float(det_min), float(damping), diverged, out_err, out_it, out_det)  # fmt: skip
+    return float(out_err[0]), int(out_it[0]), float(out_det[0])
+
+
 def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3):
     """:func:`gspfk.newton.newton_solve` (``method="newton"``, ``return_det=True``) through the kernel.
 
@@ -236,16 +269,13 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
     tgt = np.ascontiguousarray(target.detach().numpy(), dtype=np.float64)
     x_np = np.array(x.detach().numpy(), dtype=np.float64, order="C")  # copies: the kernel writes in place
     R_np = np.array(R.detach().numpy(), dtype=np.float64, order="C")
-    base = np.ascontiguousarray(g.base_points_mm.detach().numpy(), dtype=np.float64)
-    pivot = np.ascontiguousarray(g.pivot_mm.detach().numpy(), dtype=np.float64)
-    arm0 = np.ascontiguousarray((g.top_points_mm - g.pivot_mm).detach().numpy(), dtype=np.float64)
-    radius = float(g.platform_radius_mm)
+    kg = KernelGeometry(g)
     diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0) if n else 1.0
     err = np.empty(n)
     iters = np.empty(n, dtype=np.int64)
     det = np.empty(n)
-    _compiled()(arm0, base, pivot, radius, tgt, x_np, R_np, float(tol_mm), int(max_iter), float(det_min),
-            float(damping), diverged, err, iters, det)  # fmt: skip
+    _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x_np, R_np, float(tol_mm), int(max_iter),
+                float(det_min), float(damping), diverged, err, iters, det)  # fmt: skip
     return (
         torch.from_numpy(x_np),
         torch.from_numpy(R_np),

@@ -41,3 +41,28 @@ def test_single_pose_solver_bad_input():
         gspfk.SinglePoseSolver(geom, tol_mm=0.0)
     with pytest.raises(ValueError, match="max_iter"):
         gspfk.SinglePoseSolver(geom, max_iter=0)
+
+
+@pytest.mark.parametrize("no_numba", ["0", "1"])  # the compiled kernel, or the NumPy twin
+def test_one_pose_forward_kinematics_equals_the_batched_solve(no_numba, monkeypatch):
+    monkeypatch.setenv("GSPFK_NO_NUMBA", no_numba)
+    geom = GSPGeometry.paper()
+    x, _, R = gspfk.sample_poses(50, generator=torch.Generator().manual_seed(11))
+    legs = gspfk.inverse_kinematics(geom, x, R)
+    batched = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)
+    for i in range(50):
+        one = gspfk.forward_kinematics(geom, legs[i], tol_mm=1e-9)
+        assert one.position_mm.shape == (3,) and bool(one.converged) and one.residual_mm < 1e-9
+        assert int(one.iterations) == int(batched.iterations[i]) and not bool(one.ambiguous)
+        torch.testing.assert_close(one.position_mm, batched.position_mm[i], rtol=0, atol=1e-8)
+        torch.testing.assert_close(one.rotation, batched.rotation[i], rtol=0, atol=1e-11)
+    # a warm start (a pair), already converged: no step, the start itself
+    warm = gspfk.forward_kinematics(geom, legs[0], (batched.position_mm[0], batched.rotation[0]), tol_mm=1e-6)
+    assert int(warm.iterations) == 0 and torch.equal(warm.position_mm, batched.position_mm[0])
+    with pytest.raises(ValueError, match="finite"):
+        gspfk.forward_kinematics(geom, torch.full((6,), float("nan"), dtype=torch.float64))
+    with pytest.raises(ValueError, match="det"):
+        gspfk.forward_kinematics(geom, legs[0], (torch.zeros(3), torch.diag(torch.tensor([1.0, 1.0, -1.0]))))
+    # unreachable legs: the single-pose path hands over to the batched solver, which reports them
+    bad = gspfk.forward_kinematics(geom, torch.tensor([100.0, 5000.0] * 3, dtype=torch.float64))
+    assert not bool(bad.converged) and torch.isfinite(bad.position_mm).all()
