@@ -1,3 +1,4 @@
+import copy
 import math
 
 import pytest
@@ -19,6 +20,7 @@ from gspfk.nn import (
     count_parameters,
     model_family,
 )
+from gspfk.nn.inference import _ORT_CACHE
 
 # A 3-vertex path 0 - 1 - 2: small enough to compute every layer by hand.
 P3 = torch.tensor([[0.0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=torch.float64)
@@ -236,7 +238,8 @@ def test_onnxruntime_predict_equals_eager(name):
     ref = model.predict(legs)
     model.inference_backend = "onnxruntime"
     out = model.predict(legs)
-    assert type(model.__dict__["_ort_network"]).__name__ == "_OrtNetwork"  # it did not fall back
+    assert type(_ORT_CACHE[model]).__name__ == "_OrtNetwork"  # it did not fall back
+    copy.deepcopy(model)  # (the sessions live outside the module)
     # float32 rounding, amplified by untrained weights: relative to the outputs' scale
     atol_mm = 1e-3 * float(ref.position_mm.abs().max())
     torch.testing.assert_close(out.position_mm, ref.position_mm, rtol=0, atol=atol_mm)
@@ -252,13 +255,13 @@ def test_onnxruntime_follows_weight_changes_and_falls_back(monkeypatch):
     model.inference_backend = "onnxruntime"
     legs = _legs(50)
     first = model.predict(legs).position_mm
-    net = model.__dict__["_ort_network"]
-    assert model.predict(legs[:5]) is not None and model.__dict__["_ort_network"] is net  # no re-export
+    net = _ORT_CACHE[model]
+    assert model.predict(legs[:5]) is not None and _ORT_CACHE[model] is net  # no re-export
     with torch.no_grad():
         w = next(model.parameters())
         w.add_(torch.randn(w.shape, generator=torch.Generator().manual_seed(1)))  # in place: the version moves
     second = model.predict(legs).position_mm
-    assert model.__dict__["_ort_network"] is not net
+    assert _ORT_CACHE[model] is not net
     assert not torch.allclose(first, second)
     model.inference_backend = "eager"
     torch.testing.assert_close(model.predict(legs).position_mm, second, rtol=0, atol=1e-3)

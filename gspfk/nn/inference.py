@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib.util
 import io
 import warnings
+import weakref
 
 import torch
 
@@ -97,6 +98,11 @@ class _OrtNetwork:
         return out if self.is_tuple else out[0]
 
 
+#: model -> its export and sessions; outside the module's ``__dict__`` so that ``copy.deepcopy``,
+#: pickling and weight averaging never meet an ONNX Runtime session
+_ORT_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def onnxruntime_network(model: PoseRegressor):
     """The network of ``model`` as an ONNX Runtime callable, exported on first use and again
     whenever the weights change; ``model`` itself (eager) where that cannot be done: not a float32
@@ -110,7 +116,7 @@ def onnxruntime_network(model: PoseRegressor):
     """
     if model.device.type != "cpu" or model.dtype != torch.float32 or not onnxruntime_available():
         return model
-    cached = model.__dict__.get("_ort_network")
+    cached = _ORT_CACHE.get(model)
     if cached is not None and cached.key == _weights_key(model):
         return cached
     try:
@@ -120,7 +126,7 @@ def onnxruntime_network(model: PoseRegressor):
                       RuntimeWarning, stacklevel=3)  # fmt: skip
         model.inference_backend = "eager"
         return model
-    model.__dict__["_ort_network"] = net
+    _ORT_CACHE[model] = net
     return net
 
 
