@@ -15,7 +15,8 @@ from initial values chosen by one contract (``init``):
   learning stack.
 
 :func:`solve_trajectory` warm-starts each step of a trajectory from the previous solution. The
-float64 NumPy twin for one pose at a time is :class:`gspfk.fk_numpy.SinglePoseSolver`.
+float64 NumPy twin for one pose at a time is :class:`gspfk.fk_numpy.SinglePoseSolver`. On float64
+CPU tensors the Newton iterations run in the compiled kernel of :mod:`gspfk.newton_kernel`.
 """
 
 from __future__ import annotations
@@ -230,7 +231,8 @@ def forward_kinematics(
         and max_iter >= 1
         and (isinstance(init, str) and init == "home" or _single_pair(init))
     ):
-        # One pose, no gradient: the float64 NumPy twin is ~10x faster than torch's dispatch
+        # One pose, no gradient: the compiled kernel (70 us in all) or the NumPy twin (~200 us) is
+        # 7-20x faster than torch's dispatch
         x0, R0 = (None, None) if isinstance(init, str) else (init[0], as_rotation_matrix(init[1]))
         fast = _single_pose_numpy(geom, leg_lengths_mm, x0, R0, tol_mm=tol_mm, max_iter=max_iter, box=box)
         if fast is not None:
