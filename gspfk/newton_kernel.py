@@ -211,8 +211,14 @@ def _compiled():
     first and rebound in this module, where the kernel's compilation looks them up."""
     import numba
 
-    opts = dict(cache=True, nogil=True, error_model="numpy")
     g = globals()
+    try:
+        # numba raises here when neither this file's folder nor a user cache folder is writable
+        numba.njit(cache=True)(_legs)
+        cache = True
+    except RuntimeError:
+        cache = False  # compile in every process (~2 s) rather than fail
+    opts = dict(cache=cache, nogil=True, error_model="numpy")
     for name in ("_lu_solve6", "_legs"):
         g[name] = numba.njit(**opts)(g[name])
     return numba.njit(**opts)(_kernel)
