@@ -19,6 +19,7 @@ not seen; freeze again after training or loading.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import io
 import warnings
@@ -37,8 +38,9 @@ __all__ = ["FrozenModel", "freeze_for_inference", "onnxruntime_available", "onnx
 ORT_ALLOW_SPINNING = False
 
 
+@functools.cache
 def onnxruntime_available() -> bool:
-    """``onnxruntime`` and ``onnx`` (torch's exporter needs it) are installed."""
+    """``onnxruntime`` and ``onnx`` (torch's exporter needs it) are installed (looked up once)."""
     return all(importlib.util.find_spec(m) is not None for m in ("onnxruntime", "onnx"))
 
 
