@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import multiprocessing as mp
+import os
 import statistics
+import time
 from pathlib import Path
 
 import torch
@@ -51,3 +55,44 @@ def emit(result: dict, rows: list[list], header: list[str], out_json: str | None
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(json.dumps(result, indent=1) + "\n")
         tmp.replace(path)
+
+
+def _spin(stop) -> None:
+    x = 0
+    while not stop.is_set():
+        for i in range(10_000):
+            x += i * i
+
+
+@contextlib.contextmanager
+def machine_condition(condition: str):
+    """``"quiet"``: nothing; ``"busy"``: a process that keeps one core busy for the duration (what a
+    laptop running anything else looks like to a 2-thread solve)."""
+    if condition == "quiet":
+        yield
+        return
+    if condition != "busy":
+        raise ValueError(f"condition must be 'quiet' or 'busy', got {condition!r}")
+    stop = mp.Event()
+    proc = mp.Process(target=_spin, args=(stop,), daemon=True)
+    proc.start()
+    time.sleep(0.5)
+    try:
+        yield
+    finally:
+        stop.set()
+        proc.join(timeout=5)
+
+
+@contextlib.contextmanager
+def environment(name: str, value: str):
+    """Set an environment variable inside the block (``GSPFK_NO_NUMBA=1``: the torch Newton loop)."""
+    old = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = old

@@ -23,7 +23,6 @@ latencies are medians of ``time.perf_counter`` around single calls on 200 poses.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
 import statistics
 import time
@@ -34,15 +33,7 @@ import gspfk
 from gspfk.fk import SMALL_SOLVE_POSES
 from gspfk.settings import intra_op_threads
 
-from ._common import add_output_argument, emit, machine, timeit
-
-
-def _spin(stop):
-    x = 0
-    while not stop.is_set():
-        for i in range(10_000):
-            x += i * i
-
+from ._common import add_output_argument, emit, environment, machine, machine_condition, timeit
 
 #: the learned starts measured by default: the fastest shipped network, and the most accurate one
 DEFAULT_MODELS = ("resmlp-fast", "best")
@@ -129,11 +120,8 @@ def main(argv=None) -> None:
         res[f"network_{name}_ms"] = t["median_s"] * 1e3
         rows.append([f"  of which the network ({name})", f"{t['median_s'] * 1e3:.1f} ms", ""])
     # the same home solve through torch's tensor operations instead of the compiled kernel
-    os.environ["GSPFK_NO_NUMBA"], keep_env = "1", os.environ.get("GSPFK_NO_NUMBA")
-    try:
+    with environment("GSPFK_NO_NUMBA", "1"):
         t = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
-    finally:
-        os.environ.pop("GSPFK_NO_NUMBA") if keep_env is None else os.environ.update(GSPFK_NO_NUMBA=keep_env)
     res["hybrid_home_torch_loop_ms"] = t["median_s"] * 1e3
     rows.append([f"home + Newton to 1e-9 mm, {a.n} poses, torch loop", f"{t['median_s'] * 1e3:.1f} ms",
                  "GSPFK_NO_NUMBA=1 (no compiled kernel)"])  # fmt: skip
@@ -161,32 +149,21 @@ def main(argv=None) -> None:
     def solve_with(threads, torch_loop):
         old = torch.get_num_threads()
         torch.set_num_threads(threads)
-        keep_env = os.environ.get("GSPFK_NO_NUMBA")
-        if torch_loop:
-            os.environ["GSPFK_NO_NUMBA"] = "1"
         try:
-            # the solver's own policy would pick 1 thread; bypass it to measure both
-            gspfk.fk.SMALL_SOLVE_POSES, keep = (0 if threads > 1 else 10**9), gspfk.fk.SMALL_SOLVE_POSES
-            try:
-                return timeit(lambda: gspfk.forward_kinematics(geom, legs, box=None), repeats=a.repeats)
-            finally:
-                gspfk.fk.SMALL_SOLVE_POSES = keep
+            with environment("GSPFK_NO_NUMBA", "1" if torch_loop else os.environ.get("GSPFK_NO_NUMBA", "0")):
+                # the solver's own policy would pick 1 thread; bypass it to measure both
+                gspfk.fk.SMALL_SOLVE_POSES, keep = (0 if threads > 1 else 10**9), gspfk.fk.SMALL_SOLVE_POSES
+                try:
+                    return timeit(lambda: gspfk.forward_kinematics(geom, legs, box=None), repeats=a.repeats)
+                finally:
+                    gspfk.fk.SMALL_SOLVE_POSES = keep
         finally:
             torch.set_num_threads(old)
-            os.environ.pop("GSPFK_NO_NUMBA", None)
-            if keep_env is not None:
-                os.environ["GSPFK_NO_NUMBA"] = keep_env
 
     learned = next((k for k, v in inits.items() if not isinstance(v, str)), None)
     conditions = ["quiet"] if a.no_busy else ["quiet", "busy"]
     for cond in conditions:
-        stop = proc = None
-        if cond == "busy":
-            stop = mp.Event()
-            proc = mp.Process(target=_spin, args=(stop,), daemon=True)
-            proc.start()
-            time.sleep(0.5)
-        try:
+        with machine_condition(cond):
             for torch_loop in (True, False):
                 how = "torch loop" if torch_loop else "kernel"
                 for threads in (1, 2):
@@ -201,10 +178,6 @@ def main(argv=None) -> None:
                 res[f"hybrid_{learned}_{cond}_ms"] = t["median_s"] * 1e3
                 rows.append([f"{learned} + Newton to 1e-9 mm, {a.n} poses, {cond}", f"{t['median_s'] * 1e3:.1f} ms",
                              "end to end, the default thread policy"])  # fmt: skip
-        finally:
-            if proc is not None:
-                stop.set()
-                proc.join(timeout=5)
     emit(res, rows, ["what", "time", "note"], a.out_json)
 
 

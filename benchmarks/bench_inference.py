@@ -20,7 +20,6 @@ Float32 shipped weights, seed 0 poses, median and min of ``--repeats`` calls.
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import time
 import warnings
 
@@ -29,16 +28,9 @@ import torch
 import gspfk
 from gspfk.nn import inference
 
-from ._common import add_output_argument, emit, machine, timeit
+from ._common import add_output_argument, emit, machine, machine_condition, timeit
 
 PAPER_MS = {"gct-fkp": 382.2, "gct-fkp-small": 235.3}
-
-
-def _spin(stop):
-    x = 0
-    while not stop.is_set():
-        for i in range(10_000):
-            x += i * i
 
 
 def _backends(name: str, legs: torch.Tensor, compile_: bool) -> dict:
@@ -101,13 +93,7 @@ def main(argv=None) -> None:
         backends = _backends(name, legs, compile_=not a.no_compile and name == "gct-fkp")
         res["results"][name] = {}
         for cond in ["quiet"] + ([] if a.no_busy else ["busy"]):
-            stop = proc = None
-            if cond == "busy":
-                stop = mp.Event()
-                proc = mp.Process(target=_spin, args=(stop,), daemon=True)
-                proc.start()
-                time.sleep(0.5)
-            try:
+            with machine_condition(cond):
                 for backend, (fn, setup_s) in backends.items():
                     t = timeit(lambda f=fn: f(legs), repeats=a.repeats)
                     rec = {"median_ms": t["median_s"] * 1e3, "min_ms": t["min_s"] * 1e3, "setup_s": setup_s}
@@ -115,10 +101,6 @@ def main(argv=None) -> None:
                     setup = f"first call {setup_s:.1f} s" if setup_s > 0.05 else ""
                     rows.append([name, backend, cond, f"{rec['median_ms']:.0f} / {rec['min_ms']:.0f}",
                                  PAPER_MS.get(name, "-"), setup])  # fmt: skip
-            finally:
-                if proc is not None:
-                    stop.set()
-                    proc.join(timeout=5)
     emit(res, rows, ["model", "backend", "machine", "ms median / min", "paper ms (RTX 3090)", "note"], a.out_json)
 
 

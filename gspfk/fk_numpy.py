@@ -39,24 +39,27 @@ class SinglePoseSolution:
     residual_mm: float
 
 
-def _so3_exp(w: np.ndarray) -> np.ndarray:
-    wx, wy, wz = float(w[0]), float(w[1]), float(w[2])
+def so3_exp_entries(wx: float, wy: float, wz: float) -> tuple:
+    """The nine entries (row-major) of ``exp([w]x) = I + a [w]x + b (w w^T - |w|^2 I)`` for one
+    rotation vector, as plain floats: this twin and the compiled kernel of
+    :mod:`gspfk.newton_kernel` (which compiles this very function) share it."""
     th2 = wx * wx + wy * wy + wz * wz
     if th2 < 1e-8:
         a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
     else:
         th = math.sqrt(th2)
         a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    # I + a [w]x + b [w]x^2, with [w]x^2 = w w^T - |w|^2 I, written out: NumPy's per-call overhead
-    # (~1 us) dominates 3x3 arithmetic, so fewer calls is faster
     c = 1.0 - b * th2
-    return np.array(
-        [
-            [c + b * wx * wx, b * wx * wy - a * wz, b * wx * wz + a * wy],
-            [b * wx * wy + a * wz, c + b * wy * wy, b * wy * wz - a * wx],
-            [b * wx * wz - a * wy, b * wy * wz + a * wx, c + b * wz * wz],
-        ]
-    )
+    return (
+        c + b * wx * wx, b * wx * wy - a * wz, b * wx * wz + a * wy,
+        b * wx * wy + a * wz, c + b * wy * wy, b * wy * wz - a * wx,
+        b * wx * wz - a * wy, b * wy * wz + a * wx, c + b * wz * wz,
+    )  # fmt: skip
+
+
+def _so3_exp(w: np.ndarray) -> np.ndarray:
+    # written out on floats: NumPy's per-call overhead (~1 us) dominates 3x3 arithmetic
+    return np.array(so3_exp_entries(float(w[0]), float(w[1]), float(w[2]))).reshape(3, 3)
 
 
 def _jacobian(arm: np.ndarray, leg: np.ndarray, lengths: np.ndarray) -> np.ndarray:

@@ -29,6 +29,8 @@ import os
 import numpy as np
 import torch
 
+from .fk_numpy import so3_exp_entries
+
 __all__ = ["AVAILABLE", "KernelGeometry", "enabled", "newton_solve_kernel", "solve_one"]
 
 #: True where numba is installed and the compiled kernel can run (numba is imported on first use,
@@ -157,18 +159,10 @@ def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_
             if not ok:
                 for i in range(6):
                     step[i] = 0.0
-            # exp([w]x) = I + a [w]x + b (w w^T - |w|^2 I)
-            wx, wy, wz = step[3], step[4], step[5]
-            th2 = wx * wx + wy * wy + wz * wz
-            if th2 < 1e-8:
-                a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-            else:
-                th = math.sqrt(th2)
-                a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-            c = 1.0 - b * th2
-            E[0, 0], E[0, 1], E[0, 2] = c + b * wx * wx, b * wx * wy - a * wz, b * wx * wz + a * wy
-            E[1, 0], E[1, 1], E[1, 2] = b * wx * wy + a * wz, c + b * wy * wy, b * wy * wz - a * wx
-            E[2, 0], E[2, 1], E[2, 2] = b * wx * wz - a * wy, b * wy * wz + a * wx, c + b * wz * wz
+            e = so3_exp_entries(step[3], step[4], step[5])
+            for r in range(3):
+                for cc in range(3):
+                    E[r, cc] = e[3 * r + cc]
             for r in range(3):
                 x_n[r] = x[r] + step[r]
                 for cc in range(3):
@@ -219,7 +213,7 @@ def _compiled():
     except RuntimeError:
         cache = False  # compile in every process (~2 s) rather than fail
     opts = dict(cache=cache, nogil=True, error_model="numpy")
-    for name in ("_lu_solve6", "_legs"):
+    for name in ("_lu_solve6", "_legs", "so3_exp_entries"):
         g[name] = numba.njit(**opts)(g[name])
     return numba.njit(**opts)(_kernel)
 
