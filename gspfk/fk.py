@@ -310,15 +310,22 @@ SINGULAR_DET = 1e-6
 SMALL_SOLVE_POSES = 16384
 
 
-def _numpy_solver(geom: GSPGeometry, tol_mm: float, max_iter: int) -> SinglePoseSolver:
-    # one NumPy copy of the hinge points per geometry (keyed on the tensors' storage and version,
-    # so an in-place edit of the geometry is seen)
+def _per_geometry(geom: GSPGeometry, name: str, make):
+    """``make()`` once per geometry, cached on it and keyed on its tensors' storage and version
+    (an in-place edit of the geometry is seen)."""
     key = tuple((t.data_ptr(), t._version) for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
-    cached = getattr(geom, "_numpy_solver_cache", None)
+    cached = getattr(geom, name, None)
     if cached is None or cached[0] != key:
-        cached = (key, SinglePoseSolver(geom, tol_mm=tol_mm, max_iter=max(max_iter, 1)))
-        geom._numpy_solver_cache = cached
+        cached = (key, make())
+        setattr(geom, name, cached)
     return cached[1]
+
+
+def _numpy_solver(geom: GSPGeometry, tol_mm: float, max_iter: int) -> SinglePoseSolver:
+    # one NumPy copy of the hinge points per geometry
+    return _per_geometry(
+        geom, "_numpy_solver_cache", lambda: SinglePoseSolver(geom, tol_mm=tol_mm, max_iter=max(max_iter, 1))
+    )
 
 
 try:  # NumPy's gufunc behind np.linalg.det, without the wrapper's checks (1.3 us instead of 4)
@@ -328,13 +335,7 @@ except ImportError:  # pragma: no cover
 
 
 def _kernel_geometry(geom: GSPGeometry) -> newton_kernel.KernelGeometry:
-    # (cached like _numpy_solver)
-    key = tuple((t.data_ptr(), t._version) for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
-    cached = getattr(geom, "_kernel_geometry_cache", None)
-    if cached is None or cached[0] != key:
-        cached = (key, newton_kernel.KernelGeometry(geom))
-        geom._kernel_geometry_cache = cached
-    return cached[1]
+    return _per_geometry(geom, "_kernel_geometry_cache", lambda: newton_kernel.KernelGeometry(geom))
 
 
 def _single_pose_numpy(geom, leg_lengths_mm, x0, R0, *, tol_mm, max_iter, box):

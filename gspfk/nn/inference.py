@@ -44,6 +44,11 @@ def onnxruntime_available() -> bool:
     return all(importlib.util.find_spec(m) is not None for m in ("onnxruntime", "onnx"))
 
 
+def _example_input(model: PoseRegressor, n: int) -> torch.Tensor:
+    """The network input for ``n`` copies of the home legs: what the exporters trace."""
+    return model.encode(model.geometry.to(device=model.device).home_leg_lengths_mm.expand(n, 6))
+
+
 def _weights_key(model: torch.nn.Module) -> tuple:
     return tuple((t.data_ptr(), t._version, t.dtype) for t in (*model.parameters(), *model.buffers()))
 
@@ -53,8 +58,7 @@ class _OrtNetwork:
     thread count) on one in-memory export."""
 
     def __init__(self, model: PoseRegressor):
-        geom = model.geometry.to(device=model.device)
-        example = model.encode(geom.home_leg_lengths_mm.expand(8, 6))
+        example = _example_input(model, 8)
         was_training = model.training
         model.eval()
         try:
@@ -159,8 +163,7 @@ def freeze_for_inference(model: PoseRegressor, chunk: int | None = None) -> Froz
     """
     chunk = chunk or model.inference_chunk
     model.eval()
-    geom = model.geometry.to(device=model.device)
-    example = model.encode(geom.home_leg_lengths_mm.expand(chunk, 6))
+    example = _example_input(model, chunk)
     with torch.no_grad(), warnings.catch_warnings():
         # TorchScript is in maintenance mode upstream; its deprecation warnings are not actionable here.
         warnings.simplefilter("ignore")

@@ -194,7 +194,7 @@ class SemGConvBlock(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         bn = self.bn
-        if not bn.training and bn.track_running_stats and bn.running_var is not None:
+        if not bn.training and bn.running_var is not None:  # (None: no running statistics kept)
             # eval: BatchNorm is the affine map y * s + t, folded into the convolution's weights
             s = (bn.running_var + bn.eps).rsqrt()
             if bn.affine:
