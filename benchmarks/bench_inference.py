@@ -7,8 +7,10 @@ busy process (Table 4's runtime column; the paper's GCT-FKP took 382.2 ms on an 
 Backends, each through the model contract (``predict``: encode, network, decode, in chunks):
 
 * ``default``: what ``gspfk.load_pretrained(name).predict`` does, ONNX Runtime where installed
-  (``gspfk.nn.inference``, worker threads not spinning);
-* ``ort-spin``: the same session with ONNX Runtime's default spin-waiting threads;
+  (``gspfk.nn.inference``): pieces of ``model.ort_chunk`` poses on single-threaded sessions, one
+  worker thread per torch thread;
+* ``ort-intra-op``: the previous default, one session with 2 intra-op threads (not spinning) on
+  the model's ``inference_chunk``;
 * ``eager``: torch, ``model.inference_backend = "eager"``;
 * ``torchscript``: ``gspfk.nn.freeze_for_inference`` (trace, freeze, oneDNN fusion);
 * ``torch.compile``: inductor on the network (needs a C++ compiler; the first call's compile time
@@ -46,14 +48,17 @@ def _backends(name: str, legs: torch.Tensor, compile_: bool) -> dict:
     out["eager"] = (eager.predict, 0.0)
 
     if inference.onnxruntime_available():
-        spin = gspfk.load_pretrained(name)
-        spin.inference_backend = "onnxruntime"
-        inference.ORT_ALLOW_SPINNING, keep = True, inference.ORT_ALLOW_SPINNING
-        try:
-            spin.predict(legs[:8])  # (the session is created here, with spinning threads)
-        finally:
-            inference.ORT_ALLOW_SPINNING = keep
-        out["ort-spin"] = (spin.predict, 0.0)
+        one = gspfk.load_pretrained(name)
+
+        def one_session(x, model=one):
+            inference.ORT_DATA_PARALLEL, keep = False, inference.ORT_DATA_PARALLEL
+            try:
+                return model.predict(x)
+            finally:
+                inference.ORT_DATA_PARALLEL = keep
+
+        one_session(legs[:8])
+        out["ort-intra-op"] = (one_session, 0.0)
 
     t0 = time.perf_counter()
     frozen = gspfk.nn.freeze_for_inference(eager)

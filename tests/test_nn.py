@@ -1,5 +1,6 @@
 import copy
 import math
+import threading
 
 import pytest
 import torch
@@ -246,6 +247,45 @@ def test_onnxruntime_predict_equals_eager(name):
     torch.testing.assert_close(out.rotation, ref.rotation, rtol=0, atol=2e-4)
     small = model.predict(legs[:3])
     torch.testing.assert_close(small.position_mm, ref.position_mm[:3], rtol=0, atol=atol_mm)
+
+
+@ort_needed
+@pytest.mark.parametrize("threads", [1, 2])
+def test_onnxruntime_data_parallel_pieces(threads, monkeypatch):
+    """Pieces of ``ort_chunk`` poses on worker threads give what one call on the whole batch gives
+    (ragged last piece, an empty batch), and the workers are used only with more than one thread."""
+    from gspfk.nn import inference
+
+    torch.manual_seed(0)
+    model = build_model("gct-fkp", **TINY_KWARGS["gct-fkp"]).eval()
+    model.inference_backend = "onnxruntime"
+    model.ort_chunk = 64
+    legs = _legs(600)
+    keep = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        monkeypatch.setattr(inference, "ORT_DATA_PARALLEL", False)
+        whole = model.predict(legs)
+        monkeypatch.setattr(inference, "ORT_DATA_PARALLEL", True)
+        net = _ORT_CACHE[model]
+        callers = set()
+        session = net.session(1)
+        real_run = session.run
+
+        def run(*a, **k):
+            callers.add(threading.current_thread().name)
+            return real_run(*a, **k)
+
+        monkeypatch.setattr(session, "run", run)
+        pieces = model.predict(legs)
+        empty = model.predict(legs[:0])
+    finally:
+        torch.set_num_threads(keep)
+    torch.testing.assert_close(pieces.position_mm, whole.position_mm, rtol=0, atol=1e-4)
+    torch.testing.assert_close(pieces.rotation, whole.rotation, rtol=0, atol=1e-6)
+    assert empty.position_mm.shape == (0, 3) and empty.rotation.shape == (0, 3, 3)
+    on_workers = any(name.startswith("gspfk-ort") for name in callers)
+    assert on_workers == (threads > 1)
 
 
 @ort_needed

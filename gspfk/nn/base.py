@@ -53,6 +53,9 @@ class PoseRegressor(nn.Module):
     #: Poses per chunk in :meth:`predict`: on a CPU these networks are memory-bound, and a chunk whose
     #: activations stay in cache is faster than one pass over 4000 poses (benchmarks/bench_models.py).
     inference_chunk: int = 512
+    #: Poses per ONNX Runtime call on the data-parallel path (:mod:`gspfk.nn.inference`): the graph
+    #: networks were fastest on 64-pose pieces on 2 cores (their activations stay in L2 cache).
+    ort_chunk: int = 64
     #: :meth:`predict` returns rotations orthonormal to the precision of the caller's dtype (the
     #: heads build rotations; a float32 network's are polished in float64 for float64 callers, to
     #: 1e-14 for trained heads, 1e-11 at worst for random ones; tests/test_nn.py holds every model to it), so
@@ -131,7 +134,9 @@ class PoseRegressor(nn.Module):
         self.eval()
         try:
             with torch.no_grad():
-                parts = [self.decode(network(self.encode(chunk))) for chunk in flat.split(size)]
+                # (no network call on 0 poses: an ONNX Reshape cannot tell a 0-sized batch from "keep")
+                chunks = flat.split(size) if len(flat) else ()
+                parts = [self.decode(network(self.encode(chunk))) for chunk in chunks]
         finally:
             self.train(was_training)
         if parts:

@@ -3,12 +3,18 @@ weights) and a frozen TorchScript snapshot.
 
 ``onnxruntime_network(model)`` exports the eval-mode network to ONNX (in memory, once per set of
 weights: the export is keyed on the parameters' storage and version counters, so training or
-``load_state_dict`` afterwards triggers a fresh export) and runs it in an ONNX Runtime session with
-as many intra-op threads as torch has at the call. On 2 CPU cores it ran GCT-FKP's network on 4000
-poses in ~350-375 ms where eager torch took ~400-500, and beside a busy process in ~500 ms where
-eager torch took ~1500 (``python -m benchmarks.bench_inference``). A model uses it from
-``predict`` when ``model.inference_backend == "onnxruntime"`` (what ``gspfk.load_pretrained``
-sets where onnxruntime is installed); a failed export warns once and falls back to eager.
+``load_state_dict`` afterwards triggers a fresh export) and runs it data-parallel: a batch is cut
+into pieces of ``model.ort_chunk`` poses, and as many Python worker threads as torch has intra-op
+threads at the call each run whole pieces through one *single-threaded* ONNX Runtime session
+(``run`` releases the GIL and is safe to call concurrently). GCT-FKP's network is a chain of ~300
+small operators; one session with 2 intra-op threads synchronises its threads at every one of them,
+and that cost more than the work on 64-pose pieces. On 2 CPU cores GCT-FKP's ``predict`` on 4000
+poses took ~300 ms this way, against ~400 ms through one 2-thread session and ~450 ms in eager
+torch, and beside a busy process ~440 ms against ~530 and ~1500: an idle worker takes the next
+piece, so a core lost to another process slows the batch without stalling it
+(``python -m benchmarks.bench_inference``). A model uses it from ``predict`` when
+``model.inference_backend == "onnxruntime"`` (what ``gspfk.load_pretrained`` sets where
+onnxruntime is installed); a failed export warns once and falls back to eager.
 
 ``freeze_for_inference(model)`` traces the eval-mode network on one chunk, freezes it (weights become
 constants) and lets ``torch.jit.optimize_for_inference`` fuse it (oneDNN on CPUs): about 20% faster
@@ -22,9 +28,12 @@ from __future__ import annotations
 import functools
 import importlib.util
 import io
+import os
 import warnings
 import weakref
+from concurrent.futures import ThreadPoolExecutor
 
+import numpy as np
 import torch
 
 from ..ik import Pose
@@ -32,10 +41,25 @@ from .base import PoseRegressor
 
 __all__ = ["FrozenModel", "freeze_for_inference", "onnxruntime_available", "onnxruntime_network"]
 
-#: ONNX Runtime's worker threads spin-wait for work by default. Beside a process that keeps one of
-#: 2 cores busy that made GCT-FKP's 4000 poses take 940 ms instead of 506 with spinning off; on a
-#: quiet machine spinning gains ~6% (352 vs 375 ms). Off: no 2x cliff on a busy laptop.
+#: ``True``: pieces of ``model.ort_chunk`` poses on single-threaded sessions in a pool of worker
+#: threads (the default, see above). ``False``: each call in one session with as many intra-op
+#: threads as torch has (the previous default; kept for ``benchmarks.bench_inference``).
+ORT_DATA_PARALLEL = True
+#: With ``ORT_DATA_PARALLEL = False`` only: ONNX Runtime's intra-op threads spin-wait for work by
+#: default. Beside a process that keeps one of 2 cores busy that made GCT-FKP's 4000 poses take
+#: 940 ms instead of 506 with spinning off. Off: no 2x cliff on a busy laptop.
 ORT_ALLOW_SPINNING = False
+
+_POOLS: dict = {}
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """A shared pool of ``workers`` threads, made anew in a forked child (whose copy of the parent's
+    pool has no threads and would never run anything)."""
+    key = (os.getpid(), workers)
+    if key not in _POOLS:
+        _POOLS[key] = ThreadPoolExecutor(workers, thread_name_prefix="gspfk-ort")
+    return _POOLS[key]
 
 
 @functools.cache
@@ -54,10 +78,12 @@ def _weights_key(model: torch.nn.Module) -> tuple:
 
 
 class _OrtNetwork:
-    """``network(x) -> raw outputs`` of ``model.forward``, through ONNX Runtime sessions (one per
-    thread count) on one in-memory export."""
+    """``network(x) -> raw outputs`` of ``model.forward``, through ONNX Runtime sessions on one
+    in-memory export (a single-threaded one for the data-parallel path, one per intra-op thread
+    count for the other)."""
 
     def __init__(self, model: PoseRegressor):
+        self.chunk = model.ort_chunk
         example = _example_input(model, 8)
         was_training = model.training
         model.eval()
@@ -85,10 +111,9 @@ class _OrtNetwork:
             if a.shape != b.shape or not torch.allclose(a, b, rtol=1e-3, atol=1e-4):
                 raise RuntimeError("the ONNX export does not reproduce the eager network")
 
-    def session(self):
+    def session(self, threads: int):
         import onnxruntime as ort
 
-        threads = torch.get_num_threads()
         if threads not in self.sessions:
             so = ort.SessionOptions()
             so.intra_op_num_threads = threads
@@ -99,7 +124,18 @@ class _OrtNetwork:
         return self.sessions[threads]
 
     def __call__(self, x: torch.Tensor):
-        out = self.session().run(None, {"x": x.detach().contiguous().numpy()})
+        x = x.detach().contiguous().numpy()
+        threads = torch.get_num_threads()
+        if not ORT_DATA_PARALLEL:
+            out = self.session(threads).run(None, {"x": x})
+        else:
+            session = self.session(1)
+            pieces = [x[i : i + self.chunk] for i in range(0, len(x), self.chunk)] or [x]
+            if threads == 1 or len(pieces) <= 1:
+                outs = [session.run(None, {"x": p}) for p in pieces]
+            else:
+                outs = list(_pool(threads).map(lambda p: session.run(None, {"x": p}), pieces))
+            out = outs[0] if len(outs) == 1 else [np.concatenate(o) for o in zip(*outs, strict=True)]
         out = tuple(torch.from_numpy(o) for o in out)
         return out if self.is_tuple else out[0]
 

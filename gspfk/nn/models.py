@@ -149,6 +149,9 @@ class MLPBaseline(PoseRegressor):
     ``layers=N + 1`` reproduces those counts.
     """
 
+    #: ONNX Runtime pieces: wide GEMMs like bigger pieces than the graph networks (256 vs 64)
+    ort_chunk = 256
+
     def __init__(self, geometry: GSPGeometry | None = None, layers: int = 1, width: int = 1000):
         super().__init__()
         geometry = geometry or GSPGeometry.paper()
@@ -231,6 +234,7 @@ class ResMLP(PoseRegressor):
 
     #: One chunk for a whole batch of 4000 (MLPs are compute-bound, unlike the memory-bound GCT-FKP).
     inference_chunk = 8192
+    ort_chunk = 256
 
     def __init__(
         self,
