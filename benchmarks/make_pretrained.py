@@ -29,8 +29,12 @@ from ._common import RESULTS, machine
 
 #: name -> (preset, overrides) of every shipped model
 RECIPES = {
-    # the strong model: residual MLP + 9D SVD head, the laptop recipe, ~12 min on 2 cores
-    "resmlp": ("laptop", dict(model="resmlp", epochs=90)),
+    # the strong model: residual MLP + 9D SVD head, the laptop recipe with Muon on the hidden
+    # matrices and the SVD left out of the loss (rotation_loss="raw"), ~14 min on 2 cores
+    "resmlp": (
+        "laptop",
+        dict(model="resmlp", model_kwargs={"rotation_loss": "raw"}, optimizer="muon", epochs=85),
+    ),
     # a small, fast one for the hybrid solver (learned start + Newton): ~3 min on 2 cores
     # (6D head: Gram-Schmidt costs a fraction of the 9D head's SVD at inference)
     "resmlp-fast": (

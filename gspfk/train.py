@@ -30,6 +30,7 @@ from .losses import DEFAULT_BETA
 from .metrics import pose_metrics
 from .nn.base import PoseRegressor
 from .nn.models import TINY_KWARGS, build_model, model_family
+from .optim import MuonWithAdamW, muon_parameter_groups
 from .settings import intra_op_threads
 from .version import __version__
 
@@ -48,7 +49,7 @@ __all__ = [
 
 CHECKPOINT_FORMAT = "gspfk-checkpoint-v1"
 
-OPTIMIZERS = ("adam", "adamw")
+OPTIMIZERS = ("adam", "adamw", "muon")
 SCHEDULES = ("constant", "onecycle")
 
 #: Training presets. ``"fast"`` also shrinks the model (:data:`gspfk.nn.models.TINY_KWARGS`) unless
@@ -131,11 +132,14 @@ class TrainConfig:
         if self.ema_decay is not None and not 0 < self.ema_decay < 1:
             raise ValueError(f"ema_decay must be in (0, 1) or None, got {self.ema_decay}")
 
-    def make_optimizer(self, params):
-        """The optimiser of the recipe (Adam as in the paper, or AdamW)."""
+    def make_optimizer(self, model: torch.nn.Module):
+        """The optimiser of the recipe: Adam as in the paper, AdamW, or ``"muon"``: Muon on the
+        hidden weight matrices and AdamW on the rest (:class:`gspfk.optim.MuonWithAdamW`)."""
         if self.optimizer == "adam":
-            return torch.optim.Adam(params, lr=self.lr, weight_decay=self.weight_decay)
-        return torch.optim.AdamW(params, lr=self.lr, weight_decay=self.weight_decay)
+            return torch.optim.Adam(model.parameters(), lr=self.lr, weight_decay=self.weight_decay)
+        if self.optimizer == "muon":
+            return MuonWithAdamW(muon_parameter_groups(model), lr=self.lr, weight_decay=self.weight_decay)
+        return torch.optim.AdamW(model.parameters(), lr=self.lr, weight_decay=self.weight_decay)
 
     def make_schedule(self, opt, total_steps: int):
         """``None`` (constant rate) or one-cycle: linear warm-up over ``warmup_fraction`` of the
@@ -351,7 +355,7 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
     geom = GSPGeometry.paper(pivot=config.pivot)
     torch.manual_seed(config.seed)
     model: PoseRegressor = build_model(config.model, geom, **config.model_kwargs).to(dtype=dtype, device=device)
-    opt = config.make_optimizer(model.parameters())
+    opt = config.make_optimizer(model)
     history: list[dict] = []
     start_epoch = 0
     ckpt_path = csv_path = None

@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from gspfk import cli
+from gspfk.nn import build_model
 from gspfk.train import CheckpointMismatchError, TrainConfig, evaluate, load_checkpoint, steps_per_epoch, train
 
 TINY = dict(model_kwargs={"hidden": 32, "blocks": 1}, n_total=2500, n_eval=500, batch_size=100, lr=2e-3)
@@ -35,6 +36,24 @@ def test_resume_gives_the_same_next_step(tmp_path):
     for (k, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
     assert resumed.history[-1]["train_loss"] == full.history[-1]["train_loss"]
+
+
+def test_muon_trains_resumes_and_raw_rotation_loss(tmp_path):
+    """optimizer="muon" with the raw 9D loss: the loss falls, the Muon weights move differently from
+    AdamW's, and an interrupted run resumes to the same weights (the momentum buffers are saved)."""
+    kw = dict(model="resmlp", **{**TINY, "n_total": 1000})  # (constant rate: a 2-epoch run extends to 3)
+    kw["model_kwargs"] = {"width": 32, "blocks": 1, "rotation_loss": "raw"}
+    full = train(TrainConfig(epochs=3, optimizer="muon", **kw), tmp_path / "a", progress=False, cache_dir=tmp_path)
+    assert full.history[-1]["train_loss"] < full.history[0]["train_loss"]
+    adamw = train(TrainConfig(epochs=3, optimizer="adamw", **kw), None, progress=False, cache_dir=tmp_path)
+    w = full.model.blocks[0].fc1.weight
+    assert not torch.allclose(w, adamw.model.blocks[0].fc1.weight)
+    train(TrainConfig(epochs=2, optimizer="muon", **kw), tmp_path / "b", progress=False, cache_dir=tmp_path)
+    resumed = train(TrainConfig(epochs=3, optimizer="muon", **kw), tmp_path / "b", progress=False, cache_dir=tmp_path)
+    for (k, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+    with pytest.raises(ValueError, match="rotation_loss"):
+        build_model("resmlp", rotation="6d", rotation_loss="raw")
 
 
 def test_weight_averaging_is_what_is_evaluated_saved_and_resumed(tmp_path):

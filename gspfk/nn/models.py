@@ -230,6 +230,11 @@ class ResMLP(PoseRegressor):
         rotation_weight: weight of the rotation term of the loss.
         rotation: the rotation head (``"9d"``, eq. (16); ``"6d"`` is cheaper at inference: Gram-Schmidt
             instead of an SVD, for the fast initialiser of the hybrid solver).
+        rotation_loss: ``"head"`` puts the head's matrix in the loss (the SVD of eq. (16) and its
+            backward in every step); ``"raw"`` (9D only) regresses the 9 raw outputs onto the
+            target matrix and leaves the SVD to prediction, Levinson et al.'s "SVD-inference".
+            At the precision this model reaches the two agree (the raw outputs are then within
+            1e-3 of a rotation), and ``"raw"`` makes a training step ~25% cheaper on a CPU.
     """
 
     #: One chunk for a whole batch of 4000 (MLPs are compute-bound, unlike the memory-bound GCT-FKP).
@@ -244,12 +249,18 @@ class ResMLP(PoseRegressor):
         expansion: int = 2,
         rotation_weight: float = 1.0,
         rotation: str = "9d",
+        rotation_loss: str = "head",
     ):
         super().__init__()
         geometry = geometry or GSPGeometry.paper()
+        if rotation_loss not in ("head", "raw"):
+            raise ValueError(f"rotation_loss must be 'head' or 'raw', got {rotation_loss!r}")
+        if rotation_loss == "raw" and rotation != "9d":
+            raise ValueError(f"rotation_loss='raw' regresses a 3x3 matrix: it needs rotation='9d', not {rotation!r}")
         self.config = dict(
-            width=width, blocks=blocks, expansion=expansion, rotation_weight=rotation_weight, rotation=rotation
-        )
+            width=width, blocks=blocks, expansion=expansion, rotation_weight=rotation_weight, rotation=rotation,
+            rotation_loss=rotation_loss,
+        )  # fmt: skip
         self.rotation = rotation
         self.rot_dim = representation_dim(rotation)
         self.geometry = geometry.to(dtype=torch.float64, device="cpu")
@@ -290,10 +301,14 @@ class ResMLP(PoseRegressor):
 
     def loss(self, raw, target: FKDataset, *, beta: float = DEFAULT_BETA) -> torch.Tensor:
         """Mean squared standardised position error + ``rotation_weight`` x mean squared Frobenius
-        rotation error (``beta`` is not used)."""
+        rotation error, of the head's rotation or of the raw 3x3 (``rotation_loss``; ``beta`` is
+        not used)."""
         p, r = raw
         dp = p - (target.position_mm - self.position_shift_mm) / self.position_scale_mm
-        R = representation_to_matrix(self.rotation, r)
+        if self.config.get("rotation_loss", "head") == "raw":
+            R = r.reshape(r.shape[:-1] + (3, 3))
+        else:
+            R = representation_to_matrix(self.rotation, r)
         return (dp * dp).sum(-1).mean() + self.config["rotation_weight"] * ((R - target.rotation) ** 2).sum(
             (-2, -1)
         ).mean()
