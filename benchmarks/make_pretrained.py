@@ -30,10 +30,16 @@ from ._common import RESULTS, machine
 #: name -> (preset, overrides) of every shipped model
 RECIPES = {
     # the strong model: residual MLP + 9D SVD head, the laptop recipe with Muon on the hidden
-    # matrices and the SVD left out of the loss (rotation_loss="raw"), ~14 min on 2 cores
+    # matrices, the SVD left out of the loss (rotation_loss="raw") and rotation weighted 3x
+    # (benchmarks/bench_strong.py measures each change), ~14.5 min on 2 cores
     "resmlp": (
         "laptop",
-        dict(model="resmlp", model_kwargs={"rotation_loss": "raw"}, optimizer="muon", epochs=85),
+        dict(
+            model="resmlp",
+            model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0},
+            optimizer="muon",
+            epochs=92,
+        ),
     ),
     # a small, fast one for the hybrid solver (learned start + Newton): ~3 min on 2 cores
     # (6D head: Gram-Schmidt costs a fraction of the 9D head's SVD at inference)

@@ -25,6 +25,17 @@ def test_bench_dataset(tmp_path):
     assert res["n_poses"] == 2000 and res["generate_s"] > 0
 
 
+def test_bench_strong(tmp_path):
+    res, text = _run(
+        "bench_strong", tmp_path, "--minutes", "0.01", "--n-total", "3000", "--width", "16", "--blocks", "1",
+        "--n-test", "200",
+    )  # fmt: skip
+    assert set(res["runs"]) == {"adamw", "+raw-loss", "+muon", "+rotation-weight-3"}
+    for run in res["runs"].values():
+        assert run["epochs"] >= 1 and run["metrics"]["n"] == 200
+    assert "+muon" in text
+
+
 def test_bench_newton(tmp_path):
     res, text = _run("bench_newton", tmp_path, "--n", "64", "--n-loop", "8", "--repeats", "1")
     assert res["newton_converged"] == 1.0 and res["batching_gain_per_pose"] > 0
