@@ -5,8 +5,8 @@
 
 Every variant trains ``resmlp`` (0.45M parameters, 9D head) with the ``laptop`` preset (500k poses,
 batch 1024, one-cycle to 2e-3, clipping at 1, standardisation) for as many epochs as fit in
-``--minutes`` on this machine: a one-epoch calibration run of the same variant measures an epoch
-first, because the variants' steps cost different times. Evaluated on ``--n-test`` fresh Table 1
+``--minutes`` on this machine: a short calibration run of the same variant times an epoch first,
+because the variants' steps cost different times. Evaluated on ``--n-test`` fresh Table 1
 poses (seed 2024). The variants, each one change from the one before:
 
 * ``adamw``: AdamW, the SVD of eq. (16) in the loss (the recipe of the first shipped ``resmlp``);
@@ -57,8 +57,10 @@ def main(argv=None) -> None:
                 "laptop", model="resmlp", seed=a.seed, n_eval=0, n_total=a.n_total, optimizer=parts["optimizer"],
                 model_kwargs={**size, **parts["model_kwargs"]},
             )  # fmt: skip
-            calib = train(dataclasses.replace(base, epochs=1), None, progress=False, cache_dir=cache)
-            epoch_s = calib.history[0]["epoch_s"]
+            # two epochs, the second timed: a first epoch pays one-off costs (the first variant's
+            # took 12 s where its later epochs took 7.5, and got 1.9 of its 3 minutes)
+            calib = train(dataclasses.replace(base, epochs=2), None, progress=False, cache_dir=cache)
+            epoch_s = calib.history[-1]["epoch_s"]
             epochs = max(1, int(a.minutes * 60 / epoch_s))
             result = train(dataclasses.replace(base, epochs=epochs), None, progress=False, cache_dir=cache)
             runs[name] = {
