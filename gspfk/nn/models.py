@@ -149,7 +149,7 @@ class MLPBaseline(PoseRegressor):
     ``layers=N + 1`` reproduces those counts.
     """
 
-    #: ONNX Runtime pieces: wide GEMMs like bigger pieces than the graph networks (256 vs 64)
+    #: Poses per ONNX Runtime piece (256; the graph networks take 64, and wide GEMMs like bigger pieces).
     ort_chunk = 256
 
     def __init__(self, geometry: GSPGeometry | None = None, layers: int = 1, width: int = 1000):
