@@ -4,14 +4,17 @@
 
 Every variant trains ``--model`` on the same poses for the same optimiser steps (batch 512) and is
 evaluated on 20,000 fresh Table 1 poses (seed 2024). The variants, each one change from the one
-before:
+before (except ``+muon``):
 
 * ``paper``: Adam, constant lr 1e-3 (section 4.3), no clipping;
 * ``+adamw-onecycle``: AdamW (weight decay 1e-5) with one-cycle to 2e-3 (warm-up 10%, cosine);
 * ``+clip``: gradient clipping at norm 1: the ``laptop`` recipe (``standardize`` does nothing for
   GCT-FKP, whose scaling is fixed; it matters for ``resmlp``);
 * ``+ema``: an exponential moving average of the weights (decay 0.99, ~100 steps), evaluated
-  instead of the last iterate (``TrainConfig.ema_decay``).
+  instead of the last iterate (``TrainConfig.ema_decay``);
+* ``+muon``: instead of ``+ema``, Muon on the 2-D weights with both sides >= 32 (attention and
+  decoder Linear layers; the SemGConv weights are 3-D and stay on AdamW), the strong model's
+  optimiser (``benchmarks/bench_strong.py``).
 
 Writes ``benchmarks/results/recipe.json`` and ``recipe.png`` (test accuracy after every epoch against
 training wall time). Budget-bound: a short run says which parts help early, not at 800 epochs.
@@ -32,6 +35,7 @@ VARIANTS = {
     "+adamw-onecycle": dict(optimizer="adamw", lr=2e-3, schedule="onecycle", grad_clip=None, weight_decay=1e-5),
     "+clip": dict(optimizer="adamw", lr=2e-3, schedule="onecycle", grad_clip=1.0, weight_decay=1e-5),
     "+ema": dict(optimizer="adamw", lr=2e-3, schedule="onecycle", grad_clip=1.0, weight_decay=1e-5, ema_decay=0.99),
+    "+muon": dict(optimizer="muon", lr=2e-3, schedule="onecycle", grad_clip=1.0, weight_decay=1e-5),
 }
 
 
