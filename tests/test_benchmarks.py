@@ -69,8 +69,9 @@ def test_bench_recipe(tmp_path):
     res, text = _run(
         "bench_recipe", tmp_path, "--n-total", "600", "--epochs", "1", "--n-test", "200", "--plot", str(plot)
     )
-    assert set(res["runs"]) == {"paper", "+adamw-onecycle", "+clip", "+ema"} and plot.stat().st_size > 5000
+    assert set(res["runs"]) == {"paper", "+adamw-onecycle", "+clip", "+ema", "+muon"} and plot.stat().st_size > 5000
     assert res["runs"]["paper"]["parts"]["optimizer"] == "adam" and "+clip" in text
+    assert res["runs"]["+muon"]["parts"]["optimizer"] == "muon"
 
 
 def test_bench_inference(tmp_path):
