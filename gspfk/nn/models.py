@@ -305,7 +305,7 @@ class ResMLP(PoseRegressor):
         not used)."""
         p, r = raw
         dp = p - (target.position_mm - self.position_shift_mm) / self.position_scale_mm
-        if self.config.get("rotation_loss", "head") == "raw":
+        if self.config["rotation_loss"] == "raw":
             R = r.reshape(r.shape[:-1] + (3, 3))
         else:
             R = representation_to_matrix(self.rotation, r)
