@@ -31,7 +31,8 @@ def words(markdown: str) -> int:
 
 
 def display_math(markdown: str) -> int:
-    return len(re.findall(r"\$\$.+?\$\$", markdown, flags=re.S)) + len(re.findall(r"\\begin\{(align|equation)", markdown))
+    blocks = re.findall(r"\$\$.+?\$\$", markdown, flags=re.S)
+    return len(blocks) + len(re.findall(r"\\begin\{(align|equation)", markdown))
 
 
 def cited_equations(markdown: str) -> set[int]:

@@ -23,11 +23,13 @@ def test_exercise_leg_lengths_rejects_a_sign_error_in_eq4():
 def test_exercise_leg_lengths_rejects_an_unnormalised_quaternion():
     def wrong(a, b, x, q):
         w, qx, qy, qz = q  # the textbook entries without dividing by |q|^2
-        R = torch.stack([
-            torch.stack([w * w + qx * qx - qy * qy - qz * qz, 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)]),
-            torch.stack([2 * (qx * qy + w * qz), w * w - qx * qx + qy * qy - qz * qz, 2 * (qy * qz - w * qx)]),
-            torch.stack([2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), w * w - qx * qx - qy * qy + qz * qz]),
-        ])
+        R = torch.stack(
+            [
+                torch.stack([w * w + qx * qx - qy * qy - qz * qz, 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)]),
+                torch.stack([2 * (qx * qy + w * qz), w * w - qx * qx + qy * qy - qz * qz, 2 * (qy * qz - w * qx)]),
+                torch.stack([2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), w * w - qx * qx - qy * qy + qz * qz]),
+            ]
+        )
         return (b @ R.T + x - a).norm(dim=-1)
 
     r = lesson01.check_leg_lengths(wrong, seed=0, verbose=False)

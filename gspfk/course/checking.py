@@ -197,9 +197,11 @@ class Exercise:
             try:
                 got = self._run(answer, case)
             except NotImplementedError:
-                return CheckResult(self.name, False, False, "not attempted yet: the stub raises NotImplementedError", seed)
+                msg = "not attempted yet: the stub raises NotImplementedError"
+                return CheckResult(self.name, False, False, msg, seed)
             except Exception as e:  # noqa: BLE001 - the learner's error is the verdict
-                return CheckResult(self.name, False, True, f"case {i + 1}: your answer raised {type(e).__name__}: {e}", seed)
+                msg = f"case {i + 1}: your answer raised {type(e).__name__}: {e}"
+                return CheckResult(self.name, False, True, msg, seed)
             why = self.compare(got, self._expected(case))
             if why is not None:
                 mistake, hint = self._diagnose(got, case)
@@ -240,7 +242,9 @@ def register(exercise: Exercise) -> Callable[..., CheckResult]:
         return exercise.check(answer, seed=seed, verbose=verbose)
 
     checker.__name__ = f"check_{exercise.name}"
-    checker.__doc__ = f"Check your answer to the exercise '{exercise.title}' on fresh inputs; see :meth:`Exercise.check`."
+    checker.__doc__ = (
+        f"Check your answer to the exercise '{exercise.title}' on fresh inputs; see :meth:`Exercise.check`."
+    )
     checker.exercise = exercise
     return checker
 
