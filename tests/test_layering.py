@@ -24,6 +24,7 @@ CORE = {
     "calibration",
     "graph",
     "data",
+    "platforms",
     "settings",
     "version",
 }
