@@ -41,9 +41,11 @@ from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = [
     "REGIMES",
+    "PlatformDataset",
     "PlatformSample",
     "check_pose_set",
     "is_reachable",
+    "make_platform_dataset",
     "perturb_platform",
     "reachability",
     "sample_platforms",
@@ -220,3 +222,61 @@ def sample_platforms(
         if is_reachable(geom, poses, max_condition=max_condition, min_leg_ratio=min_leg_ratio):
             out.append(geom)
     return PlatformSample(out, tries - len(out))
+
+
+class PlatformDataset(NamedTuple):
+    """Poses on many platforms: what a network conditioned on the geometry learns from.
+
+    Attributes:
+        base_points_mm: ``(P, 6, 3)`` the platforms' base hinge points.
+        top_points_mm: ``(P, 6, 3)`` their top hinge points at home.
+        platform_index: ``(N,)`` int64, which platform each pose belongs to.
+        leg_lengths_mm: ``(N, 6)``.
+        position_mm: ``(N, 3)``.
+        rotation: ``(N, 3, 3)``.
+    """
+
+    base_points_mm: torch.Tensor
+    top_points_mm: torch.Tensor
+    platform_index: torch.Tensor
+    leg_lengths_mm: torch.Tensor
+    position_mm: torch.Tensor
+    rotation: torch.Tensor
+
+    def geometry(self, i: int) -> GSPGeometry:
+        """Platform ``i`` as a :class:`~gspfk.geometry.GSPGeometry` (pivot at the base origin)."""
+        return GSPGeometry(self.base_points_mm[i], self.top_points_mm[i])
+
+    def hinge_points_mm(self) -> torch.Tensor:
+        """``(N, 12, 3)`` each pose's platform, base then top hinge points."""
+        pts = torch.cat([self.base_points_mm, self.top_points_mm], dim=1)
+        return pts[self.platform_index]
+
+
+def make_platform_dataset(
+    platforms: list[GSPGeometry], n_poses_each: int, *, seed: int = 0, box: WorkspaceBox = TABLE1_BOX
+) -> PlatformDataset:
+    """``n_poses_each`` poses of ``box`` on each platform, their legs by IK; float64, seeded.
+
+    Every platform gets its own poses (one generator seeded with ``seed`` draws them in order), so
+    a dataset never pairs two platforms with the same pose by construction.
+    """
+    if not platforms:
+        raise ValueError("make_platform_dataset needs at least one platform")
+    if not (isinstance(n_poses_each, int) and n_poses_each >= 1):
+        raise ValueError(f"n_poses_each must be an integer >= 1, got {n_poses_each!r}")
+    if any(g.pivot_name != "base" for g in platforms):
+        raise ValueError("make_platform_dataset takes platforms that rotate about the base origin (eq. (4))")
+    gen = torch.Generator().manual_seed(int(seed))
+    legs, pos, rot = [], [], []
+    for geom in platforms:
+        s = sample_poses(
+            n_poses_each, generator=gen, position_range_mm=box.position_range_mm, angle_range_deg=box.angle_range_deg
+        )
+        legs.append(inverse_kinematics(geom.to(dtype=torch.float64), s.position_mm, s.rotation))
+        pos.append(s.position_mm)
+        rot.append(s.rotation)
+    index = torch.arange(len(platforms)).repeat_interleave(n_poses_each)
+    base = torch.stack([g.base_points_mm.to(torch.float64) for g in platforms])
+    top = torch.stack([g.top_points_mm.to(torch.float64) for g in platforms])
+    return PlatformDataset(base, top, index, torch.cat(legs), torch.cat(pos), torch.cat(rot))

@@ -82,3 +82,27 @@ def test_check_poses_cover_the_box_corners():
     assert pos.shape == (82, 3) and R.shape == (82, 3, 3) and int(corner.sum()) == 72
     assert float(pos.abs().max()) == 50.0
     assert gspfk.TABLE1_BOX.contains(pos, R).all()
+
+
+def test_platform_dataset_pairs_each_pose_with_its_platforms_legs():
+    plats = P.sample_platforms(3, "design", generator=_gen(5)).platforms
+    ds = P.make_platform_dataset(plats, 7, seed=1)
+    assert ds.leg_lengths_mm.shape == (21, 6) and ds.hinge_points_mm().shape == (21, 12, 3)
+    assert ds.platform_index.tolist() == [0] * 7 + [1] * 7 + [2] * 7
+    for k in (0, 9, 20):
+        geom = ds.geometry(int(ds.platform_index[k]))
+        legs = gspfk.inverse_kinematics(geom, ds.position_mm[k], ds.rotation[k])
+        assert torch.allclose(legs, ds.leg_lengths_mm[k], atol=1e-9)
+    again = P.make_platform_dataset(plats, 7, seed=1)
+    assert torch.equal(again.leg_lengths_mm, ds.leg_lengths_mm)
+    # the same pose on two platforms would give the same row twice: each platform draws its own
+    assert not torch.equal(ds.position_mm[:7], ds.position_mm[7:14])
+
+
+def test_platform_dataset_refuses_bad_input():
+    with pytest.raises(ValueError, match="at least one"):
+        P.make_platform_dataset([], 5)
+    with pytest.raises(ValueError, match="n_poses_each"):
+        P.make_platform_dataset([gspfk.GSPGeometry.paper()], 0)
+    with pytest.raises(ValueError, match="base origin"):
+        P.make_platform_dataset([gspfk.GSPGeometry.paper(pivot="platform")], 5)
