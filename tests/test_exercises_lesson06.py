@@ -149,9 +149,9 @@ def test_exercise_lam_normalized_adjacency_accepts_the_solution():
     assert lesson06.check_lam_normalized_adjacency(sol.lam_normalized_adjacency, seed=11, verbose=False)
 
 
-def _lam(A, *, loop=True, degree_with_loop=True, symmetric=True):
+def _lam(A, *, loop=True, degree_with_loop=True, symmetric=True, axis=1):
     A_hat = A + torch.eye(12, dtype=A.dtype) if loop else A
-    deg = (A_hat if degree_with_loop else A).sum(1)
+    deg = (A_hat if degree_with_loop else A).sum(axis)
     if not symmetric:
         return A_hat / deg[:, None]
     D = torch.diag(deg**-0.5)
@@ -164,6 +164,7 @@ def _lam(A, *, loop=True, degree_with_loop=True, symmetric=True):
         (dict(degree_with_loop=False), "degree_without_self_loop"),
         (dict(loop=False, degree_with_loop=False), "no_self_loop"),
         (dict(symmetric=False), "row_normalised"),
+        (dict(axis=0), "column_sums"),
     ],
 )
 def test_exercise_lam_normalized_adjacency_rejects_a_typical_mistake(slip, mistake):

@@ -245,6 +245,12 @@ check_lam_normalized_adjacency = register(
                 lambda A: _sym(A, A.sum(-1)),
             ),
             Mistake(
+                "column_sums",
+                "a learned A need not be symmetric: D^ holds the row sums of A + I (sum over the last "
+                "axis), as in LAM-GConv, not the column sums.",
+                lambda A: _sym(A + _eye(A), (A + _eye(A)).sum(0)),
+            ),
+            Mistake(
                 "row_normalised",
                 "eq. (15) is symmetric, D^-1/2 A^ D^-1/2, not the random-walk D^-1 A^.",
                 lambda A: (A + _eye(A)) / (A + _eye(A)).sum(-1, keepdim=True),
