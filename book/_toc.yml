@@ -7,6 +7,7 @@ chapters:
   - file: notebooks/04_rotation_representations
   - file: notebooks/05_mlp_baselines
   - file: notebooks/06_gct_fkp
+  - file: authors_code
   - file: notebooks/07_ablations_and_representations
   - file: notebooks/08_newton_raphson_refinement
   - file: notebooks/09_beyond_the_paper

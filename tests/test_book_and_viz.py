@@ -16,7 +16,7 @@ def test_book_toc_lists_every_notebook_in_order():
     toc = (ROOT / "book" / "_toc.yml").read_text()
     listed = re.findall(r"file: notebooks/(\S+)", toc)
     on_disk = sorted(p.stem for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
-    assert listed == on_disk and len(on_disk) == 9
+    assert listed == on_disk and len(on_disk) >= 10
     assert (ROOT / "book" / "notebooks").resolve() == (ROOT / "notebooks").resolve()
 
 
