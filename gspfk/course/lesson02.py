@@ -15,11 +15,16 @@ from .checking import Case, Exercise, Mistake, allclose, register
 from .solutions import lesson02 as solutions
 
 __all__ = [
+    "FAR_SIDE_CANDIDATES",
     "check_analytic_leg_jacobian",
     "check_far_side_poses",
     "check_fk_leg_gradient",
     "check_scaled_condition_number",
 ]
+
+
+#: Exercise 4's poses: indices into ``gspfk.sample_poses(100_000, generator=torch.Generator().manual_seed(0))``.
+FAR_SIDE_CANDIDATES = solutions.FAR_SIDE_CANDIDATES
 
 
 # ---------------------------------------------------------------------------- the leg Jacobian
