@@ -5,7 +5,8 @@ including those inside functions):
 
 * core (torch, pytorch-kinematics, NumPy only): :mod:`~gspfk.geometry`, :mod:`~gspfk.rotations`,
   :mod:`~gspfk.ik` (pose -> legs), :mod:`~gspfk.workspace`, :mod:`~gspfk.newton`,
-  :mod:`~gspfk.assembly`, :mod:`~gspfk.fk` and :mod:`~gspfk.fk_numpy` (legs -> pose),
+  :mod:`~gspfk.assembly`, :mod:`~gspfk.fk`, :mod:`~gspfk.fk_init`, :mod:`~gspfk.fk_policy` and
+  :mod:`~gspfk.fk_numpy` (legs -> pose),
   :mod:`~gspfk.calibration` (hinge points from measurements),
   :mod:`~gspfk.graph` (prism graph, eq. (6) message), :mod:`~gspfk.data`, :mod:`~gspfk.settings`;
 * learning: :mod:`~gspfk.nn`, :mod:`~gspfk.losses`, :mod:`~gspfk.metrics`, :mod:`~gspfk.train`;
@@ -19,8 +20,9 @@ from . import graph, rotations
 from .assembly import AssemblyModes, assembly_modes
 from .calibration import Calibration, calibrate, calibrate_from_fk
 from .data import DatasetSpec, FKDataset, PoseSample, load_or_make_dataset, make_dataset, sample_poses
-from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory, success_mask
+from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
 from .fk_numpy import SinglePoseSolution, SinglePoseSolver
+from .fk_policy import SuccessMasks, success_mask  # (documented in gspfk.metrics; core, so no learning stack)
 from .geometry import GSPGeometry
 from .graph import graph_geometric_message
 from .ik import (
@@ -52,6 +54,7 @@ __all__ = [
     "PoseSample",
     "SinglePoseSolution",
     "SinglePoseSolver",
+    "SuccessMasks",
     "__version__",
     "forward_kinematics",
     "graph",

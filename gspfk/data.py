@@ -1,7 +1,8 @@
 """Pose sampling and the cached FK dataset (section 4.1).
 
-Sampling (Table 1): x, y, z uniform in [-50, 50] mm and rx, ry, rz uniform in [-30, 30] deg,
-independently, Euler convention ``XYZ`` (``R = Rx Ry Rz``, see :mod:`gspfk.rotations`). Poses act
+Sampling (Table 1, whose one home is :mod:`gspfk.workspace`): x, y, z uniform in
+``+-TABLE1_POSITION_RANGE_MM`` and rx, ry, rz in ``+-TABLE1_ANGLE_RANGE_DEG``, independently,
+Euler convention ``XYZ`` (``R = Rx Ry Rz``, see :mod:`gspfk.rotations`). Poses act
 on the geometry with its own pivot; the paper's dataset uses ``GSPGeometry.paper()``, the literal
 eq. (4) with the pivot at the base origin O_A.
 
@@ -25,6 +26,8 @@ from .geometry import GSPGeometry
 from .graph import graph_geometric_message
 from .ik import leg_vectors
 from .rotations import euler_to_matrix
+from .settings import cache_dir
+from .workspace import TABLE1_BOX
 
 __all__ = [
     "CacheMismatchError",
@@ -59,8 +62,8 @@ def sample_poses(
     n: int,
     *,
     generator: torch.Generator | None = None,
-    position_range_mm: float = 50.0,
-    angle_range_deg: float = 30.0,
+    position_range_mm: float = TABLE1_BOX.position_range_mm,
+    angle_range_deg: float = TABLE1_BOX.angle_range_deg,
     dtype=torch.float64,
 ) -> PoseSample:
     """``n`` poses uniform in the Table 1 box (each coordinate independently).
@@ -68,8 +71,9 @@ def sample_poses(
     Args:
         n: number of poses, >= 0.
         generator: the ``torch.Generator`` to draw from (seed it for reproducible poses).
-        position_range_mm: x, y, z uniform in ``[-r, r]`` mm (Table 1: 50).
-        angle_range_deg: rx, ry, rz uniform in ``[-r, r]`` deg (Table 1: 30), convention XYZ.
+        position_range_mm: x, y, z uniform in ``[-r, r]`` mm (finite, >= 0; Table 1 by default).
+        angle_range_deg: rx, ry, rz uniform in ``[-r, r]`` deg (finite, >= 0; Table 1 by
+            default), convention XYZ.
         dtype: dtype of the returned tensors (drawn in float64 either way).
 
     Returns:
@@ -77,6 +81,9 @@ def sample_poses(
     """
     if not (isinstance(n, int) and n >= 0):
         raise ValueError(f"n must be an integer >= 0, got {n!r}")
+    for name, r in (("position_range_mm", position_range_mm), ("angle_range_deg", angle_range_deg)):
+        if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r >= 0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {r!r}")
     u = torch.rand(n, 6, generator=generator, dtype=torch.float64)
     pos = (2 * u[:, :3] - 1) * position_range_mm
     eul = (2 * u[:, 3:] - 1) * math.radians(angle_range_deg)
@@ -138,8 +145,8 @@ class DatasetSpec:
     n: int = 500_000
     seed: int = 0
     train_fraction: float = 0.8
-    position_range_mm: float = 50.0
-    angle_range_deg: float = 30.0
+    position_range_mm: float = TABLE1_BOX.position_range_mm
+    angle_range_deg: float = TABLE1_BOX.angle_range_deg
     geometry: dict = field(default_factory=lambda: GSPGeometry.paper().as_dict())
     version: int = DATASET_FORMAT_VERSION
 
@@ -155,8 +162,8 @@ class DatasetSpec:
 
 
 def default_cache_dir() -> Path:
-    """``$GSPFK_CACHE`` or ``~/.cache/gspfk``."""
-    return Path(os.environ.get("GSPFK_CACHE", Path.home() / ".cache" / "gspfk"))
+    """``$GSPFK_CACHE`` or ``~/.cache/gspfk`` (:func:`gspfk.settings.cache_dir`)."""
+    return cache_dir()
 
 
 def atomic_write(path: Path, write) -> None:
@@ -211,8 +218,8 @@ def load_or_make_dataset(
     regenerated (``on_mismatch="regenerate"``, with a warning) or refused with
     :class:`CacheMismatchError` (``on_mismatch="raise"``). Writes are atomic (temporary file, then
     rename), so an interrupted run never leaves a half-written cache. ``cache_dir=False`` disables
-    caching. ``progress``: one status line on stderr when poses are generated (0.6 s for 500k on 2
-    cores, so a line rather than a bar).
+    caching. ``progress``: one status line on stderr when poses are generated (it takes about a
+    second, ``python -m benchmarks.bench_dataset``: a line rather than a bar).
     """
     spec = spec or DatasetSpec()
     if on_mismatch not in ("regenerate", "raise"):

@@ -11,8 +11,8 @@ Conventions
   rotation pivot, ``GSPGeometry.pivot_mm``. The literal eq. (4), ``c_i = T [b_i; 1] = R b_i + x``
   applied to the Table 2 coordinates (B_z = 800 mm), is the case ``p = 0``: rotation about the base
   origin O_A. That is the default and the convention of the dataset of :mod:`gspfk.data` (a re-run
-  of the paper's MLP matched Table 3 better with it than with a platform-centred pivot, see
-  ``shared/reference/notes.md``). ``GSPGeometry.paper(pivot="platform")`` rotates about the centroid
+  of the paper's MLP matched Table 3 better with it than with a platform-centred pivot).
+  ``GSPGeometry.paper(pivot="platform")`` rotates about the centroid
   of the top hinge points instead, which keeps leg-length changes small for the same angles.
 
 Erratum
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 
 __all__ = ["GSPGeometry", "PAPER_BASE_POINTS_MM", "PAPER_TOP_POINTS_MM", "ring_edges"]
@@ -57,9 +58,14 @@ def ring_edges(n: int = 6, offset: int = 0) -> list[tuple[int, int]]:
 
 
 def _as_points(points, name: str) -> torch.Tensor:
-    t = torch.as_tensor(points)
-    if not t.is_floating_point():
+    # Python numbers (lists, tuples) and integers become float64: torch's default float32 would
+    # cost FK its last digits (a 1e-9 mm solve would be 1e-5 mm off). A tensor or array that is
+    # float32 or float64 keeps its dtype.
+    t = torch.as_tensor(points) if isinstance(points, torch.Tensor) else torch.as_tensor(np.asarray(points))
+    if not t.is_floating_point() and not t.is_complex():
         t = t.to(torch.float64)
+    if t.dtype not in (torch.float32, torch.float64):
+        raise ValueError(f"{name} must be float32 or float64 (or Python numbers), got {t.dtype}")
     if t.shape != (6, 3):
         raise ValueError(f"{name} must have shape (6, 3) (six hinge points, xyz in mm), got {tuple(t.shape)}")
     if not torch.isfinite(t).all():
@@ -71,7 +77,8 @@ class GSPGeometry:
     """The 12 hinge points of a 6-6 Gough-Stewart platform and its rotation pivot.
 
     Args:
-        base_points_mm: ``(6, 3)`` base hinge points A_1..A_6 in the base frame O_A.
+        base_points_mm: ``(6, 3)`` base hinge points A_1..A_6 in the base frame O_A (a tensor or
+            array keeps its dtype, float32 or float64; Python numbers become float64).
         top_points_mm: ``(6, 3)`` top hinge points B_1..B_6 at the home pose, in the base frame.
         pivot_mm: ``(3,)`` point (base frame, home pose) that a rotation of the platform turns
             about; ``None`` means the base origin O_A, i.e. the literal eq. (4).

@@ -19,6 +19,7 @@ use it.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
@@ -29,9 +30,12 @@ from .rotations import quaternion_to_matrix
 __all__ = [
     "ORTHONORMAL_TOL",
     "QUATERNION_NORM_TOL",
+    "SUPPORTED_DTYPES",
     "LegVectors",
+    "UnsupportedDtypeError",
     "Pose",
     "as_rotation_matrix",
+    "check_dtype",
     "check_leg_lengths",
     "check_position",
     "jacobian_from_vectors",
@@ -48,6 +52,14 @@ QUATERNION_NORM_TOL = 1e-3
 #: Rotation matrices must satisfy ``max |R^T R - I| <= max(ORTHONORMAL_TOL, 100 eps(dtype))``:
 #: 1e-6 in float64, 1.2e-5 in float32 (a float32 product of three rotations is already ~1e-6 off).
 ORTHONORMAL_TOL = 1e-6
+#: The dtypes of leg lengths, positions and rotations the kinematics accepts (torch's ``cdist``,
+#: ``linalg`` and the solvers' tolerances need them; half precision would lose the mm anyway).
+SUPPORTED_DTYPES = (torch.float32, torch.float64)
+
+
+class UnsupportedDtypeError(TypeError, ValueError):
+    """A tensor of a dtype the kinematics does not take (an integer, float16, bfloat16, complex):
+    both a ``TypeError`` and a ``ValueError``."""
 
 
 class Pose(NamedTuple):
@@ -72,15 +84,26 @@ class LegVectors(NamedTuple):
 
 
 # ---------------------------------------------------------------------------- input checks
-def _check_tensor(t, name: str, last: tuple[int, ...]) -> torch.Tensor:
+def check_dtype(t: torch.Tensor, name: str) -> torch.Tensor:
+    """Refuse a tensor whose dtype is not in :data:`SUPPORTED_DTYPES` (:class:`UnsupportedDtypeError`)."""
+    if t.dtype not in SUPPORTED_DTYPES:
+        raise UnsupportedDtypeError(f"{name} must have a floating dtype, float32 or float64; got {t.dtype}")
+    return t
+
+
+def _check_tensor(t, name: str, last: tuple[int, ...], what: str = "", positive: bool = False) -> torch.Tensor:
     if not isinstance(t, torch.Tensor):
         raise TypeError(f"{name} must be a torch.Tensor, got {type(t).__name__}")
     if t.dim() < len(last) or tuple(t.shape[t.dim() - len(last) :]) != last:
         want = "(..., " + ", ".join(map(str, last)) + ")"
-        raise ValueError(f"{name} must have shape {want}, got {tuple(t.shape)}")
-    if not t.is_floating_point():
-        raise TypeError(f"{name} must have a floating dtype, got {t.dtype}")
-    if not torch.isfinite(t).all():
+        raise ValueError(f"{name} must have shape {want}{what}, got {tuple(t.shape)}")
+    check_dtype(t, name)
+    if positive:
+        if not bool(((t > 0) & (t < math.inf)).all()):
+            if not torch.isfinite(t).all():
+                raise ValueError(f"{name} contains NaN or inf values")
+            raise ValueError(f"{name} must be positive (lengths, mm); found {float(t.min()):g}")
+    elif not torch.isfinite(t).all():
         raise ValueError(f"{name} contains NaN or inf values")
     return t
 
@@ -90,9 +113,10 @@ def check_position(position_mm: torch.Tensor) -> torch.Tensor:
     return _check_tensor(position_mm, "position_mm", (3,))
 
 
-def check_leg_lengths(leg_lengths_mm: torch.Tensor, name: str = "leg_lengths_mm") -> torch.Tensor:
-    """Validate ``(..., 6)`` floating, finite leg lengths in mm; returns them unchanged."""
-    return _check_tensor(leg_lengths_mm, name, (6,))
+def check_leg_lengths(leg_lengths_mm: torch.Tensor, name: str = "leg_lengths_mm", *, positive: bool = True):
+    """Validate ``(..., 6)`` float32/float64, finite leg lengths in mm, positive unless ``positive=False``
+    (displacements); returns them unchanged."""
+    return _check_tensor(leg_lengths_mm, name, (6,), ": six leg lengths per pose, one per leg", positive)
 
 
 def as_rotation_matrix(rotation: torch.Tensor, *, check: bool = True) -> torch.Tensor:
@@ -103,14 +127,14 @@ def as_rotation_matrix(rotation: torch.Tensor, *, check: bool = True) -> torch.T
     det > 0 and are returned as given, never projected.
 
     Raises:
-        TypeError: not a tensor, or not a floating dtype.
+        TypeError: not a tensor, or not float32/float64 (:class:`UnsupportedDtypeError`, also a
+            ``ValueError``).
         ValueError: any other shape (a ``(..., 4, 4)`` homogeneous transform is named as such),
             NaN/inf, a quaternion of the wrong norm, or a matrix that is not a rotation.
     """
     if not isinstance(rotation, torch.Tensor):
         raise TypeError(f"rotation must be a torch.Tensor, got {type(rotation).__name__}")
-    if not rotation.is_floating_point():
-        raise TypeError(f"rotation must have a floating dtype, got {rotation.dtype}")
+    check_dtype(rotation, "rotation")
     shape = tuple(rotation.shape)
     if rotation.dim() >= 2 and shape[-2:] == (3, 3):
         if check:
@@ -165,7 +189,7 @@ def leg_vectors(geom: GSPGeometry, position_mm: torch.Tensor, rotation: torch.Te
         :class:`LegVectors` ``(arm_mm, leg_mm, lengths_mm)``.
     """
     # einsum returns a (.., 6, 3) view with strides (18, 1, 6); made contiguous, the sums and the
-    # norm over the last dim below run 5x faster (3.2 -> 0.6 ms for 4000 poses)
+    # norm over the last dim below run several times faster
     arm = torch.einsum("...ij,kj->...ki", rotation, geom.top_points_mm - geom.pivot_mm).contiguous()
     leg = arm + (geom.pivot_mm + position_mm.unsqueeze(-2)) - geom.base_points_mm
     return LegVectors(arm, leg, torch.linalg.norm(leg, dim=-1))
@@ -217,7 +241,7 @@ def leg_displacements(geom: GSPGeometry, leg_lengths_mm: torch.Tensor) -> torch.
 
 def leg_lengths_from_displacements(geom: GSPGeometry, displacements_mm: torch.Tensor) -> torch.Tensor:
     """Inverse of :func:`leg_displacements`: ``(..., 6)`` mm -> ``(..., 6)`` mm."""
-    check_leg_lengths(displacements_mm, "displacements_mm")
+    check_leg_lengths(displacements_mm, "displacements_mm", positive=False)
     return displacements_mm + geom.home_leg_lengths_mm.to(displacements_mm)
 
 

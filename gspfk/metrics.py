@@ -6,6 +6,10 @@
 * Table 3, rotation: geodesic angles (eq. (21)) in degrees: median, mean, % below 0.5 and 1 deg.
 * Table 4: E-trans, the mean *Euclidean* translation error (eq. (20)), mm; E-rot, the mean
   geodesic angle (eq. (21)), deg.
+* Table 5 and the Newton study: :func:`success_mask`, which solves found the ground truth
+  (converged and within 1 mm and 1 deg) and which converged to another assembly mode. It is
+  implemented in the core (:mod:`gspfk.fk_policy`, so that ``gspfk.success_mask`` loads no
+  learning stack) and documented here, its home.
 """
 
 from __future__ import annotations
@@ -15,9 +19,18 @@ from typing import NamedTuple
 
 import torch
 
+from .fk_policy import SuccessMasks, success_mask
 from .rotations import geodesic_angle
 
-__all__ = ["TABLE3_KEYS", "PoseErrors", "accuracy_curve", "pose_errors", "pose_metrics"]
+__all__ = [
+    "TABLE3_KEYS",
+    "PoseErrors",
+    "SuccessMasks",
+    "accuracy_curve",
+    "pose_errors",
+    "pose_metrics",
+    "success_mask",
+]
 
 #: The eight Table 3 columns, in the paper's order (translation Md, Mn, Acc 0.5, Acc 1; rotation ...).
 TABLE3_KEYS = (

@@ -40,8 +40,8 @@ def newton_solve(
         tol_mm, max_iter, method, det_min, damping: as :func:`gspfk.fk.forward_kinematics`.
         return_det: also return ``|det|`` of the column-scaled Jacobian at each pose's last Newton
             step (NaN where no step was taken or ``method="lm"``).
-        kernel: run the compiled kernel of :mod:`gspfk.newton_kernel` (the same algorithm, 4x
-            faster on 4000 poses than these tensor operations). ``None``: wherever it can, i.e.
+        kernel: run the compiled kernel of :mod:`gspfk.newton_kernel` (the same algorithm, faster
+            than these tensor operations: ``python -m benchmarks.bench_newton``). ``None``: wherever it can, i.e.
             ``method="newton"`` on float64 CPU tensors with numba present; ``False``: never.
 
     Returns:
@@ -68,82 +68,82 @@ def newton_solve(
     scale[3:] = g.platform_radius_mm
     diverged_mm = 1e3 * float(target.abs().max().clamp_min(1.0)) if n else 1.0
     v = leg_vectors(g, x, R)
-    # the leg vectors of the current iterates, kept so that each step's Jacobian reuses the ones
-    # its residual was computed from (one leg_vectors call a step instead of two)
-    arm, leg, lengths = v.arm_mm.clone(), v.leg_mm.clone(), v.lengths_mm.clone()
-    res = lengths - target
-    err = res.abs().amax(-1)
-    last_det = torch.full((n,), float("nan"), dtype=cdtype, device=dev)
-    iters = torch.zeros(n, dtype=torch.long, device=dev)
-    active = err >= tol_mm
-    lam = torch.full((n,), damping, dtype=cdtype, device=dev)
+    res = v.lengths_mm - target
+    # The state of every pose, one tensor each: the iterate, its residual, the leg vectors its
+    # residual came from (each step's Jacobian reuses them: one leg_vectors call a step, not two),
+    # and the bookkeeping. A step reads the still-active rows and writes them back once.
+    state = {
+        "x": x, "R": R, "res": res, "err": res.abs().amax(-1),
+        "arm": v.arm_mm.clone(), "leg": v.leg_mm.clone(), "lengths": v.lengths_mm.clone(),
+        "iters": torch.zeros(n, dtype=torch.long, device=dev),
+        "det": torch.full((n,), float("nan"), dtype=cdtype, device=dev),
+        "lam": torch.full((n,), damping, dtype=cdtype, device=dev),
+    }  # fmt: skip
+    state["active"] = state["err"] >= tol_mm
     for _ in range(max_iter):
-        n_active = int(active.sum())
+        n_active = int(state["active"].sum())
         if n_active == 0:
             break
         # Gather the still-active poses only once they are a minority; for small batches and
         # early iterations masking the whole batch is cheaper than indexing.
-        gather = n_active < n // 2
-        idx = active.nonzero().squeeze(-1) if gather else None
-        xa, Ra, ra = (x[idx], R[idx], res[idx]) if gather else (x, R, res)
-        tgt = target[idx] if gather else target
-        va = LegVectors(arm[idx], leg[idx], lengths[idx]) if gather else LegVectors(arm, leg, lengths)
-        Js = jacobian_from_vectors(va) / scale
-        if method == "newton":
-            LU, piv, info = torch.linalg.lu_factor_ex(Js)
-            det = LU.diagonal(dim1=-2, dim2=-1).prod(-1).abs()
-            near_sing = (info != 0) | ~(det > det_min)
-            step = torch.linalg.lu_solve(LU, piv, -ra.unsqueeze(-1)).squeeze(-1)
-            if gather:
-                last_det[idx] = det
-            else:
-                last_det = torch.where(active, det, last_det)
-            if bool(near_sing.any()):
-                lam_a = torch.where(near_sing, torch.full_like(det, damping), torch.zeros_like(det))
-                step = torch.where(near_sing[:, None], _lm_step(Js, ra, lam_a), step)
+        idx = state["active"].nonzero().squeeze(-1) if n_active < n // 2 else None
+        rows = state if idx is None else {k: t[idx] for k, t in state.items()}
+        new = _step(g, target if idx is None else target[idx], rows, scale, method=method, tol_mm=tol_mm,
+                    det_min=det_min, damping=damping, diverged_mm=diverged_mm)  # fmt: skip
+        if idx is None:
+            state = new
         else:
-            lam_a = lam[idx] if gather else lam
-            step = _lm_step(Js, ra, lam_a)
-        step = step / scale
-        ok = torch.isfinite(step).all(-1)
-        step = torch.where(ok[:, None], step, torch.zeros_like(step))
-        x_new = xa + step[:, :3]
-        R_new = so3_exp(step[:, 3:]) @ Ra
-        v_new = leg_vectors(g, x_new, R_new)
-        r_new = v_new.lengths_mm - tgt
-        e_new = r_new.abs().amax(-1)
-        if method == "lm":
-            accept = ok & ((r_new * r_new).sum(-1) < (ra * ra).sum(-1))
-            lam_new = torch.where(accept, (lam_a / 10).clamp_min(1e-12), lam_a * 10)
-            stalled = lam_new > 1e12
-        else:
-            accept = ok & torch.isfinite(e_new)
-            # A plain Newton iterate that has run off (legs a thousand times longer than asked
-            # for) will not come back; stop it rather than let it overflow.
-            stalled = ~accept | (e_new > diverged_mm)
-        act = active[idx] if gather else active
-        accept = accept & act
-        x_n = torch.where(accept[:, None], x_new, xa)
-        R_n = torch.where(accept[:, None, None], R_new, Ra)
-        r_n = torch.where(accept[:, None], r_new, ra)
-        arm_n = torch.where(accept[:, None, None], v_new.arm_mm, va.arm_mm)
-        leg_n = torch.where(accept[:, None, None], v_new.leg_mm, va.leg_mm)
-        len_n = torch.where(accept[:, None], v_new.lengths_mm, va.lengths_mm)
-        e_n = torch.where(accept, e_new, err[idx] if gather else err)
-        still = act & (e_n >= tol_mm) & ~stalled
-        if gather:
-            x[idx], R[idx], res[idx], err[idx] = x_n, R_n, r_n, e_n
-            arm[idx], leg[idx], lengths[idx] = arm_n, leg_n, len_n
-            iters[idx] += 1
-            active[idx] = still
-            if method == "lm":
-                lam[idx] = lam_new
-        else:
-            iters += act.long()
-            x, R, res, err, active = x_n, R_n, r_n, e_n, still
-            arm, leg, lengths = arm_n, leg_n, len_n
-            if method == "lm":
-                lam = torch.where(act, lam_new, lam)
-    if return_det:
-        return x, R, err, iters, last_det
-    return x, R, err, iters
+            for k, t in new.items():
+                state[k][idx] = t
+    out = (state["x"], state["R"], state["err"], state["iters"])
+    return out + (state["det"],) if return_det else out
+
+
+def _step(g, tgt, s, scale, *, method, tol_mm, det_min, damping, diverged_mm):
+    """One Newton (or LM) step of the poses in ``s`` (rows of the state, all or the active ones);
+    rows that are not active come back unchanged."""
+    act = s["active"]
+    Js = jacobian_from_vectors(LegVectors(s["arm"], s["leg"], s["lengths"])) / scale
+    ra = s["res"]
+    det = s["det"]
+    if method == "newton":
+        LU, piv, info = torch.linalg.lu_factor_ex(Js)
+        det_now = LU.diagonal(dim1=-2, dim2=-1).prod(-1).abs()
+        near_sing = (info != 0) | ~(det_now > det_min)
+        step = torch.linalg.lu_solve(LU, piv, -ra.unsqueeze(-1)).squeeze(-1)
+        det = torch.where(act, det_now, det)
+        if bool(near_sing.any()):
+            lam_a = torch.where(near_sing, torch.full_like(det_now, damping), torch.zeros_like(det_now))
+            step = torch.where(near_sing[:, None], _lm_step(Js, ra, lam_a), step)
+    else:
+        step = _lm_step(Js, ra, s["lam"])
+    step = step / scale
+    ok = torch.isfinite(step).all(-1)
+    step = torch.where(ok[:, None], step, torch.zeros_like(step))
+    x_new = s["x"] + step[:, :3]
+    R_new = so3_exp(step[:, 3:]) @ s["R"]
+    v_new = leg_vectors(g, x_new, R_new)
+    r_new = v_new.lengths_mm - tgt
+    e_new = r_new.abs().amax(-1)
+    lam = s["lam"]
+    if method == "lm":
+        accept = ok & ((r_new * r_new).sum(-1) < (ra * ra).sum(-1))
+        lam_new = torch.where(accept, (lam / 10).clamp_min(1e-12), lam * 10)
+        stalled = lam_new > 1e12
+        lam = torch.where(act, lam_new, lam)
+    else:
+        accept = ok & torch.isfinite(e_new)
+        # A plain Newton iterate that has run off (legs a thousand times longer than asked
+        # for) will not come back; stop it rather than let it overflow.
+        stalled = ~accept | (e_new > diverged_mm)
+    accept = accept & act
+    a1, a2 = accept[:, None], accept[:, None, None]
+    err = torch.where(accept, e_new, s["err"])
+    return {
+        "x": torch.where(a1, x_new, s["x"]), "R": torch.where(a2, R_new, s["R"]),
+        "res": torch.where(a1, r_new, ra), "err": err,
+        "arm": torch.where(a2, v_new.arm_mm, s["arm"]), "leg": torch.where(a2, v_new.leg_mm, s["leg"]),
+        "lengths": torch.where(a1, v_new.lengths_mm, s["lengths"]),
+        "iters": s["iters"] + act.long(), "det": det, "lam": lam,
+        "active": act & (err >= tol_mm) & ~stalled,
+    }  # fmt: skip

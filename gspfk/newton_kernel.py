@@ -1,19 +1,19 @@
 """The batched Newton loop of :func:`gspfk.newton.newton_solve` as one compiled kernel (numba).
 
 Torch runs the loop as ~150 tensor operations an iteration, each a pass over ``(n, 6, 3)``
-tensors in memory; on 4000 poses that is ~6 ms an iteration of which the arithmetic (~600 flops a
-pose) is a small part. This kernel runs the same algorithm pose by pose with every 3- and
-6-vector in registers or a few bytes of scratch: the same analytic Jacobian with rotation columns
-divided by the platform radius, the same partial-pivoting LU and ``|det|`` singularity test, the
-same Levenberg-Marquardt step where ``|det| <= det_min``, the same SO(3) update
-``R <- exp([dw]x) R`` and stopping rules (below ``tol_mm``, ``max_iter`` steps, a non-finite or
-run-off step). Results agree with the torch loop to rounding (the tests compare them).
+tensors in memory, of which the arithmetic (~600 flops a pose) is a small part. This kernel runs
+the same algorithm pose by pose with every 3- and 6-vector in registers or a few bytes of
+scratch: the same analytic Jacobian with rotation columns divided by the platform radius, the same
+partial-pivoting LU and ``|det|`` singularity test, the same Levenberg-Marquardt step where
+``|det| <= det_min``, the same SO(3) update ``R <- exp([dw]x) R`` and stopping rules (below
+``tol_mm``, ``max_iter`` steps, a non-finite or run-off step). Results agree with the torch loop
+to rounding (the tests compare them).
 
 Conventions: float64, CPU, column vectors, rotations as ``(3, 3)`` matrices acting on the hinge
 points relative to the pivot. Only ``method="newton"`` is compiled; ``"lm"`` (used for rare second
 tries) stays in torch.
 
-numba compiles the kernel on first use (about 2 s) and caches the machine code next to this file
+numba compiles the kernel on first use (seconds) and caches the machine code next to this file
 (or in the user's cache directory when that is read-only), so later processes load it in
 milliseconds. Without numba (``AVAILABLE`` False), or with ``GSPFK_NO_NUMBA=1`` in the environment,
 :func:`gspfk.newton.newton_solve` runs the torch loop.
@@ -24,24 +24,45 @@ from __future__ import annotations
 import functools
 import importlib.util
 import math
-import os
 
 import numpy as np
 import torch
 
-from .fk_numpy import so3_exp_entries
+from .settings import numba_disabled
 
-__all__ = ["AVAILABLE", "KernelGeometry", "enabled", "newton_solve_kernel", "solve_one"]
+__all__ = ["AVAILABLE", "KernelGeometry", "enabled", "newton_solve_kernel", "so3_exp_entries", "solve_one"]
 
 #: True where numba is installed and the compiled kernel can run (numba is imported on first use,
-#: not with gspfk, as ``import numba`` alone takes 0.4 s).
+#: not with gspfk: ``import numba`` alone is slow).
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
 def enabled() -> bool:
-    """Whether :func:`gspfk.newton.newton_solve` uses this kernel (numba present, ``GSPFK_NO_NUMBA``
-    unset or ``0``)."""
-    return AVAILABLE and os.environ.get("GSPFK_NO_NUMBA", "0") in ("", "0")
+    """Whether :func:`gspfk.newton.newton_solve` uses this kernel: numba present and ``GSPFK_NO_NUMBA``
+    off (:func:`gspfk.settings.numba_disabled`: unset, ``0`` or ``false``)."""
+    return AVAILABLE and not numba_disabled()
+
+
+def so3_exp_entries(wx: float, wy: float, wz: float) -> tuple:
+    """The nine entries (row-major) of ``exp([w]x) = I + a [w]x + b (w w^T - |w|^2 I)`` for one
+    rotation vector, as plain floats: the kernel compiles this very function and the NumPy twin of
+    :mod:`gspfk.fk_numpy` calls it as Python. A rotation vector that is not finite gives NaN
+    entries (never ``math``'s domain error), which the callers' finiteness tests reject."""
+    th2 = wx * wx + wy * wy + wz * wz
+    if not th2 < 1e300:  # inf, NaN or about to overflow: sin and cos would raise in Python
+        nan = math.nan
+        return (nan, nan, nan, nan, nan, nan, nan, nan, nan)
+    if th2 < 1e-8:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    c = 1.0 - b * th2
+    return (
+        c + b * wx * wx, b * wx * wy - a * wz, b * wx * wz + a * wy,
+        b * wx * wy + a * wz, c + b * wy * wy, b * wy * wz - a * wx,
+        b * wx * wz - a * wy, b * wy * wz + a * wx, c + b * wz * wz,
+    )  # fmt: skip
 
 
 def _lu_solve6(A, b, out):
@@ -88,112 +109,109 @@ def _legs(arm0, base, pivot, x, R, arm, leg, lengths):
         lengths[k] = math.sqrt(leg[k, 0] * leg[k, 0] + leg[k, 1] * leg[k, 1] + leg[k, 2] * leg[k, 2])
 
 
+def _scaled_jacobian(arm, leg, lengths, radius, J):
+    """Rows ``[u_i, r_i x u_i]``, rotation columns divided by the radius (rows O(1), ``|det| <= 8``)."""
+    for k in range(6):
+        ux, uy, uz = leg[k, 0] / lengths[k], leg[k, 1] / lengths[k], leg[k, 2] / lengths[k]
+        ax, ay, az = arm[k, 0], arm[k, 1], arm[k, 2]
+        J[k, 0], J[k, 1], J[k, 2] = ux, uy, uz
+        J[k, 3] = (ay * uz - az * uy) / radius
+        J[k, 4] = (az * ux - ax * uz) / radius
+        J[k, 5] = (ax * uy - ay * ux) / radius
+
+
+def _step(J, res, radius, det_min, damping, A, rhs, step):
+    """The Newton step ``J step = -res`` (the damped least-squares step where ``|det| <= det_min``),
+    unscaled to (mm, rad); zeros where it is not finite. Returns ``(|det J|, finite)``."""
+    for i in range(6):
+        rhs[i] = -res[i]
+        for j in range(6):
+            A[i, j] = J[i, j]
+    det = _lu_solve6(A, rhs, step)
+    if not det > det_min:
+        # near-singular: one damped least-squares step (J^T J + lam diag(J^T J) + eps I) d = -J^T r
+        for i in range(6):
+            s = 0.0
+            for k in range(6):
+                s -= J[k, i] * res[k]
+            rhs[i] = s
+            for j in range(6):
+                t = 0.0
+                for k in range(6):
+                    t += J[k, i] * J[k, j]
+                A[i, j] = t
+        for i in range(6):
+            A[i, i] += damping * A[i, i] + 1e-12 * damping
+        _lu_solve6(A, rhs, step)
+    ok = True
+    for i in range(6):
+        if i >= 3:
+            step[i] /= radius
+        if not math.isfinite(step[i]):
+            ok = False
+    if not ok:
+        for i in range(6):
+            step[i] = 0.0
+    return det, ok
+
+
+def _moved(x, R, step, x_n, R_n):
+    """``x_n = x + dx``, ``R_n = exp([dw]x) R``."""
+    e = so3_exp_entries(step[3], step[4], step[5])
+    for r in range(3):
+        x_n[r] = x[r] + step[r]
+        for c in range(3):
+            R_n[r, c] = e[3 * r] * R[0, c] + e[3 * r + 1] * R[1, c] + e[3 * r + 2] * R[2, c]
+
+
+def _max_abs_residual(lengths, target, p):
+    err = 0.0
+    for k in range(6):
+        a = abs(lengths[k] - target[p, k])
+        if a > err or a != a:
+            err = a
+    return err
+
+
 def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_min, damping, diverged,
             err_out, iters_out, det_out):  # fmt: skip
     n = target.shape[0]
-    arm = np.empty((6, 3))
-    leg = np.empty((6, 3))
-    lengths = np.empty(6)
-    arm_n = np.empty((6, 3))
-    leg_n = np.empty((6, 3))
-    len_n = np.empty(6)
-    res = np.empty(6)
-    J = np.empty((6, 6))
-    A = np.empty((6, 6))
-    rhs = np.empty(6)
-    step = np.empty(6)
-    x = np.empty(3)
-    R = np.empty((3, 3))
-    x_n = np.empty(3)
-    R_n = np.empty((3, 3))
-    E = np.empty((3, 3))
+    arm, leg, lengths = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
+    arm_n, leg_n, len_n = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
+    res, rhs, step = np.empty(6), np.empty(6), np.empty(6)
+    J, A = np.empty((6, 6)), np.empty((6, 6))
+    x, R, x_n, R_n = np.empty(3), np.empty((3, 3)), np.empty(3), np.empty((3, 3))
     for p in range(n):
-        for r in range(3):
-            x[r] = x_all[p, r]
-            for c in range(3):
-                R[r, c] = R_all[p, r, c]
+        x[:] = x_all[p]
+        R[:, :] = R_all[p]
         _legs(arm0, base, pivot, x, R, arm, leg, lengths)
-        err = 0.0
         for k in range(6):
             res[k] = lengths[k] - target[p, k]
-            a = abs(res[k])
-            if a > err or a != a:
-                err = a
+        err = _max_abs_residual(lengths, target, p)
         it = 0
         last_det = math.nan
         while err >= tol and it < max_iter:
-            # rows [u_i, r_i x u_i], rotation columns divided by the radius (rows O(1), |det| <= 8)
-            for k in range(6):
-                ux, uy, uz = leg[k, 0] / lengths[k], leg[k, 1] / lengths[k], leg[k, 2] / lengths[k]
-                ax, ay, az = arm[k, 0], arm[k, 1], arm[k, 2]
-                J[k, 0], J[k, 1], J[k, 2] = ux, uy, uz
-                J[k, 3] = (ay * uz - az * uy) / radius
-                J[k, 4] = (az * ux - ax * uz) / radius
-                J[k, 5] = (ax * uy - ay * ux) / radius
-            for i in range(6):
-                rhs[i] = -res[i]
-                for j in range(6):
-                    A[i, j] = J[i, j]
-            det = _lu_solve6(A, rhs, step)
-            if not det > det_min:
-                # near-singular: one damped least-squares step (J^T J + lam diag(J^T J) + eps I) d = -J^T r
-                for i in range(6):
-                    s = 0.0
-                    for k in range(6):
-                        s -= J[k, i] * res[k]
-                    rhs[i] = s
-                    for j in range(6):
-                        t = 0.0
-                        for k in range(6):
-                            t += J[k, i] * J[k, j]
-                        A[i, j] = t
-                for i in range(6):
-                    A[i, i] += damping * A[i, i] + 1e-12 * damping
-                _lu_solve6(A, rhs, step)
-            ok = True
-            for i in range(6):
-                if i >= 3:
-                    step[i] /= radius
-                if not math.isfinite(step[i]):
-                    ok = False
-            if not ok:
-                for i in range(6):
-                    step[i] = 0.0
-            e = so3_exp_entries(step[3], step[4], step[5])
-            for r in range(3):
-                for cc in range(3):
-                    E[r, cc] = e[3 * r + cc]
-            for r in range(3):
-                x_n[r] = x[r] + step[r]
-                for cc in range(3):
-                    R_n[r, cc] = E[r, 0] * R[0, cc] + E[r, 1] * R[1, cc] + E[r, 2] * R[2, cc]
+            _scaled_jacobian(arm, leg, lengths, radius, J)
+            det, ok = _step(J, res, radius, det_min, damping, A, rhs, step)
+            _moved(x, R, step, x_n, R_n)
             _legs(arm0, base, pivot, x_n, R_n, arm_n, leg_n, len_n)
-            e_new = 0.0
-            for k in range(6):
-                a = abs(len_n[k] - target[p, k])
-                if a > e_new or a != a:
-                    e_new = a
+            e_new = _max_abs_residual(len_n, target, p)
             it += 1
             last_det = det
             accept = ok and math.isfinite(e_new)
             if accept:
-                for r in range(3):
-                    x[r] = x_n[r]
-                    for cc in range(3):
-                        R[r, cc] = R_n[r, cc]
+                x[:] = x_n
+                R[:, :] = R_n
+                arm[:, :] = arm_n
+                leg[:, :] = leg_n
                 for k in range(6):
                     lengths[k] = len_n[k]
                     res[k] = len_n[k] - target[p, k]
-                    for r in range(3):
-                        arm[k, r] = arm_n[k, r]
-                        leg[k, r] = leg_n[k, r]
                 err = e_new
             if not accept or e_new > diverged:
                 break  # a plain Newton iterate that has run off will not come back
-        for r in range(3):
-            x_all[p, r] = x[r]
-            for cc in range(3):
-                R_all[p, r, cc] = R[r, cc]
+        x_all[p] = x
+        R_all[p] = R
         err_out[p] = err
         iters_out[p] = it
         det_out[p] = last_det
@@ -211,9 +229,9 @@ def _compiled():
         numba.njit(cache=True)(_legs)
         cache = True
     except RuntimeError:
-        cache = False  # compile in every process (~2 s) rather than fail
+        cache = False  # compile in every process rather than fail
     opts = dict(cache=cache, nogil=True, error_model="numpy")
-    for name in ("_lu_solve6", "_legs", "so3_exp_entries"):
+    for name in ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_step", "_moved", "_max_abs_residual"):
         g[name] = numba.njit(**opts)(g[name])
     return numba.njit(**opts)(_kernel)
 
@@ -232,8 +250,8 @@ class KernelGeometry:
 
 def solve_one(kg: KernelGeometry, leg_lengths_mm: np.ndarray, x: np.ndarray, R: np.ndarray, *, tol_mm: float,
               max_iter: int, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
-    """One pose through the kernel, NumPy in and out, no checks (``gspfk.fk``'s single-pose path:
-    ~10 us where the torch loop costs ~1.5 ms and the NumPy twin ~0.12 ms).
+    """One pose through the kernel, NumPy in and out, no checks (``gspfk.fk``'s single-pose path;
+    its cost beside the torch loop and the NumPy twin: ``python -m benchmarks.bench_fk``).
 
     Args:
         kg: the platform.

@@ -1,24 +1,108 @@
-"""Process-wide switches read from the environment, in one place.
+"""Process-wide switches read from the environment, in one place: no other gspfk module reads
+``os.environ`` (torchrun's ``WORLD_SIZE`` and ``LOCAL_RANK`` are listed too, for :func:`env_int`).
 
-``GSPFK_FAST``: fast mode for tests, notebooks under nbval and the book build. ``conftest.py`` sets
-it; notebooks read :data:`gspfk.FAST` and take their small and full configurations from the
-trainer's presets (``"fast"`` and ``"cpu"``).
+Every switch is listed in :data:`ENVIRONMENT` and parsed by one of three readers, each reading the
+environment anew on every call:
+
+* :func:`env_flag` for on/off switches: off where unset, empty, ``0``, ``false``, ``no`` or
+  ``off`` (any case, surrounding spaces ignored), on for any other value;
+* :func:`env_path` for folders; :func:`env_int` for integers.
+
+The switches:
+
+* ``GSPFK_FAST``: fast mode for tests, notebooks under nbval and the book build. ``conftest.py``
+  sets it; notebooks read :data:`gspfk.FAST` and take their small and full configurations from the
+  trainer's presets (``"fast"`` and ``"cpu"``). :func:`fast_mode`.
+* ``GSPFK_NO_NUMBA``: run the torch Newton loop instead of the compiled kernel of
+  :mod:`gspfk.newton_kernel` (:func:`numba_disabled`); ``GSPFK_NO_NUMBA=0`` or ``=false`` keeps the
+  kernel.
+* ``GSPFK_CACHE``: the folder of the dataset cache, ``~/.cache/gspfk`` when unset
+  (:func:`cache_dir`).
 """
 
 from __future__ import annotations
 
 import os
 import platform
+from pathlib import Path
 
-__all__ = ["FAST", "fast_mode", "intra_op_threads", "machine"]
+__all__ = [
+    "ENVIRONMENT",
+    "FAST",
+    "cache_dir",
+    "env_flag",
+    "env_int",
+    "env_path",
+    "fast_mode",
+    "intra_op_threads",
+    "machine",
+    "numba_disabled",
+]
+
+#: Every environment variable gspfk reads, with what it does.
+ENVIRONMENT = {
+    "GSPFK_FAST": "fast mode (tests, notebooks, book): small data, short runs",
+    "GSPFK_NO_NUMBA": "run the torch Newton loop instead of the compiled numba kernel",
+    "GSPFK_CACHE": "folder of the dataset cache (default ~/.cache/gspfk)",
+    "WORLD_SIZE": "torchrun: number of processes",
+    "LOCAL_RANK": "torchrun: this process's GPU",
+}
 
 _FALSE = ("", "0", "false", "no", "off")
 
 
+def _known(name: str) -> str:
+    if name not in ENVIRONMENT:
+        raise KeyError(f"{name!r} is not a gspfk environment switch; known: {', '.join(ENVIRONMENT)}")
+    return name
+
+
+def env_flag(name: str) -> bool:
+    """An on/off switch from the environment: False where unset or ``""``, ``0``, ``false``, ``no``,
+    ``off`` (any case), True otherwise.
+
+    Raises:
+        KeyError: ``name`` is not in :data:`ENVIRONMENT` (a misspelt switch is a bug, not "off").
+    """
+    return os.environ.get(_known(name), "").strip().lower() not in _FALSE
+
+
+def env_path(name: str, default: str | os.PathLike | None = None) -> Path | None:
+    """A folder or file from the environment (``~`` expanded), ``default`` where unset or empty."""
+    value = os.environ.get(_known(name), "").strip()
+    if not value:
+        return None if default is None else Path(default)
+    return Path(value).expanduser()
+
+
+def env_int(name: str, default: int) -> int:
+    """An integer from the environment, ``default`` where unset or empty.
+
+    Raises:
+        ValueError: a value that is not an integer.
+    """
+    value = os.environ.get(_known(name), "").strip()
+    if not value:
+        return default
+    try:
+        return int(value)
+    except ValueError:
+        raise ValueError(f"{name}={value!r} must be an integer") from None
+
+
 def fast_mode() -> bool:
-    """True when the environment variable ``GSPFK_FAST`` holds a true value (anything but empty,
-    ``0``, ``false``, ``no`` or ``off``, case-insensitive); read anew on every call."""
-    return os.environ.get("GSPFK_FAST", "").strip().lower() not in _FALSE
+    """``GSPFK_FAST`` (:func:`env_flag`); read anew on every call."""
+    return env_flag("GSPFK_FAST")
+
+
+def numba_disabled() -> bool:
+    """``GSPFK_NO_NUMBA`` (:func:`env_flag`): the compiled Newton kernel is switched off."""
+    return env_flag("GSPFK_NO_NUMBA")
+
+
+def cache_dir() -> Path:
+    """``GSPFK_CACHE`` (:func:`env_path`), or ``~/.cache/gspfk``."""
+    return env_path("GSPFK_CACHE", Path.home() / ".cache" / "gspfk")
 
 
 #: :func:`fast_mode` at import time.
@@ -48,9 +132,8 @@ def machine() -> dict:
 class intra_op_threads:
     """``with intra_op_threads(n):`` torch's intra-op thread count is ``n`` inside (a process-wide
     setting, restored on exit; ``None`` leaves it alone). On a machine whose cores are busy, fewer
-    threads than cores avoid OpenMP's spin-waiting: measured on 2 cores beside a busy process, a
-    tiny training epoch took 28 s with 2 threads and 0.54 s with 1.
-    A class, not a generator context manager: it sits on the ~200 us single-pose path."""
+    threads than cores avoid OpenMP's spin-waiting (the measurements are in the README's table,
+    ``python -m benchmarks.bench_fk``). A class, not a generator context manager: it sits on the single-pose path."""
 
     __slots__ = ("n", "old")
 

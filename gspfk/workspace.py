@@ -1,4 +1,4 @@
-"""The workspace box of Table 1 and membership tests.
+"""The workspace box of Table 1 and membership tests: the one home of Table 1 in the package.
 
 A pose is inside the box when ``|x|, |y|, |z| <= position_range_mm`` and its XYZ Euler angles
 (``R = Rx Ry Rz``, see :mod:`gspfk.rotations`) satisfy ``|rx|, |ry|, |rz| <= angle_range_deg``.
@@ -14,7 +14,12 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["TABLE1_BOX", "WorkspaceBox"]
+__all__ = ["TABLE1_ANGLE_RANGE_DEG", "TABLE1_BOX", "TABLE1_POSITION_RANGE_MM", "WorkspaceBox"]
+
+#: Table 1 of the paper: x, y and z each uniform in +-50 mm.
+TABLE1_POSITION_RANGE_MM = 50.0
+#: Table 1 of the paper: rx, ry and rz (Euler XYZ) each uniform in +-30 deg.
+TABLE1_ANGLE_RANGE_DEG = 30.0
 
 
 @dataclass(frozen=True)
@@ -26,11 +31,11 @@ class WorkspaceBox:
         angle_range_deg: half-width in each XYZ Euler angle, deg.
     """
 
-    position_range_mm: float = 50.0
-    angle_range_deg: float = 30.0
+    position_range_mm: float = TABLE1_POSITION_RANGE_MM
+    angle_range_deg: float = TABLE1_ANGLE_RANGE_DEG
 
     def __post_init__(self) -> None:
-        if not (self.position_range_mm > 0 and 0 < self.angle_range_deg < 90):
+        if not (0 < self.position_range_mm < math.inf and 0 < self.angle_range_deg < 90):
             raise ValueError(
                 "a workspace box needs position_range_mm > 0 and 0 < angle_range_deg < 90 (Euler XYZ is "
                 f"unique there), got {self.position_range_mm}, {self.angle_range_deg}"
@@ -68,5 +73,5 @@ class WorkspaceBox:
         return inside and max(map(abs, angles)) <= lim
 
 
-#: The box of the paper's Table 1, +-50 mm and +-30 deg.
-TABLE1_BOX = WorkspaceBox(50.0, 30.0)
+#: The box of the paper's Table 1 (:data:`TABLE1_POSITION_RANGE_MM`, :data:`TABLE1_ANGLE_RANGE_DEG`).
+TABLE1_BOX = WorkspaceBox(TABLE1_POSITION_RANGE_MM, TABLE1_ANGLE_RANGE_DEG)

@@ -76,7 +76,7 @@ def test_unreachable_leg_lengths(method):
     geom = GSPGeometry.paper()
     # [100, 5000, ...]: |c2 - a2| <= |c2 - c1| + |c1 - a1| + |a1 - a2| = 1050 + 100 + 500 < 5000
     bad = torch.tensor(
-        [[100.0] * 6, [100.0, 5000.0] * 3, [1306.7, 1306.7, 1306.6, 1306.7, 1306.7, 100.0], [-5.0] * 6],
+        [[100.0] * 6, [100.0, 5000.0] * 3, [1306.7, 1306.7, 1306.6, 1306.7, 1306.7, 100.0], [5.0] * 6],
         dtype=torch.float64,
     )
     sol = gspfk.forward_kinematics(geom, bad, "home", method=method)
