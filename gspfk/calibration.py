@@ -19,13 +19,19 @@ from measurements, by Levenberg-Marquardt (damped Gauss-Newton) on one of two re
   through :func:`gspfk.fk.forward_kinematics`, whose implicit-function gradient reaches the hinge
   points: the differentiable FK at work.
 
-Gauge: the base frame is the frame the poses are measured in, so all 36 coordinates are
-observable from poses that vary in all six directions; the damping handles poses that do not.
-The pivot ``p`` is a convention, not a physical point: it is kept fixed.
+Identifiability: the base frame is the frame the poses are measured in, so all 36 coordinates
+(and the offsets) are observable from poses that vary in all six directions. From positions only,
+a common turn of the top points about the pivot is not (a *gauge*: 3 directions, fixed by
+:func:`align_top_points`). Too few poses, repeated poses or pure translations leave more
+directions undetermined: a zero residual then proves nothing. Each calibration therefore compares
+the numerical rank of its Jacobian at the solution with the number of unknowns less the gauge; a
+shortfall is reported (``Calibration.rank``, ``unidentifiable``), warned about, and the result is
+not ``converged``. The pivot ``p`` is a convention, not a physical point: it is kept fixed.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import torch
@@ -44,6 +50,14 @@ __all__ = [
     "perturbed_geometry",
 ]
 
+#: The unknowns, in order: base hinge points, top hinge points (mm), leg offsets (mm).
+PARAMETER_NAMES = tuple(f"{p}{i}.{c}" for p in "AB" for i in range(1, 7) for c in "xyz") + tuple(
+    f"o{i}" for i in range(1, 7)
+)
+#: A singular value of the Jacobian below this fraction of the largest counts as zero: good
+#: calibrations sit above 1e-4, undetermined directions near 1e-16.
+RANK_RTOL = 1e-8
+
 
 @dataclass
 class Calibration:
@@ -56,8 +70,15 @@ class Calibration:
         rms: root-mean-square residual at the end (mm; rotation rows count as mm through
             ``rotation_scale_mm``).
         iterations: Levenberg-Marquardt iterations taken.
-        converged: the relative decrease of the cost fell below ``tol`` within ``max_iter``.
+        converged: the relative decrease of the cost fell below ``tol`` within ``max_iter``, *and*
+            the measurements determine every unknown (but the gauge).
         history: the rms residual before each iteration and at the end.
+        rank: numerical rank of the residual's Jacobian at the solution.
+        n_unknowns: 36, or 42 with leg offsets.
+        gauge: directions no measurement can see (3 from positions only: the turn of the top
+            points about the pivot; else 0). Identifiable: ``rank + gauge == n_unknowns``.
+        unidentifiable: the unknowns (:data:`PARAMETER_NAMES`) that the measurements leave
+            undetermined, alone or in combination with others; empty when identifiable.
     """
 
     geometry: GSPGeometry
@@ -66,6 +87,10 @@ class Calibration:
     iterations: int
     converged: bool
     history: list[float] = field(default_factory=list)
+    rank: int | None = None
+    n_unknowns: int | None = None
+    gauge: int = 0
+    unidentifiable: tuple[str, ...] = ()
 
     def corrected_leg_lengths_mm(self, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
         """Measured ``(..., 6)`` leg lengths with the estimated offsets removed, ready for FK."""
@@ -97,6 +122,8 @@ def _check_common(geom, leg_lengths_mm, max_iter, tol, damping):
     check_leg_lengths(leg_lengths_mm)
     if leg_lengths_mm.dim() != 2:
         raise ValueError(f"leg_lengths_mm must have shape (N, 6), got {tuple(leg_lengths_mm.shape)}")
+    if leg_lengths_mm.shape[0] == 0:
+        raise ValueError("calibration needs measured poses: leg_lengths_mm has shape (0, 6)")
     if not (isinstance(max_iter, int) and max_iter >= 1):
         raise ValueError(f"max_iter must be an integer >= 1, got {max_iter!r}")
     if not tol > 0:
@@ -112,6 +139,8 @@ def _levenberg_marquardt(residual_and_jacobian, theta, *, max_iter, tol, damping
     cost = float(r @ r)
     history = [(cost / r.numel()) ** 0.5]
     lam, converged, it = damping, False, 0
+    if J is None:
+        raise ValueError("the residual cannot be evaluated at the nominal platform")
     for it in range(1, max_iter + 1):  # noqa: B007  (the count is returned)
         JtJ, Jtr = J.T @ J, J.T @ r
         diag = JtJ.diagonal().clamp_min(1e-12)
@@ -131,7 +160,32 @@ def _levenberg_marquardt(residual_and_jacobian, theta, *, max_iter, tol, damping
         if decrease < tol:
             converged = True
             break
-    return theta, history, it, converged
+    return theta, history, it, converged, J
+
+
+def _top_turn_gauge(g0: GSPGeometry, n: int) -> torch.Tensor:
+    """``(n, 3)`` orthonormal: the unknowns' change when the top points turn about the pivot."""
+    arm = (g0.top_points_mm - g0.pivot_mm).double()
+    G = torch.zeros(n, 3, dtype=torch.float64)
+    for k in range(3):
+        w = torch.zeros(3, dtype=torch.float64)
+        w[k] = 1.0
+        G[18:36, k] = torch.linalg.cross(w.expand(6, 3), arm).reshape(-1)
+    return torch.linalg.qr(G)[0]
+
+
+def _identifiability(J: torch.Tensor, gauge: torch.Tensor | None) -> tuple[int, tuple[str, ...]]:
+    """``(rank of J, unknowns in the null space of J that the gauge does not explain)``."""
+    J = J.detach().double()
+    n = J.shape[1]
+    s = torch.linalg.svdvals(J)
+    rank = int((s > RANK_RTOL * s[0]).sum()) if s.numel() and s[0] > 0 else 0
+    # the gauge fixed by rows of its own: what stays free is undetermined by the measurements
+    A = J if gauge is None else torch.cat([J, float(s[0]) * gauge.T])
+    _, sa, Vh = torch.linalg.svd(A, full_matrices=True)
+    free = Vh[int((sa > RANK_RTOL * sa[0]).sum()) :]
+    weight = free.norm(dim=0) if free.shape[0] else torch.zeros(n, dtype=torch.float64)
+    return rank, tuple(PARAMETER_NAMES[j] for j in range(n) if weight[j] > 1e-6)
 
 
 def align_top_points(geom: GSPGeometry, reference: GSPGeometry) -> GSPGeometry:
@@ -159,13 +213,26 @@ def perturbed_geometry(geom: GSPGeometry, sigma_mm: float, generator: torch.Gene
     return GSPGeometry(g.base_points_mm + noise[0], g.top_points_mm + noise[1], g.pivot_mm)
 
 
-def _result(geom, theta, n_offsets, history, it, converged, align=False) -> Calibration:
+def _result(geom, theta, n_offsets, history, it, converged, J, align=False) -> Calibration:
     th = theta.detach()
+    n = th.numel()
+    gauge = _top_turn_gauge(geom.to(dtype=torch.float64), n) if align else None
+    rank, free = _identifiability(J, gauge)
+    if free:
+        warnings.warn(
+            f"calibration: the Jacobian has rank {rank}, short of the {n - (3 if align else 0)} observable unknowns"
+            + (" (36 or 42, less the 3 of the unobservable turn of the platform frame)" if align else "")
+            + f"; not identifiable: {', '.join(free[:12])}{' ...' if len(free) > 12 else ''}. Measure more"
+            " poses that vary in all six directions. The result is not converged.",
+            RuntimeWarning,
+            stacklevel=3,
+        )
     g = GSPGeometry(th[:18].view(6, 3), th[18:36].view(6, 3), geom.pivot_mm.to(th))
     if align:
         g = align_top_points(g, geom.to(dtype=th.dtype))
     offsets = th[36:] if n_offsets else torch.zeros(6, dtype=th.dtype)
-    return Calibration(g.to(dtype=geom.dtype), offsets.to(geom.dtype), history[-1], it, converged, history)
+    return Calibration(g.to(dtype=geom.dtype), offsets.to(geom.dtype), history[-1], it, converged and not free,
+                       history, rank, n, 3 if align else 0, free)  # fmt: skip
 
 
 def calibrate(
@@ -217,10 +284,10 @@ def calibrate(
         r = torch.func.vmap(one_pose, in_dims=(None, 0, 0))(theta, x, R) - legs
         return r.reshape(-1), jac(theta, x, R).reshape(-1, theta.numel())
 
-    theta, history, it, converged = _levenberg_marquardt(
+    theta, history, it, converged, J = _levenberg_marquardt(
         residual_and_jacobian, _theta0(g0, n_off), max_iter=max_iter, tol=tol, damping=damping
     )
-    return _result(geom, theta, n_off, history, it, converged)
+    return _result(geom, theta, n_off, history, it, converged, J)
 
 
 def _fk_problem(geom, legs, x_meas, R_meas, n_off, rotation_scale_mm):
@@ -311,8 +378,22 @@ def calibrate_from_fk(
     if not rotation_scale_mm > 0:
         raise ValueError(f"rotation_scale_mm must be positive, got {rotation_scale_mm}")
     n_off = 6 if leg_offsets else 0
+    _check_start_solves(geom, legs, x_meas, R_meas)
     theta0, residual_and_jacobian, _ = _fk_problem(geom, legs, x_meas, R_meas, n_off, rotation_scale_mm)
-    theta, history, it, converged = _levenberg_marquardt(
+    theta, history, it, converged, J = _levenberg_marquardt(
         residual_and_jacobian, theta0, max_iter=max_iter, tol=tol, damping=damping
     )
-    return _result(geom, theta, n_off, history, it, converged, align=R_meas is None)
+    return _result(geom, theta, n_off, history, it, converged, J, align=R_meas is None)
+
+
+def _check_start_solves(geom, legs, x_meas, R_meas) -> None:
+    """The FK residual needs a solution at the nominal platform for every pose: name those without."""
+    start = "home" if R_meas is None else (x_meas, R_meas)
+    sol = forward_kinematics(geom.to(dtype=torch.float64), legs, start, box=None, tol_mm=1e-11)
+    bad = (~sol.converged).nonzero().squeeze(-1).tolist()
+    if bad:
+        raise ValueError(
+            f"forward kinematics of the nominal platform does not converge for {len(bad)} of {legs.shape[0]} "
+            f"poses (indices {bad[:10]}{' ...' if len(bad) > 10 else ''}): their leg lengths are unreachable or "
+            "too far from the start; remove them, or measure rotations too (the solve then starts there)"
+        )

@@ -106,3 +106,65 @@ def test_bad_inputs():
         calibrate("paper", x, R, legs)
     with pytest.raises(ValueError, match="rotation_scale_mm"):
         calibrate_from_fk(NOMINAL, legs, x, R, rotation_scale_mm=0.0)
+
+
+def _translations_only(true, offsets, n):
+    x, _, _ = _measure(true, offsets, n)
+    R = torch.eye(3, dtype=torch.float64).expand(n, 3, 3)
+    return x, R, gspfk.inverse_kinematics(true, x, R) + offsets
+
+
+@pytest.mark.parametrize("case", ["3 poses", "50 copies of one pose", "pure translations"])
+def test_calibrate_refuses_to_converge_on_unidentifiable_measurements(case):
+    # each has a zero residual at a platform mm away from the true one: rank, not rms, tells
+    true, offsets = _platform()
+    if case == "3 poses":
+        x, R, legs = _measure(true, offsets, 3)
+    elif case == "50 copies of one pose":
+        x, R, legs = (t.expand((50,) + t.shape[1:]) for t in _measure(true, offsets, 1))
+    else:
+        x, R, legs = _translations_only(true, offsets, 30)
+    with pytest.warns(RuntimeWarning, match="not identifiable"):
+        cal = calibrate(NOMINAL, x, R, legs, leg_offsets=True)
+    assert cal.rms < 1e-9 and float(hinge_error_mm(cal.geometry, true).max()) > 1.0  # it fits, and is wrong
+    assert not cal.converged and cal.rank < cal.n_unknowns == 42 and cal.gauge == 0
+    assert len(cal.unidentifiable) > 0 and set(cal.unidentifiable) <= set(gspfk.calibration.PARAMETER_NAMES)
+
+
+def test_pure_translations_leave_exactly_the_leg_directions_undetermined():
+    # R = I throughout: only b_i - a_i (and o_i) enter, so moving a_i and b_i together is invisible
+    true, offsets = _platform()
+    with pytest.warns(RuntimeWarning):
+        cal = calibrate(NOMINAL, *_translations_only(true, offsets, 30))
+    assert cal.rank == 18 and cal.n_unknowns == 36
+
+
+def test_a_good_calibration_is_identifiable_also_from_positions_up_to_the_gauge():
+    true, offsets = _platform(seed=4)
+    x, R, legs = _measure(true, offsets, 20)
+    cal = calibrate(NOMINAL, x, R, legs, leg_offsets=True)
+    assert cal.converged and cal.rank == 42 and cal.unidentifiable == ()
+    x, _, legs = _measure(true, offsets, 40)
+    cal = calibrate_from_fk(NOMINAL, legs, x, None, leg_offsets=True)
+    assert cal.converged and cal.gauge == 3 and cal.rank == 39 and cal.unidentifiable == ()
+
+
+def test_fk_calibration_from_two_poses_is_not_converged():
+    true, offsets = _platform(seed=4)
+    x, _, legs = _measure(true, offsets, 2)
+    with pytest.warns(RuntimeWarning, match="not identifiable"):
+        cal = calibrate_from_fk(NOMINAL, legs, x, None)
+    assert not cal.converged and cal.rank == 6 and cal.gauge == 3
+    assert float(hinge_error_mm(cal.geometry, true, align_top=True).max()) > 1.0
+
+
+def test_calibration_without_poses_or_with_an_unsolvable_pose_says_so():
+    x, R, legs = _measure(*_platform(), 5)
+    with pytest.raises(ValueError, match="needs measured poses"):
+        calibrate(NOMINAL, x[:0], R[:0], legs[:0])
+    with pytest.raises(ValueError, match="needs measured poses"):
+        calibrate_from_fk(NOMINAL, legs[:0], x[:0])
+    legs = legs.clone()
+    legs[2] = torch.tensor([100.0, 5000.0] * 3, dtype=torch.float64)  # no pose has these legs
+    with pytest.raises(ValueError, match=r"does not converge for 1 of 5 poses \(indices \[2\]\)"):
+        calibrate_from_fk(NOMINAL, legs, x)
