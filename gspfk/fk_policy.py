@@ -37,6 +37,7 @@ __all__ = [
     "SINGULAR_DET",
     "SuccessMasks",
     "ambiguous_mask",
+    "box_leg_bounds",
     "reachable",
     "scaled_abs_det",
     "second_tries",
@@ -105,6 +106,24 @@ def reachable(g, target: torch.Tensor) -> torch.Tensor:
     return ok.flatten(1).all(-1)
 
 
+def box_leg_bounds(g, box: WorkspaceBox, cells: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(low, high)``, ``(6,)`` each: every pose in the box has leg lengths within these bounds.
+
+    The Euler box is cut into ``cells^3`` cubes of half-width h; at a cube's centre R_c,
+    ``|R v - R_c v| <= 3 h |v|`` (each Euler angle turns ``v = b_i - p`` at most ``|v|`` per rad),
+    and a position in the box moves a hinge point by at most ``sqrt(3)`` times its half-width; a
+    leg length is 1-Lipschitz in both.
+    """
+    h = math.radians(box.angle_range_deg) / cells
+    c = -math.radians(box.angle_range_deg) + h * (2 * torch.arange(cells, dtype=torch.float64) + 1)
+    eul = torch.cartesian_prod(c, c, c)
+    gd = g.to(dtype=torch.float64, device="cpu")
+    lengths = leg_vectors(gd, torch.zeros(1, 3, dtype=torch.float64), euler_to_matrix(eul)).lengths_mm
+    arm = torch.linalg.norm(gd.top_points_mm - gd.pivot_mm, dim=-1)
+    slack = 3 * h * arm + math.sqrt(3) * box.position_range_mm
+    return lengths.amin(0) - slack, lengths.amax(0) + slack
+
+
 def _spread_starts(box: WorkspaceBox, dtype, device):
     """Home, then :data:`RESCUE_STARTS` seeded poses spread through the box."""
     gen = torch.Generator().manual_seed(0)
@@ -125,8 +144,10 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
         ``(x, R, err, iterations, rescued)``: ``rescued`` the indices of the replaced poses.
     """
     bad = ((err >= tol_mm) | ~box.contains(x, R)).nonzero().squeeze(-1)
-    if bad.numel():
-        bad = bad[reachable(g, target[bad]).to(bad.device)]
+    if bad.numel():  # only where a solution in the box may exist
+        low, high = (t.to(target) for t in box_leg_bounds(g, box))
+        t = target[bad]
+        bad = bad[reachable(g, t) & ((t >= low) & (t <= high)).all(-1)]
     if bad.numel() == 0:
         return x, R, err, iters, bad
     n, dev = bad.numel(), x.device
