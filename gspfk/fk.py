@@ -29,7 +29,11 @@ import torch
 from . import newton_kernel
 from .fk_init import initial_pose
 from .fk_numpy import _check_settings, solve_one_pose
-from .fk_policy import AMBIGUITY_DET, SINGULAR_DET, SuccessMasks, ambiguous_mask, second_tries, success_mask
+from .fk_policy import AMBIGUITY_DET as AMBIGUITY_DET  # (kept importable from here; home: fk_policy)
+from .fk_policy import SINGULAR_DET as SINGULAR_DET
+from .fk_policy import SuccessMasks as SuccessMasks
+from .fk_policy import ambiguous_mask, second_tries
+from .fk_policy import success_mask as success_mask  # (documented in gspfk.metrics)
 from .geometry import GSPGeometry
 from .ik import (
     SUPPORTED_DTYPES,
@@ -47,9 +51,6 @@ from .settings import intra_op_threads
 from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = ["Backend", "FKSolution", "forward_kinematics", "initial_pose", "pick_backend", "solve_trajectory"]
-# Kept importable from here for existing code; their home is gspfk.fk_policy (success_mask's
-# documented one gspfk.metrics).
-_MOVED = (AMBIGUITY_DET, SINGULAR_DET, SuccessMasks, success_mask)
 
 
 @dataclass

@@ -140,7 +140,14 @@ class SinglePoseSolver:
     def __init__(self, geom: GSPGeometry, tol_mm: float = 1e-4, max_iter: int = 50, *,
                  box: WorkspaceBox | None = TABLE1_BOX, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
         _check_settings(tol_mm, max_iter, minimum=1)
-        self.geometry = geom
+        # a detached float64 copy for the (rare) torch ambiguity search; no reference to ``geom``
+        # itself, so that the per-geometry cache below cannot keep it alive
+        self._geometry = GSPGeometry._unchecked(
+            *(
+                t.detach().to(dtype=torch.float64, device="cpu")
+                for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm)
+            )
+        )
         self.base_mm = geom.base_points_mm.detach().double().cpu().numpy()
         self.pivot_mm = geom.pivot_mm.detach().double().cpu().numpy()
         self.arm_home_mm = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
@@ -213,7 +220,7 @@ class SinglePoseSolver:
 
     def _ambiguous(self, L, x, R) -> bool:
         # the batched policy on a batch of one: rare (near the singular surface only)
-        g = self.geometry.to(dtype=torch.float64, device="cpu")
+        g = self._geometry
         t = [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, x, R)]
         return bool(ambiguous_mask(g, t[0], t[1], t[2], torch.ones(1, dtype=torch.bool), self.box)[0])
 

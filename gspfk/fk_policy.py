@@ -137,8 +137,10 @@ def _spread_starts(box: WorkspaceBox, dtype, device):
 
 def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: float, max_iter: int):
     """Solve again the poses that did not converge or converged outside the box (flat batches,
-    updated in place): Levenberg-Marquardt from home and from the spread starts; the first start
-    (home first) that converges inside the box replaces what the first solve found.
+    updated in place): Levenberg-Marquardt from home and from the spread starts, at most
+    ``min(max_iter, RESCUE_MAX_ITER)`` iterations each; the first start (home first) that converges
+    inside the box replaces what the first solve found. Legs that fail :func:`reachable` or lie
+    outside :func:`box_leg_bounds` have no solution in the box and are not tried.
 
     Returns:
         ``(x, R, err, iterations, rescued)``: ``rescued`` the indices of the replaced poses.

@@ -34,7 +34,9 @@ def test_no_environment_reads_outside_settings(name):
     assert "os.environ" not in src and "getenv" not in src, f"gspfk/{name}.py reads the environment"
 
 
-def test_the_per_geometry_cache_writes_nothing_onto_the_geometry():
+@pytest.mark.parametrize("no_numba", ["0", "1"])
+def test_the_per_geometry_cache_writes_nothing_onto_the_geometry(no_numba, monkeypatch):
+    monkeypatch.setenv("GSPFK_NO_NUMBA", no_numba)
     geom = gspfk.GSPGeometry.paper()
     before = set(vars(geom))
     legs = geom.home_leg_lengths_mm + 3.0
@@ -47,10 +49,11 @@ def test_the_per_geometry_cache_writes_nothing_onto_the_geometry():
     ref = gspfk.forward_kinematics(geom, legs[None])
     torch.testing.assert_close(moved.position_mm, ref.position_mm[0], rtol=0, atol=1e-9)
     # the entry goes with the geometry
-    n = len(fk_numpy._CACHE)
+    mine = [k for k in fk_numpy._CACHE if k[0] == id(geom)]
+    assert mine
     del geom, one, moved, ref
     gc.collect()
-    assert len(fk_numpy._CACHE) < n
+    assert not any(k in fk_numpy._CACHE for k in mine)  # nothing in the cache keeps the geometry alive
 
 
 def test_one_function_picks_the_backend(monkeypatch):
