@@ -90,9 +90,6 @@ except (ImportError, AttributeError):  # pragma: no cover - a NumPy without it
 
     _det = np.linalg.det
 
-#: The dtypes the solvers accept for leg lengths and poses.
-SUPPORTED_DTYPES = ("float32", "float64")
-
 
 def _check_settings(tol_mm, max_iter, minimum: int = 0) -> None:
     if isinstance(tol_mm, bool) or not (isinstance(tol_mm, numbers.Real) and 0 < tol_mm < math.inf):
@@ -102,11 +99,12 @@ def _check_settings(tol_mm, max_iter, minimum: int = 0) -> None:
 
 
 def _legs_array(leg_lengths_mm) -> np.ndarray:
-    dt = getattr(leg_lengths_mm, "dtype", None)
-    if dt is not None and str(dt).replace("torch.", "") not in SUPPORTED_DTYPES:
-        raise ValueError(f"leg_lengths_mm must be {' or '.join(SUPPORTED_DTYPES)}, got {dt}")
     if isinstance(leg_lengths_mm, torch.Tensor):
+        if leg_lengths_mm.dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"leg_lengths_mm must be float32 or float64, got {leg_lengths_mm.dtype}")
         leg_lengths_mm = leg_lengths_mm.detach().cpu().numpy()
+    elif isinstance(leg_lengths_mm, np.ndarray) and leg_lengths_mm.dtype not in (np.float32, np.float64):
+        raise ValueError(f"leg_lengths_mm must be float32 or float64, got {leg_lengths_mm.dtype}")
     L = np.asarray(leg_lengths_mm, dtype=np.float64)
     if L.shape != (6,):
         raise ValueError(
