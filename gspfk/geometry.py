@@ -20,7 +20,7 @@ Erratum
 Table 2 of the paper prints A_5y = +923.7 mm. It must be **-923.7 mm**: with that sign the base
 hinge set is mirror-symmetric about the y-z plane (A_1<->A_2, A_3<->A_6, A_4<->A_5) like the top set,
 the three base hinge pairs are all 500 mm apart, and the six home leg lengths agree to 0.13 mm
-(1306.64-1306.77 mm). With the printed +923.7 leg 5 would be 1938 mm long at home.
+(1306.64-1306.77 mm). With the printed +923.7 leg 5 would be 2039.7 mm long at home, 733 mm longer than the others.
 """
 
 from __future__ import annotations
