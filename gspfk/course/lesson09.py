@@ -7,6 +7,9 @@ import math
 
 import torch
 
+from ..data import sample_poses
+from ..geometry import GSPGeometry
+from ..ik import leg_jacobian
 from ..rotations import geodesic_angle, so3_exp
 from .checking import Case, Exercise, Mistake, allclose, register
 from .solutions import lesson09 as solutions
@@ -18,7 +21,11 @@ AMBIGUITY_CANDIDATES = solutions.AMBIGUITY_CANDIDATES
 
 # ---------------------------------------------------------------------------- exercise 1
 def _largest_condition() -> set[int]:
-    return {40587, 95901}  # the two largest condition numbers of the candidates (test-checked)
+    """The two candidates with the largest condition number of the leg Jacobian."""
+    poses = sample_poses(100_000, generator=torch.Generator().manual_seed(0))
+    idx = torch.tensor(AMBIGUITY_CANDIDATES)
+    cond = torch.linalg.cond(leg_jacobian(GSPGeometry.paper(), poses.position_mm[idx], poses.rotation[idx]))
+    return {int(i) for i in idx[cond.argsort(descending=True)[:2]]}
 
 
 check_ambiguous_poses = register(

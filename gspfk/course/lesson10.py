@@ -3,6 +3,8 @@ a calibration from positions only)."""
 
 from __future__ import annotations
 
+import numbers
+
 import torch
 
 from ..calibration import calibrate_from_fk, perturbed_geometry
@@ -75,15 +77,21 @@ check_lm_step = register(
 
 
 # ---------------------------------------------------------------------------- exercise 2
+def _same_count(got, want) -> str | None:
+    if isinstance(got, bool) or not isinstance(got, (numbers.Integral, torch.Tensor)):
+        return f"expected a whole number (int), got {type(got).__name__}"
+    if isinstance(got, torch.Tensor) and (got.numel() != 1 or got.is_floating_point()):
+        return "expected a single whole number"
+    return None if int(got) == want else f"{int(got)} is not the number of identifiable combinations"
+
+
 check_identifiable_from_heights = register(
     Exercise(
         "identifiable_from_heights",
         "how many parameter combinations a height-only tracker identifies",
         solutions.identifiable_from_heights,
         kind="value",
-        compare=lambda got, want: (
-            None if isinstance(got, int) and got == want else f"{got!r} is not the number of identifiable combinations"
-        ),
+        compare=_same_count,
         mistakes=[
             Mistake(
                 "no_gauge",
