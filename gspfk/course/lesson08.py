@@ -159,7 +159,7 @@ def _simple_decrease(geom, legs, x, R, c=1e-4):
 check_line_search_step = register(
     Exercise(
         "line_search_step",
-        "a Newton step with Armijo backtracking (sufficient decrease of |r|^2 / 2)",
+        "a Newton step with Armijo backtracking (sufficient decrease of the squared residual)",
         solutions.line_search_step,
         _line_search_cases,
         compare=allclose(atol=1e-8, rtol=0.0),
