@@ -242,7 +242,8 @@ def register(exercise: Exercise) -> Callable[..., CheckResult]:
         return exercise.check(answer, seed=seed, verbose=verbose)
 
     checker.__name__ = f"check_{exercise.name}"
-    checker.__doc__ = f"Check your answer to the exercise '{exercise.title}' on fresh inputs; see :meth:`gspfk.course.checking.Exercise.check`."
+    see = ":meth:`gspfk.course.checking.Exercise.check`"
+    checker.__doc__ = f"Check your answer to the exercise '{exercise.title}' on fresh inputs; see {see}."
     checker.exercise = exercise
     return checker
 
