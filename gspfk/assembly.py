@@ -1,9 +1,22 @@
 """All assembly modes: every real forward-kinematics solution for a set of six leg lengths.
 
-A general 6-6 platform has up to 40 complex FK solutions; the real ones are its *assembly modes*.
-Leg lengths alone cannot tell them apart. :func:`assembly_modes` finds them by batched many-start
-Levenberg-Marquardt (starts spread over positions within a few platform sizes and rotations uniform
-on SO(3)), polishes each converged start with Newton to ``tol_mm`` and keeps the distinct ones.
+A general 6-6 platform has 40 complex FK solutions (Raghavan 1993; Husty 1996); the real ones are
+its *assembly modes*. Leg lengths alone cannot tell them apart. :func:`assembly_modes` finds them
+two ways:
+
+* ``method="homotopy"`` (default): parameter homotopy (:mod:`gspfk.modes_solve`): every complex
+  solution is tracked from a start system whose solutions are known, batched over leg sets in one
+  compiled call, and the real ones are polished by Newton to ``tol_mm``. The result is *certified*
+  (``complete``) when all of the platform's complex solutions were found: finite, nonsingular,
+  distinct. Then no real mode can be missing. The count is 40 for a general platform (all real on
+  Dietmaier's 1998 platform) and 28 for the paper's Table 2 platform, whose mirror-symmetric
+  hexagons send 12 of the 40 to infinity (measured: those paths run to ``e . e = 0``, rotations
+  that no real pose has). Where the certificate fails (a path fails, two meet, legs on the
+  singular surface) the random search below runs as well and the result says ``complete=False``.
+* ``method="search"``: batched many-start Levenberg-Marquardt (starts spread over positions within
+  a few platform sizes and rotations uniform on SO(3)), polished with Newton to ``tol_mm``, distinct
+  ones kept. A search can miss modes; it never certifies.
+
 Each mode carries the sign of ``det J`` (the side of the singular surface it lies on; home has
 det J > 0 here) and whether it lies inside a workspace box (Table 1 by default).
 
@@ -22,13 +35,18 @@ from dataclasses import dataclass
 
 import torch
 
+from . import modes_solve
 from .geometry import GSPGeometry
 from .ik import check_leg_lengths, jacobian_from_vectors, leg_vectors
 from .newton import newton_solve
-from .rotations import geodesic_angle, quaternion_to_matrix, so3_exp
+from .rotations import geodesic_angle, orthonormalize, quaternion_to_matrix, so3_exp
 from .workspace import TABLE1_BOX, WorkspaceBox
 
-__all__ = ["AssemblyModes", "assembly_modes", "nearby_modes"]
+__all__ = ["MAX_STARTS", "AssemblyModes", "assembly_modes", "nearby_modes"]
+
+#: the most search starts one call may run (all leg sets together): each start costs ~3 kB in the
+#: batched solve, so this bounds the search's memory to a few GB
+MAX_STARTS = 2_000_000
 
 
 @dataclass
@@ -41,6 +59,10 @@ class AssemblyModes:
         det_sign: ``(M,)`` int, the sign of ``det J`` at each mode (+1 on the home side).
         in_box: ``(M,)`` bool: inside the workspace box asked for.
         residual_mm: ``(M,)`` max leg residual of each mode, mm.
+        complete: the certificate: True where the homotopy found every complex solution of the
+            platform (``n_complex`` of them, each finite, nonsingular, polished by Newton and
+            distinct from the others), so that no real mode is missing. Always False for the search.
+        n_complex: distinct complex solutions (real ones included) the homotopy found; 0 for the search.
     """
 
     position_mm: torch.Tensor
@@ -48,6 +70,8 @@ class AssemblyModes:
     det_sign: torch.Tensor
     in_box: torch.Tensor
     residual_mm: torch.Tensor
+    complete: bool = False
+    n_complex: int = 0
 
     def __len__(self) -> int:
         return self.position_mm.shape[0]
@@ -55,7 +79,8 @@ class AssemblyModes:
     def __repr__(self) -> str:
         return (
             f"AssemblyModes(n={len(self)}, in_box={int(self.in_box.sum())}, "
-            f"det>0: {int((self.det_sign > 0).sum())}, det<0: {int((self.det_sign < 0).sum())})"
+            f"det>0: {int((self.det_sign > 0).sum())}, det<0: {int((self.det_sign < 0).sum())}, "
+            f"complete={self.complete}, n_complex={self.n_complex})"
         )
 
 
@@ -99,54 +124,44 @@ def _modes_from_candidates(g, legs, x, R, ok, box, tol_mm, dedupe_mm, dedupe_rad
     return AssemblyModes(x[o], R[o], det.sign().long()[o], in_box[o], res[o])
 
 
-def assembly_modes(
-    geom: GSPGeometry,
-    leg_lengths_mm: torch.Tensor,
-    *,
-    n_starts: int = 2000,
-    box: WorkspaceBox = TABLE1_BOX,
-    position_spread_mm: float = 1500.0,
-    tol_mm: float = 1e-10,
-    generator: torch.Generator | None = None,
-    extra_starts: tuple[torch.Tensor, torch.Tensor] | None = None,
-) -> AssemblyModes | list[AssemblyModes]:
-    """Every real FK solution found for each set of leg lengths.
-
-    Args:
-        geom: the platform.
-        leg_lengths_mm: ``(6,)`` or ``(B, 6)`` leg lengths, mm.
-        n_starts: random starts per set of legs (positions uniform in ``+-position_spread_mm``,
-            rotations uniform on SO(3)); the home pose is always added.
-        box: the workspace box that ``in_box`` refers to.
-        position_spread_mm: half-width of the box the start positions are drawn from.
-        tol_mm: every returned mode reproduces the legs to this max residual, mm.
-        generator: random generator of the starts (seed it for reproducible searches).
-        extra_starts: optional ``(position_mm (S, 3), rotation (S, 3, 3))`` added to every set's starts.
-
-    Returns:
-        :class:`AssemblyModes` for ``(6,)`` input, a list of them (one per set) for ``(B, 6)``.
-
-    A search can only miss modes, never invent them: more starts find the same set or a larger one
-    (the tests check that the set is stable when ``n_starts`` doubles).
-    """
-    check_leg_lengths(leg_lengths_mm)
-    if leg_lengths_mm.dim() > 2:
-        raise ValueError(f"leg_lengths_mm must have shape (6,) or (B, 6), got {tuple(leg_lengths_mm.shape)}")
+def _check_args(legs, method, n_starts, tol_mm, position_spread_mm, extra_starts):
+    """Everything :func:`assembly_modes` is given, checked before any work (issue 20's bounds)."""
+    check_leg_lengths(legs)
+    if legs.dim() > 2:
+        raise ValueError(f"leg_lengths_mm must have shape (6,) or (B, 6), got {tuple(legs.shape)}")
+    if method not in ("homotopy", "search"):
+        raise ValueError(f"method must be 'homotopy' or 'search', got {method!r}")
     if not (isinstance(n_starts, int) and n_starts >= 1):
         raise ValueError(f"n_starts must be an integer >= 1, got {n_starts!r}")
-    single = leg_lengths_mm.dim() == 1
-    legs = leg_lengths_mm.detach().double().cpu().reshape(-1, 6)
+    for name, v in (("tol_mm", tol_mm), ("position_spread_mm", position_spread_mm)):
+        try:
+            ok = math.isfinite(float(v)) and float(v) > 0
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    n_sets = 1 if legs.dim() == 1 else legs.shape[0]
+    n_extra = 0 if extra_starts is None else extra_starts[0].reshape(-1, 3).shape[0]
+    if n_sets * (n_starts + 1 + n_extra) > MAX_STARTS:
+        raise ValueError(
+            f"{n_sets} leg sets x {n_starts + 1 + n_extra} starts exceeds the limit of {MAX_STARTS} search starts "
+            "a call (gspfk.assembly.MAX_STARTS): use fewer starts or fewer leg sets a call"
+        )
+
+
+def _search(g, legs, n_starts, position_spread_mm, tol_mm, gen, extra_starts):
+    """The random search's candidates: ``(x (n, 3), R (n, 3, 3), ok (n,), owner (n,))`` for legs ``(B, 6)``."""
     B = legs.shape[0]
-    g = geom.to(dtype=torch.float64, device="cpu")
-    gen = generator if generator is not None else torch.Generator().manual_seed(0)
     x0 = (2 * torch.rand(B, n_starts, 3, generator=gen, dtype=torch.float64) - 1) * position_spread_mm
     R0 = _random_rotations(B * n_starts, gen, torch.float64).reshape(B, n_starts, 3, 3)
     starts_x = [x0, torch.zeros(B, 1, 3, dtype=torch.float64)]
     starts_R = [R0, torch.eye(3, dtype=torch.float64).expand(B, 1, 3, 3)]
     if extra_starts is not None:
         ex, eR = extra_starts
-        starts_x.append(ex.double().cpu().reshape(1, -1, 3).expand(B, -1, 3))
-        starts_R.append(eR.double().cpu().reshape(1, -1, 3, 3).expand(B, -1, 3, 3))
+        if ex.dim() == 2:  # the same extra starts for every set
+            ex, eR = ex[None].expand(B, -1, 3), eR[None].expand(B, -1, 3, 3)
+        starts_x.append(ex.double().cpu())
+        starts_R.append(eR.double().cpu())
     x0, R0 = torch.cat(starts_x, 1), torch.cat(starts_R, 1)
     K = x0.shape[1]
     target = legs[:, None].expand(B, K, 6).reshape(-1, 6)
@@ -157,14 +172,94 @@ def assembly_modes(
             tol_mm=1e-6, max_iter=200, method="lm", det_min=1e-8, damping=1e-3,
         )  # fmt: skip
         close = err < 1e-3
-        x, R = x[close], R[close]
-        x, R, err, _ = _polish(g, target[close], x, R, tol_mm)
+        x, R, err, _ = _polish(g, target[close], x[close], R[close], tol_mm)
+    return x, R, err < tol_mm, torch.arange(B).repeat_interleave(K)[close]
+
+
+def _homotopy(g, legs, tol_mm):
+    """The homotopy's real modes, polished: ``(x, R, ok, owner, complete (B,), n_complex (B,))``."""
+    base = g.base_points_mm.numpy()
+    res = modes_solve.solve_all(base, (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy(), legs.numpy())
+    b_idx, k_idx = res.real.nonzero()
+    x = torch.from_numpy(res.position_mm.real[b_idx, k_idx].copy())
+    R = orthonormalize(torch.from_numpy(res.rotation.real[b_idx, k_idx].copy()))
+    owner = torch.from_numpy(b_idx).long()
+    with torch.no_grad():
+        x, R, err, _ = _polish(g, legs[owner], x, R, tol_mm)
     ok = err < tol_mm
-    owner = torch.arange(B).repeat_interleave(K)[close]
-    out = [
-        _modes_from_candidates(g, legs[b], x[owner == b], R[owner == b], ok[owner == b], box, tol_mm, 1e-3, 1e-5)
-        for b in range(B)
-    ]
+    complete = torch.from_numpy(res.complete.copy())
+    # a real endpoint that Newton cannot polish to tol_mm breaks the certificate of its set
+    complete[owner[~ok].unique()] = False
+    return x, R, ok, owner, complete, res.n_complex
+
+
+def assembly_modes(
+    geom: GSPGeometry,
+    leg_lengths_mm: torch.Tensor,
+    *,
+    method: str = "homotopy",
+    n_starts: int = 2000,
+    box: WorkspaceBox = TABLE1_BOX,
+    position_spread_mm: float = 1500.0,
+    tol_mm: float = 1e-10,
+    generator: torch.Generator | None = None,
+    extra_starts: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> AssemblyModes | list[AssemblyModes]:
+    """Every real FK solution of each set of leg lengths (certified where ``complete``).
+
+    Args:
+        geom: the platform.
+        leg_lengths_mm: ``(6,)`` or ``(B, 6)`` leg lengths, mm.
+        method: ``"homotopy"`` (all complex solutions by parameter homotopy, certified; the search
+            runs too for any set the certificate fails on) or ``"search"`` (random starts only).
+        n_starts: random starts per set of legs for the search (positions uniform in
+            ``+-position_spread_mm``, rotations uniform on SO(3)); the home pose is always added.
+            ``B * n_starts`` is bounded by :data:`MAX_STARTS`.
+        box: the workspace box that ``in_box`` refers to.
+        position_spread_mm: half-width of the box the start positions are drawn from, > 0.
+        tol_mm: every returned mode reproduces the legs to this max residual, mm (> 0).
+        generator: random generator of the search's starts (seed it for reproducible searches).
+        extra_starts: optional ``(position_mm, rotation)`` search starts added to every set's:
+            ``(S, 3), (S, 3, 3)`` for all sets, or ``(B, S, 3), (B, S, 3, 3)`` one group per set.
+
+    Returns:
+        :class:`AssemblyModes` for ``(6,)`` input, a list of ``B`` of them for ``(B, 6)``.
+
+    Raises:
+        ValueError: a bad shape, leg length, ``method``, ``n_starts``, ``tol_mm`` or
+            ``position_spread_mm``, or more than :data:`MAX_STARTS` search starts.
+
+    The homotopy costs a few ms a set, batched (the first call on a platform adds ~0.1 s for its
+    start system, the first in a process numba's compilation or cache load); the search 0.4-0.8 s.
+    """
+    _check_args(leg_lengths_mm, method, n_starts, tol_mm, position_spread_mm, extra_starts)
+    tol_mm = float(tol_mm)
+    single = leg_lengths_mm.dim() == 1
+    legs = leg_lengths_mm.detach().double().cpu().reshape(-1, 6)
+    B = legs.shape[0]
+    g = geom.to(dtype=torch.float64, device="cpu")
+    gen = generator if generator is not None else torch.Generator().manual_seed(0)
+    complete = torch.zeros(B, dtype=torch.bool)
+    n_complex = [0] * B
+    if method == "homotopy":
+        x, R, ok, owner, complete, n_cx = _homotopy(g, legs, tol_mm)
+        n_complex = [int(v) for v in n_cx]
+        bad = (~complete).nonzero().flatten()
+        if bad.numel():  # the search fills in, started from the homotopy's real endpoints as well
+            sx, sR, sok, sown = _search(g, legs[bad], n_starts, position_spread_mm, tol_mm, gen, extra_starts)
+            x, R, ok, owner = (
+                torch.cat([x, sx]),
+                torch.cat([R, sR]),
+                torch.cat([ok, sok]),
+                torch.cat([owner, bad[sown]]),
+            )
+    else:
+        x, R, ok, owner = _search(g, legs, n_starts, float(position_spread_mm), tol_mm, gen, extra_starts)
+    out = []
+    for b in range(B):
+        m = _modes_from_candidates(g, legs[b], x[owner == b], R[owner == b], ok[owner == b], box, tol_mm, 1e-3, 1e-5)
+        m.complete, m.n_complex = bool(complete[b]), n_complex[b]
+        out.append(m)
     return out[0] if single else out
 
 
