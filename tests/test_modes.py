@@ -1,0 +1,191 @@
+"""Certified all-solutions FK: parameter homotopy over the 40 complex solutions (gspfk.modes_solve)."""
+
+import numpy as np
+import pytest
+import torch
+
+import gspfk
+from gspfk import modes_solve
+from gspfk.assembly import assembly_modes
+from gspfk.rotations import geodesic_angle
+
+PAPER = gspfk.GSPGeometry.paper()
+
+
+def _dietmaier():
+    """Dietmaier's platform (P. Dietmaier, "The Stewart-Gough platform of general geometry can have
+    40 real postures", Advances in Robot Kinematics, 1998), whose six legs admit 40 real assembly
+    modes. Coordinates (base X, platform x in its own frame, leg lengths; unitless, here x 1000 mm)
+    as given in the test data of Martyushev's fkSGP solver (github.com/martyushev/fkSGP,
+    ``python/test1_fkSGP.py``). Its base and platform hinge 1 coincide at the origin, so the top
+    points are stored 500 mm up with the pivot there (the same poses, shifted)."""
+    base = [[0, 0, 0], [1.107915, 0, 0], [0.549094, 0.756063, 0], [0.735077, -0.223935, 0.525991],
+            [0.514188, -0.526063, -0.368418], [0.590473, 0.094733, -0.205018]]  # fmt: skip
+    top = [[0, 0, 0], [0.542805, 0, 0], [0.956919, -0.528915, 0], [0.665885, -0.353482, 1.402538],
+           [0.478359, 1.158742, 0.107672], [-0.137087, -0.235121, 0.353913]]  # fmt: skip
+    legs = [1, 0.645275, 1.086284, 1.503439, 1.281933, 0.771071]
+    lift = torch.tensor([0.0, 0.0, 500.0], dtype=torch.float64)
+    geom = gspfk.GSPGeometry(
+        torch.tensor(base, dtype=torch.float64) * 1000, torch.tensor(top, dtype=torch.float64) * 1000 + lift, lift
+    )
+    return geom, torch.tensor(legs, dtype=torch.float64) * 1000
+
+
+def _random_platform(rng, planar=False):
+    base = rng.uniform(-1, 1, (6, 3)) * 1000
+    top = rng.uniform(-1, 1, (6, 3)) * 600
+    top[:, 2] += 900
+    if planar:
+        base[:, 2], top[:, 2] = 0.0, 900.0
+    return gspfk.GSPGeometry(torch.tensor(base), torch.tensor(top))
+
+
+def _check_modes(geom, legs, modes, tol_mm=1e-9):
+    m = len(modes)
+    ik = gspfk.inverse_kinematics(geom, modes.position_mm, modes.rotation)
+    assert (ik - legs).abs().max() < tol_mm and modes.residual_mm.max() < tol_mm
+    if m > 1:
+        d = torch.cdist(modes.position_mm, modes.position_mm) + torch.eye(m, dtype=torch.float64) * 1e9
+        R = modes.rotation
+        same_R = geodesic_angle(R[:, None].expand(m, m, 3, 3), R[None].expand(m, m, 3, 3)) < 1e-6
+        assert not ((d < 1e-3) & same_R).any()
+
+
+def _truth_index(modes, x, R):
+    dist = torch.linalg.norm(modes.position_mm - x, dim=-1)
+    j = int(dist.argmin())
+    assert dist[j] < 1e-6 and geodesic_angle(modes.rotation[j], R) < 1e-8
+    return j
+
+
+def test_dietmaier_platform_has_40_real_modes_all_found_and_certified():
+    geom, legs = _dietmaier()
+    modes = assembly_modes(geom, legs)
+    assert len(modes) == 40 and modes.complete and modes.n_complex == 40
+    _check_modes(geom, legs, modes)
+    assert set(modes.det_sign.tolist()) == {-1, 1}
+
+
+def test_random_general_platforms_have_40_certified_complex_solutions_and_the_truth_among_the_real():
+    rng = np.random.default_rng(7)
+    for k in range(3):
+        geom = _random_platform(rng)
+        p = gspfk.sample_poses(4, generator=torch.Generator().manual_seed(k))
+        legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
+        out = assembly_modes(geom, legs)
+        for i, modes in enumerate(out):
+            assert modes.complete and modes.n_complex == 40
+            assert len(modes) % 2 == 0  # complex solutions come in conjugate pairs: 40 - (real) is even
+            _check_modes(geom, legs[i], modes)
+            _truth_index(modes, p.position_mm[i], p.rotation[i])
+
+
+def _mirror(x, R, top_z_mm):
+    """The platform reflected through the base plane z = 0 (top points in the plane z = top_z_mm at home)."""
+    M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=x.dtype))
+    return M @ R @ torch.tensor([0.0, 0.0, 2 * top_z_mm], dtype=x.dtype) + M @ x, M @ R @ M
+
+
+def test_paper_platform_even_real_modes_in_mirror_pairs_certified_with_28_complex_solutions():
+    p = gspfk.sample_poses(100_000, generator=torch.Generator().manual_seed(0))
+    idx = torch.tensor([0, 1, 2, 3, 15620, 40587])
+    legs = gspfk.inverse_kinematics(PAPER, p.position_mm[idx], p.rotation[idx])
+    out = assembly_modes(PAPER, legs)
+    for i, modes in zip(idx.tolist(), out, strict=True):
+        # the paper's mirror-symmetric hexagons: 28 finite complex solutions (12 of the generic 40 at infinity)
+        assert modes.complete and modes.n_complex == 28
+        assert len(modes) % 2 == 0 and len(modes) >= 2
+        _check_modes(PAPER, legs[idx.tolist().index(i)], modes)
+        j = _truth_index(modes, p.position_mm[i], p.rotation[i])
+        assert modes.in_box[j]
+        for k in range(len(modes)):
+            xm, Rm = _mirror(modes.position_mm[k], modes.rotation[k], 800.0)
+            d = torch.linalg.norm(modes.position_mm - xm, dim=-1)
+            assert d.min() < 1e-6 and geodesic_angle(modes.rotation[int(d.argmin())], Rm) < 1e-8
+    # the known ambiguous pose: 4 real modes, two of them in the box, the truth on the far side of det J = 0
+    amb = out[4]
+    assert len(amb) == 4 and int(amb.in_box.sum()) == 2
+    assert int(amb.det_sign[_truth_index(amb, p.position_mm[15620], p.rotation[15620])]) == -1
+
+
+def test_generic_planar_platforms_keep_40_solutions_in_20_mirror_pairs():
+    geom = _random_platform(np.random.default_rng(3), planar=True)
+    base = geom.base_points_mm.numpy()
+    top = (geom.top_points_mm - geom.pivot_mm).numpy()
+    ps = modes_solve.platform_start(base, top)
+    assert ps.n_generic == 40 and ps.tracked.size == 20 and ps.mirror is not None
+    p = gspfk.sample_poses(3, generator=torch.Generator().manual_seed(4))
+    legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
+    res = modes_solve.solve_all(base, top, geom.pivot_mm.numpy(), legs.numpy())
+    assert res.complete.all() and (res.real.sum(-1) % 2 == 0).all()
+
+
+def test_mirror_map_sends_solutions_to_solutions():
+    rng = np.random.default_rng(0)
+    base, top = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
+    base[:, 2], top[:, 2] = 0.3, -0.6
+    ps = modes_solve.platform_start(base * 1000, top * 1000)
+    base, top = ps.base, ps.top  # the mirror acts in the system's scaled units
+    patch = modes_solve._crand(rng, 4)
+    z = modes_solve.random_pose_point(rng, patch)
+    legs_sq = modes_solve.legs_sq_of(z, base, top)
+    zm = modes_solve._mirror(z, ps.mirror, patch)
+    np.testing.assert_allclose(modes_solve.legs_sq_of(zm, base, top), legs_sq, rtol=0, atol=1e-12)
+    assert abs(zm[:4] @ zm[4:]) < 1e-14 and abs(zm[:4] @ patch - 1) < 1e-14  # Study quadric, chart
+    assert np.abs(zm - z).max() > 1e-3  # another solution
+    np.testing.assert_allclose(modes_solve._mirror(zm, ps.mirror, patch), z, rtol=0, atol=1e-12)  # an involution
+
+
+def test_stored_start_system_has_40_distinct_solutions():
+    S = modes_solve.start_system()
+    P, Z = S["params"], S["solutions"]
+    d, m = P[:, :3], P[:, 3:6]
+    base, top = (m - d) / 2, (m + d) / 2
+    assert Z.shape == (40, 8) and len(modes_solve._distinct(Z)) == 40
+    np.testing.assert_allclose(modes_solve.legs_sq_of(Z, base, top), np.broadcast_to(P[:, 6], (40, 6)), atol=1e-9)
+    np.testing.assert_allclose((Z[:, :4] * Z[:, 4:]).sum(-1), 0, atol=1e-12)
+
+
+def test_uncertified_sets_fall_back_to_the_search(monkeypatch):
+    real_solve = modes_solve.solve_all
+
+    def broken(*args, **kw):
+        r = real_solve(*args, **kw)
+        r.complete[:] = False
+        r.real[:] = False  # as if every real path had failed
+        return r
+
+    monkeypatch.setattr(modes_solve, "solve_all", broken)
+    p = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(0))
+    legs = gspfk.inverse_kinematics(PAPER, p.position_mm, p.rotation)[0]
+    modes = assembly_modes(PAPER, legs, n_starts=300)
+    assert not modes.complete and modes.n_complex == 28 and len(modes) >= 2
+    _truth_index(modes, p.position_mm[0], p.rotation[0])
+
+
+@pytest.mark.slow
+def test_homotopy_agrees_with_the_search_on_100_leg_sets():
+    p = gspfk.sample_poses(100, generator=torch.Generator().manual_seed(11))
+    legs = gspfk.inverse_kinematics(PAPER, p.position_mm, p.rotation)
+    hom = assembly_modes(PAPER, legs)
+    search = assembly_modes(PAPER, legs, method="search", n_starts=1000, generator=torch.Generator().manual_seed(12))
+    assert all(m.complete for m in hom) and not any(m.complete for m in search)
+    same = 0
+    for b in range(100):
+        h, s = hom[b], search[b]
+        _truth_index(h, p.position_mm[b], p.rotation[b])
+        # the search never finds a mode the certified set lacks
+        assert len(s) <= len(h) and torch.cdist(s.position_mm, h.position_mm).min(-1).values.max() < 1e-6
+        same += len(s) == len(h)
+    assert same >= 95  # and it mostly finds them all
+
+
+@pytest.mark.slow
+def test_without_numba_the_same_modes(monkeypatch):
+    p = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(2))
+    legs = gspfk.inverse_kinematics(PAPER, p.position_mm, p.rotation)[0]
+    fast = assembly_modes(PAPER, legs)
+    monkeypatch.setenv("GSPFK_NO_NUMBA", "1")
+    slow = assembly_modes(PAPER, legs)
+    assert slow.complete and len(slow) == len(fast)
+    torch.testing.assert_close(slow.position_mm, fast.position_mm, rtol=0, atol=1e-8)
