@@ -31,6 +31,7 @@ Jacobian is nearly singular, where a second solution with the same legs can hide
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import torch
@@ -134,11 +135,7 @@ def _check_args(legs, method, n_starts, tol_mm, position_spread_mm, extra_starts
     if not (isinstance(n_starts, int) and n_starts >= 1):
         raise ValueError(f"n_starts must be an integer >= 1, got {n_starts!r}")
     for name, v in (("tol_mm", tol_mm), ("position_spread_mm", position_spread_mm)):
-        try:
-            ok = math.isfinite(float(v)) and float(v) > 0
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
+        if not (isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     n_sets = 1 if legs.dim() == 1 else legs.shape[0]
     n_extra = 0 if extra_starts is None else extra_starts[0].reshape(-1, 3).shape[0]

@@ -27,7 +27,8 @@ def _mirror(x, R):
 @pytest.mark.parametrize("index", [0, 15620])
 def test_assembly_modes(table1_100k, index):
     p, legs = table1_100k
-    modes = assembly_modes(GEOM, legs[index], n_starts=1000, generator=torch.Generator().manual_seed(1))
+    gen = torch.Generator().manual_seed(1)
+    modes = assembly_modes(GEOM, legs[index], method="search", n_starts=1000, generator=gen)
     m = len(modes)
     assert 2 <= m <= 40 and m % 2 == 0  # at most 40 (complex) solutions for a 6-6; mirror pairs
     # every mode satisfies IK to 1e-9 mm
@@ -45,9 +46,13 @@ def test_assembly_modes(table1_100k, index):
         xm, _ = _mirror(modes.position_mm[k], modes.rotation[k])
         assert torch.linalg.norm(modes.position_mm - xm, dim=-1).min() < 1e-4
     # stable when the number of starts doubles
-    more = assembly_modes(GEOM, legs[index], n_starts=2000, generator=torch.Generator().manual_seed(2))
+    more = assembly_modes(GEOM, legs[index], method="search", n_starts=2000, generator=torch.Generator().manual_seed(2))
     assert len(more) == m
     assert torch.cdist(more.position_mm, modes.position_mm).min(-1).values.max() < 1e-4
+    # and the certified homotopy finds the same set
+    certified = assembly_modes(GEOM, legs[index])
+    assert certified.complete and len(certified) == m
+    assert torch.cdist(certified.position_mm, modes.position_mm).min(-1).values.max() < 1e-6
     # det J signs: both sides of the singular surface occur; the true pose of 15620 is on the far side
     assert set(modes.det_sign.tolist()) == {-1, 1}
     if index == 15620:
@@ -63,6 +68,35 @@ def test_assembly_modes_batched_and_bad_input(table1_100k):
         assembly_modes(GEOM, legs[0], n_starts=0)
     with pytest.raises(ValueError, match=r"\(6,\) or \(B, 6\)"):
         assembly_modes(GEOM, legs[:4].reshape(2, 2, 6))
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        (dict(tol_mm=0.0), "tol_mm"),
+        (dict(tol_mm=-1e-9), "tol_mm"),
+        (dict(tol_mm=float("nan")), "tol_mm"),
+        (dict(tol_mm="1e-9"), "tol_mm"),
+        (dict(position_spread_mm=float("nan")), "position_spread_mm"),
+        (dict(position_spread_mm=0.0), "position_spread_mm"),
+        (dict(position_spread_mm=float("inf")), "position_spread_mm"),
+        (dict(method="newton"), "method"),
+        (dict(n_starts=10**9), "MAX_STARTS"),  # refused before allocating (it once asked for 24 GB)
+        (dict(n_starts=2.5), "n_starts"),
+    ],
+)
+def test_assembly_modes_refuses_bad_arguments_before_any_work(table1_100k, kw, match):
+    _, legs = table1_100k
+    with pytest.raises(ValueError, match=match):
+        assembly_modes(GEOM, legs[0], **kw)
+
+
+def test_assembly_modes_bounds_the_search_over_all_leg_sets(table1_100k):
+    from gspfk.assembly import MAX_STARTS
+
+    _, legs = table1_100k
+    with pytest.raises(ValueError, match="limit"):
+        assembly_modes(GEOM, legs[:1000], n_starts=MAX_STARTS // 1000)
 
 
 @pytest.mark.slow

@@ -19,6 +19,8 @@ CORE = {
     "newton",
     "newton_kernel",
     "assembly",
+    "modes_track",
+    "modes_solve",
     "fk",
     "fk_numpy",
     "calibration",
