@@ -91,9 +91,17 @@ def _distinct(Z, rel=1e-6):
     return keep
 
 
+def _gammas(rng, n):
+    """Random ``gamma = exp(i theta)`` with ``0.1 <= |theta| <= 1.2``: off the real axis (where the
+    homotopy's arc would pass through real singular parameters) and away from ``-1`` (where
+    ``tau(t) = t / (t + gamma (1 - t))`` has a pole and the arc runs off to infinity)."""
+    theta = rng.uniform(0.1, 1.2, n) * rng.choice([-1.0, 1.0], n)
+    return np.exp(1j * theta)
+
+
 def _track_rows(Z, P0, P1, patch, rng):
     n = Z.shape[0]
-    gam = np.full(n, np.exp(2j * np.pi * rng.random()))
+    gam = np.full(n, _gammas(rng, 1)[0])
     Z1, st, _, res, ratio = track(Z, P0[None], P1[None], np.zeros(n, np.int64), np.zeros(n, np.int64), gam, patch)
     return Z1, (st == 0) & (res < 1e-9) & (ratio > 1e-12)
 
@@ -215,7 +223,7 @@ def _generic_count(S, P, rng, tries: int = 4):
     keep, at_inf = np.zeros((0, 8), np.complex128), np.zeros(N_SOLUTIONS, bool)
     for _ in range(tries):
         n = todo.size
-        gam = np.full(n, np.exp(2j * np.pi * rng.random()))
+        gam = np.full(n, _gammas(rng, 1)[0])
         Z1, st, _, res, ratio = track(Z[todo], S["params"][None], P[None], np.zeros(n, np.int64), np.zeros(n, np.int64),
                                       gam, S["patch"])  # fmt: skip
         e = Z1[:, :4]
@@ -313,12 +321,23 @@ def _poses(Z, ps: PlatformStart, pivot_mm):
     return t * ps.scale_mm - pivot_mm, R, np.abs(ee) / (np.abs(e) ** 2).sum(-1)
 
 
-def _duplicates(Z, good, rel=1e-6):
-    """``(B, K)`` bool: good endpoints within ``rel`` of an earlier good endpoint of the same set."""
+def _duplicates(Z, good, rel=1e-6, both=False):
+    """``(B, K)`` bool: good endpoints within ``rel`` of an earlier good endpoint of the same set
+    (``both``: of any other one, so that both ends of a meeting are tracked again)."""
     nrm = (np.abs(Z) ** 2).sum(-1)
     d2 = nrm[:, :, None] + nrm[:, None, :] - 2 * np.einsum("bik,bjk->bij", Z, Z.conj()).real
     close = (d2 < (rel**2) * (1 + nrm[:, :, None])) & good[:, :, None] & good[:, None, :]
-    return np.tril(close, -1).any(-1)
+    close = np.tril(close, -1)
+    return (close.any(-1) | close.any(-2)) if both else close.any(-1)
+
+
+def _repeated(Z, good, ps, patch):
+    """``(B, T)`` bool: tracked endpoints that meet another one or (mirror platforms) its reflection."""
+    if not ps.partner.size:
+        return _duplicates(Z, good, both=True)
+    T = Z.shape[1]
+    dup = _duplicates(np.concatenate([Z, _mirror(Z, ps.mirror, patch)], 1), np.concatenate([good, good], 1), both=True)
+    return dup[:, :T] | dup[:, T:]
 
 
 def _track_sets(ps, S, P1, B, rng, retries):
@@ -327,7 +346,7 @@ def _track_sets(ps, S, P1, B, rng, retries):
     start = np.repeat(ps.solutions[ps.tracked][None], B, 0).reshape(-1, 8)
     Z = start.copy()
     i1 = np.repeat(np.arange(B), T)
-    gam = np.repeat(np.exp(2j * np.pi * rng.random(B)), T)
+    gam = np.repeat(_gammas(rng, B), T)
     good = np.zeros(B * T, bool)
     todo = np.arange(B * T)
     for attempt in range(retries + 1):
@@ -337,11 +356,11 @@ def _track_sets(ps, S, P1, B, rng, retries):
         good[todo] = (st == 0) & (res < 1e-9) & (ratio > 1e-12)
         fin = _poses(Z.reshape(B, T, 8), ps, np.zeros(3))[2].reshape(-1)
         good &= fin > 1e-8
-        good &= ~_duplicates(Z.reshape(B, T, 8), good.reshape(B, T)).reshape(-1)
+        good &= ~_repeated(Z.reshape(B, T, 8), good.reshape(B, T), ps, S["patch"]).reshape(-1)
         todo = np.flatnonzero(~good)
         if todo.size == 0 or attempt == retries:
             break
-        gam[todo] = np.exp(2j * np.pi * rng.random(todo.size))
+        gam[todo] = _gammas(rng, todo.size)
     return Z.reshape(B, T, 8), good.reshape(B, T)
 
 

@@ -23,7 +23,7 @@ The tracker
 Coefficient-parameter continuation (Morgan & Sommese 1989; Sommese & Wampler, *The numerical
 solution of systems of polynomials*, 2005): the parameters ``P = (d_i, m_i, L_i^2)`` (``(6, 7)``
 complex) move from a start ``P0``, whose 40 solutions are known, to a target ``P1`` along
-``P(tau) = P0 + tau (P1 - P0)`` with ``tau(t) = t / (t + gamma (1 - t))`` for a random complex
+``P(tau) = P0 + tau (P1 - P0)`` with ``tau(t) = t / (t + gamma (1 - t))`` for a random unit complex
 ``gamma`` (the gamma trick: the arc misses the finitely many parameters where paths meet, with
 probability one). Each path is followed from ``t = 0`` to ``1`` by a fourth-order Runge-Kutta
 predictor on ``dz/dt = -J^-1 dH/dt`` and a Newton corrector, with the step doubled after two
