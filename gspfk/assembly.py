@@ -34,6 +34,7 @@ import math
 import numbers
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from . import modes_solve
@@ -110,7 +111,7 @@ def _dedupe(x: torch.Tensor, R: torch.Tensor, tol_mm: float, tol_rad: float) -> 
     return torch.tensor(keep, dtype=torch.long)
 
 
-def _modes_from_candidates(g, legs, x, R, ok, box, tol_mm, dedupe_mm, dedupe_rad) -> AssemblyModes:
+def _modes_from_candidates(g, legs, x, R, ok, box, dedupe_mm=1e-3, dedupe_rad=1e-5) -> AssemblyModes:
     x, R = x[ok], R[ok]
     if x.shape[0]:
         idx = _dedupe(x, R, dedupe_mm, dedupe_rad)
@@ -125,6 +126,21 @@ def _modes_from_candidates(g, legs, x, R, ok, box, tol_mm, dedupe_mm, dedupe_rad
     return AssemblyModes(x[o], R[o], det.sign().long()[o], in_box[o], res[o])
 
 
+def _modes_batched(g, legs, x, R, owner, B, box) -> list[AssemblyModes]:
+    """:func:`_modes_from_candidates` for candidates already distinct (a certified set), all sets at once."""
+    with torch.no_grad():
+        v = leg_vectors(g, x, R)
+        det = torch.linalg.det(jacobian_from_vectors(v))
+        res = (v.lengths_mm - legs[owner]).abs().amax(-1)
+        in_box = box.contains(x, R)
+    sign = det.sign().long()
+    # the same order as the search's: by set, home side first, then by distance from home
+    o = torch.from_numpy(np.lexsort((x.norm(dim=-1).numpy(), -sign.numpy(), owner.numpy())))
+    sizes = torch.bincount(owner, minlength=B).tolist()
+    cols = [t[o].split(sizes) for t in (x, R, sign, in_box, res)]
+    return [AssemblyModes(*c) for c in zip(*cols, strict=True)]
+
+
 def _check_args(legs, method, n_starts, tol_mm, position_spread_mm, extra_starts):
     """Everything :func:`assembly_modes` is given, checked before any work (issue 20's bounds)."""
     check_leg_lengths(legs)
@@ -137,17 +153,30 @@ def _check_args(legs, method, n_starts, tol_mm, position_spread_mm, extra_starts
     for name, v in (("tol_mm", tol_mm), ("position_spread_mm", position_spread_mm)):
         if not (isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-    n_sets = 1 if legs.dim() == 1 else legs.shape[0]
-    n_extra = 0 if extra_starts is None else extra_starts[0].reshape(-1, 3).shape[0]
-    if n_sets * (n_starts + 1 + n_extra) > MAX_STARTS:
+    n_extra = 0 if extra_starts is None else extra_starts[0].shape[-2]
+    if n_starts + 1 + n_extra > MAX_STARTS:
         raise ValueError(
-            f"{n_sets} leg sets x {n_starts + 1 + n_extra} starts exceeds the limit of {MAX_STARTS} search starts "
-            "a call (gspfk.assembly.MAX_STARTS): use fewer starts or fewer leg sets a call"
+            f"{n_starts + 1 + n_extra} search starts a leg set exceed the limit of {MAX_STARTS} "
+            "(gspfk.assembly.MAX_STARTS): use fewer n_starts"
         )
 
 
 def _search(g, legs, n_starts, position_spread_mm, tol_mm, gen, extra_starts):
-    """The random search's candidates: ``(x (n, 3), R (n, 3, 3), ok (n,), owner (n,))`` for legs ``(B, 6)``."""
+    """The random search's candidates: ``(x (n, 3), R (n, 3, 3), ok (n,), owner (n,))`` for legs
+    ``(B, 6)``, in chunks of leg sets of at most :data:`MAX_STARTS` starts together."""
+    per_set = n_starts + 1 + (0 if extra_starts is None else extra_starts[0].shape[-2])
+    step = max(1, MAX_STARTS // per_set)
+    parts = []
+    for lo in range(0, legs.shape[0], step):
+        ex = extra_starts
+        if ex is not None and ex[0].dim() == 3:
+            ex = (ex[0][lo : lo + step], ex[1][lo : lo + step])
+        x, R, ok, owner = _search_chunk(g, legs[lo : lo + step], n_starts, position_spread_mm, tol_mm, gen, ex)
+        parts.append((x, R, ok, owner + lo))
+    return tuple(torch.cat(c) for c in zip(*parts, strict=True))
+
+
+def _search_chunk(g, legs, n_starts, position_spread_mm, tol_mm, gen, extra_starts):
     B = legs.shape[0]
     x0 = (2 * torch.rand(B, n_starts, 3, generator=gen, dtype=torch.float64) - 1) * position_spread_mm
     R0 = _random_rotations(B * n_starts, gen, torch.float64).reshape(B, n_starts, 3, 3)
@@ -236,27 +265,26 @@ def assembly_modes(
     B = legs.shape[0]
     g = geom.to(dtype=torch.float64, device="cpu")
     gen = generator if generator is not None else torch.Generator().manual_seed(0)
-    complete = torch.zeros(B, dtype=torch.bool)
-    n_complex = [0] * B
-    if method == "homotopy":
-        x, R, ok, owner, complete, n_cx = _homotopy(g, legs, tol_mm)
-        n_complex = [int(v) for v in n_cx]
-        bad = (~complete).nonzero().flatten()
-        if bad.numel():  # the search fills in, started from the homotopy's real endpoints as well
-            sx, sR, sok, sown = _search(g, legs[bad], n_starts, position_spread_mm, tol_mm, gen, extra_starts)
-            x, R, ok, owner = (
-                torch.cat([x, sx]),
-                torch.cat([R, sR]),
-                torch.cat([ok, sok]),
-                torch.cat([owner, bad[sown]]),
-            )
-    else:
+    if method == "search":
         x, R, ok, owner = _search(g, legs, n_starts, float(position_spread_mm), tol_mm, gen, extra_starts)
-    out = []
-    for b in range(B):
-        m = _modes_from_candidates(g, legs[b], x[owner == b], R[owner == b], ok[owner == b], box, tol_mm, 1e-3, 1e-5)
-        m.complete, m.n_complex = bool(complete[b]), n_complex[b]
-        out.append(m)
+        out = [_modes_from_candidates(g, legs[b], x[owner == b], R[owner == b], ok[owner == b], box) for b in range(B)]
+        return out[0] if single else out
+    x, R, ok, owner, complete, n_complex = _homotopy(g, legs, tol_mm)
+    sure = complete[owner]
+    out = _modes_batched(g, legs, x[sure], R[sure], owner[sure], B, box)
+    bad = (~complete).nonzero().flatten()
+    if bad.numel():  # uncertified sets: the search's modes join the homotopy's
+        ex = extra_starts
+        if ex is not None and ex[0].dim() == 3:
+            ex = (ex[0][bad], ex[1][bad])
+        sx, sR, sok, sown = _search(g, legs[bad], n_starts, float(position_spread_mm), tol_mm, gen, ex)
+        for k, b in enumerate(bad.tolist()):
+            mine, theirs = owner == b, sown == k
+            cx, cR = torch.cat([x[mine], sx[theirs]]), torch.cat([R[mine], sR[theirs]])
+            cok = torch.cat([ok[mine], sok[theirs]])
+            out[b] = _modes_from_candidates(g, legs[b], cx, cR, cok, box)
+    for b, m in enumerate(out):
+        m.complete, m.n_complex = bool(complete[b]), int(n_complex[b])
     return out[0] if single else out
 
 

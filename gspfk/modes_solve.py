@@ -48,10 +48,16 @@ def _crand(rng, *shape):
 
 
 def _qmul(p, q):
-    """Quaternion products ``p q`` over the last axis (complex allowed)."""
-    p0, pv, q0, qv = p[..., :1], p[..., 1:], q[..., :1], q[..., 1:]
-    s = p0 * q0 - (pv * qv).sum(-1, keepdims=True)
-    return np.concatenate([s, p0 * qv + q0 * pv + np.cross(pv, qv)], -1)
+    """Quaternion products ``p q`` over the last axis (complex allowed; written out: ``np.cross``
+    costs more than the arithmetic on these small arrays)."""
+    p0, p1, p2, p3 = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    q0, q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([
+        p0 * q0 - p1 * q1 - p2 * q2 - p3 * q3,
+        p0 * q1 + q0 * p1 + p2 * q3 - p3 * q2,
+        p0 * q2 + q0 * p2 + p3 * q1 - p1 * q3,
+        p0 * q3 + q0 * p3 + p1 * q2 - p2 * q1,
+    ], -1)  # fmt: skip
 
 
 def leg_params(base, top, legs_sq):

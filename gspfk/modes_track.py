@@ -29,8 +29,9 @@ probability one). Each path is followed from ``t = 0`` to ``1`` by a fourth-orde
 predictor on ``dz/dt = -J^-1 dH/dt`` and a Newton corrector, with the step doubled after two
 accepted steps and halved after a rejected one; the endpoint is polished by Newton at ``t = 1``.
 
-Everything runs path by path in one compiled loop (numba, parallel over paths; plain Python without
-numba, about 100x slower). Conventions: complex128, lengths in units of the geometry's scale (the
+Everything runs path by path in one compiled loop (numba; large batches in chunks on
+``torch.get_num_threads()`` threads, the loop releasing the GIL; plain Python without numba, about
+100x slower). Conventions: complex128, lengths in units of the geometry's scale (the
 caller scales, :mod:`gspfk.modes`), ``z = (e_0..e_3, g_0..g_3)``.
 """
 
@@ -39,6 +40,7 @@ from __future__ import annotations
 import functools
 import importlib.util
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -47,7 +49,6 @@ __all__ = ["AVAILABLE", "STATUS", "track"]
 AVAILABLE = importlib.util.find_spec("numba") is not None
 #: path status codes returned by :func:`track`
 STATUS = {0: "ok", 1: "step size underflow", 2: "diverged", 3: "too many steps", 4: "not finite"}
-prange = range  # rebound to numba.prange where the kernel is compiled
 
 
 def _eval(z, P, patch, F, J):
@@ -233,7 +234,7 @@ def _track_one(z, P0, dP, gamma, patch, opts, P, F, J, rhs, k1, k2, k3, k4, zt, 
 
 def _kernel(Z, P0s, P1s, i0, i1, gammas, patch, opts, status, steps, resid, ratio):
     n = Z.shape[0]
-    for p in prange(n):
+    for p in range(n):
         P, dP, J = np.empty((6, 7), np.complex128), np.empty((6, 7), np.complex128), np.empty((8, 8), np.complex128)
         F, rhs, zt, zp = (
             np.empty(8, np.complex128),
@@ -271,7 +272,8 @@ def _kernel(Z, P0s, P1s, i0, i1, gammas, patch, opts, status, steps, resid, rati
 
 @functools.cache
 def _compiled():
-    """The kernel, compiled on first use (about 5 s; numba's disk cache keeps it for later processes)."""
+    """The kernel, compiled on first use (about a minute measured on a busy 2-core machine, less on a
+    quiet one); numba's disk cache keeps it for later processes, which load it in about a second."""
     import numba
 
     g = globals()
@@ -283,8 +285,7 @@ def _compiled():
     opts = dict(cache=cache, nogil=True, error_model="numpy")
     for name in ("_eval", "_w_and_dw", "_solve8", "_params", "_velocity", "_norm", "_newton", "_rk4", "_track_one"):
         g[name] = numba.njit(**opts)(g[name])
-    g["prange"] = numba.prange
-    return numba.njit(parallel=True, **opts)(_kernel)
+    return numba.njit(**opts)(_kernel)
 
 
 def _enabled() -> bool:
@@ -315,8 +316,29 @@ def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.1, h_min=1e-9, max_steps=2
     resid, ratio = np.zeros(n), np.zeros(n)
     opts = np.array([h0, h_min, max_steps, tol, max_corr, h_max], dtype=np.float64)
     kernel = _compiled() if _enabled() else _kernel
-    kernel(Z1, np.ascontiguousarray(P0s, np.complex128), np.ascontiguousarray(P1s, np.complex128),
-           np.ascontiguousarray(i0, np.int64), np.ascontiguousarray(i1, np.int64),
-           np.ascontiguousarray(gammas, np.complex128), np.ascontiguousarray(patch, np.complex128), opts, status,
-           steps, resid, ratio)  # fmt: skip
+    arrays = [np.ascontiguousarray(a, t) for a, t in ((P0s, np.complex128), (P1s, np.complex128), (i0, np.int64),
+                                                      (i1, np.int64), (gammas, np.complex128))]  # fmt: skip
+    patch = np.ascontiguousarray(patch, np.complex128)
+    P0s, P1s, i0, i1, gammas = arrays
+
+    def run(lo, hi):
+        kernel(Z1[lo:hi], P0s, P1s, i0[lo:hi], i1[lo:hi], gammas[lo:hi], patch, opts, status[lo:hi], steps[lo:hi],
+               resid[lo:hi], ratio[lo:hi])  # fmt: skip
+
+    # the compiled loop releases the GIL: large batches run in chunks on threads (one thread for a
+    # few paths, where waking a pool costs more than it saves on a busy machine)
+    workers = min(_n_threads(), n // 256) if _enabled() else 1
+    if workers <= 1:
+        run(0, n)
+    else:
+        bounds = np.linspace(0, n, 4 * workers + 1).astype(int)
+        with ThreadPoolExecutor(workers) as ex:
+            list(ex.map(run, bounds[:-1], bounds[1:]))
     return Z1, status, steps, resid, ratio
+
+
+def _n_threads() -> int:
+    """Threads for large batches: torch's intra-op setting (the project's one thread knob)."""
+    import torch
+
+    return max(1, torch.get_num_threads())

@@ -91,12 +91,15 @@ def test_assembly_modes_refuses_bad_arguments_before_any_work(table1_100k, kw, m
         assembly_modes(GEOM, legs[0], **kw)
 
 
-def test_assembly_modes_bounds_the_search_over_all_leg_sets(table1_100k):
-    from gspfk.assembly import MAX_STARTS
+def test_assembly_modes_search_runs_in_bounded_chunks_of_leg_sets(table1_100k, monkeypatch):
+    import gspfk.assembly as asm
 
     _, legs = table1_100k
-    with pytest.raises(ValueError, match="limit"):
-        assembly_modes(GEOM, legs[:1000], n_starts=MAX_STARTS // 1000)
+    monkeypatch.setattr(asm, "MAX_STARTS", 450)  # 3 sets x 201 starts: chunks of 2 sets, then 1
+    out = assembly_modes(GEOM, legs[:3], method="search", n_starts=200)
+    assert len(out) == 3 and all(len(m) >= 2 and not m.complete for m in out)
+    with pytest.raises(ValueError, match="limit of 450"):
+        assembly_modes(GEOM, legs[0], method="search", n_starts=450)
 
 
 @pytest.mark.slow

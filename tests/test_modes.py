@@ -189,3 +189,19 @@ def test_without_numba_the_same_modes(monkeypatch):
     slow = assembly_modes(PAPER, legs)
     assert slow.complete and len(slow) == len(fast)
     torch.testing.assert_close(slow.position_mm, fast.position_mm, rtol=0, atol=1e-8)
+
+
+@pytest.mark.slow
+def test_bench_modes_runs_on_tiny_sizes(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out_json, out_txt = tmp_path / "modes.json", tmp_path / "modes.txt"
+    cmd = [sys.executable, "-m", "benchmarks.bench_modes", "--n-batch", "8", "--n-single", "2", "--n-certify", "16",
+           "--n-search", "1", "--repeats", "1", "--out-json", str(out_json), "--out-txt", str(out_txt)]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1])
+    res = json.loads(out_json.read_text())
+    assert res["certify_n"] == 16 and res["paper_platform_n_complex"] == 28 and res["dietmaier_real_modes"] == 40
+    assert "certified complete" in out_txt.read_text()
