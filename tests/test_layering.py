@@ -21,6 +21,7 @@ CORE = {
     "assembly",
     "modes_track",
     "modes_solve",
+    "modes_map",
     "fk",
     "fk_numpy",
     "calibration",

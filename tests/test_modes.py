@@ -163,6 +163,23 @@ def test_uncertified_sets_fall_back_to_the_search(monkeypatch):
     _truth_index(modes, p.position_mm[0], p.rotation[0])
 
 
+def test_real_mode_count_map_over_a_slice_of_the_table1_box():
+    from gspfk.modes_map import real_mode_count_map
+
+    m = real_mode_count_map(PAPER, ("x", "rz"), (5, 3))
+    assert m.n_real.shape == (5, 3) and m.values_a.shape == (5,) and float(m.values_b[-1]) == 30.0
+    assert m.complete.all() and (m.n_real % 2 == 0).all() and (m.n_in_box >= 1).all()
+    assert (m.n_in_box <= m.n_real).all() and (m.n_real <= 28).all()
+    # the centre of the grid is home: the direct call agrees
+    eye = torch.eye(3, dtype=torch.float64)[None]
+    home = assembly_modes(PAPER, gspfk.inverse_kinematics(PAPER, torch.zeros(1, 3, dtype=torch.float64), eye)[0])
+    assert float(m.values_a[2]) == 0.0 and float(m.values_b[1]) == 0.0 and int(m.n_real[2, 1]) == len(home)
+    with pytest.raises(ValueError, match="axes"):
+        real_mode_count_map(PAPER, ("x", "x"))
+    with pytest.raises(ValueError, match="n must"):
+        real_mode_count_map(PAPER, ("x", "y"), (1, 5))
+
+
 @pytest.mark.slow
 def test_homotopy_agrees_with_the_search_on_100_leg_sets():
     p = gspfk.sample_poses(100, generator=torch.Generator().manual_seed(11))
