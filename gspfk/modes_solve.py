@@ -7,21 +7,30 @@ formulation of :mod:`gspfk.modes_track`):
    complex pose is a solution by construction; monodromy loops (the legs moved around random
    complex triangles and back) carry it to the other solutions until all 40 are known (the count
    of Raghavan 1993; Husty 1996). The result is stored in ``modes_start.json`` beside this file and
-   regenerated from its seed where that file is missing (about 1 s after compilation).
+   regenerated from its seed where that file is missing (about 1 s after compilation;
+   :func:`write_start_file` rewrites it).
 2. **One start per platform.** The 40 start paths are tracked to the platform's real hinge points
    with random complex legs (cached per geometry for the process).
-3. **Every leg set.** The 40 paths of step 2 are tracked to the real legs (the gamma trick), in
+3. **Every leg set.** The paths of step 2 are tracked to the real legs (the gamma trick), in
    one batched compiled call for many leg sets; failed paths are retried with a new gamma.
 
-The certificate. A parameter homotopy's endpoints include every isolated solution of the target,
-and no member of the family has more nonsingular isolated solutions than a generic one (40). So 40
-endpoints that are finite (``e . e`` away from 0), nonsingular (the Jacobian's pivot ratio above
-``1e-12``), solve the system to ``1e-9`` (scaled units) after Newton and are pairwise distinct are
-*all* the solutions: every real assembly mode is among them. Where a path fails, two endpoints
-coincide, or a leg set is singular (a double mode on det J = 0), ``complete`` is False.
+The certificate. A parameter homotopy's endpoints include every isolated solution of its target,
+and no member of a family has more nonsingular isolated solutions than a generic member. Step 2
+counts the platform's generic number ``n_generic``: the finite endpoints of the 40 paths from the
+generic start system, verified only where every other path ran to infinity (``e . e -> 0``, a
+rotation no real pose has). For leg sets of that platform, ``n_generic`` endpoints that are finite
+(``|e . e| / |e|^2 > 1e-8``), nonsingular (the Jacobian's pivot ratio above ``1e-12``), solve the
+system to ``1e-9`` (scaled units) after Newton and are pairwise distinct (``1e-6`` relative) are
+*all* the solutions: every real assembly mode is among them, and a leg set with none has no real
+pose at all. Where a path fails, two endpoints meet (after retries with new gammas), or the legs
+are singular (a double mode on det J = 0), ``complete`` is False. This is a numerical certificate
+(floating-point tests, not interval arithmetic or Smale's alpha theory).
 
-Planar base and top (the paper's platform): the reflection through the base plane maps solutions
-to solutions (``_mirror``); the count stays 40, in 20 mirror pairs, real modes in real pairs.
+Counts measured: 40 for random general and random planar platforms (all real on Dietmaier's); 28
+for the paper's (its hexagons are mirror-symmetric about one plane; 12 paths run to ``e . e = 0``).
+
+Planar base and top: the reflection through the base plane maps solutions to solutions
+(:func:`_mirror`), so they come in mirror pairs and only one of each pair is tracked (half the work).
 """
 
 from __future__ import annotations
@@ -143,10 +152,9 @@ def _to_json(a):
 
 
 def write_start_file(path: Path = START_FILE, seed: int = _START_SEED) -> Path:
-    """Regenerate ``modes_start.json`` (the start system, step 1)."""
+    """Regenerate ``modes_start.json``: the start system of step 1 (40 solutions ``(e, g)``, random parameters)."""
     s = generate_start(seed)
     info = {
-        "about": "generic start system of gspfk.modes_solve: 40 solutions (e, g) of random complex parameters",
         "seed": seed,
         **{k: {"shape": list(np.shape(s[k])), "re_im": _to_json(s[k])} for k in ("params", "patch", "solutions")},
     }
