@@ -21,6 +21,7 @@ CORE = {
     "assembly",
     "modes_track",
     "modes_solve",
+    "modes_start",
     "modes_map",
     "fk",
     "fk_numpy",

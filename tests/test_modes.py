@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import gspfk
-from gspfk import modes_solve
+from gspfk import modes_solve, modes_start
 from gspfk.assembly import assembly_modes
 from gspfk.rotations import geodesic_angle
 
@@ -126,23 +126,23 @@ def test_mirror_map_sends_solutions_to_solutions():
     base[:, 2], top[:, 2] = 0.3, -0.6
     ps = modes_solve.platform_start(base * 1000, top * 1000)
     base, top = ps.base, ps.top  # the mirror acts in the system's scaled units
-    patch = modes_solve._crand(rng, 4)
-    z = modes_solve.random_pose_point(rng, patch)
-    legs_sq = modes_solve.legs_sq_of(z, base, top)
+    patch = modes_start._crand(rng, 4)
+    z = modes_start.random_pose_point(rng, patch)
+    legs_sq = modes_start.legs_sq_of(z, base, top)
     zm = modes_solve._mirror(z, ps.mirror, patch)
-    np.testing.assert_allclose(modes_solve.legs_sq_of(zm, base, top), legs_sq, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(modes_start.legs_sq_of(zm, base, top), legs_sq, rtol=0, atol=1e-12)
     assert abs(zm[:4] @ zm[4:]) < 1e-14 and abs(zm[:4] @ patch - 1) < 1e-14  # Study quadric, chart
     assert np.abs(zm - z).max() > 1e-3  # another solution
     np.testing.assert_allclose(modes_solve._mirror(zm, ps.mirror, patch), z, rtol=0, atol=1e-12)  # an involution
 
 
 def test_stored_start_system_has_40_distinct_solutions():
-    S = modes_solve.start_system()
+    S = modes_start.start_system()
     P, Z = S["params"], S["solutions"]
     d, m = P[:, :3], P[:, 3:6]
     base, top = (m - d) / 2, (m + d) / 2
-    assert Z.shape == (40, 8) and len(modes_solve._distinct(Z)) == 40
-    np.testing.assert_allclose(modes_solve.legs_sq_of(Z, base, top), np.broadcast_to(P[:, 6], (40, 6)), atol=1e-9)
+    assert Z.shape == (40, 8) and len(modes_start._distinct(Z)) == 40
+    np.testing.assert_allclose(modes_start.legs_sq_of(Z, base, top), np.broadcast_to(P[:, 6], (40, 6)), atol=1e-9)
     np.testing.assert_allclose((Z[:, :4] * Z[:, 4:]).sum(-1), 0, atol=1e-12)
 
 
