@@ -253,10 +253,11 @@ def assembly_modes(
 
     Raises:
         ValueError: a bad shape, leg length, ``method``, ``n_starts``, ``tol_mm`` or
-            ``position_spread_mm``, or more than :data:`MAX_STARTS` search starts.
+            ``position_spread_mm``, or more than :data:`MAX_STARTS` search starts a leg set (the
+            search runs leg sets in chunks of at most that many starts).
 
-    The homotopy costs a few ms a set, batched (the first call on a platform adds ~0.1 s for its
-    start system, the first in a process numba's compilation or cache load); the search 0.4-0.8 s.
+    The homotopy costs a few ms a set (the first call on a platform adds ~0.1-0.3 s for its start
+    system, the first in a process numba's compilation or cache load); the search 0.4-0.8 s.
     """
     _check_args(leg_lengths_mm, method, n_starts, tol_mm, position_spread_mm, extra_starts)
     tol_mm = float(tol_mm)

@@ -1,4 +1,4 @@
-"""Path tracking for the 6-6 forward kinematics in Study coordinates (the kernel of :mod:`gspfk.modes`).
+"""Path tracking for the 6-6 FK in Study coordinates (the kernel of :mod:`gspfk.modes_solve`).
 
 The polynomial system
 ---------------------
@@ -32,7 +32,7 @@ accepted steps and halved after a rejected one; the endpoint is polished by Newt
 Everything runs path by path in one compiled loop (numba; large batches in chunks on
 ``torch.get_num_threads()`` threads, the loop releasing the GIL; plain Python without numba, about
 100x slower). Conventions: complex128, lengths in units of the geometry's scale (the
-caller scales, :mod:`gspfk.modes`), ``z = (e_0..e_3, g_0..g_3)``.
+caller scales, :mod:`gspfk.modes_solve`), ``z = (e_0..e_3, g_0..g_3)``.
 """
 
 from __future__ import annotations
