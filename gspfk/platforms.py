@@ -44,6 +44,7 @@ __all__ = [
     "PlatformDataset",
     "PlatformSample",
     "check_pose_set",
+    "dietmaier_1998",
     "is_reachable",
     "make_platform_dataset",
     "perturb_platform",
@@ -280,3 +281,28 @@ def make_platform_dataset(
     base = torch.stack([g.base_points_mm.to(torch.float64) for g in platforms])
     top = torch.stack([g.top_points_mm.to(torch.float64) for g in platforms])
     return PlatformDataset(base, top, index, torch.cat(legs), torch.cat(pos), torch.cat(rot))
+
+
+def dietmaier_1998() -> tuple[GSPGeometry, torch.Tensor]:
+    """Dietmaier's platform and six legs whose forward kinematics has 40 real solutions.
+
+    P. Dietmaier, "The Stewart-Gough platform of general geometry can have 40 real postures",
+    *Advances in Robot Kinematics: Analysis and Control*, 1998: the general 6-6 platform has 40
+    complex assembly modes (Raghavan 1993; Husty 1996), and this example shows all 40 can be real.
+    The coordinates (dimensionless there, scaled here to millimetres by 1000) are those of the test
+    data of Martyushev's fkSGP solver (``python/test1_fkSGP.py``). Base and platform hinge 1 both
+    sit at their frames' origins, so the top points are stored 500 mm up, with the pivot there: the
+    same poses, shifted, with the platform above the base at the identity.
+
+    Returns:
+        ``(geometry, leg_lengths_mm (6,))``, float64.
+    """
+    base = [[0, 0, 0], [1.107915, 0, 0], [0.549094, 0.756063, 0], [0.735077, -0.223935, 0.525991],
+            [0.514188, -0.526063, -0.368418], [0.590473, 0.094733, -0.205018]]  # fmt: skip
+    top = [[0, 0, 0], [0.542805, 0, 0], [0.956919, -0.528915, 0], [0.665885, -0.353482, 1.402538],
+           [0.478359, 1.158742, 0.107672], [-0.137087, -0.235121, 0.353913]]  # fmt: skip
+    legs = [1, 0.645275, 1.086284, 1.503439, 1.281933, 0.771071]
+    lift = torch.tensor([0.0, 0.0, 500.0], dtype=torch.float64)
+    base_mm = torch.tensor(base, dtype=torch.float64) * 1000
+    top_mm = torch.tensor(top, dtype=torch.float64) * 1000 + lift
+    return GSPGeometry(base_mm, top_mm, pivot_mm=lift), torch.tensor(legs, dtype=torch.float64) * 1000

@@ -106,3 +106,12 @@ def test_platform_dataset_refuses_bad_input():
         P.make_platform_dataset([gspfk.GSPGeometry.paper()], 0)
     with pytest.raises(ValueError, match="base origin"):
         P.make_platform_dataset([gspfk.GSPGeometry.paper(pivot="platform")], 5)
+
+
+def test_dietmaier_platform_is_the_one_of_the_modes_tests():
+    geom, legs = P.dietmaier_1998()
+    assert legs.shape == (6,) and legs.dtype == torch.float64
+    assert torch.equal(geom.pivot_mm, torch.tensor([0.0, 0.0, 500.0], dtype=torch.float64))
+    # a real pose of its 40: the solution set is tested in tests/test_modes.py; here, that every
+    # hinge-point pair is as printed (base A_2 at 1107.915 mm on x, platform b_2 at 542.805 mm)
+    assert float(geom.base_points_mm[1, 0]) == 1107.915 and float(geom.top_points_mm[1, 0]) == 542.805
