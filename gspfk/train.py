@@ -15,15 +15,24 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import math
 import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple
 
 import torch
 from tqdm.auto import tqdm
 
+from .checkpoint import (
+    CheckpointMismatchError,
+    LoadedCheckpoint,  # noqa: F401 (re-exported: importable from gspfk.train as before)
+    config_diff,
+    load_checkpoint,
+    load_weights,
+    read_checkpoint,
+    write_checkpoint,
+)
 from .data import DatasetSpec, atomic_write, load_or_make_dataset, make_dataset
 from .geometry import GSPGeometry
 from .losses import DEFAULT_BETA
@@ -34,20 +43,17 @@ from .optim import MuonWithAdamW, muon_parameter_groups
 from .settings import intra_op_threads
 from .version import __version__
 
+# CheckpointMismatchError, LoadedCheckpoint and load_checkpoint live in gspfk.checkpoint and stay
+# importable from here (documented there).
 __all__ = [
     "PRESETS",
-    "CheckpointMismatchError",
-    "LoadedCheckpoint",
     "TrainConfig",
     "TrainResult",
     "evaluate",
-    "load_checkpoint",
     "resolve_device",
     "steps_per_epoch",
     "train",
 ]
-
-CHECKPOINT_FORMAT = "gspfk-checkpoint-v1"
 
 OPTIMIZERS = ("adam", "adamw", "muon")
 SCHEDULES = ("constant", "onecycle")
@@ -65,10 +71,6 @@ PRESETS = {
         weight_decay=1e-5, schedule="onecycle", grad_clip=1.0, standardize=True,
     ),
 }  # fmt: skip
-
-
-class CheckpointMismatchError(ValueError):
-    """A checkpoint does not belong to the model or training run asked for."""
 
 
 @dataclass
@@ -119,6 +121,10 @@ class TrainConfig:
             )
         if not (isinstance(self.n_eval, int) and self.n_eval >= 0):
             raise ValueError(f"n_eval must be an integer >= 0, got {self.n_eval!r}")
+        for name in ("lr", "beta", "weight_decay"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if self.optimizer not in OPTIMIZERS:
@@ -127,7 +133,7 @@ class TrainConfig:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         if not 0 < self.warmup_fraction < 1:
             raise ValueError(f"warmup_fraction must be in (0, 1), got {self.warmup_fraction}")
-        if self.grad_clip is not None and not self.grad_clip > 0:
+        if self.grad_clip is not None and not 0 < self.grad_clip < math.inf:
             raise ValueError(f"grad_clip must be positive or None, got {self.grad_clip}")
         if self.ema_decay is not None and not 0 < self.ema_decay < 1:
             raise ValueError(f"ema_decay must be in (0, 1) or None, got {self.ema_decay}")
@@ -176,22 +182,32 @@ class TrainResult:
         model: the trained model, in eval mode.
         history: one dict per epoch (``epoch``, ``train_loss``, ``epoch_s`` and the Table 3 metrics).
         checkpoint: path of ``checkpoint.pt``, or ``None`` without ``out_dir``.
+        rank: the process's rank under ``torchrun`` (0 otherwise); only rank 0's history holds
+            test metrics, and only rank 0 should report them.
     """
 
     model: PoseRegressor
     history: list[dict]
     checkpoint: Path | None
+    rank: int = 0
 
 
 def resolve_device(device: str = "auto") -> torch.device:
-    """``"auto"``: cuda, then mps, then cpu."""
+    """``"auto"``: cuda, then mps, then cpu; otherwise a torch device string (``"cpu"``, ``"cuda:1"``).
+
+    Raises:
+        ValueError: not a device string torch knows.
+    """
     if device == "auto":
         if torch.cuda.is_available():
             return torch.device("cuda")
         if getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available():
             return torch.device("mps")
         return torch.device("cpu")
-    return torch.device(device)
+    try:
+        return torch.device(device)
+    except (RuntimeError, TypeError) as e:
+        raise ValueError(f"device must be auto, cpu, cuda, cuda:N or mps, got {device!r} ({e})") from None
 
 
 def _write_csv(path: Path, history: list[dict]) -> None:
@@ -204,89 +220,16 @@ def _write_csv(path: Path, history: list[dict]) -> None:
     atomic_write(path, lambda p: p.write_text(buf.getvalue()))
 
 
-def _diff(a: dict, b: dict, ignore=()) -> list[str]:
-    keys = sorted(set(a) | set(b))
-    return [f"{k}: {a.get(k)!r} != {b.get(k)!r}" for k in keys if k not in ignore and a.get(k) != b.get(k)]
-
-
-def _read_checkpoint(path: Path) -> dict:
-    """``torch.load`` with ``weights_only=True`` (tensors and plain containers only: a crafted file
-    cannot run code), every failure turned into :class:`CheckpointMismatchError` naming the path."""
-    if not path.exists():
-        raise FileNotFoundError(f"no checkpoint at {path}")
-    if not path.is_file():
-        raise CheckpointMismatchError(f"{path} is not a file")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # truncated, empty, text, or a pickle that asks for code
-        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise CheckpointMismatchError(f"{path} cannot be read as a gspfk checkpoint ({msg})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointMismatchError(f"{path} is not a gspfk checkpoint (format {CHECKPOINT_FORMAT})")
-    return ckpt
-
-
-class LoadedCheckpoint(NamedTuple):
-    """What :func:`load_checkpoint` returns: the model (eval mode) and the checkpoint's dict."""
-
-    model: PoseRegressor
-    checkpoint: dict
-
-
-def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_overrides) -> LoadedCheckpoint:
-    """Load a checkpoint written by :func:`train`; returns :class:`LoadedCheckpoint` ``(model, checkpoint)``.
-
-    Loading never unpickles code (``weights_only=True``).
-
-    Args:
-        path: the ``checkpoint.pt`` file.
-        model: if given, the model name the checkpoint must hold.
-        map_location: device for the weights.
-        model_overrides: constructor arguments the checkpoint's model config must agree with.
-
-    Raises:
-        FileNotFoundError: no such file.
-        CheckpointMismatchError: unreadable, not a gspfk checkpoint, another model, or weights that do not fit.
-    """
-    path = Path(path)
-    ckpt = _read_checkpoint(path)
-    try:
-        cfg = ckpt["train_config"]
-        name, saved_kwargs, geometry = cfg["model"], cfg["model_kwargs"], ckpt["geometry"]
-        state = ckpt["state_dict"]
-    except (KeyError, TypeError) as e:
-        raise CheckpointMismatchError(f"{path}: checkpoint lacks {e}") from None
-    if model is not None and name != model:
-        raise CheckpointMismatchError(f"{path} holds model {name!r}, not {model!r}")
-    kwargs = {**saved_kwargs, **model_overrides}
-    diffs = _diff(saved_kwargs, kwargs)
-    if diffs:
-        raise CheckpointMismatchError(f"{path}: model configuration differs: " + "; ".join(diffs))
-    try:
-        net = build_model(name, GSPGeometry.from_dict(geometry), **kwargs)
-        net.load_state_dict(state)
-    except (RuntimeError, ValueError, TypeError) as e:
-        raise CheckpointMismatchError(f"{path}: weights do not fit model {name!r}: {e}") from None
-    net.to(map_location).eval()
-    return LoadedCheckpoint(net, ckpt)
-
-
 # ---------------------------------------------------------------------------- training
-def _train_split(config: TrainConfig, cache_dir, progress: bool = False):
-    train_set, _ = load_or_make_dataset(config.dataset_spec(), cache_dir, progress=progress)
+def _load_splits(config: TrainConfig, cache_dir, progress: bool = False):
+    """The run's training poses (``n_train`` of the training split) and its ``n_eval`` test poses,
+    from one (cached) dataset load."""
+    train_set, test_set = load_or_make_dataset(config.dataset_spec(), cache_dir, progress=progress)
     if config.n_train is not None:
         if config.n_train > len(train_set):
             raise ValueError(f"n_train={config.n_train} exceeds the {len(train_set)} training poses of n_total")
         train_set = train_set[: config.n_train]
-    return train_set
-
-
-def _prepare(config: TrainConfig, model: PoseRegressor, device, dtype, cache_dir, progress: bool = False):
-    train_set = _train_split(config, cache_dir, progress)
-    _, test_set = load_or_make_dataset(config.dataset_spec(), cache_dir)
-    test_set = test_set[: config.n_eval]
-    inputs = model.encode(train_set.leg_lengths_mm.to(device=device))
-    return inputs, train_set.to(dtype=dtype, device=device), test_set
+    return train_set, test_set[: config.n_eval]
 
 
 def _batches(perm: torch.Tensor, batch_size: int) -> list[torch.Tensor]:
@@ -343,10 +286,135 @@ def train(
     global batch of ``batch_size`` poses (the same seeded batches as one process) is cut into W
     equal shards, one per rank, and DDP averages the gradients, so the run follows the
     single-process one step for step (exactly so for models without BatchNorm: ResMLP; BatchNorm
-    statistics stay per rank). Rank 0 writes the checkpoint and the log; both record the world size.
+    statistics stay per rank). Rank 0 alone evaluates the model it saves, writes the checkpoint and
+    the log, and its history holds the test metrics (``TrainResult.rank`` says which rank returned);
+    every rank records the world size.
     """
     with intra_op_threads(threads):
         return _train(config or TrainConfig(), out_dir, resume=resume, progress=progress, cache_dir=cache_dir)
+
+
+def _resume(ckpt_path: Path | None, config: TrainConfig, model, opt) -> dict | None:
+    """Load a finished epoch's state into ``model`` and ``opt``; the checkpoint's dict, or ``None``
+    when there is nothing to resume."""
+    if ckpt_path is None or not ckpt_path.exists():
+        return None
+    old = read_checkpoint(ckpt_path)
+    diffs = config_diff(old.get("train_config", {}), config.as_dict(), ignore=("epochs", "device"))
+    if diffs:
+        raise CheckpointMismatchError(
+            f"{ckpt_path} was written by a run with other settings ({'; '.join(diffs)}); "
+            "use another output directory or resume=False (--no-resume)"
+        )
+    # with averaging, "state_dict" holds the average and "train_state_dict" the iterate
+    model.load_state_dict(old.get("train_state_dict") or old["state_dict"])
+    opt.load_state_dict(old["optimizer"])
+    return old
+
+
+def _weight_average(config: TrainConfig, model, old: dict | None):
+    """The EMA of the weights (``None`` without ``ema_decay``), restored from ``old``."""
+    if config.ema_decay is None:
+        return None
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    # use_buffers: BatchNorm statistics and scaling buffers follow the average too
+    ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
+    if old is not None and "train_state_dict" in old:
+        ema.module.load_state_dict(old["state_dict"])
+        ema.n_averaged.fill_(int(old.get("ema_n_averaged", 1)))
+    return ema
+
+
+@dataclass
+class _Run:
+    """The state one training run carries from epoch to epoch."""
+
+    config: TrainConfig
+    model: PoseRegressor
+    net: torch.nn.Module  # the model, or its DDP wrapper
+    opt: torch.optim.Optimizer
+    sched: object
+    ema: object
+    inputs: torch.Tensor
+    targets: object
+    test_set: object
+    rank: int
+    world: int
+    history: list
+
+    @property
+    def evaluated(self) -> PoseRegressor:
+        return self.model if self.ema is None else self.ema.module
+
+
+def _epoch(run: _Run, epoch: int, bar) -> dict:
+    """One pass over the training poses; the log row (without test metrics)."""
+    config, model, opt, world = run.config, run.model, run.opt, run.world
+    model.train()
+    t0 = time.perf_counter()
+    n = run.inputs.shape[0]
+    # A generator per epoch, seeded from (seed, epoch): a resumed run shuffles identically.
+    perm = torch.randperm(n, generator=torch.Generator().manual_seed(config.seed * 1_000_003 + epoch))
+    total = 0.0
+    for idx in _batches(perm.to(run.inputs.device), config.batch_size):
+        if world > 1:  # this rank's equal shard of the global batch
+            idx = idx[: idx.numel() - idx.numel() % world].chunk(world)[run.rank]
+        opt.zero_grad(set_to_none=True)
+        loss = model.loss(run.net(run.inputs[idx]), run.targets[idx], beta=config.beta)
+        loss.backward()
+        if config.grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+        opt.step()
+        if run.sched is not None:
+            run.sched.step()
+        if run.ema is not None:
+            run.ema.update_parameters(model)
+        value = loss.detach()
+        if world > 1:  # the global batch's mean loss, for the log
+            import torch.distributed as dist
+
+            dist.all_reduce(value)
+            value = value / world
+        total += float(value) * idx.numel() * world
+        bar.update(1)
+    row = {"epoch": epoch, "train_loss": total / n, "epoch_s": time.perf_counter() - t0}
+    row["wall_s"] = (run.history[-1]["wall_s"] if run.history else 0.0) + row["epoch_s"]
+    row["lr"] = opt.param_groups[0]["lr"]
+    row["world_size"] = world
+    return row
+
+
+def _evaluate_epoch(run: _Run, row: dict, bar) -> None:
+    """Add the test metrics of the evaluated (saved) model to ``row``: on rank 0 alone."""
+    test_set = run.test_set
+    if run.rank != 0 or not len(test_set):
+        return
+    bar.set_postfix_str(f"epoch {row['epoch'] + 1}: evaluating {len(test_set):,} test poses")
+    position_mm, rotation = run.evaluated.predict(test_set.leg_lengths_mm, batch_size=4000)
+    row.update(pose_metrics(position_mm, rotation, test_set.position_mm, test_set.rotation))
+
+
+def _save(run: _Run, ckpt_path: Path | None, csv_path: Path | None, geom, epoch: int) -> None:
+    if ckpt_path is None or run.rank != 0:
+        return
+    blob = {
+        "gspfk_version": __version__,
+        "train_config": run.config.as_dict(),
+        "geometry": geom.as_dict(),
+        "dataset_spec": run.config.dataset_spec().as_dict(),
+        "epoch": epoch,
+        "state_dict": {k: v.detach().cpu() for k, v in run.evaluated.state_dict().items()},
+        "optimizer": run.opt.state_dict(),
+        "schedule": run.sched.state_dict() if run.sched is not None else None,
+        "history": run.history,
+        "world_size": run.world,
+    }
+    if run.ema is not None:
+        blob["train_state_dict"] = {k: v.detach().cpu() for k, v in run.model.state_dict().items()}
+        blob["ema_n_averaged"] = int(run.ema.n_averaged)
+    write_checkpoint(ckpt_path, blob)
+    _write_csv(csv_path, run.history)
 
 
 def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_dir) -> TrainResult:
@@ -356,149 +424,78 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
     torch.manual_seed(config.seed)
     model: PoseRegressor = build_model(config.model, geom, **config.model_kwargs).to(dtype=dtype, device=device)
     opt = config.make_optimizer(model)
-    history: list[dict] = []
-    start_epoch = 0
     ckpt_path = csv_path = None
     if out_dir is not None:
         out = Path(out_dir)
         if rank == 0:
             out.mkdir(parents=True, exist_ok=True)
         ckpt_path, csv_path = out / "checkpoint.pt", out / "metrics.csv"
-        if resume and ckpt_path.exists():
-            old = _read_checkpoint(ckpt_path)
-            diffs = _diff(old.get("train_config", {}), config.as_dict(), ignore=("epochs", "device"))
-            if diffs:
-                raise CheckpointMismatchError(
-                    f"{ckpt_path} was written by a run with other settings ({'; '.join(diffs)}); "
-                    "use another output directory or resume=False (--no-resume)"
-                )
-            # with averaging, "state_dict" holds the average and "train_state_dict" the iterate
-            model.load_state_dict(old.get("train_state_dict") or old["state_dict"])
-            opt.load_state_dict(old["optimizer"])
-            history = old["history"]
-            start_epoch = old["epoch"] + 1
-            resumed_schedule = old.get("schedule")
-        else:
-            old = resumed_schedule = None
-    else:
-        old = resumed_schedule = None
-
-    train_set = _train_split(config, cache_dir)
+    old = _resume(ckpt_path, config, model, opt) if resume else None
+    start_epoch = old["epoch"] + 1 if old is not None else 0
+    train_set, test_set = _load_splits(config, cache_dir, progress and rank == 0)
     if config.standardize and start_epoch == 0:
         model.fit_scaling(train_set)  # buffers: saved with the weights, restored on resume
-    inputs, targets, test_set = _prepare(config, model, device, dtype, cache_dir, progress and rank == 0)
-    ema = None
-    if config.ema_decay is not None:
-        from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
-
-        # use_buffers: BatchNorm statistics and scaling buffers follow the average too
-        ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
-        if old is not None and "train_state_dict" in old:
-            ema.module.load_state_dict(old["state_dict"])
-            ema.n_averaged.fill_(int(old.get("ema_n_averaged", 1)))
-    evaluated = model if ema is None else ema.module
-    n = inputs.shape[0]
-    steps = steps_per_epoch(n, config.batch_size)
+    inputs = model.encode(train_set.leg_lengths_mm.to(device=device))
+    steps = steps_per_epoch(inputs.shape[0], config.batch_size)
     sched = config.make_schedule(opt, config.epochs * steps)
-    if sched is not None and resumed_schedule is not None:
-        sched.load_state_dict(resumed_schedule)
-
-    def save(epoch: int) -> None:
-        if ckpt_path is None or rank != 0:
-            return
-        blob = {
-            "format": CHECKPOINT_FORMAT,
-            "gspfk_version": __version__,
-            "train_config": config.as_dict(),
-            "geometry": geom.as_dict(),
-            "dataset_spec": config.dataset_spec().as_dict(),
-            "epoch": epoch,
-            "state_dict": {k: v.detach().cpu() for k, v in evaluated.state_dict().items()},
-            "optimizer": opt.state_dict(),
-            "schedule": sched.state_dict() if sched is not None else None,
-            "history": history,
-            "world_size": world,
-        }
-        if ema is not None:
-            blob["train_state_dict"] = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-            blob["ema_n_averaged"] = int(ema.n_averaged)
-        atomic_write(ckpt_path, lambda p: torch.save(blob, p))
-        _write_csv(csv_path, history)
-
+    if sched is not None and old is not None and old.get("schedule") is not None:
+        sched.load_state_dict(old["schedule"])
     net = model
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel
 
         net = DistributedDataParallel(model)
-    bar = tqdm(
-        total=(config.epochs - start_epoch) * steps, disable=not progress or rank != 0, desc=config.model, unit="step"
-    )
+    run = _Run(
+        config, model, net, opt, sched, _weight_average(config, model, old), inputs,
+        train_set.to(dtype=dtype, device=device), test_set, rank, world, old["history"] if old is not None else [],
+    )  # fmt: skip
+    total = (config.epochs - start_epoch) * steps
+    bar = tqdm(total=total, disable=not progress or rank != 0, desc=config.model, unit="step")
     try:
         for epoch in range(start_epoch, config.epochs):
-            model.train()
-            t0 = time.perf_counter()
-            # A generator per epoch, seeded from (seed, epoch): a resumed run shuffles identically.
-            perm = torch.randperm(n, generator=torch.Generator().manual_seed(config.seed * 1_000_003 + epoch))
-            total = 0.0
-            for idx in _batches(perm.to(device), config.batch_size):
-                if world > 1:  # this rank's equal shard of the global batch
-                    idx = idx[: idx.numel() - idx.numel() % world].chunk(world)[rank]
-                opt.zero_grad(set_to_none=True)
-                loss = model.loss(net(inputs[idx]), targets[idx], beta=config.beta)
-                loss.backward()
-                if config.grad_clip is not None:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-                opt.step()
-                if sched is not None:
-                    sched.step()
-                if ema is not None:
-                    ema.update_parameters(model)
-                value = loss.detach()
-                if world > 1:  # the global batch's mean loss, for the log
-                    import torch.distributed as dist
-
-                    dist.all_reduce(value)
-                    value = value / world
-                total += float(value) * idx.numel() * world
-                bar.update(1)
-            row = {"epoch": epoch, "train_loss": total / n, "epoch_s": time.perf_counter() - t0}
-            row["wall_s"] = (history[-1]["wall_s"] if history else 0.0) + row["epoch_s"]
-            row["lr"] = opt.param_groups[0]["lr"]
-            row["world_size"] = world
-            if len(test_set):
-                bar.set_postfix_str(f"epoch {epoch + 1}: evaluating {len(test_set):,} test poses")
-                position_mm, rotation = evaluated.predict(test_set.leg_lengths_mm, batch_size=4000)
-                row.update(pose_metrics(position_mm, rotation, test_set.position_mm, test_set.rotation))
-            history.append(row)
+            row = _epoch(run, epoch, bar)
+            _evaluate_epoch(run, row, bar)
+            run.history.append(row)
             bar.set_postfix(loss=f"{row['train_loss']:.4g}", trans_mm=f"{row.get('trans_mean_mm', float('nan')):.3g}")
-            save(epoch)
+            _save(run, ckpt_path, csv_path, geom, epoch)
     except KeyboardInterrupt:
         bar.close()
-        done = history[-1]["epoch"] if history else -1
+        done = run.history[-1]["epoch"] if run.history else -1
         print(f"\ninterrupted: the last checkpoint holds epoch {done}; run the same command again to resume")
         raise
     bar.close()
-    evaluated.eval()
-    return TrainResult(evaluated, history, ckpt_path)
+    run.evaluated.eval()
+    return TrainResult(run.evaluated, run.history, ckpt_path, rank)
 
 
 def evaluate(checkpoint, n_test: int | None = None, seed: int | None = None, cache_dir=None) -> dict:
-    """Table 3 / Table 4 metrics (:func:`gspfk.metrics.pose_metrics`) of a checkpoint.
+    """Table 3 / Table 4 metrics (:func:`gspfk.metrics.pose_metrics`) of a checkpoint or weights.
 
     Args:
-        checkpoint: path of a ``checkpoint.pt``.
+        checkpoint: path of a ``checkpoint.pt`` (or a run directory holding one), or of a
+            ``.safetensors`` weights file (shipped or :func:`gspfk.weights.save_pretrained`'s), which
+            has no test split: ``seed`` is then required.
         n_test: number of test poses (default: the whole test split, or 10,000 fresh poses).
         seed: if given, evaluate on ``n_test`` fresh Table 1 poses drawn with this seed instead of
             the checkpoint's own test split.
         cache_dir: dataset cache directory.
 
     Returns:
-        The metrics dict plus ``model`` and ``epoch``.
+        The metrics dict plus ``model`` and ``epoch`` (``None`` for weights files).
     """
     if n_test is not None and not (isinstance(n_test, int) and n_test >= 1):
         raise ValueError(f"n_test must be an integer >= 1, got {n_test!r}")
-    model, ckpt = load_checkpoint(checkpoint)
-    geom = GSPGeometry.from_dict(ckpt["geometry"])
+    path = Path(os.fspath(checkpoint))
+    if path.is_dir() and (path / "checkpoint.pt").is_file():
+        path = path / "checkpoint.pt"
+    if path.suffix == ".safetensors":
+        if seed is None:
+            raise ValueError(f"{path} holds weights without a test split: give a seed for fresh test poses")
+        model = load_weights(path)
+        geom, name, epoch = model.geometry, model.registry_name, None
+    else:
+        model, ckpt = load_checkpoint(path)
+        geom, name, epoch = GSPGeometry.from_dict(ckpt["geometry"]), ckpt["train_config"]["model"], ckpt["epoch"]
     if seed is not None:
         test = make_dataset(geom, n_test or 10_000, seed=seed)
     else:
@@ -507,6 +504,6 @@ def evaluate(checkpoint, n_test: int | None = None, seed: int | None = None, cac
             test = test[:n_test]
     position_mm, rotation = model.predict(test.leg_lengths_mm, batch_size=4000)
     m = pose_metrics(position_mm, rotation, test.position_mm, test.rotation)
-    m["model"] = ckpt["train_config"]["model"]
-    m["epoch"] = ckpt["epoch"]
+    m["model"] = name
+    m["epoch"] = epoch
     return m
