@@ -15,7 +15,7 @@ import argparse
 
 import gspfk
 from gspfk.nn import count_parameters
-from gspfk.paper import newton_study, table4_text, table5_text
+from gspfk.paper import TEST_SEED, newton_study, table4_text, table5_text
 
 from ._common import add_output_argument, emit, machine
 
@@ -28,7 +28,7 @@ def main(argv=None) -> None:
     add_output_argument(ap, "newton_study")
     a = ap.parse_args(argv)
     geom = gspfk.GSPGeometry.paper()
-    ds = gspfk.make_dataset(geom, a.n, seed=2024)
+    ds = gspfk.make_dataset(geom, a.n, seed=TEST_SEED)
     inits = {"randn": "randn", "home": "home"}
     params_m = {"randn": None, "home": None}
     for item in a.checkpoint:

@@ -25,7 +25,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gspfk.paper import table3_row
+from gspfk.paper import TEST_SEED, table3_row
 from gspfk.train import TrainConfig, train
 
 from ._common import RESULTS, add_output_argument, emit, machine
@@ -58,7 +58,7 @@ def main(argv=None) -> None:
         result = train(config, None, progress=False)
         runs[name] = {
             "parts": parts,
-            "metrics": table3_row(result.model, n=a.n_test, seed=2024),
+            "metrics": table3_row(result.model, n=a.n_test, seed=TEST_SEED),
             "train_wall_s": sum(r["epoch_s"] for r in result.history),
             "history": [
                 {k: r[k] for k in ("epoch", "wall_s", "trans_median_mm", "rot_median_deg", "trans_acc_1mm")}

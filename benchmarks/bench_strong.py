@@ -24,7 +24,7 @@ import argparse
 import dataclasses
 import tempfile
 
-from gspfk.paper import table3_row
+from gspfk.paper import TEST_SEED, table3_row
 from gspfk.train import TrainConfig, train
 
 from ._common import add_output_argument, emit, machine
@@ -68,7 +68,7 @@ def main(argv=None) -> None:
                 "epochs": epochs,
                 "calibration_epoch_s": epoch_s,
                 "train_wall_s": sum(r["epoch_s"] for r in result.history),
-                "metrics": table3_row(result.model, n=a.n_test, seed=2024),
+                "metrics": table3_row(result.model, n=a.n_test, seed=TEST_SEED),
             }
     res = {
         "benchmark": "strong", "minutes": a.minutes, "seed": a.seed, "n_total": a.n_total,

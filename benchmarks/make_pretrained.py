@@ -21,7 +21,7 @@ import torch
 
 import gspfk
 from gspfk.metrics import pose_errors
-from gspfk.paper import TABLE3_HEADER, format_table3_row, table3_row
+from gspfk.paper import TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
 from gspfk.train import TrainConfig, train
 from gspfk.weights import PRETRAINED_DIR, save_pretrained
 
@@ -127,8 +127,8 @@ def main(argv=None) -> None:
     run = Path(a.runs) / a.name
     result = train(config, run, progress=not a.quiet)
     wall_s = sum(r["epoch_s"] for r in result.history)
-    metrics = table3_row(result.model, n=a.n_test, seed=2024)
-    tails = error_tails(result.model, n=a.n_test, seed=2024)
+    metrics = table3_row(result.model, n=a.n_test, seed=TEST_SEED)
+    tails = error_tails(result.model, n=a.n_test, seed=TEST_SEED)
     command = f"python -m benchmarks.make_pretrained {a.name}"
     meta = {
         "command": command,
@@ -138,7 +138,7 @@ def main(argv=None) -> None:
         "machine": machine(),
         "metrics": metrics,
         "tails": tails,
-        "test_poses": {"n": a.n_test, "seed": 2024, "protocol": "gspfk.paper.table3_row"},
+        "test_poses": {"n": a.n_test, "seed": TEST_SEED, "protocol": "gspfk.paper.table3_row"},
         "history": history_from_log(run / "metrics.csv"),
     }
     path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)

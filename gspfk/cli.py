@@ -1,10 +1,36 @@
-"""Command line: ``gspfk reproduce``, ``train``, ``evaluate``, ``solve`` (also ``python -m gspfk``)."""
+"""Command line: ``gspfk reproduce``, ``train``, ``evaluate``, ``solve`` (also ``python -m gspfk``).
+
+Every failure is one line on stderr, ``gspfk COMMAND: error: ...``, never a traceback: exit status 2
+for a bad argument, file or model, 1 for a solve that found no pose or an unexpected error, 130 after
+Ctrl-C, 141 when the reader of stdout left before the command was done.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+
+DESCRIPTION = (
+    "gspfk: exact and learned forward kinematics of the 6-UCU Gough-Stewart platform, and the "
+    "reproduction of GCT-FKP. Commands: reproduce (the paper's tables and figures beside ours), train, "
+    "evaluate (a checkpoint, weights file or shipped name) and solve (FK of six leg lengths). "
+    "'gspfk COMMAND --help' describes each."
+)
+
+
+def _out(text: str) -> None:
+    """Print a line of the command's output. A reader that left (``| head -1``) does not stop the
+    command: stdout goes to /dev/null from then on and the command still ends with its own status."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        _silence_stdout()
+    except OSError as e:  # a full disk, /dev/full: the output is lost, which is this command's error
+        _silence_stdout()
+        raise OSError(e.errno, f"{e.strerror or e} (writing the output)") from None
 
 
 def _train(args) -> int:
@@ -28,25 +54,33 @@ def _train(args) -> int:
         config, args.out, resume=not args.no_resume, progress=not args.quiet, cache_dir=args.cache_dir,
         threads=args.threads,
     )  # fmt: skip
+    if result.rank != 0:  # under torchrun: rank 0 alone evaluates what it saves and reports it
+        return 0
     last = result.history[-1] if result.history else None
-    print(f"checkpoint: {result.checkpoint}")
+    _out(f"checkpoint: {result.checkpoint}")
     if last and "trans_median_mm" in last:
-        print(TABLE3_HEADER)
-        print(format_table3_row(args.model, last))
+        _out(TABLE3_HEADER)
+        _out(format_table3_row(args.model, last))
     return 0
 
 
 def _evaluate(args) -> int:
-    from .paper import TABLE3_HEADER, format_table3_row
+    from .paper import TABLE3_HEADER, TEST_SEED, format_table3_row
     from .train import evaluate
+    from .weights import PRETRAINED, PRETRAINED_DIR, resolve_pretrained
 
-    m = evaluate(args.checkpoint, n_test=args.n_test, seed=args.seed, cache_dir=args.cache_dir)
+    target, seed = args.checkpoint, args.seed
+    if not os.path.exists(target) and (target == "best" or target in PRETRAINED):
+        target = PRETRAINED_DIR / f"{resolve_pretrained(target)}.safetensors"
+    if str(target).endswith(".safetensors") and seed is None:
+        seed = TEST_SEED  # weights carry no test split: fresh poses of the paper's test seed
+    m = evaluate(target, n_test=args.n_test, seed=seed, cache_dir=args.cache_dir)
     if args.json:
-        print(json.dumps(m, indent=2))
+        _out(json.dumps(m, indent=2))
     else:
-        print(TABLE3_HEADER)
-        print(format_table3_row(m["model"], m))
-        print(f"E-trans {m['e_trans_mm']:.3f} mm, E-rot {m['e_rot_deg']:.3f} deg, n = {m['n']}")
+        _out(TABLE3_HEADER)
+        _out(format_table3_row(m["model"], m))
+        _out(f"E-trans {m['e_trans_mm']:.3f} mm, E-rot {m['e_rot_deg']:.3f} deg, n = {m['n']}")
     return 0
 
 
@@ -64,7 +98,8 @@ def _solve(args) -> int:
         from .weights import load_model
 
         init = load_model(init)
-    sol = forward_kinematics(geom, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter)
+    generator = torch.Generator().manual_seed(args.seed) if args.init == "randn" else None
+    sol = forward_kinematics(geom, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter, generator=generator)
     out = {
         "converged": bool(sol.converged),
         "ambiguous": bool(sol.ambiguous),
@@ -73,7 +108,7 @@ def _solve(args) -> int:
         "position_mm": sol.position_mm.tolist(),
         "quaternion_wxyz": matrix_to_quaternion(sol.rotation).tolist(),
     }
-    print(json.dumps(out, indent=2))
+    _out(json.dumps(out, indent=2))
     if not sol.converged:
         print(
             f"gspfk solve: no pose reproduces these legs to {args.tol_mm} mm (unreachable, or not found in "
@@ -107,6 +142,22 @@ def _count(min_value: int):
     return parse
 
 
+def _number(min_value: float = -math.inf, *, strict: bool = False):
+    """argparse type: a finite float >= ``min_value`` (> with ``strict``); NaN and inf are usage errors."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(v) or v < min_value or (strict and v == min_value):
+            bound = f"{'>' if strict else '>='} {min_value:g}"
+            raise argparse.ArgumentTypeError(f"must be a finite number {bound}, got {text}")
+        return v
+
+    return parse
+
+
 def _threads_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threads", type=_count(1), help="torch threads (default: one per core; 1 on a busy machine avoids stalls)"
@@ -117,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .nn.models import MODEL_NAMES
     from .train import PRESETS
 
-    p = argparse.ArgumentParser(prog="gspfk", description=__doc__)
+    p = argparse.ArgumentParser(prog="gspfk", description=DESCRIPTION)
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser(
@@ -161,8 +212,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument("--epochs", type=_count(1), help="passes over the training poses (preset's default)")
     t.add_argument("--batch-size", type=_count(1), help="poses per optimiser step")
-    t.add_argument("--lr", type=float, help="learning rate (peak of the one-cycle schedule in the laptop preset)")
-    t.add_argument("--beta", type=float, help="weight of the rotation term of eq. (19) (the paper: 200)")
+    t.add_argument(
+        "--lr", type=_number(0, strict=True), help="learning rate (peak of the one-cycle schedule in the laptop preset)"
+    )
+    t.add_argument("--beta", type=_number(0), help="weight of the rotation term of eq. (19) (the paper: 200)")
     t.add_argument("--n-total", type=_count(2), help="poses generated (8:2 train/test)")
     t.add_argument("--n-train", type=_count(1), help="training poses used (default: the whole training split)")
     t.add_argument("--n-eval", type=_count(0), help="test poses evaluated after every epoch")
@@ -177,11 +230,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser(
         "evaluate",
-        help="Table 3 metrics of a checkpoint",
-        description="Table 3 metrics (mm per axis, geodesic deg) of a training checkpoint. "
+        help="Table 3 metrics of a checkpoint, weights file or shipped model",
+        description="Table 3 metrics (mm per axis, geodesic deg) of a training checkpoint, a weights file or "
+        "shipped weights. "
         "Example: gspfk evaluate runs/gct-fkp/checkpoint.pt --n-test 100000 --seed 2024",
     )
-    e.add_argument("checkpoint", help="a checkpoint.pt written by gspfk train")
+    e.add_argument(
+        "checkpoint",
+        help="a checkpoint.pt written by gspfk train (or its run directory), a .safetensors weights file, or a "
+        "shipped name (best, gct-fkp, resmlp, ...; evaluated on fresh poses of seed 2024 unless --seed)",
+    )
     e.add_argument("--n-test", type=_count(1), help="number of test poses (default: the run's test split)")
     e.add_argument("--seed", type=int, help="evaluate on fresh poses drawn with this seed")
     e.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
@@ -195,27 +253,61 @@ def build_parser() -> argparse.ArgumentParser:
         "quaternion). Example: gspfk solve 1306.7 1306.7 1306.7 1306.7 1306.7 1306.7",
     )
     s.add_argument("legs", type=float, nargs=6, metavar="L_MM", help="the six leg lengths, mm")
-    s.add_argument("--init", default="home", help="initial value: home (default), randn or a checkpoint path")
-    s.add_argument("--tol-mm", type=float, default=1e-4, help="precision on the max leg residual, mm (1e-4)")
+    s.add_argument(
+        "--init",
+        default="home",
+        help="initial value: home (default), randn, a shipped name (best, resmlp-fast, ...), a checkpoint.pt or a "
+        ".safetensors file",
+    )
+    s.add_argument("--seed", type=int, default=0, help="seed of the randn initial value (0)")
+    s.add_argument(
+        "--tol-mm", type=_number(0, strict=True), default=1e-4, help="precision on the max leg residual, mm (1e-4)"
+    )
     s.add_argument("--max-iter", type=_count(1), default=50, help="Newton iteration cap (50)")
     s.add_argument("--pivot", default="base", choices=["base", "platform"])
     s.set_defaults(func=_solve)
     return p
 
 
+def _message(e: BaseException) -> str:
+    """One line: a KeyError's text without its quotes, an OSError's with its file name."""
+    text = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+    if isinstance(e, OSError) and e.strerror:
+        text = f"{e.strerror}: {e.filename}" if e.filename else e.strerror
+    return " ".join(str(text).split()) or type(e).__name__
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's last flush of an unwritable stdout
+    (a closed pipe, a full disk) neither fails nor prints a traceback."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    rc = None
     try:
-        return args.func(args)
-    except (ValueError, TypeError, FileNotFoundError) as e:  # includes CheckpointMismatchError
-        print(f"gspfk {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        rc = args.func(args)
+        sys.stdout.flush()  # inside the try: a failed write of the output is this command's error
+        return rc
+    except BrokenPipeError:  # the reader left (outside _out: a progress bar, a library's print)
+        _silence_stdout()
+        return 141 if rc is None else rc  # the command's own status where it had finished
     except KeyboardInterrupt:
         print(f"gspfk {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # `gspfk evaluate ... | head`: the reader left; nothing to report
-        sys.stderr.close()
-        return 0
+    except (ValueError, TypeError, KeyError, OSError) as e:  # includes CheckpointMismatchError
+        if isinstance(e, OSError) and rc is not None:
+            _silence_stdout()  # stdout itself could not be written (/dev/full)
+        print(f"gspfk {args.command}: error: {_message(e)}", file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - a one-line report, never a traceback
+        print(f"gspfk {args.command}: unexpected error: {type(e).__name__}: {_message(e)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ from .rotations import geodesic_angle
 
 __all__ = [
     "FIG8",
+    "NEWTON_SEED",
     "SECTION_4_3",
     "TABLE1",
     "TABLE2_A5Y_PRINTED_MM",
@@ -38,6 +39,7 @@ __all__ = [
     "TABLE5",
     "TABLE6",
     "TABLE7",
+    "TEST_SEED",
     "format_table3_row",
     "newton_study",
     "table3_row",
@@ -52,6 +54,12 @@ TABLE1 = {"position_range_mm": 50.0, "angle_range_deg": 30.0, "n_poses": 500_000
 
 #: Table 2 prints A_5y = +923.7 mm; it must be -923.7 (mirror symmetry; see :mod:`gspfk.geometry`).
 TABLE2_A5Y_PRINTED_MM = 923.7
+
+#: The seed of gspfk's Table 3 / 6 / 7 test poses: fresh Table 1 poses, never a training seed (the
+#: shipped weights' metrics, ``gspfk reproduce``, ``gspfk evaluate`` of weights, the benchmarks).
+TEST_SEED = 2024
+#: The seed of gspfk's Tables 4-5 / Fig. 8 test poses (the Newton study).
+NEWTON_SEED = 2025
 
 #: Section 4.3, the training settings of GCT-FKP.
 SECTION_4_3 = {"optimizer": "Adam", "lr": 1e-3, "batch_size": 4000, "epochs": 800, "beta": 200.0, "gpu": "RTX 3090"}
@@ -131,7 +139,7 @@ FIG8 = {
 
 
 # ---------------------------------------------------------------------------- protocols
-def table3_row(model, n: int = 100_000, seed: int = 2024, geom: GSPGeometry | None = None) -> dict[str, float]:
+def table3_row(model, n: int = 100_000, seed: int = TEST_SEED, geom: GSPGeometry | None = None) -> dict[str, float]:
     """A model's Table 3 row (and Table 4's E-trans / E-rot) on ``n`` fresh Table 1 poses.
 
     Args:

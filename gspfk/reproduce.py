@@ -3,10 +3,10 @@
 What each part uses (and every row of the report names it):
 
 * **Table 3, Fig. 6, Fig. 7** – the shipped weights (:data:`gspfk.weights.PRETRAINED`), evaluated on fresh
-  Table 1 poses (seed 2024, never a training seed); Fig. 7 comes from the shipped runs' own
+  Table 1 poses (:data:`gspfk.paper.TEST_SEED`, never a training seed); Fig. 7 comes from the shipped runs' own
   per-epoch logs, on a wall-time axis.
 * **Tables 4 and 5, Fig. 8** – Newton-Raphson from each initialiser (home, ``torch.randn``, the
-  shipped networks) at the paper's four precision levels, on fresh poses (seed 2025).
+  shipped networks) at the paper's four precision levels, on fresh poses (:data:`gspfk.paper.NEWTON_SEED`).
 * **Tables 6 and 7** – training is the point, so they are trained here: the full GCT-FKP, its two
   ablations and four rotation representations, each for the *same number of steps* with the same
   recipe; the full model and the ChebGAC ablation with two seeds, so seed noise is visible. On the
@@ -37,16 +37,13 @@ import torch
 from .data import atomic_write, make_dataset
 from .geometry import GSPGeometry
 from .nn.base import count_parameters
-from .paper import FIG8, TABLE3, TABLE4, TABLE6, TABLE7, newton_study, table3_row, table5_rows
+from .paper import FIG8, NEWTON_SEED, TABLE3, TABLE4, TABLE6, TABLE7, TEST_SEED, newton_study, table3_row, table5_rows
 from .settings import intra_op_threads, machine
 from .train import TrainConfig, steps_per_epoch, train
 from .version import __version__
 from .weights import PRETRAINED, load_pretrained
 
 __all__ = ["REPRODUCE_PRESETS", "ReproducePreset", "reproduce"]
-
-TEST_SEED = 2024  # Table 3 / 6 / 7 test poses (never a training seed)
-NEWTON_SEED = 2025  # Tables 4-5 / Fig. 8 test poses
 
 
 @dataclass(frozen=True)
