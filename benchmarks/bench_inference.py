@@ -1,5 +1,5 @@
 """Inference backends for the shipped networks: 4000 poses through ``predict``, quiet and beside a
-busy process (Table 4's runtime column; the paper's GCT-FKP took 382.2 ms on an RTX 3090).
+busy process (Table 4's runtime column; the paper's GCT-FKP ran on an RTX 3090: ``PAPER_MS``).
 
     python -m benchmarks.bench_inference [--models gct-fkp,gct-fkp-small,gct-fkp-authors,resmlp]
                                          [--n 4000] [--repeats 5] [--no-compile] [--no-busy]
@@ -29,10 +29,12 @@ import torch
 
 import gspfk
 from gspfk.nn import inference
+from gspfk.paper import TABLE4
 
 from ._common import add_output_argument, emit, machine, machine_condition, timeit
 
-PAPER_MS = {"gct-fkp": 382.2, "gct-fkp-small": 235.3}
+#: The paper's network runtimes for 4000 poses on an RTX 3090 (Table 4), from gspfk.paper.
+PAPER_MS = {name: TABLE4[name]["runtime_ms"] for name in ("gct-fkp", "gct-fkp-small")}
 
 
 def _backends(name: str, legs: torch.Tensor, compile_: bool) -> dict:
@@ -49,16 +51,9 @@ def _backends(name: str, legs: torch.Tensor, compile_: bool) -> dict:
 
     if inference.onnxruntime_available():
         one = gspfk.load_pretrained(name)
-
-        def one_session(x, model=one):
-            inference.ORT_DATA_PARALLEL, keep = False, inference.ORT_DATA_PARALLEL
-            try:
-                return model.predict(x)
-            finally:
-                inference.ORT_DATA_PARALLEL = keep
-
-        one_session(legs[:8])
-        out["ort-intra-op"] = (one_session, 0.0)
+        one.ort_data_parallel = False  # one session with torch's intra-op threads
+        one.predict(legs[:8])
+        out["ort-intra-op"] = (one.predict, 0.0)
 
     t0 = time.perf_counter()
     frozen = gspfk.nn.freeze_for_inference(eager)
@@ -73,8 +68,8 @@ def _backends(name: str, legs: torch.Tensor, compile_: bool) -> dict:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                net._predict(legs, None, compiled)  # full and ragged chunk shapes compile here
-            out["torch.compile"] = (lambda x: net._predict(x, None, compiled), time.perf_counter() - t0)
+                net.predict_with(compiled, legs)  # full and ragged chunk shapes compile here
+            out["torch.compile"] = (lambda x: net.predict_with(compiled, x), time.perf_counter() - t0)
         except Exception as e:  # noqa: BLE001 - no compiler, or inductor cannot lower a layer
             print(f"torch.compile skipped for {name}: {type(e).__name__}: {e}")
     return out

@@ -15,7 +15,7 @@ poses (seed 2024). The variants, each one change from the one before:
 * ``+rotation-weight-3``: the rotation term of the loss weighted 3x (the shipped recipe).
 
 Writes ``benchmarks/results/strong.json``. A short budget says which change helps at that budget;
-``python -m benchmarks.make_pretrained resmlp`` is the full 15-minute run.
+``python -m tools.make_pretrained resmlp`` is the full 15-minute run.
 """
 
 from __future__ import annotations

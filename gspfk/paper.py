@@ -43,7 +43,9 @@ __all__ = [
     "format_table3_row",
     "newton_study",
     "table3_row",
+    "table4_markdown",
     "table4_text",
+    "table5_markdown",
     "table5_rows",
     "table5_text",
 ]
@@ -256,46 +258,94 @@ def table5_rows(rows: list[dict]) -> tuple[float, list[tuple[str, float, float]]
     return tight, ours, theirs
 
 
-def table5_text(rows: list[dict], n: int) -> str:
-    """Table 5 for our rows (network + NR at the tightest precision, whole batch), then the paper's."""
+def _network_accuracy_notes() -> list[str]:
+    """What each of Table 5's network accuracies is: the Table 3 figure of that model it equals."""
+    names = {"MLP": "mlp-1", "GCT-FKP": "gct-fkp"}
+    notes = []
+    for method, p in TABLE5.items():
+        row = TABLE3.get(names.get(method, ""), {})
+        keys = [k for k, v in row.items() if p["acc_pct"] is not None and v == p["acc_pct"]]
+        if keys:
+            notes.append(f"{method} {p['acc_pct']} = Table 3 {names[method]} {keys[0]}")
+    return notes
+
+
+def table5_markdown(rows: list[dict], n: int) -> str:
+    """Table 5 as Markdown: our initialisers + NR at the tightest precision (network + NR, whole
+    batch), then the paper's rows. The paper's +NR rows give a success rate (< 1 mm and < 1 deg); its
+    network-only rows give an accuracy, which Table 5 does not define: the note under the table says
+    which Table 3 figure each one equals (for the MLP a < 1 deg share, for GCT-FKP a < 1 mm share)."""
     tight, ours, theirs = table5_rows(rows)
-    lines = [f"{'method (+NR @' + format(tight, '.0e') + ')':<24} {'poses':>6} {'runtime':>10} {'success %':>10}"]
-    lines += [f"{init:<24} {n:>6} {ms:>8.1f} ms {pct:>10.1f}" for init, ms, pct in ours]
-    lines += [f"{name + ' (paper)':<24} {4000:>6} {rt:>10} {rate:>10.1f}" for name, _, rt, rate in theirs]
+    lines = [
+        "| method | source | poses | runtime | success % (+ NR) or the paper's accuracy % (network alone) |",
+        "|" + "---|" * 5,
+    ]
+    lines += [f"| {init} + NR @{tight:.0e} mm | ours | {n} | {ms:.1f} ms | {pct:.1f} |" for init, ms, pct in ours]
+    lines += [f"| {name} | paper ({dev}) | 4000 | {rt} | {rate} |" for name, dev, rt, rate in theirs]
+    notes = _network_accuracy_notes()
+    if notes:
+        lines += ["", "The paper's network-alone accuracies are Table 3 figures: " + "; ".join(notes) + "."]
     return "\n".join(lines)
 
 
-def table4_text(rows: list[dict], params_m: dict[str, float | None]) -> str:
-    """Table 4's columns for our initialisers, then the paper's rows.
+def table4_markdown(rows: list[dict], params_m: dict[str, float | None]) -> str:
+    """Table 4 as Markdown: our initialisers (network time for all poses through ``predict``; NR
+    time per pose = batched solve time / n, at each precision level in mm), then the paper's rows,
+    and a note where a parameter count differs from the paper's for the same name.
 
-    Our NR times are per pose (batched solve time / n), like the paper's per-pose averages; our
-    network time is for the whole test set through ``predict``. ``params_m`` maps each initialiser
-    to its parameter count in millions (``None`` for home / randn).
+    Args:
+        rows: :func:`newton_study`'s rows.
+        params_m: initialiser -> parameters in millions (``None`` for home / randn).
     """
+    tols = " / ".join(f"{t:.0e}" for t in sorted({r["tol_mm"] for r in rows}, reverse=True))
+    tight = min(r["tol_mm"] for r in rows)
 
-    def fmt(v, spec):
+    def dash(v, spec=""):
         return "-" if v is None else format(v, spec)
 
     lines = [
-        f"{'method':<24} {'params':>7} {'net ms':>8} {'us/pose':>8} {'NR ms/pose @1e-1/-2/-3/-4':>30} "
-        f"{'E-trans':>8} {'E-rot':>7} {'succ %':>7}"
+        f"| initial value | source | params | network ms (all poses) | NR ms/pose @ {tols} mm | "
+        f"E-trans mm | E-rot deg | success @{tight:.0e} mm % |",
+        "|" + "---|" * 8,
     ]
     for name in dict.fromkeys(r["init"] for r in rows):
-        rr = [r for r in rows if r["init"] == name]
-        params = params_m.get(name)
-        net_ms = rr[0]["init_s"] * 1e3 if params is not None else None
-        per_pose = net_ms * 1e3 / rr[0]["n"] if net_ms is not None else None
-        nr = "/".join(f"{r['solve_s'] / r['n'] * 1e3:.3f}" for r in rr)
+        rr = sorted((r for r in rows if r["init"] == name), key=lambda r: -r["tol_mm"])
+        pm = params_m.get(name)
+        net = f"{rr[0]['init_s'] * 1e3:.1f}" if pm is not None else "-"
+        nr = " / ".join(f"{r['solve_s'] / r['n'] * 1e3:.4f}" for r in rr)
         lines.append(
-            f"{name:<24} {fmt(params, '.2f') + ('M' if params else ''):>7} {fmt(net_ms, '.1f'):>8} "
-            f"{fmt(per_pose, '.1f'):>8} {nr:>30} {rr[0]['init_e_trans_mm']:8.2f} {rr[0]['init_e_rot_deg']:7.2f} "
-            f"{rr[-1]['success_pct']:7.1f}"
+            f"| {name} | ours | {'-' if pm is None else f'{pm:.2f}M'} | {net} | {nr} | "
+            f"{rr[0]['init_e_trans_mm']:.2f} | {rr[0]['init_e_rot_deg']:.2f} | {rr[-1]['success_pct']:.1f} |"
         )
     for name, p in TABLE4.items():
-        nr = "/".join(f"{v}" for v in p["nr_ms"])
-        params = f"{p['params_m']:.2f}M" if p["params_m"] else "-"
+        nr = " / ".join(f"{v:.1f}" for v in p["nr_ms"])
+        params = "-" if p["params_m"] is None else f"{p['params_m']:.2f}M"
         lines.append(
-            f"{name + ' (paper)':<24} {params:>7} {fmt(p['runtime_ms'], '.1f'):>8} {fmt(p['avg_us'], '.1f'):>8} "
-            f"{nr:>30} {fmt(p['e_trans_mm'], '.2f'):>8} {fmt(p['e_rot_deg'], '.2f'):>7} {p['success_pct']:7.1f}"
+            f"| {name} | paper | {params} | {dash(p['runtime_ms'], '.1f')} | {nr} | {dash(p['e_trans_mm'])} | "
+            f"{dash(p['e_rot_deg'])} | {p['success_pct']} |"
         )
+    notes = [
+        f"`{name}` has {params_m[name]:.2f}M parameters here against the paper's {TABLE4[name]['params_m']:.2f}M"
+        for name in params_m
+        if params_m[name] is not None and name in TABLE4 and round(params_m[name], 2) != TABLE4[name]["params_m"]
+    ]
+    if notes:
+        lines += [
+            "",
+            "; ".join(notes) + ": the MLPs follow the paper's text (N hidden layers of width 1000); Table 4's "
+            "counts fit no width for N layers and seem to count hidden-to-hidden layers "
+            "(`gspfk.nn.models.MLPBaseline`).",
+        ]
     return "\n".join(lines)
+
+
+def table5_text(rows: list[dict], n: int) -> str:
+    """Table 5 for our rows and the paper's: :func:`table5_markdown` (one renderer for the report
+    and the benchmarks)."""
+    return table5_markdown(rows, n)
+
+
+def table4_text(rows: list[dict], params_m: dict[str, float | None]) -> str:
+    """Table 4 for our initialisers and the paper's rows: :func:`table4_markdown` (one renderer for
+    the report and the benchmarks)."""
+    return table4_markdown(rows, params_m)

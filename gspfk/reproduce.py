@@ -18,26 +18,39 @@ fast mode, about a minute), ``paper`` (the paper's scale: 800 epochs of 400k pos
 every ablation; a GPU job).
 
 Resuming: every finished step is saved in ``DIR/steps/*.json`` and every training run checkpoints
-each epoch in ``DIR/runs/``; the same command after an interrupt picks up where it stopped. The
+each epoch in ``DIR/runs/``; the same command after an interrupt picks up where it stopped. A saved
+step is reused only when its key matches: the preset, the package version, and the sha256 of the
+shipped weights it used (or the run's training configuration); otherwise it runs again, and a
+training run written by another version starts afresh. The
 report (``DIR/report.md``, ``DIR/report.html``, ``DIR/fig6.png``, ``fig7.png``, ``fig8.png``) is
 rewritten from the saved steps at the end of every run.
 """
 
 from __future__ import annotations
 
-import base64
 import json
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import torch
-
+from .checkpoint import read_checkpoint
 from .data import atomic_write, make_dataset
 from .geometry import GSPGeometry
 from .nn.base import count_parameters
-from .paper import FIG8, NEWTON_SEED, TABLE3, TABLE4, TABLE6, TABLE7, TEST_SEED, newton_study, table3_row, table5_rows
+from .paper import (
+    FIG8,
+    NEWTON_SEED,
+    TABLE3,
+    TABLE4,
+    TABLE6,
+    TABLE7,
+    TEST_SEED,
+    newton_study,
+    table3_row,
+    table4_markdown,
+    table5_markdown,
+)
+from .report import ROTATION_KEYS, TRANSLATION_KEYS, ablation_markdown, html_page, table3_markdown
 from .settings import intra_op_threads, machine
 from .train import TrainConfig, steps_per_epoch, train
 from .version import __version__
@@ -115,9 +128,18 @@ def _run_config(p: ReproducePreset, name: str, seed: int) -> TrainConfig:
     return TrainConfig.preset(p.train_preset, model=name, seed=seed, **p.train_overrides)
 
 
+def _written_by_this_version(run_dir: Path) -> bool:
+    try:
+        return read_checkpoint(run_dir / "checkpoint.pt").get("gspfk_version") == __version__
+    except (OSError, ValueError):
+        return False
+
+
 def _step_ablation(p: ReproducePreset, out: Path, name: str, seed: int, progress: bool) -> dict:
     config = _run_config(p, name, seed)
-    result = train(config, out / "runs" / f"{name}-s{seed}", progress=progress, cache_dir=out / "cache")
+    run_dir = out / "runs" / f"{name}-s{seed}"
+    resume = _written_by_this_version(run_dir)  # another version's run starts afresh
+    result = train(config, run_dir, resume=resume, progress=progress, cache_dir=out / "cache")
     n_train = config.n_train or config.dataset_spec().n_train
     return {
         "model": name,
@@ -129,6 +151,20 @@ def _step_ablation(p: ReproducePreset, out: Path, name: str, seed: int, progress
         "config": dict(vars(config)),
         "command": f"gspfk.reproduce(preset) run {name} seed {seed}",
     }
+
+
+def step_key(preset: str, step: str) -> dict:
+    """What a saved step must have been computed with to be reused: the preset, the package version,
+    and the sha256 of each shipped model it evaluates (Table 3, the Newton study) or the training
+    configuration of its run (``run_NAME_sSEED``)."""
+    key = {"preset": preset, "gspfk_version": __version__}
+    if step in ("table3", "newton"):
+        names = sorted(PRETRAINED) if step == "table3" else [n for n in NEWTON_INITS if n in PRETRAINED]
+        key["weights_sha256"] = {n: PRETRAINED[n].get("sha256") for n in names}
+    else:
+        name, seed = step[len("run_") :].rsplit("_s", 1)
+        key["train_config"] = _run_config(REPRODUCE_PRESETS[preset], name, int(seed)).as_dict()
+    return json.loads(json.dumps(key))  # as it reads back from the step's JSON
 
 
 # ---------------------------------------------------------------------------- figures
@@ -143,9 +179,7 @@ def _save(fig, path: Path) -> Path:
 
 def _fig6(out: Path, n_poses: int = 8) -> Path | None:
     """Fig. 6: ground truth against MLP-1 and GCT-FKP on test poses, errors magnified."""
-    import matplotlib.pyplot as plt
-
-    from .ik import top_hinge_points
+    from .plots import plot_predicted_poses
 
     names = [n for n in ("mlp-1", "gct-fkp") if n in PRETRAINED]
     if not names:
@@ -154,28 +188,7 @@ def _fig6(out: Path, n_poses: int = 8) -> Path | None:
     test = make_dataset(geom, n_poses, seed=TEST_SEED)
     preds = {n: load_pretrained(n).predict(test.leg_lengths_mm) for n in names}
     gain = 20.0
-    fig = plt.figure(figsize=(16, 7.5))
-    ring = list(range(6)) + [0]
-    A = geom.base_points_mm
-    for k in range(n_poses):
-        ax = fig.add_subplot(2, n_poses // 2, k + 1, projection="3d")
-        C_gt = top_hinge_points(geom, test.position_mm[k], test.rotation[k])
-        ax.plot(*A[ring].T, color="0.5", lw=1.5)
-        for i in range(6):
-            ax.plot(*torch.stack([A[i], C_gt[i]]).T, color="0.7", lw=0.8)
-        ax.plot(*C_gt[ring].T, color="k", lw=2, label="ground truth")
-        for n, c in zip(names, ("C3", "C0"), strict=False):
-            C = top_hinge_points(geom, preds[n][0][k], preds[n][1][k])
-            C_mag = C_gt + gain * (C - C_gt)
-            err = float(torch.linalg.norm(preds[n][0][k] - test.position_mm[k]))
-            ax.plot(*C_mag[ring].T, color=c, lw=1.5, ls="--", label=f"{n} ({err:.2f} mm)")
-        ax.view_init(elev=25, azim=-60)
-        ax.set_box_aspect((1, 1, 0.5))
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_zticks([])
-        ax.legend(fontsize=6, loc="upper left")
-        ax.set_title(f"test pose {k}", fontsize=8)
+    fig = plot_predicted_poses(geom, test.position_mm, test.rotation, preds, gain=gain)
     fig.suptitle(
         f"Fig. 6: ground truth and predicted top platforms, prediction error magnified x{gain:g} (seed {TEST_SEED})"
     )
@@ -196,22 +209,11 @@ def _fig7(out: Path) -> Path | None:
 
 def _fig8(out: Path, newton: dict) -> Path:
     """Fig. 8: success rate and mean iterations of Newton-Raphson from each initialiser."""
-    import matplotlib.pyplot as plt
+    from .plots import plot_newton_study
 
-    rows = newton["rows"]
-    tols = sorted({r["tol_mm"] for r in rows}, reverse=True)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-    for name in dict.fromkeys(r["init"] for r in rows):
-        rr = sorted((r for r in rows if r["init"] == name), key=lambda r: -r["tol_mm"])
-        axes[0].plot(range(len(tols)), [r["success_pct"] for r in rr], marker="o", label=name)
-        axes[1].plot(range(len(tols)), [r["mean_iterations"] for r in rr], marker="o", label=name)
-    for name, c in (("randn", "C1"), ("mlp-1", "C2"), ("gct-fkp", "C4")):
-        axes[0].scatter([len(tols) - 1], [TABLE4[name]["success_pct"]], marker="x", color=c, s=60, zorder=5)
-    for ax, lab in zip(axes, ("(a) success rate (%)", "(b) mean iterations"), strict=True):
-        ax.set_xticks(range(len(tols)), [f"{t:.0e}" for t in tols])
-        ax.set(xlabel="precision level (mm)", ylabel=lab)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, title="x: paper at 1e-4", title_fontsize=7)
+    inits = {r["init"] for r in newton["rows"]}
+    paper = {name: TABLE4[name]["success_pct"] for name in ("randn", "mlp-1", "gct-fkp") if name in inits}
+    fig = plot_newton_study(newton["rows"], paper_success_pct=paper)
     fig.suptitle(
         f"Fig. 8: Newton-Raphson from each initial value, {newton['n']} poses, max {FIG8['max_iter']} iterations"
     )
@@ -219,88 +221,6 @@ def _fig8(out: Path, newton: dict) -> Path:
 
 
 # ---------------------------------------------------------------------------- report
-_T3 = ("trans_median_mm", "trans_mean_mm", "trans_acc_0.5mm", "trans_acc_1mm")
-_R3 = ("rot_median_deg", "rot_mean_deg", "rot_acc_0.5deg", "rot_acc_1deg")
-
-
-_LABELS = {
-    "trans_median_mm": "Md mm", "trans_mean_mm": "Mn mm", "trans_acc_0.5mm": "<0.5 mm %", "trans_acc_1mm": "<1 mm %",
-    "rot_median_deg": "Md deg", "rot_mean_deg": "Mn deg", "rot_acc_0.5deg": "<0.5 deg %", "rot_acc_1deg": "<1 deg %",
-}  # fmt: skip
-
-
-def _header(keys) -> str:
-    return " | ".join(_LABELS[k] for k in keys)
-
-
-def _cells(m: dict, keys) -> str:
-    return " | ".join(f"{m[k]:.2f}" if "median" in k or "mean" in k else f"{m[k]:.1f}" for k in keys)
-
-
-def _table3_md(t3: dict) -> str:
-    lines = [f"| model | source | {_header(_T3 + _R3)} | made by |", "|" + "---|" * 11]
-    for name, r in t3["rows"].items():
-        lines.append(
-            f"| {name} | ours | {_cells(r['metrics'], _T3 + _R3)} | {r['command']}, "
-            f"{r['train_wall_min']:.0f} min training |"
-        )
-    for name, m in TABLE3.items():
-        lines.append(f"| {name} | paper | {_cells(m, _T3 + _R3)} | Table 3 |")
-    return "\n".join(lines)
-
-
-def _table4_md(nw: dict) -> str:
-    rows = nw["rows"]
-    lines = [
-        "| initial value | source | params | network ms (all poses) | NR ms/pose @1e-1 / 1e-2 / 1e-3 / 1e-4 | "
-        "E-trans mm | E-rot deg | success @1e-4 % |",
-        "|" + "---|" * 8,
-    ]
-    for name in dict.fromkeys(r["init"] for r in rows):
-        rr = sorted((r for r in rows if r["init"] == name), key=lambda r: -r["tol_mm"])
-        pm = nw["params_m"].get(name)
-        net = f"{rr[0]['init_s'] * 1e3:.1f}" if pm is not None else "-"
-        nr = " / ".join(f"{r['solve_s'] / r['n'] * 1e3:.4f}" for r in rr)
-        lines.append(
-            f"| {name} | ours | {'-' if pm is None else f'{pm:.2f}M'} | {net} | {nr} | "
-            f"{rr[0]['init_e_trans_mm']:.2f} | {rr[0]['init_e_rot_deg']:.2f} | {rr[-1]['success_pct']:.1f} |"
-        )
-    for name, p in TABLE4.items():
-        nr = " / ".join(f"{v:.1f}" for v in p["nr_ms"])
-        params = "-" if p["params_m"] is None else f"{p['params_m']:.2f}M"
-        net = "-" if p["runtime_ms"] is None else f"{p['runtime_ms']:.1f}"
-        e_t = p.get("e_trans_mm")
-        e_r = p.get("e_rot_deg")
-        lines.append(
-            f"| {name} | paper | {params} | {net} | {nr} | {'-' if e_t is None else e_t} | "
-            f"{'-' if e_r is None else e_r} | {p['success_pct']} |"
-        )
-    return "\n".join(lines)
-
-
-def _table5_md(nw: dict) -> str:
-    tight, ours, theirs = table5_rows(nw["rows"])
-    lines = ["| method | source | poses | runtime | success % (NR) or acc. < 1 mm % (network) |", "|" + "---|" * 5]
-    lines += [f"| {init} + NR @{tight:.0e} | ours | {nw['n']} | {ms:.1f} ms | {pct:.1f} |" for init, ms, pct in ours]
-    lines += [f"| {name} | paper ({dev}) | 4000 | {rt} | {rate} |" for name, dev, rt, rate in theirs]
-    return "\n".join(lines)
-
-
-def _ablation_md(runs: list[dict], paper: dict, keys, names) -> str:
-    lines = [f"| model | source | seed | steps | train min | {_header(keys)} |", "|" + "---|" * (5 + len(keys))]
-    for name in names:
-        mine = [r for r in runs if r["model"] == name]
-        for r in mine:
-            cells = _cells(r["metrics"], keys)
-            lines.append(f"| {name} | ours | {r['seed']} | {r['steps']} | {r['train_wall_s'] / 60:.1f} | {cells} |")
-        if len(mine) > 1:
-            spread = {k: max(r["metrics"][k] for r in mine) - min(r["metrics"][k] for r in mine) for k in keys}
-            lines.append(f"| {name} | ours, seed spread (max - min) | | | | {_cells(spread, keys)} |")
-        if name in paper:
-            lines.append(f"| {name} | paper (800 epochs) | | | | {_cells(paper[name], keys)} |")
-    return "\n".join(lines)
-
-
 def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict, wall_s: float) -> str:
     runs = [v for k, v in steps.items() if k.startswith("run_")]
     cfg = _run_config(p, "gct-fkp", 0)
@@ -321,7 +241,7 @@ def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict,
         "",
         f"## Table 3: the shipped models on {steps['table3']['n']:,} fresh test poses (seed {TEST_SEED})",
         "",
-        _table3_md(steps["table3"]),
+        table3_markdown(steps["table3"]),
         "",
     ]
     if figs.get("fig6"):
@@ -344,11 +264,11 @@ def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict,
         "Network time: `predict` on all poses at once; NR: batched solve time divided by the number of poses. "
         "The paper's NR ran pose by pose in Python on an i7-11800H, its networks on an RTX 3090.",
         "",
-        _table4_md(nw),
+        table4_markdown(nw["rows"], nw["params_m"]),
         "",
         "## Table 5: the methods end to end",
         "",
-        _table5_md(nw),
+        table5_markdown(nw["rows"], nw["n"]),
         "",
         "## Fig. 8: Newton-Raphson from each initial value",
         "",
@@ -361,36 +281,21 @@ def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict,
         f"{p.n_ablation_test:,} fresh poses (seed {TEST_SEED}). Compare a difference between rows with the "
         "seed spread of the rows trained twice.",
         "",
-        _ablation_md(runs, TABLE6, _T3 + _R3, list(TABLE6_RUNS)),
+        ablation_markdown(runs, TABLE6, TRANSLATION_KEYS + ROTATION_KEYS, list(TABLE6_RUNS)),
         "",
         "## Table 7: rotation representations at the same budget",
         "",
-        _ablation_md(runs, TABLE7, _R3, list(TABLE7_RUNS) + ["gct-fkp"]),
+        ablation_markdown(runs, TABLE7, ROTATION_KEYS, list(TABLE7_RUNS) + ["gct-fkp"]),
         "",
     ]
     return "\n".join(md)
 
 
-def _html(markdown_text: str, out: Path) -> str:
-    import mistune
-
-    body = mistune.create_markdown(plugins=["table"])(markdown_text)
-
-    def embed(m):  # a self-contained page: images inline as base64
-        src = out / m.group(1)
-        if not src.is_file():
-            return m.group(0)
-        data = base64.b64encode(src.read_bytes()).decode()
-        return f'src="data:image/png;base64,{data}"'
-
-    body = re.sub(r'src="([^"]+\.png)"', embed, body)
-    style = (
-        "body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}"
-        "table{border-collapse:collapse;font-size:13px;margin:1em 0}td,th{border:1px solid #ccc;padding:3px 7px}"
-        "th{background:#f2f2f2}img{max-width:100%}code{background:#f6f6f6;padding:0 3px}"
-    )
-    head = f'<meta charset="utf-8"><title>gspfk reproduce</title><style>{style}</style>'
-    return f"<!doctype html><html><head>{head}</head><body>{body}</body></html>\n"
+def _read_step(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):  # missing, or a file damaged by hand: the step runs again
+        return None
 
 
 def reproduce(out_dir, preset: str = "cpu", *, progress: bool = True, threads: int | None = None, log=print) -> Path:
@@ -435,12 +340,15 @@ def _reproduce(out_dir, preset: str, *, progress: bool, log) -> Path:
     for key, fn in bar:
         path = out / "steps" / f"{key}.json"
         bar.set_postfix_str(key)
-        if path.exists():
-            steps[key] = json.loads(path.read_text())
+        want = step_key(preset, key)
+        saved = _read_step(path)
+        if saved is not None and saved.get("key") == want:
+            steps[key] = saved
             continue
         t_step = time.perf_counter()
         result = fn()
         result["step_s"] = time.perf_counter() - t_step
+        result["key"] = want
         atomic_write(path, lambda f, r=result: f.write_text(json.dumps(r, indent=1)))
         steps[key] = result
     bar.close()
@@ -448,6 +356,6 @@ def _reproduce(out_dir, preset: str, *, progress: bool, log) -> Path:
     text = _report(out, preset, p, steps, figs, time.perf_counter() - t0)
     md_path = out / "report.md"
     atomic_write(md_path, lambda f: f.write_text(text))
-    atomic_write(out / "report.html", lambda f: f.write_text(_html(text, out)))
+    atomic_write(out / "report.html", lambda f: f.write_text(html_page(text, out)))
     log(f"report: {md_path} and {out / 'report.html'}")
     return md_path

@@ -254,7 +254,6 @@ def test_onnxruntime_predict_equals_eager(name):
 def test_onnxruntime_data_parallel_pieces(threads, monkeypatch):
     """Pieces of ``ort_chunk`` poses on worker threads give what one call on the whole batch gives
     (ragged last piece, an empty batch), and the workers are used only with more than one thread."""
-    from gspfk.nn import inference
 
     torch.manual_seed(0)
     model = build_model("gct-fkp", **TINY_KWARGS["gct-fkp"]).eval()
@@ -264,9 +263,9 @@ def test_onnxruntime_data_parallel_pieces(threads, monkeypatch):
     keep = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        monkeypatch.setattr(inference, "ORT_DATA_PARALLEL", False)
+        model.ort_data_parallel = False  # a public switch: one session, torch's intra-op threads
         whole = model.predict(legs)
-        monkeypatch.setattr(inference, "ORT_DATA_PARALLEL", True)
+        model.ort_data_parallel = True
         net = _ORT_CACHE[model]
         callers = set()
         session = net.session(1)
@@ -318,3 +317,67 @@ def test_onnxruntime_follows_weight_changes_and_falls_back(monkeypatch):
     assert fresh.inference_backend == "eager"
     fresh.inference_backend = "eager"
     torch.testing.assert_close(out.position_mm, fresh.predict(legs).position_mm)
+
+
+def test_one_model_registry_drives_names_families_and_tiny_settings():
+    from gspfk.nn.models import MODEL_NAMES, REGISTRY, model_spec
+
+    assert MODEL_NAMES == list(REGISTRY)
+    for name, spec in REGISTRY.items():
+        assert model_family(name) == spec.family and TINY_KWARGS[spec.family] == spec.tiny
+        model = build_model(name, **spec.tiny)
+        assert isinstance(model, spec.builder)
+        for k, v in spec.defaults.items():  # what makes the name, unless the tiny settings shrink it
+            assert model.config[k] == spec.tiny.get(k, v), (name, k)
+    assert model_spec("mlp-7").defaults == {"layers": 7}
+    with pytest.raises(ValueError, match="unknown model"):
+        model_spec("gct-fkp-huge")
+
+
+def test_every_model_and_a_frozen_one_keep_the_predictor_protocol():
+    from gspfk.nn import Predictor, freeze_for_inference
+
+    model = build_model("mlp-1", **TINY_KWARGS["mlp"]).eval()
+    assert isinstance(model, Predictor) and isinstance(freeze_for_inference(model), Predictor)
+    assert not isinstance(object(), Predictor)
+
+
+def test_no_import_circle_among_gspfk_modules():
+    """Every import statement, lazy ones included, at module granularity: the graph has no cycle."""
+    import ast
+    from pathlib import Path
+
+    pkg = Path(gspfk.__file__).resolve().parent
+    mods = {".".join(p.relative_to(pkg.parent).with_suffix("").parts): p for p in pkg.rglob("*.py")}
+    mods = {k.removesuffix(".__init__"): v for k, v in mods.items()}
+    graph = {}
+    for name, path in mods.items():
+        package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                cands = [f"{target}.{a.name}" for a in node.names] + [target]
+            elif isinstance(node, ast.Import):
+                cands = [a.name for a in node.names]
+            else:
+                continue
+            deps |= {c for c in cands if c in mods and c != name and not name.startswith(c + ".")}
+        graph[name] = deps
+    state: dict = {}
+
+    def visit(n, stack):
+        state[n] = "open"
+        for d in graph[n]:
+            assert state.get(d) != "open", f"import circle: {' -> '.join(stack + [n, d])}"
+            if d not in state:
+                visit(d, stack + [n])
+        state[n] = "done"
+
+    for n in graph:
+        if n not in state:
+            visit(n, [])

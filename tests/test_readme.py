@@ -8,8 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from gspfk.train import TrainConfig, train
-
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 
@@ -19,15 +17,17 @@ def _bash_blocks():
 
 
 @pytest.mark.slow
-def test_readme_example_runs(tmp_path):
+def test_readme_example_runs_as_written(tmp_path, monkeypatch):
+    """The API snippet, exactly as the README prints it, on a fresh machine: nothing but the
+    installed package (a fresh working directory, no runs/, no dataset cache)."""
     code = re.search(r"```python\n(.*?)```", README.read_text(), re.S).group(1)
-    cfg = TrainConfig(model="gct-fkp", model_kwargs={"hidden": 16, "blocks": 1}, epochs=1, n_total=500, n_eval=100)
-    ckpt = train(cfg, tmp_path / "g", progress=False, cache_dir=tmp_path).checkpoint
-    assert "runs/gct-fkp/checkpoint.pt" in code
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("GSPFK_CACHE", str(tmp_path / "cache"))
     ns = {}
-    exec(compile(code.replace("runs/gct-fkp/checkpoint.pt", str(ckpt)), "README.md", "exec"), ns)
-    # (the solve from a barely trained model need not converge everywhere)
-    assert ns["sol"].converged.shape == (4000,) and ns["one"].converged and ns["position_mm"].shape == (4000, 3)
+    exec(compile(code, "README.md", "exec"), ns)
+    assert ns["sol"].converged.shape == (4000,) and bool(ns["sol"].converged.all())
+    assert ns["one"].converged and ns["position_mm"].shape == (4000, 3)
+    assert not list(tmp_path.iterdir()) or [p.name for p in tmp_path.iterdir()] == ["cache"]
 
 
 @pytest.mark.slow
@@ -47,11 +47,9 @@ def test_readme_test_command_collects_tests_and_notebooks_and_is_what_ci_runs():
 
 
 def test_readme_pretrained_table_is_generated_from_the_shipped_metadata():
-    from benchmarks.pretrained_table import readme_block, table
+    from tools.pretrained_table import readme_block, table
 
-    assert readme_block(README.read_text()) == table().strip(), (
-        "run: python -m benchmarks.pretrained_table --write-readme"
-    )
+    assert readme_block(README.read_text()) == table().strip(), "run: python -m tools.pretrained_table --write-readme"
 
 
 def _paper_numbers() -> set[float]:

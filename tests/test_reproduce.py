@@ -69,3 +69,37 @@ def test_thread_setting_is_restored_and_checked():
         assert torch.get_num_threads() == n
     with pytest.raises(ValueError, match="threads"):
         intra_op_threads(0)
+
+
+def test_a_step_is_reused_only_for_the_same_version_and_weights(report_dir, monkeypatch):
+    ran = []
+
+    def record(name):
+        def step(*a, **k):
+            ran.append(name)
+            return json.loads((report_dir / "steps" / f"{name}.json").read_text())
+
+        return step
+
+    monkeypatch.setattr(rp, "_step_table3", record("table3"))
+    monkeypatch.setattr(rp, "_step_newton", record("newton"))
+    t3 = report_dir / "steps" / "table3.json"
+    saved = json.loads(t3.read_text())
+    assert saved["key"] == rp.step_key("fast", "table3")
+    # the shipped weights changed since the step was saved (a checksum in its key differs): it runs again
+    saved["key"]["weights_sha256"]["resmlp"] = "0" * 64
+    t3.write_text(json.dumps(saved))
+    rp.reproduce(report_dir, "fast", progress=False, threads=1, log=lambda *a: None)
+    assert ran == ["table3"]
+    # another package version: every step runs again, the training runs from scratch
+    monkeypatch.setattr(rp, "__version__", "0.0.0-other")
+    monkeypatch.setattr(rp, "_step_ablation", lambda p, out, name, seed, progress: ran.append(name) or {})
+    monkeypatch.setattr(rp, "_report", lambda *a: "")
+    monkeypatch.setattr(rp, "html_page", lambda *a: "")
+    monkeypatch.setattr(rp, "_fig6", lambda *a: None)
+    monkeypatch.setattr(rp, "_fig7", lambda *a: None)
+    monkeypatch.setattr(rp, "_fig8", lambda *a: None)
+    ran.clear()
+    rp.reproduce(report_dir, "fast", progress=False, threads=1, log=lambda *a: None)
+    assert ran[:2] == ["table3", "newton"] and len(ran) == 2 + sum(rp.TABLE6_RUNS.values()) + len(rp.TABLE7_RUNS)
+    assert not rp._written_by_this_version(report_dir / "runs" / "gct-fkp-s0")

@@ -1,7 +1,11 @@
 """``gct-fkp-authors``: GCT-FKP as the authors' published code builds it, beside the paper-text model.
 
-Written from the facts in ``shared/reference/notes.md`` (checked there by transferring the authors'
-weights layer by layer), not from their code. What the code does that the paper does not say:
+Written from facts about the authors' public code (FLAMEZZ5201/GCT-FKP), read for understanding and
+never copied. They were checked by weight transfer: in float64 on the same input, gspfk's ChebConv,
+ChebGAC, SemGConv, residual SemGConv block, multi-head attention and 9D SVD head reproduce the
+authors' layers to ~1e-15 once the authors' graph constants are used. Their graph numbers the
+vertices 1-6 (base ring 1-2-...-6-1) and 7-12 (top ring 7-...-12-7), legs i -- i+6 (1-based).
+What the code does that the paper does not say:
 
 * **Hop lists.** The 2- and 3-hop graphs of ChebGAC are typed by hand and incomplete: the 2-hop
   list lacks the six top-ring pairs (7-9, 7-11, 8-10, 8-12, 9-11, 10-12, 1-based), so a top vertex
@@ -27,8 +31,10 @@ weights layer by layer), not from their code. What the code does that the paper 
 * **Parameters.** 520,459, of which 960 (an input ChebConv 3 -> 96 that ``forward`` never calls)
   take no part; it is kept, frozen, so the count and the state dict match theirs.
 
-Not modelled: their training loop (float64, Adam re-created every epoch, no shuffling, "best"
-checkpoint on training loss); gspfk trains this network with its own recipes.
+Not modelled: their training loop (float64 throughout, Adam re-created every epoch so its state is
+reset, lr 1e-3 at their HEAD and 1e-4 before mid-2023, no shuffling, the "best" checkpoint chosen on
+the training loss) and their logs (errors per axis as ``abs(pred - gt)`` with positions in cm: their
+0.1 means 1 mm); gspfk trains this network with its own recipes.
 """
 
 from __future__ import annotations
@@ -52,7 +58,7 @@ __all__ = ["AUTHORS_PARAMETER_COUNT", "GCTFKPAuthors", "authors_hop_adjacency", 
 #: What ``sum(p.numel() for p in net.parameters())`` prints for the authors' network.
 AUTHORS_PARAMETER_COUNT = 520_459
 
-# 1-based pairs the authors' hand-typed lists leave out (notes.md, checked by weight transfer)
+# 1-based pairs the authors' hand-typed lists leave out (checked by weight transfer, see the module docstring)
 _MISSING = {2: [(7, 9), (7, 11), (8, 10), (8, 12), (9, 11), (10, 12)], 3: [(7, 10), (8, 11), (9, 12)]}
 
 

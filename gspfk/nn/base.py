@@ -25,6 +25,7 @@ solver (``init=model``), the benchmarks and the notebooks use this contract only
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 import torch
 from torch import nn
@@ -34,7 +35,22 @@ from ..ik import Pose, check_leg_lengths
 from ..losses import DEFAULT_BETA, pose_loss
 from ..rotations import orthonormalize
 
-__all__ = ["PoseRegressor", "count_parameters"]
+__all__ = ["PoseRegressor", "Predictor", "count_parameters"]
+
+
+@runtime_checkable
+class Predictor(Protocol):
+    """The one model contract: anything with ``predict(leg_lengths_mm) -> (position_mm, rotation)``
+    (a :class:`PoseRegressor`, a :class:`~gspfk.nn.inference.FrozenModel`, or your own object) is
+    an initial value for ``gspfk.forward_kinematics(..., init=model)``.
+
+    ``predict`` takes ``(..., 6)`` leg lengths in mm and returns ``(position_mm (..., 3), rotation
+    (..., 3, 3))``, in the dtype and on the device of the input. An object with
+    ``rotations_orthonormal = True`` promises rotation matrices orthonormal to the precision of
+    that dtype, so the solver does not project them again.
+    """
+
+    def predict(self, leg_lengths_mm: torch.Tensor) -> Pose: ...
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -56,6 +72,10 @@ class PoseRegressor(nn.Module):
     #: Poses per ONNX Runtime call on the data-parallel path (:mod:`gspfk.nn.inference`): the graph
     #: networks were fastest on 64-pose pieces on 2 cores (their activations stay in L2 cache).
     ort_chunk: int = 64
+    #: On the ONNX Runtime path: ``True`` (default) cuts a batch into :attr:`ort_chunk`-pose pieces
+    #: run on single-threaded sessions by one worker thread per torch thread; ``False`` runs each
+    #: call in one session with as many intra-op threads as torch has (:mod:`gspfk.nn.inference`).
+    ort_data_parallel: bool = True
     #: :meth:`predict` returns rotations orthonormal to the precision of the caller's dtype (the
     #: heads build rotations; a float32 network's are polished in float64 for float64 callers, to
     #: 1e-14 for trained heads, 1e-11 at worst for random ones; tests/test_nn.py holds every model to it), so
@@ -116,12 +136,15 @@ class PoseRegressor(nn.Module):
         """
         network = self
         if self.inference_backend == "onnxruntime":
-            from .inference import onnxruntime_network  # (same layer; inference imports this module)
+            from .inference import onnxruntime_network  # (one way: inference does not import this module)
 
             network = onnxruntime_network(self)
-        return self._predict(leg_lengths_mm, batch_size, network)
+        return self.predict_with(network, leg_lengths_mm, batch_size)
 
-    def _predict(self, leg_lengths_mm: torch.Tensor, batch_size: int | None, network: Callable) -> Pose:
+    def predict_with(self, network: Callable, leg_lengths_mm: torch.Tensor, batch_size: int | None = None) -> Pose:
+        """:meth:`predict` through another callable in place of the network (``network(x) -> raw
+        outputs`` as ``forward``): a frozen TorchScript graph, ``torch.compile(model)``, an ONNX
+        Runtime session. Encoding, chunking, decoding and the caller's dtype are :meth:`predict`'s."""
         check_leg_lengths(leg_lengths_mm)
         size = self.inference_chunk if batch_size is None else batch_size
         if not (isinstance(size, int) and size >= 1):

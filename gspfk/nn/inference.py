@@ -8,17 +8,19 @@ into pieces of ``model.ort_chunk`` poses, and as many Python worker threads as t
 threads at the call each run whole pieces through one *single-threaded* ONNX Runtime session
 (``run`` releases the GIL and is safe to call concurrently). GCT-FKP's network is a chain of ~300
 small operators; one session with 2 intra-op threads synchronises its threads at every one of them,
-and that cost more than the work on 64-pose pieces. On 2 CPU cores GCT-FKP's ``predict`` on 4000
-poses took ~300 ms this way, against ~400 ms through one 2-thread session and ~450 ms in eager
-torch, and beside a busy process ~440 ms against ~530 and ~1500: an idle worker takes the next
-piece, so a core lost to another process slows the batch without stalling it
-(``python -m benchmarks.bench_inference``). A model uses it from ``predict`` when
-``model.inference_backend == "onnxruntime"`` (what ``gspfk.load_pretrained`` sets where
-onnxruntime is installed); a failed export warns once and falls back to eager.
+and that cost more than the work on 64-pose pieces. Each worker takes the next piece when it is
+free, so a core lost to another process slows the batch without stalling it. The timings of each
+backend, quiet and beside a busy process, are the benchmark record of
+``python -m benchmarks.bench_inference`` in the project repository.
+
+A model uses this path from ``predict`` when ``model.inference_backend == "onnxruntime"`` (what
+``gspfk.load_pretrained`` sets where onnxruntime is installed); ``model.ort_data_parallel = False``
+runs each call in one session with as many intra-op threads as torch has instead (the previous
+default). A failed export warns once and falls back to eager.
 
 ``freeze_for_inference(model)`` traces the eval-mode network on one chunk, freezes it (weights become
-constants) and lets ``torch.jit.optimize_for_inference`` fuse it (oneDNN on CPUs): about 20% faster
-than eager for GCT-FKP at batch 4000 on 2 CPU cores (``python -m benchmarks.bench_models``). The
+constants) and lets ``torch.jit.optimize_for_inference`` fuse it (oneDNN on CPUs); how it compares
+with eager torch is the benchmark record of ``python -m benchmarks.bench_models``. The
 result keeps the model contract (``predict``) and is a **snapshot**: weights changed afterwards are
 not seen; freeze again after training or loading.
 """
@@ -37,17 +39,12 @@ import numpy as np
 import torch
 
 from ..ik import Pose
-from .base import PoseRegressor
 
 __all__ = ["FrozenModel", "freeze_for_inference", "onnxruntime_available", "onnxruntime_network"]
 
-#: ``True``: pieces of ``model.ort_chunk`` poses on single-threaded sessions in a pool of worker
-#: threads (the default, see above). ``False``: each call in one session with as many intra-op
-#: threads as torch has (the previous default; kept for ``benchmarks.bench_inference``).
-ORT_DATA_PARALLEL = True
-#: With ``ORT_DATA_PARALLEL = False`` only: ONNX Runtime's intra-op threads spin-wait for work by
-#: default. Beside a process that keeps one of 2 cores busy that made GCT-FKP's 4000 poses take
-#: 940 ms instead of 506 with spinning off. Off: no 2x cliff on a busy laptop.
+#: With ``model.ort_data_parallel = False`` only: ONNX Runtime's intra-op threads spin-wait for work by
+#: default, which beside a process that keeps one of 2 cores busy nearly doubled GCT-FKP's time
+#: (``python -m benchmarks.bench_inference``). Off: no such cliff on a busy laptop.
 ORT_ALLOW_SPINNING = False
 
 _POOLS: dict = {}
@@ -68,7 +65,7 @@ def onnxruntime_available() -> bool:
     return all(importlib.util.find_spec(m) is not None for m in ("onnxruntime", "onnx"))
 
 
-def _example_input(model: PoseRegressor, n: int) -> torch.Tensor:
+def _example_input(model: torch.nn.Module, n: int) -> torch.Tensor:
     """The network input for ``n`` copies of the home legs: what the exporters trace."""
     return model.encode(model.geometry.to(device=model.device).home_leg_lengths_mm.expand(n, 6))
 
@@ -82,8 +79,9 @@ class _OrtNetwork:
     in-memory export (a single-threaded one for the data-parallel path, one per intra-op thread
     count for the other)."""
 
-    def __init__(self, model: PoseRegressor):
+    def __init__(self, model: torch.nn.Module):
         self.chunk = model.ort_chunk
+        self.data_parallel = True
         example = _example_input(model, 8)
         was_training = model.training
         model.eval()
@@ -126,7 +124,7 @@ class _OrtNetwork:
     def __call__(self, x: torch.Tensor):
         x = x.detach().contiguous().numpy()
         threads = torch.get_num_threads()
-        if not ORT_DATA_PARALLEL:
+        if not self.data_parallel:
             out = self.session(threads).run(None, {"x": x})
         else:
             session = self.session(1)
@@ -145,7 +143,7 @@ class _OrtNetwork:
 _ORT_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def onnxruntime_network(model: PoseRegressor):
+def onnxruntime_network(model: torch.nn.Module):
     """The network of ``model`` as an ONNX Runtime callable, exported on first use and again
     whenever the weights change; ``model`` itself (eager) where that cannot be done: not a float32
     CPU model, onnxruntime missing, or a failed export (warned once per model).
@@ -160,6 +158,7 @@ def onnxruntime_network(model: PoseRegressor):
         return model
     cached = _ORT_CACHE.get(model)
     if cached is not None and cached.key == _weights_key(model):
+        cached.data_parallel = model.ort_data_parallel
         return cached
     try:
         net = _OrtNetwork(model)
@@ -168,6 +167,7 @@ def onnxruntime_network(model: PoseRegressor):
                       RuntimeWarning, stacklevel=3)  # fmt: skip
         model.inference_backend = "eager"
         return model
+    net.data_parallel = model.ort_data_parallel
     _ORT_CACHE[model] = net
     return net
 
@@ -175,18 +175,18 @@ def onnxruntime_network(model: PoseRegressor):
 class FrozenModel:
     """``predict`` of a :class:`~gspfk.nn.base.PoseRegressor` through a frozen TorchScript network."""
 
-    def __init__(self, model: PoseRegressor, scripted, chunk: int):
+    def __init__(self, model: torch.nn.Module, scripted, chunk: int):
         self.model, self.scripted, self.chunk = model, scripted, chunk
 
     def predict(self, leg_lengths_mm: torch.Tensor, batch_size: int | None = None) -> Pose:
         """As :meth:`gspfk.nn.base.PoseRegressor.predict`, in chunks of ``chunk`` poses by default."""
-        return self.model._predict(leg_lengths_mm, batch_size or self.chunk, self.scripted)
+        return self.model.predict_with(self.scripted, leg_lengths_mm, batch_size or self.chunk)
 
     def __repr__(self) -> str:
         return f"FrozenModel({type(self.model).__name__}, chunk={self.chunk})"
 
 
-def freeze_for_inference(model: PoseRegressor, chunk: int | None = None) -> FrozenModel:
+def freeze_for_inference(model: torch.nn.Module, chunk: int | None = None) -> FrozenModel:
     """Freeze ``model`` (put in eval mode) for CPU batch inference.
 
     Args:

@@ -15,6 +15,8 @@ checkpoint carries them.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -31,7 +33,18 @@ from .authors import GCTFKPAuthors
 from .base import PoseRegressor
 from .layers import ChebGAC, ChebGConv, GraAttention, ResSemGConv, SemGConvBlock
 
-__all__ = ["MODEL_NAMES", "TINY_KWARGS", "GCTFKP", "MLPBaseline", "ResMLP", "build_model", "model_family"]
+__all__ = [
+    "GCTFKP",
+    "MODEL_NAMES",
+    "REGISTRY",
+    "TINY_KWARGS",
+    "MLPBaseline",
+    "ModelSpec",
+    "ResMLP",
+    "build_model",
+    "model_family",
+    "model_spec",
+]
 
 
 class MLPBlock(nn.Sequential):
@@ -141,8 +154,9 @@ class MLPBaseline(PoseRegressor):
     Input: the six actuator displacements l_oi of eq. (2) in mm. Output: position in mm and Euler
     angles in rad (XYZ), trained with MSE on that raw 6-vector, as in the paper's baselines.
 
-    Width: 1000, the "previous work" architecture of section 4.4(a) as re-run in
-    ``shared/reference/notes.md`` (which matched Table 3's 1-layer row best). Table 4's parameter
+    Width: 1000, the "previous work" architecture of section 4.4(a): a re-run of it (1 hidden layer
+    of 1000, BatchNorm, ReLU, Adam 1e-3, batch 4000, 100 epochs) came closer to Table 3's 1-layer
+    row with the literal pivot of eq. (4) than with a platform-centred one. Table 4's parameter
     counts (0.10/0.18/0.27/0.36M for N = 1..4) do not follow from "N layers of width w" for any w:
     their increments (~0.09M a layer) imply w ~ 300, and 0.10M for N = 1 is what width 300 gives with
     *two* hidden layers, so the paper seems to count hidden-to-hidden layers. ``width=300`` with
@@ -314,57 +328,87 @@ class ResMLP(PoseRegressor):
         ).mean()
 
 
-_GCT_VARIANTS = {
-    "gct-fkp": {},
-    "gct-fkp-small": {"blocks": 2},
-    "gct-fkp-no-chebgac": {"use_chebgac": False},
-    "gct-fkp-single-decoder": {"dual_decoder": False},
-    "gct-fkp-euler": {"rotation": "euler"},
-    "gct-fkp-quaternion": {"rotation": "quaternion"},
-    "gct-fkp-6d": {"rotation": "6d"},
-    "gct-fkp-10d": {"rotation": "10d"},
-}
-#: Every registered model name (the CLI's ``--model`` choices).
-MODEL_NAMES = list(_GCT_VARIANTS) + ["gct-fkp-authors"] + [f"mlp-{n}" for n in range(1, 6)] + ["resmlp"]
+@dataclass(frozen=True)
+class ModelSpec:
+    """One entry of :data:`REGISTRY`: how a model name is built.
 
-#: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset).
-TINY_KWARGS = {
-    "gct-fkp": {"hidden": 32, "blocks": 1},
-    "gct-fkp-authors": {"hidden": 32, "blocks": 2},
-    "mlp": {"width": 64},
-    "resmlp": {"width": 32, "blocks": 1},
+    Attributes:
+        family: ``"gct-fkp"``, ``"gct-fkp-authors"``, ``"mlp"`` or ``"resmlp"`` (models of a family
+            share a class and its tiny settings).
+        builder: the :class:`~gspfk.nn.base.PoseRegressor` subclass, called as ``builder(geometry, **kwargs)``.
+        defaults: the constructor arguments that make this name (``{"blocks": 2}`` for ``gct-fkp-small``).
+        tiny: constructor overrides that make it tiny (the trainer's ``fast`` preset).
+    """
+
+    family: str
+    builder: Callable[..., PoseRegressor]
+    defaults: dict = field(default_factory=dict)
+    tiny: dict = field(default_factory=dict)
+
+
+_TINY_GCT = {"hidden": 32, "blocks": 1}
+
+
+def _gct(**defaults) -> ModelSpec:
+    return ModelSpec("gct-fkp", GCTFKP, defaults, _TINY_GCT)
+
+
+def _mlp(layers: int) -> ModelSpec:
+    return ModelSpec("mlp", MLPBaseline, {"layers": layers}, {"width": 64})
+
+
+#: The one model table: registry name -> :class:`ModelSpec`. Adding a model is one entry here.
+#: ``mlp-N`` for any N >= 1 builds too (:func:`model_spec`); the table lists the paper's five.
+REGISTRY: dict[str, ModelSpec] = {
+    "gct-fkp": _gct(),
+    "gct-fkp-small": _gct(blocks=2),
+    "gct-fkp-no-chebgac": _gct(use_chebgac=False),
+    "gct-fkp-single-decoder": _gct(dual_decoder=False),
+    "gct-fkp-euler": _gct(rotation="euler"),
+    "gct-fkp-quaternion": _gct(rotation="quaternion"),
+    "gct-fkp-6d": _gct(rotation="6d"),
+    "gct-fkp-10d": _gct(rotation="10d"),
+    "gct-fkp-authors": ModelSpec("gct-fkp-authors", GCTFKPAuthors, {}, {"hidden": 32, "blocks": 2}),
+    **{f"mlp-{n}": _mlp(n) for n in range(1, 6)},
+    "resmlp": ModelSpec("resmlp", ResMLP, {}, {"width": 32, "blocks": 1}),
 }
+
+#: Every registered model name (the CLI's ``--model`` choices).
+MODEL_NAMES = list(REGISTRY)
+
+#: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset), read
+#: from :data:`REGISTRY`.
+TINY_KWARGS = {spec.family: spec.tiny for spec in REGISTRY.values()}
+
+
+def model_spec(name: str) -> ModelSpec:
+    """The :class:`ModelSpec` of a registered name (``mlp-N`` for any N >= 1 included).
+
+    Raises:
+        ValueError: an unknown name, listing the known ones.
+    """
+    if name in REGISTRY:
+        return REGISTRY[name]
+    if isinstance(name, str) and name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
+        return _mlp(int(name[4:]))
+    raise ValueError(f"unknown model {name!r}; choose from {MODEL_NAMES}")
 
 
 def model_family(name: str) -> str:
     """``"gct-fkp"``, ``"gct-fkp-authors"``, ``"mlp"`` or ``"resmlp"`` for a registered model name."""
-    if name in _GCT_VARIANTS:
-        return "gct-fkp"
-    if name == "gct-fkp-authors":
-        return name
-    if name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
-        return "mlp"
-    if name == "resmlp":
-        return "resmlp"
-    raise ValueError(f"unknown model {name!r}; choose from {MODEL_NAMES}")
+    return model_spec(name).family
 
 
 def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> PoseRegressor:
-    """A model by its registry name (see :data:`MODEL_NAMES`).
+    """A model by its registry name (see :data:`REGISTRY`).
 
     Args:
         name: e.g. ``"gct-fkp"``, ``"gct-fkp-small"``, ``"mlp-1"``.
         geometry: the platform (Table 2 by default).
         overrides: constructor arguments (``hidden=48`` for a small GCT-FKP, ``width=256`` for an MLP).
     """
-    family = model_family(name)
-    if family == "gct-fkp":
-        return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
-    if family == "resmlp":
-        return ResMLP(geometry, **overrides)
-    if family == "gct-fkp-authors":
-        return GCTFKPAuthors(geometry, **overrides)
-    layers = overrides.pop("layers", int(name[4:]))
-    if layers != int(name[4:]):
-        raise ValueError(f"model {name!r} has {int(name[4:])} hidden layers, not layers={layers}")
-    return MLPBaseline(geometry, layers=layers, **overrides)
+    spec = model_spec(name)
+    layers = spec.defaults.get("layers")
+    if spec.family == "mlp" and overrides.get("layers", layers) != layers:
+        raise ValueError(f"model {name!r} has {layers} hidden layers, not layers={overrides['layers']}")
+    return spec.builder(geometry, **{**spec.defaults, **overrides})

@@ -1,6 +1,6 @@
 """Train (or resume) a shipped model and write its weights into the package, with its Table 3 row.
 
-    python -m benchmarks.make_pretrained NAME [--runs runs] [--n-test 100000]
+    python -m tools.make_pretrained NAME [--runs runs] [--n-test 100000]
 
 NAME is a key of ``RECIPES`` below. The run lives in ``runs/NAME`` (checkpointed every epoch, so
 the same command resumes an interrupted run); when it has finished, the model is evaluated on
@@ -20,12 +20,11 @@ from pathlib import Path
 import torch
 
 import gspfk
+from benchmarks._common import RESULTS, machine
 from gspfk.metrics import pose_errors
 from gspfk.paper import TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
 from gspfk.train import TrainConfig, train
 from gspfk.weights import PRETRAINED_DIR, save_pretrained
-
-from ._common import RESULTS, machine
 
 #: name -> (preset, overrides) of every shipped model
 RECIPES = {
@@ -129,7 +128,7 @@ def main(argv=None) -> None:
     wall_s = sum(r["epoch_s"] for r in result.history)
     metrics = table3_row(result.model, n=a.n_test, seed=TEST_SEED)
     tails = error_tails(result.model, n=a.n_test, seed=TEST_SEED)
-    command = f"python -m benchmarks.make_pretrained {a.name}"
+    command = f"python -m tools.make_pretrained {a.name}"
     meta = {
         "command": command,
         "train_config": dataclasses.asdict(config),

@@ -1,6 +1,6 @@
 """The README's table of shipped weights, generated from their metadata (``gspfk/pretrained/*.json``).
 
-    python -m benchmarks.pretrained_table
+    python -m tools.pretrained_table
 
 Prints a Markdown table: for each shipped model, the command that made it, its training wall time
 and machine, and its Table 3 row on 100,000 fresh Table 1 poses, with the paper's row where the
