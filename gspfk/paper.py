@@ -36,6 +36,7 @@ __all__ = [
     "TABLE3",
     "TABLE3_HEADER",
     "TABLE4",
+    "TABLE4_NR_CPU",
     "TABLE5",
     "TABLE6",
     "TABLE7",
@@ -65,6 +66,9 @@ NEWTON_SEED = 2025
 
 #: Section 4.3, the training settings of GCT-FKP.
 SECTION_4_3 = {"optimizer": "Adam", "lr": 1e-3, "batch_size": 4000, "epochs": 800, "beta": 200.0, "gpu": "RTX 3090"}
+#: Table 4's machines: the networks ran on the GPU of section 4.3, the NR solver (pose by pose, in
+#: Python) on this CPU.
+TABLE4_NR_CPU = "i7-11800H"
 
 
 def _row(*values) -> dict[str, float]:

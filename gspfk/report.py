@@ -8,7 +8,7 @@ import base64
 import re
 from pathlib import Path
 
-from .paper import TABLE3
+from .paper import SECTION_4_3, TABLE3
 
 __all__ = ["ROTATION_KEYS", "TRANSLATION_KEYS", "ablation_markdown", "cells", "header", "html_page", "table3_markdown"]
 
@@ -57,7 +57,7 @@ def ablation_markdown(runs: list[dict], paper: dict, keys, names) -> str:
             spread = {k: max(r["metrics"][k] for r in mine) - min(r["metrics"][k] for r in mine) for k in keys}
             lines.append(f"| {name} | ours, seed spread (max - min) | | | | {cells(spread, keys)} |")
         if name in paper:
-            lines.append(f"| {name} | paper (800 epochs) | | | | {cells(paper[name], keys)} |")
+            lines.append(f"| {name} | paper ({SECTION_4_3['epochs']} epochs) | | | | {cells(paper[name], keys)} |")
     return "\n".join(lines)
 
 

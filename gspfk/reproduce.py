@@ -14,7 +14,7 @@ What each part uses (and every row of the report names it):
   paper's accuracy.
 
 Presets: ``cpu`` (default, 7 minutes on an idle 2-core Xeon VM), ``fast`` (tiny models, for tests and
-fast mode, about a minute), ``paper`` (the paper's scale: 800 epochs of 400k poses at batch 4000 for
+fast mode, about a minute), ``paper`` (the paper's scale, section 4.3 (:data:`gspfk.paper.SECTION_4_3`) for
 every ablation; a GPU job).
 
 Resuming: every finished step is saved in ``DIR/steps/*.json`` and every training run checkpoints
@@ -40,8 +40,10 @@ from .nn.base import count_parameters
 from .paper import (
     FIG8,
     NEWTON_SEED,
+    SECTION_4_3,
     TABLE3,
     TABLE4,
+    TABLE4_NR_CPU,
     TABLE6,
     TABLE7,
     TEST_SEED,
@@ -56,7 +58,15 @@ from .train import TrainConfig, steps_per_epoch, train
 from .version import __version__
 from .weights import PRETRAINED, load_pretrained
 
-__all__ = ["REPRODUCE_PRESETS", "ReproducePreset", "reproduce"]
+__all__ = [
+    "ABLATIONS_RECORD",
+    "REPRODUCE_PRESETS",
+    "ReproducePreset",
+    "ablation_record",
+    "reproduce",
+    "shipped_ablations",
+    "step_key",
+]
 
 
 @dataclass(frozen=True)
@@ -167,6 +177,27 @@ def step_key(preset: str, step: str) -> dict:
     return json.loads(json.dumps(key))  # as it reads back from the step's JSON
 
 
+#: The Table 6-7 runs of the committed ``gspfk reproduce --preset cpu`` report, inside the package so
+#: that an installed gspfk (and lesson 07) has them; ``python -m tools.ship_ablations DIR`` refreshes
+#: it from a finished report directory.
+ABLATIONS_RECORD = Path(__file__).resolve().parent / "records" / "ablations-cpu.json"
+
+
+def ablation_record(out_dir) -> dict:
+    """The Table 6-7 runs saved in a report directory: ``{"preset", "gspfk_version", "runs": {step:
+    run}}``, each run as its step saved it (model, seed, metrics, steps, wall time, configuration)."""
+    steps = Path(out_dir) / "steps"
+    preset = json.loads((steps / "preset.json").read_text())["preset"]
+    runs = {p.stem: json.loads(p.read_text()) for p in sorted(steps.glob("run_*.json"))}
+    versions = {r.get("key", {}).get("gspfk_version") for r in runs.values()}
+    return {"preset": preset, "gspfk_version": versions.pop() if len(versions) == 1 else None, "runs": runs}
+
+
+def shipped_ablations() -> dict:
+    """The record at :data:`ABLATIONS_RECORD` (as :func:`ablation_record` returns it)."""
+    return json.loads(ABLATIONS_RECORD.read_text())
+
+
 # ---------------------------------------------------------------------------- figures
 def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
@@ -251,7 +282,7 @@ def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict,
             "## Fig. 7: accuracy during training, on a time axis",
             "",
             "From the per-epoch logs of the shipped runs (`PRETRAINED[name]['history']`); the paper trained "
-            "800 epochs on an RTX 3090.",
+            f"{SECTION_4_3['epochs']} epochs on an {SECTION_4_3['gpu']}.",
             "",
             "![Fig. 7](fig7.png)",
             "",
@@ -262,7 +293,7 @@ def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict,
         f"{FIG8['max_iter']} iterations)",
         "",
         "Network time: `predict` on all poses at once; NR: batched solve time divided by the number of poses. "
-        "The paper's NR ran pose by pose in Python on an i7-11800H, its networks on an RTX 3090.",
+        f"The paper's NR ran pose by pose in Python on an {TABLE4_NR_CPU}, its networks on an {SECTION_4_3['gpu']}.",
         "",
         table4_markdown(nw["rows"], nw["params_m"]),
         "",

@@ -1,7 +1,7 @@
 """Seeded, resumable training and evaluation of the models of :mod:`gspfk.nn`.
 
-Presets: ``"paper"`` is section 4.3 (Adam, lr 1e-3, batch 4000, 800 epochs, 400k/100k poses);
-``"cpu"`` (the default) trains in minutes on a laptop CPU; ``"fast"`` is for tests and notebooks.
+The run's settings are a :class:`~gspfk.train_config.TrainConfig`, usually one of the
+:data:`~gspfk.train_config.PRESETS` (``"cpu"``, the default, trains in minutes on a laptop CPU).
 
 Every epoch rewrites ``checkpoint.pt`` (model, optimiser, history, the model/dataset/training
 configuration) and ``metrics.csv`` atomically, so an interrupted run loses at most one epoch and the
@@ -13,12 +13,10 @@ shuffle), and no "best" checkpoint is picked on the training loss.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import io
-import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -35,143 +33,22 @@ from .checkpoint import (
 )
 from .data import DatasetSpec, atomic_write, load_or_make_dataset, make_dataset
 from .geometry import GSPGeometry
-from .losses import DEFAULT_BETA
 from .metrics import pose_metrics
 from .nn.base import PoseRegressor
-from .nn.models import TINY_KWARGS, build_model, model_family
-from .optim import MuonWithAdamW, muon_parameter_groups
+from .nn.models import build_model
 from .settings import intra_op_threads
+from .train_config import OPTIMIZERS, PRESETS, SCHEDULES, TrainConfig  # noqa: F401 (importable from here)
 from .version import __version__
 
-# CheckpointMismatchError, LoadedCheckpoint and load_checkpoint live in gspfk.checkpoint and stay
-# importable from here (documented there).
+# CheckpointMismatchError, LoadedCheckpoint and load_checkpoint (gspfk.checkpoint), TrainConfig and
+# PRESETS (gspfk.train_config) stay importable from here; they are documented where they live.
 __all__ = [
-    "PRESETS",
-    "TrainConfig",
     "TrainResult",
     "evaluate",
     "resolve_device",
     "steps_per_epoch",
     "train",
 ]
-
-OPTIMIZERS = ("adam", "adamw", "muon")
-SCHEDULES = ("constant", "onecycle")
-
-#: Training presets. ``"fast"`` also shrinks the model (:data:`gspfk.nn.models.TINY_KWARGS`) unless
-#: ``model_kwargs`` are given: it is what tests and notebooks in fast mode (``gspfk.FAST``) run.
-PRESETS = {
-    "paper": dict(epochs=800, batch_size=4000, lr=1e-3, n_total=500_000, n_eval=100_000),
-    "cpu": dict(epochs=15, batch_size=500, lr=1e-3, n_total=50_000, n_eval=10_000),
-    "fast": dict(epochs=3, batch_size=200, lr=1e-3, n_total=4_000, n_eval=800),
-    # the recipe beyond the paper (issue "learned FK on a laptop"): AdamW, one-cycle, clipping,
-    # standardisation fitted on the training split; sized for about 15 minutes on 2 CPU cores
-    "laptop": dict(
-        epochs=40, batch_size=1024, lr=2e-3, n_total=500_000, n_eval=20_000, optimizer="adamw",
-        weight_decay=1e-5, schedule="onecycle", grad_clip=1.0, standardize=True,
-    ),
-}  # fmt: skip
-
-
-@dataclass
-class TrainConfig:
-    """Everything that determines a training run (stored in its checkpoint).
-
-    ``n_total`` poses are generated (train/test 8:2, section 4.1); ``n_train`` (default: all of the
-    training split) are used for training and ``n_eval`` test poses for the per-epoch metrics.
-    """
-
-    model: str = "gct-fkp"
-    model_kwargs: dict = field(default_factory=dict)
-    epochs: int = PRESETS["cpu"]["epochs"]
-    batch_size: int = PRESETS["cpu"]["batch_size"]
-    lr: float = 1e-3
-    beta: float = DEFAULT_BETA
-    n_total: int = PRESETS["cpu"]["n_total"]
-    n_train: int | None = None
-    n_eval: int = PRESETS["cpu"]["n_eval"]
-    seed: int = 0
-    data_seed: int = 0
-    pivot: str = "base"
-    device: str = "auto"
-    dtype: str = "float32"
-    # the recipe (the paper's defaults: Adam at a constant rate, no clipping, fixed scaling)
-    optimizer: str = "adam"
-    weight_decay: float = 0.0
-    schedule: str = "constant"
-    warmup_fraction: float = 0.1
-    grad_clip: float | None = None
-    standardize: bool = False
-    #: exponential moving average of the weights (``torch.optim.swa_utils``), updated every step:
-    #: ``w_ema <- d w_ema + (1 - d) w``; evaluation, the checkpoint's weights and the returned model
-    #: are the average. ``None``: no averaging.
-    ema_decay: float | None = None
-
-    def __post_init__(self) -> None:
-        model_family(self.model)  # raises ValueError for an unknown model
-        for name in ("epochs", "batch_size", "n_total"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if self.n_total < 2:
-            raise ValueError(f"n_total must be >= 2 (a training and a test split), got {self.n_total}")
-        if self.n_train is not None and not (isinstance(self.n_train, int) and self.n_train >= 1):
-            raise ValueError(
-                f"n_train must be an integer >= 1 (or None: the whole training split), got {self.n_train!r}"
-            )
-        if not (isinstance(self.n_eval, int) and self.n_eval >= 0):
-            raise ValueError(f"n_eval must be an integer >= 0, got {self.n_eval!r}")
-        for name in ("lr", "beta", "weight_decay"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be positive, got {self.lr}")
-        if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        if not 0 < self.warmup_fraction < 1:
-            raise ValueError(f"warmup_fraction must be in (0, 1), got {self.warmup_fraction}")
-        if self.grad_clip is not None and not 0 < self.grad_clip < math.inf:
-            raise ValueError(f"grad_clip must be positive or None, got {self.grad_clip}")
-        if self.ema_decay is not None and not 0 < self.ema_decay < 1:
-            raise ValueError(f"ema_decay must be in (0, 1) or None, got {self.ema_decay}")
-
-    def make_optimizer(self, model: torch.nn.Module):
-        """The optimiser of the recipe: Adam as in the paper, AdamW, or ``"muon"``: Muon on the
-        hidden weight matrices and AdamW on the rest (:class:`gspfk.optim.MuonWithAdamW`)."""
-        if self.optimizer == "adam":
-            return torch.optim.Adam(model.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-        if self.optimizer == "muon":
-            return MuonWithAdamW(muon_parameter_groups(model), lr=self.lr, weight_decay=self.weight_decay)
-        return torch.optim.AdamW(model.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-
-    def make_schedule(self, opt, total_steps: int):
-        """``None`` (constant rate) or one-cycle: linear warm-up over ``warmup_fraction`` of the
-        steps to ``lr``, then cosine annealing to ``lr / 1e4``."""
-        if self.schedule == "constant":
-            return None
-        return torch.optim.lr_scheduler.OneCycleLR(
-            opt, max_lr=self.lr, total_steps=max(total_steps, 1), pct_start=self.warmup_fraction,
-            anneal_strategy="cos", div_factor=25.0, final_div_factor=400.0,
-        )  # fmt: skip
-
-    @classmethod
-    def preset(cls, name: str, **overrides) -> TrainConfig:
-        """The preset ``name`` (see :data:`PRESETS`) with ``overrides`` (``None`` values ignored)."""
-        if name not in PRESETS:
-            raise ValueError(f"unknown preset {name!r}; choose from {list(PRESETS)}")
-        overrides = {k: v for k, v in overrides.items() if v is not None}
-        if name == "fast" and "model_kwargs" not in overrides:
-            overrides["model_kwargs"] = dict(TINY_KWARGS[model_family(overrides.get("model", cls.model))])
-        return cls(**{**PRESETS[name], **overrides})
-
-    def dataset_spec(self) -> DatasetSpec:
-        return DatasetSpec(n=self.n_total, seed=self.data_seed, geometry=GSPGeometry.paper(pivot=self.pivot).as_dict())
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 @dataclass

@@ -27,7 +27,7 @@ CORE = {
     "settings",
     "version",
 }
-LEARNING = {"nn", "losses", "metrics", "optim", "train", "checkpoint"}
+LEARNING = {"nn", "losses", "metrics", "optim", "train", "train_config", "checkpoint"}
 TOP = {"paper", "weights", "reproduce", "report", "viz", "plots", "scenes", "urdf", "cli", "course", "__main__"}
 ALLOWED = {"core": CORE, "learning": CORE | LEARNING, "top": CORE | LEARNING | TOP}
 THIRD_PARTY_TOP_ONLY = {"matplotlib", "meshcat", "IPython"}

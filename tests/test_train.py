@@ -198,9 +198,13 @@ def test_ddp_two_gloo_processes_match_one_process(tmp_path):
     for k, v in single.model.state_dict().items():
         torch.testing.assert_close(p0[k], v, rtol=1e-4, atol=1e-5, msg=k)
     h0 = torch.load(tmp_path / "history0.pt", weights_only=True)
+    h1 = torch.load(tmp_path / "history1.pt", weights_only=True)
     for a, b in zip(h0, single.history, strict=True):
         assert a["world_size"] == 2 and b["world_size"] == 1
         assert a["train_loss"] == pytest.approx(b["train_loss"], rel=1e-4)
+    # rank 0 alone evaluates the model it saves (and only it reports): rank 1 has no test metrics
+    assert all("trans_median_mm" in r for r in h0) and not any("trans_median_mm" in r for r in h1)
+    assert [r["train_loss"] for r in h0] == [r["train_loss"] for r in h1]
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert ckpt["world_size"] == 2
 

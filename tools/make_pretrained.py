@@ -22,7 +22,7 @@ import torch
 import gspfk
 from benchmarks._common import RESULTS, machine
 from gspfk.metrics import pose_errors
-from gspfk.paper import TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
+from gspfk.paper import SECTION_4_3, TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
 from gspfk.train import TrainConfig, train
 from gspfk.weights import PRETRAINED_DIR, save_pretrained
 
@@ -53,7 +53,7 @@ RECIPES = {
     "gct-fkp-small": ("laptop", dict(model="gct-fkp-small", epochs=10, batch_size=512, beta=50.0)),
     # the network as the authors' code builds it (gspfk.nn.authors), the code's loss (cm, beta = 200),
     # the same recipe and about the same minutes as gct-fkp (its epochs take twice as long: 8 epochs)
-    "gct-fkp-authors": ("laptop", dict(model="gct-fkp-authors", epochs=8, batch_size=512, beta=200.0)),
+    "gct-fkp-authors": ("laptop", dict(model="gct-fkp-authors", epochs=8, batch_size=512, beta=SECTION_4_3["beta"])),
     # the paper's 1-layer MLP baseline, its settings but 100 epochs (the paper: 800)
     "mlp-1": ("paper", dict(model="mlp-1", epochs=100)),
 }
