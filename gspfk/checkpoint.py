@@ -33,7 +33,9 @@ from .nn.models import MODEL_NAMES, build_model
 
 __all__ = [
     "CHECKPOINT_FORMAT",
+    "HISTORY_KEYS",
     "METADATA_SCHEMA",
+    "RECORD_SCHEMA",
     "PRETRAINED_FORMAT",
     "CheckpointMismatchError",
     "LoadedCheckpoint",
@@ -60,6 +62,27 @@ METADATA_SCHEMA = {
     "dtype": str,  # one of WEIGHT_DTYPES
     "sha256": str,  # of the .safetensors file beside it
 }
+
+#: Keys a maker may record beside the schema (``tools/make_pretrained.py`` writes all of them for
+#: the shipped weights), with their types; checked where present.
+RECORD_SCHEMA = {
+    "command": str,  # how the weights were made
+    "train_config": dict,  # gspfk.train_config.TrainConfig.as_dict()
+    "train_wall_s": (int, float),
+    "epochs": int,
+    "machine": dict,  # gspfk.settings.machine()
+    "metrics": dict,  # the Table 3 row on fresh poses (gspfk.paper.table3_row)
+    "tails": dict,  # error percentiles and where the worst poses lie
+    "test_poses": dict,  # n, seed and protocol of "metrics"
+    "history": list,  # per-epoch rows reduced to HISTORY_KEYS: the training curves
+}
+
+#: The per-epoch columns a weights JSON keeps in ``history`` (Fig. 7 on a time axis, in an installed
+#: package without the run's log).
+HISTORY_KEYS = (
+    "epoch", "wall_s", "train_loss", "trans_median_mm", "trans_acc_0.5mm", "trans_acc_1mm",
+    "rot_median_deg", "rot_acc_0.5deg", "rot_acc_1deg",
+)  # fmt: skip
 
 
 class CheckpointMismatchError(ValueError):
@@ -183,6 +206,11 @@ def validate_metadata(info, source) -> dict:
         raise CheckpointMismatchError(f"{source}: model_kwargs must be finite JSON scalars, got {bad!r:.80}")
     if len(info["sha256"]) != 64 or any(c not in "0123456789abcdef" for c in info["sha256"]):
         raise CheckpointMismatchError(f"{source}: sha256 must be 64 lowercase hex digits")
+    for key, typ in RECORD_SCHEMA.items():
+        if key in info and (isinstance(info[key], bool) or not isinstance(info[key], typ)):
+            raise CheckpointMismatchError(f"{source}: {key!r} must be a {typ}, not {type(info[key]).__name__}")
+    if "history" in info and not all(isinstance(r, dict) for r in info["history"]):
+        raise CheckpointMismatchError(f"{source}: 'history' must be a list of per-epoch objects")
     return info
 
 

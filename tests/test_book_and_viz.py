@@ -198,3 +198,47 @@ def test_leg_colours_follow_the_length_change():
     red = lambda h: h >> 16  # noqa: E731
     blue = lambda h: h & 0xFF  # noqa: E731
     assert blue(c[0]) > red(c[0]) and red(c[2]) > blue(c[2]) and abs(red(c[1]) - blue(c[1])) < 40
+
+
+def test_meshcat_helpers_print_nothing(capsys):
+    """meshcat prints "You can open the visualizer by visiting ..." when its server starts; inside
+    the helpers that line must not reach a notebook's output."""
+    pytest.importorskip("meshcat")
+    html = gspfk.viz.meshcat_static_html(gspfk.GSPGeometry.paper())
+    vis = gspfk.viz.new_visualizer()
+    gspfk.viz.close_visualizer(vis)
+    out = capsys.readouterr()
+    assert "<html" in html.lower() and "visualizer" not in out.out + out.err, out
+
+
+def test_shared_figures_of_the_paper_headless(tmp_path):
+    geom = gspfk.GSPGeometry.paper()
+    test = gspfk.make_dataset(geom, 4, seed=0)
+    noisy = (test.position_mm + 1.0, test.rotation)
+    fig = gspfk.viz.plot_predicted_poses(geom, test.position_mm, test.rotation, {"noisy": noisy}, gain=5.0)
+    assert len(fig.axes) == 4 and "noisy (1.73 mm)" in [t.get_text() for t in fig.axes[0].get_legend().texts]
+    rows = [
+        {"init": name, "tol_mm": tol, "success_pct": pct, "mean_iterations": it}
+        for name, pct, it in (("home", 100.0, 4.0), ("randn", 20.0, 30.0))
+        for tol in (1e-1, 1e-4)
+    ]
+    fig = gspfk.viz.plot_newton_study(rows, paper_success_pct={"randn": 35.5})
+    fig.savefig(tmp_path / "f8.png")
+    assert (tmp_path / "f8.png").stat().st_size > 5000 and len(fig.axes[0].lines) == 2
+
+
+def test_table4_and_5_renderers_say_units_and_what_the_paper_values_are():
+    from gspfk import paper
+
+    rows = [
+        dict(init=name, tol_mm=tol, n=100, init_s=0.01, solve_s=0.002, success_pct=99.0, mean_iterations=3.0,
+             init_e_trans_mm=1.0, init_e_rot_deg=0.5)
+        for name in ("home", "mlp-1")
+        for tol in (1e-1, 1e-2, 1e-3, 1e-4)
+    ]  # fmt: skip
+    t4 = paper.table4_markdown(rows, {"home": None, "mlp-1": 0.02})
+    assert "@ 1e-01 / 1e-02 / 1e-03 / 1e-04 mm" in t4 and "success @1e-04 mm %" in t4
+    assert f"against the paper's {paper.TABLE4['mlp-1']['params_m']:.2f}M" in t4  # the parameter note
+    t5 = paper.table5_markdown(rows, 100)
+    assert "acc. < 1 mm" not in t5 and "rot_acc_1deg" in t5 and "trans_acc_1mm" in t5
+    assert paper.table4_text(rows, {"home": None, "mlp-1": 0.02}) == t4

@@ -21,6 +21,7 @@ import torch
 
 import gspfk
 from benchmarks._common import RESULTS, machine
+from gspfk.checkpoint import HISTORY_KEYS, validate_metadata
 from gspfk.metrics import pose_errors
 from gspfk.paper import SECTION_4_3, TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
 from gspfk.train import TrainConfig, train
@@ -59,13 +60,6 @@ RECIPES = {
 }
 
 
-#: the per-epoch columns a shipped JSON keeps (``PRETRAINED[name]["history"]``: Fig. 7 on a time axis)
-HISTORY_KEYS = (
-    "epoch", "wall_s", "train_loss", "trans_median_mm", "trans_acc_0.5mm", "trans_acc_1mm",
-    "rot_median_deg", "rot_acc_0.5deg", "rot_acc_1deg",
-)  # fmt: skip
-
-
 def history_from_log(path: Path) -> list[dict]:
     """The per-epoch rows of a run's ``metrics.csv``, reduced to :data:`HISTORY_KEYS`."""
     import csv
@@ -85,6 +79,7 @@ def refresh_history(name: str) -> None:
     meta_path = PRETRAINED_DIR / f"{name}.json"
     info = json.loads(meta_path.read_text())
     info["history"] = history_from_log(RESULTS / f"train_{name}_metrics.csv")
+    validate_metadata(info, meta_path)  # the schema the loaders check
     atomic_write(meta_path, lambda p: p.write_text(json.dumps(info, indent=1) + "\n"))
     meta_path.chmod(0o644)
 
