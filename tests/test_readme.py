@@ -90,3 +90,10 @@ def test_readme_paper_column_quotes_gspfk_paper():
                     assert round(v, 4) in numbers or round(v / 1000, 4) in numbers, f"README quotes {tok} ({row[0]})"
                     checked += 1
     assert checked >= 8
+
+
+def test_readme_says_what_to_do_offline_and_quotes_no_stale_test_count():
+    text = README.read_text()
+    assert "pip install\n/path/to/torch-*.whl" in text or "pip install /path/to/torch-*.whl" in text
+    assert not re.search(r"\b\d{2,} tests\b", text), "a test count goes stale: say it without the number"
+    assert "runs/gct-fkp/checkpoint.pt" not in re.search(r"```python\n(.*?)```", text, re.S).group(1)
