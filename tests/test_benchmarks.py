@@ -46,7 +46,8 @@ def test_bench_newton(tmp_path):
 def test_bench_newton_study(method, tmp_path):
     res, text = _run("bench_newton_study", tmp_path, "--n", "64", "--method", method)
     assert {r["init"] for r in res["rows"]} == {"randn", "home"} and len(res["rows"]) == 8
-    assert "gct-fkp (paper)" in text and "GCT-FKP+NR (paper)" in text
+    # Tables 4 and 5 through the one renderer the report uses (gspfk.paper.table4/5_markdown)
+    assert "| gct-fkp | paper |" in text and "| GCT-FKP+NR | paper (" in text
 
 
 def test_bench_models(tmp_path):
