@@ -14,10 +14,10 @@ checkpoint carries them.
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from .. import graph
@@ -30,8 +30,19 @@ from ..rotations import representation_dim, representation_to_matrix, rotation_e
 from .authors import GCTFKPAuthors
 from .base import PoseRegressor
 from .layers import ChebGAC, ChebGConv, GraAttention, ResSemGConv, SemGConvBlock
+from .resmlp import ResMLP  # (documented in gspfk.nn.resmlp; importable from here as before)
 
-__all__ = ["MODEL_NAMES", "TINY_KWARGS", "GCTFKP", "MLPBaseline", "ResMLP", "build_model", "model_family"]
+__all__ = [
+    "GCTFKP",
+    "MODEL_NAMES",
+    "REGISTRY",
+    "TINY_KWARGS",
+    "MLPBaseline",
+    "ModelSpec",
+    "build_model",
+    "model_family",
+    "model_spec",
+]
 
 
 class MLPBlock(nn.Sequential):
@@ -141,8 +152,9 @@ class MLPBaseline(PoseRegressor):
     Input: the six actuator displacements l_oi of eq. (2) in mm. Output: position in mm and Euler
     angles in rad (XYZ), trained with MSE on that raw 6-vector, as in the paper's baselines.
 
-    Width: 1000, the "previous work" architecture of section 4.4(a) as re-run in
-    ``shared/reference/notes.md`` (which matched Table 3's 1-layer row best). Table 4's parameter
+    Width: 1000, the "previous work" architecture of section 4.4(a): a re-run of it (1 hidden layer
+    of 1000, BatchNorm, ReLU, Adam 1e-3, batch 4000, 100 epochs) came closer to Table 3's 1-layer
+    row with the literal pivot of eq. (4) than with a platform-centred one. Table 4's parameter
     counts (0.10/0.18/0.27/0.36M for N = 1..4) do not follow from "N layers of width w" for any w:
     their increments (~0.09M a layer) imply w ~ 300, and 0.10M for N = 1 is what width 300 gives with
     *two* hidden layers, so the paper seems to count hidden-to-hidden layers. ``width=300`` with
@@ -197,174 +209,87 @@ class MLPBaseline(PoseRegressor):
         return f"layers={self.config['layers']}, width={self.config['width']}"
 
 
-class ResidualBlock(nn.Module):
-    r"""Pre-norm residual block: :math:`h + W_2\,\mathrm{SiLU}(W_1\,\mathrm{LN}(h))`."""
+@dataclass(frozen=True)
+class ModelSpec:
+    """One entry of :data:`REGISTRY`: how a model name is built.
 
-    def __init__(self, width: int, expansion: int = 2):
-        super().__init__()
-        self.norm = nn.LayerNorm(width)
-        self.fc1 = nn.Linear(width, expansion * width)
-        self.fc2 = nn.Linear(expansion * width, width)
-
-    def forward(self, h: torch.Tensor) -> torch.Tensor:
-        return h + self.fc2(F.silu(self.fc1(self.norm(h))))
-
-
-class ResMLP(PoseRegressor):
-    r"""A residual MLP with a 9D SVD rotation head: the strong model beyond the paper.
-
-    .. math::
-
-        \tilde l = (l - \mu_l) / \sigma_l \;\to\; \mathrm{Linear}(6, w) \;\to\;
-        \mathrm{ResidualBlock}^{\times b} \;\to\; \mathrm{LN} \;\to\; \mathrm{Linear}(w, 3 + 9)
-
-    The position head is de-standardised (``position_mm = raw * sigma_x + mu_x``) and the 9 rotation
-    outputs are orthogonalised by eq. (16). The loss is the mean squared standardised position error
-    plus ``rotation_weight`` times the mean squared Frobenius rotation error. Scaling constants are
-    buffers: fitted on the training split by :meth:`fit_scaling` (the trainer's ``standardize``),
-    defaulting to the home legs and 100 mm, and Table 1's 50 / sqrt(3) mm.
-
-    Args:
-        geometry: the platform (Table 2 by default; only for the default scaling).
-        width: hidden width; blocks: residual blocks; expansion: inner width factor of a block.
-        rotation_weight: weight of the rotation term of the loss.
-        rotation: the rotation head (``"9d"``, eq. (16); ``"6d"`` is cheaper at inference: Gram-Schmidt
-            instead of an SVD, for the fast initialiser of the hybrid solver).
-        rotation_loss: ``"head"`` puts the head's matrix in the loss (the SVD of eq. (16) and its
-            backward in every step); ``"raw"`` (9D only) regresses the 9 raw outputs onto the
-            target matrix and leaves the SVD to prediction, Levinson et al.'s "SVD-inference".
-            At the precision this model reaches the two agree (the raw outputs are then within
-            1e-3 of a rotation), and ``"raw"`` makes a training step ~25% cheaper on a CPU.
+    Attributes:
+        family: ``"gct-fkp"``, ``"gct-fkp-authors"``, ``"mlp"`` or ``"resmlp"`` (models of a family
+            share a class and its tiny settings).
+        builder: the :class:`~gspfk.nn.base.PoseRegressor` subclass, called as ``builder(geometry, **kwargs)``.
+        defaults: the constructor arguments that make this name (``{"blocks": 2}`` for ``gct-fkp-small``).
+        tiny: constructor overrides that make it tiny (the trainer's ``fast`` preset).
     """
 
-    #: One chunk for a whole batch of 4000 (MLPs are compute-bound, unlike the memory-bound GCT-FKP).
-    inference_chunk = 8192
-    ort_chunk = 256
-
-    def __init__(
-        self,
-        geometry: GSPGeometry | None = None,
-        width: int = 192,
-        blocks: int = 3,
-        expansion: int = 2,
-        rotation_weight: float = 1.0,
-        rotation: str = "9d",
-        rotation_loss: str = "head",
-    ):
-        super().__init__()
-        geometry = geometry or GSPGeometry.paper()
-        if rotation_loss not in ("head", "raw"):
-            raise ValueError(f"rotation_loss must be 'head' or 'raw', got {rotation_loss!r}")
-        if rotation_loss == "raw" and rotation != "9d":
-            raise ValueError(f"rotation_loss='raw' regresses a 3x3 matrix: it needs rotation='9d', not {rotation!r}")
-        self.config = dict(
-            width=width, blocks=blocks, expansion=expansion, rotation_weight=rotation_weight, rotation=rotation,
-            rotation_loss=rotation_loss,
-        )  # fmt: skip
-        self.rotation = rotation
-        self.rot_dim = representation_dim(rotation)
-        self.geometry = geometry.to(dtype=torch.float64, device="cpu")
-        self.register_buffer("input_shift", self.geometry.home_leg_lengths_mm.float().clone())
-        self.register_buffer("input_scale", torch.full((6,), 100.0))
-        self.register_buffer("position_shift_mm", torch.zeros(3))
-        self.register_buffer("position_scale_mm", torch.full((3,), 50.0 / math.sqrt(3.0)))
-        self.embed = nn.Linear(6, width)
-        self.blocks = nn.ModuleList(ResidualBlock(width, expansion) for _ in range(blocks))
-        self.norm = nn.LayerNorm(width)
-        self.head = nn.Linear(width, 3 + self.rot_dim)
-
-    def fit_scaling(self, train: FKDataset) -> None:
-        legs, pos = train.leg_lengths_mm.double(), train.position_mm.double()
-        self.input_shift.copy_(legs.mean(0))
-        self.input_scale.copy_(legs.std(0).clamp_min(1e-6))
-        self.position_shift_mm.copy_(pos.mean(0))
-        self.position_scale_mm.copy_(pos.std(0).clamp_min(1e-6))
-
-    def encode(self, leg_lengths_mm: torch.Tensor) -> torch.Tensor:
-        """``(B, 6)`` mm -> standardised leg lengths ``(B, 6)`` in the model's dtype."""
-        x = (leg_lengths_mm.double() - self.input_shift.double()) / self.input_scale.double()
-        return x.to(self.input_scale.dtype)
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(B, 6)`` standardised legs -> ``(standardised position (B, 3), raw 9D rotation (B, 9))``."""
-        if x.dim() != 2 or x.shape[1] != 6:
-            raise ValueError(f"ResMLP takes standardised leg lengths of shape (B, 6), got {tuple(x.shape)}")
-        h = self.embed(x)
-        for block in self.blocks:
-            h = block(h)
-        out = self.head(self.norm(h))
-        return out[:, :3], out[:, 3:]
-
-    def decode(self, raw) -> Pose:
-        p, r = raw
-        return Pose(p * self.position_scale_mm + self.position_shift_mm, representation_to_matrix(self.rotation, r))
-
-    def loss(self, raw, target: FKDataset, *, beta: float = DEFAULT_BETA) -> torch.Tensor:
-        """Mean squared standardised position error + ``rotation_weight`` x mean squared Frobenius
-        rotation error, of the head's rotation or of the raw 3x3 (``rotation_loss``; ``beta`` is
-        not used)."""
-        p, r = raw
-        dp = p - (target.position_mm - self.position_shift_mm) / self.position_scale_mm
-        if self.config["rotation_loss"] == "raw":
-            R = r.reshape(r.shape[:-1] + (3, 3))
-        else:
-            R = representation_to_matrix(self.rotation, r)
-        return (dp * dp).sum(-1).mean() + self.config["rotation_weight"] * ((R - target.rotation) ** 2).sum(
-            (-2, -1)
-        ).mean()
+    family: str
+    builder: Callable[..., PoseRegressor]
+    defaults: dict = field(default_factory=dict)
+    tiny: dict = field(default_factory=dict)
 
 
-_GCT_VARIANTS = {
-    "gct-fkp": {},
-    "gct-fkp-small": {"blocks": 2},
-    "gct-fkp-no-chebgac": {"use_chebgac": False},
-    "gct-fkp-single-decoder": {"dual_decoder": False},
-    "gct-fkp-euler": {"rotation": "euler"},
-    "gct-fkp-quaternion": {"rotation": "quaternion"},
-    "gct-fkp-6d": {"rotation": "6d"},
-    "gct-fkp-10d": {"rotation": "10d"},
+_TINY_GCT = {"hidden": 32, "blocks": 1}
+
+
+def _gct(**defaults) -> ModelSpec:
+    return ModelSpec("gct-fkp", GCTFKP, defaults, _TINY_GCT)
+
+
+def _mlp(layers: int) -> ModelSpec:
+    return ModelSpec("mlp", MLPBaseline, {"layers": layers}, {"width": 64})
+
+
+#: The one model table: registry name -> :class:`ModelSpec`. Adding a model is one entry here.
+#: ``mlp-N`` for any N >= 1 builds too (:func:`model_spec`); the table lists the paper's five.
+REGISTRY: dict[str, ModelSpec] = {
+    "gct-fkp": _gct(),
+    "gct-fkp-small": _gct(blocks=2),
+    "gct-fkp-no-chebgac": _gct(use_chebgac=False),
+    "gct-fkp-single-decoder": _gct(dual_decoder=False),
+    "gct-fkp-euler": _gct(rotation="euler"),
+    "gct-fkp-quaternion": _gct(rotation="quaternion"),
+    "gct-fkp-6d": _gct(rotation="6d"),
+    "gct-fkp-10d": _gct(rotation="10d"),
+    "gct-fkp-authors": ModelSpec("gct-fkp-authors", GCTFKPAuthors, {}, {"hidden": 32, "blocks": 2}),
+    **{f"mlp-{n}": _mlp(n) for n in range(1, 6)},
+    "resmlp": ModelSpec("resmlp", ResMLP, {}, {"width": 32, "blocks": 1}),
 }
+
 #: Every registered model name (the CLI's ``--model`` choices).
-MODEL_NAMES = list(_GCT_VARIANTS) + ["gct-fkp-authors"] + [f"mlp-{n}" for n in range(1, 6)] + ["resmlp"]
+MODEL_NAMES = list(REGISTRY)
 
-#: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset).
-TINY_KWARGS = {
-    "gct-fkp": {"hidden": 32, "blocks": 1},
-    "gct-fkp-authors": {"hidden": 32, "blocks": 2},
-    "mlp": {"width": 64},
-    "resmlp": {"width": 32, "blocks": 1},
-}
+#: Constructor overrides that make a model of each family tiny (the trainer's ``fast`` preset), read
+#: from :data:`REGISTRY`.
+TINY_KWARGS = {spec.family: spec.tiny for spec in REGISTRY.values()}
+
+
+def model_spec(name: str) -> ModelSpec:
+    """The :class:`ModelSpec` of a registered name (``mlp-N`` for any N >= 1 included).
+
+    Raises:
+        ValueError: an unknown name, listing the known ones.
+    """
+    if name in REGISTRY:
+        return REGISTRY[name]
+    if isinstance(name, str) and name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
+        return _mlp(int(name[4:]))
+    raise ValueError(f"unknown model {name!r}; choose from {MODEL_NAMES}")
 
 
 def model_family(name: str) -> str:
     """``"gct-fkp"``, ``"gct-fkp-authors"``, ``"mlp"`` or ``"resmlp"`` for a registered model name."""
-    if name in _GCT_VARIANTS:
-        return "gct-fkp"
-    if name == "gct-fkp-authors":
-        return name
-    if name.startswith("mlp-") and name[4:].isdigit() and int(name[4:]) >= 1:
-        return "mlp"
-    if name == "resmlp":
-        return "resmlp"
-    raise ValueError(f"unknown model {name!r}; choose from {MODEL_NAMES}")
+    return model_spec(name).family
 
 
 def build_model(name: str, geometry: GSPGeometry | None = None, **overrides) -> PoseRegressor:
-    """A model by its registry name (see :data:`MODEL_NAMES`).
+    """A model by its registry name (see :data:`REGISTRY`).
 
     Args:
         name: e.g. ``"gct-fkp"``, ``"gct-fkp-small"``, ``"mlp-1"``.
         geometry: the platform (Table 2 by default).
         overrides: constructor arguments (``hidden=48`` for a small GCT-FKP, ``width=256`` for an MLP).
     """
-    family = model_family(name)
-    if family == "gct-fkp":
-        return GCTFKP(geometry, **{**_GCT_VARIANTS[name], **overrides})
-    if family == "resmlp":
-        return ResMLP(geometry, **overrides)
-    if family == "gct-fkp-authors":
-        return GCTFKPAuthors(geometry, **overrides)
-    layers = overrides.pop("layers", int(name[4:]))
-    if layers != int(name[4:]):
-        raise ValueError(f"model {name!r} has {int(name[4:])} hidden layers, not layers={layers}")
-    return MLPBaseline(geometry, layers=layers, **overrides)
+    spec = model_spec(name)
+    layers = spec.defaults.get("layers")
+    if spec.family == "mlp" and overrides.get("layers", layers) != layers:
+        raise ValueError(f"model {name!r} has {layers} hidden layers, not layers={overrides['layers']}")
+    return spec.builder(geometry, **{**spec.defaults, **overrides})

@@ -1,6 +1,6 @@
 """Train (or resume) a shipped model and write its weights into the package, with its Table 3 row.
 
-    python -m benchmarks.make_pretrained NAME [--runs runs] [--n-test 100000]
+    python -m tools.make_pretrained NAME [--runs runs] [--n-test 100000]
 
 NAME is a key of ``RECIPES`` below. The run lives in ``runs/NAME`` (checkpointed every epoch, so
 the same command resumes an interrupted run); when it has finished, the model is evaluated on
@@ -20,12 +20,12 @@ from pathlib import Path
 import torch
 
 import gspfk
+from benchmarks._common import RESULTS, machine
+from gspfk.checkpoint import HISTORY_KEYS, validate_metadata
 from gspfk.metrics import pose_errors
-from gspfk.paper import TABLE3_HEADER, format_table3_row, table3_row
+from gspfk.paper import SECTION_4_3, TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
 from gspfk.train import TrainConfig, train
 from gspfk.weights import PRETRAINED_DIR, save_pretrained
-
-from ._common import RESULTS, machine
 
 #: name -> (preset, overrides) of every shipped model
 RECIPES = {
@@ -54,17 +54,10 @@ RECIPES = {
     "gct-fkp-small": ("laptop", dict(model="gct-fkp-small", epochs=10, batch_size=512, beta=50.0)),
     # the network as the authors' code builds it (gspfk.nn.authors), the code's loss (cm, beta = 200),
     # the same recipe and about the same minutes as gct-fkp (its epochs take twice as long: 8 epochs)
-    "gct-fkp-authors": ("laptop", dict(model="gct-fkp-authors", epochs=8, batch_size=512, beta=200.0)),
+    "gct-fkp-authors": ("laptop", dict(model="gct-fkp-authors", epochs=8, batch_size=512, beta=SECTION_4_3["beta"])),
     # the paper's 1-layer MLP baseline, its settings but 100 epochs (the paper: 800)
     "mlp-1": ("paper", dict(model="mlp-1", epochs=100)),
 }
-
-
-#: the per-epoch columns a shipped JSON keeps (``PRETRAINED[name]["history"]``: Fig. 7 on a time axis)
-HISTORY_KEYS = (
-    "epoch", "wall_s", "train_loss", "trans_median_mm", "trans_acc_0.5mm", "trans_acc_1mm",
-    "rot_median_deg", "rot_acc_0.5deg", "rot_acc_1deg",
-)  # fmt: skip
 
 
 def history_from_log(path: Path) -> list[dict]:
@@ -86,6 +79,7 @@ def refresh_history(name: str) -> None:
     meta_path = PRETRAINED_DIR / f"{name}.json"
     info = json.loads(meta_path.read_text())
     info["history"] = history_from_log(RESULTS / f"train_{name}_metrics.csv")
+    validate_metadata(info, meta_path)  # the schema the loaders check
     atomic_write(meta_path, lambda p: p.write_text(json.dumps(info, indent=1) + "\n"))
     meta_path.chmod(0o644)
 
@@ -127,9 +121,9 @@ def main(argv=None) -> None:
     run = Path(a.runs) / a.name
     result = train(config, run, progress=not a.quiet)
     wall_s = sum(r["epoch_s"] for r in result.history)
-    metrics = table3_row(result.model, n=a.n_test, seed=2024)
-    tails = error_tails(result.model, n=a.n_test, seed=2024)
-    command = f"python -m benchmarks.make_pretrained {a.name}"
+    metrics = table3_row(result.model, n=a.n_test, seed=TEST_SEED)
+    tails = error_tails(result.model, n=a.n_test, seed=TEST_SEED)
+    command = f"python -m tools.make_pretrained {a.name}"
     meta = {
         "command": command,
         "train_config": dataclasses.asdict(config),
@@ -138,7 +132,7 @@ def main(argv=None) -> None:
         "machine": machine(),
         "metrics": metrics,
         "tails": tails,
-        "test_poses": {"n": a.n_test, "seed": 2024, "protocol": "gspfk.paper.table3_row"},
+        "test_poses": {"n": a.n_test, "seed": TEST_SEED, "protocol": "gspfk.paper.table3_row"},
         "history": history_from_log(run / "metrics.csv"),
     }
     path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)
