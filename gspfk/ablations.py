@@ -35,6 +35,7 @@ __all__ = [
     "evaluate_claims",
     "load_record",
     "mean_interval",
+    "record_markdown",
     "summarize",
     "t_quantile",
     "verdict",
@@ -215,3 +216,48 @@ def load_record(path=None) -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"no ablation record at {path}; run `python -m benchmarks.bench_ablations`")
     return json.loads(path.read_text())
+
+
+def _cell(iv: dict, digits: int) -> str:
+    return f"{iv['mean']:.{digits}f} ± {iv['half_width']:.{digits}f}"
+
+
+def record_markdown(record: dict | None = None) -> str:
+    """The record as a markdown section (what ``gspfk reproduce`` prints beside its own short runs):
+    per-variant means with 95% t half-widths, the paper's 800-epoch values, and the verdicts."""
+    from .paper import TABLE6, TABLE7  # the paper's rows; top layer, like this module
+
+    record = record if record is not None else load_record()
+    b, s = record["budget"], record["summary"]
+    lines = [
+        f"### The committed ablation study: {b['steps']} steps a run, {len(record['rows'])} runs",
+        "",
+        f"Made by `{record.get('command', 'python -m benchmarks.bench_ablations')}`: every variant with the "
+        f"same recipe ({record.get('recipe_name', '')}) for {b['steps']} optimiser steps ({b['epochs']} epochs "
+        f"of {b['n_train']:,} poses, batch {b['batch_size']}), evaluated on {record['test']['n']:,} fresh "
+        f"poses (seed {record['test']['seed']}). Mean ± 95% t half-width over seeds.",
+        "",
+        "| variant | seeds | trans Md mm | < 1 mm % | rot Md deg | < 1 deg % | paper Md mm / deg |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in dict.fromkeys(TABLE6_MODELS + TABLE7_MODELS):
+        seeds = sum(r["model"] == name for r in record["rows"])
+        paper = {**TABLE7.get(name, {}), **TABLE6.get(name, {})}
+        trans = f"{paper['trans_median_mm']:.2f}" if "trans_median_mm" in paper else "-"
+        if name not in s:
+            lines.append(f"| {name} | {seeds} | - | - | - | - | {trans} / {paper['rot_median_deg']:.2f} |")
+            continue
+        m = s[name]
+        lines.append(
+            f"| {name} | {seeds} | {_cell(m['trans_median_mm'], 3)} | {_cell(m['trans_acc_1mm'], 1)} | "
+            f"{_cell(m['rot_median_deg'], 3)} | {_cell(m['rot_acc_1deg'], 1)} | "
+            f"{trans} / {paper['rot_median_deg']:.2f} |"
+        )
+    lines += ["", "| the paper's claim | metric | difference (95% Welch interval) | verdict |", "|---|---|---|---|"]
+    for v in record["verdicts"]:
+        lines.append(
+            f"| {v['claim']} | {v['metric']} | {v['diff']:+.3f} [{v['lo']:+.3f}, {v['hi']:+.3f}] | {v['verdict']} |"
+        )
+    if not record["verdicts"]:
+        lines.append("| (no claim has two variants with two seeds or more yet) | | | |")
+    return "\n".join(lines) + "\n"

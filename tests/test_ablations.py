@@ -150,3 +150,20 @@ def test_the_benchmark_aggregates_runs_into_a_table_and_a_plot(tmp_path, monkeyp
     assert "9D beats euler" in text and "replicates" in text and "gct-fkp-10d" in text
     bench.plot(rec, tmp_path / "ablations.png")
     assert (tmp_path / "ablations.png").stat().st_size > 10_000
+
+
+def test_record_markdown_lists_every_variant_and_verdict():
+    rows = _fake_rows()
+    rec = {
+        "budget": dict(steps=252, epochs=4, n_train=32_000, batch_size=512),
+        "test": dict(n=20_000, seed=2024),
+        "rows": rows,
+        "summary": summarize(rows, TABLE3_KEYS),
+        "verdicts": evaluate_claims(rows),
+    }
+    text = ablations.record_markdown(rec)
+    for name in set(TABLE6_MODELS) | set(TABLE7_MODELS):
+        assert f"| {name} | 3 |" in text
+    assert text.count("replicates") + text.count("contradicted") + text.count("cannot be told") == len(CLAIMS)
+    partial = {**rec, "rows": rows[:2], "summary": summarize(rows[:2], TABLE3_KEYS), "verdicts": []}
+    assert "no claim has two variants" in ablations.record_markdown(partial)

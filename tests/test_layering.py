@@ -28,7 +28,7 @@ CORE = {
     "version",
 }
 LEARNING = {"nn", "losses", "metrics", "optim", "train"}
-TOP = {"paper", "weights", "reproduce", "viz", "urdf", "cli", "course", "__main__"}
+TOP = {"paper", "weights", "reproduce", "ablations", "viz", "urdf", "cli", "course", "__main__"}
 ALLOWED = {"core": CORE, "learning": CORE | LEARNING, "top": CORE | LEARNING | TOP}
 THIRD_PARTY_TOP_ONLY = {"matplotlib", "meshcat", "IPython"}
 
