@@ -103,11 +103,13 @@ def table_text(record: dict) -> str:
             f"{_fmt(s['trans_acc_1mm'], 1):>14s} {_fmt(s['rot_median_deg'], 3):>16s} "
             f"{_fmt(s['rot_acc_1deg'], 1):>14s} {paper:>18s}"
         )
-    lines += ["", "The paper's claims (Welch 95% interval of mean(better) - mean(worse)):"]
+    lines += ["", "The paper's claims (95% intervals of mean(better) - mean(worse): Welch, unpaired; paired by seed):"]
     for v in record["verdicts"]:
+        paired = (f"paired [{v['paired_lo']:+.3f}, {v['paired_hi']:+.3f}]: {v['paired_verdict']}"
+                  if "paired_lo" in v else "")  # fmt: skip
         lines.append(
-            f"  {v['claim']:38s} diff {v['diff']:+.3f} [{v['lo']:+.3f}, {v['hi']:+.3f}]  "
-            f"intervals {'overlap' if v['intervals_overlap'] else 'apart'}: {v['verdict']}"
+            f"  {v['claim']:34s} {v['diff']:+.3f} Welch [{v['lo']:+.3f}, {v['hi']:+.3f}] "
+            f"(intervals {'overlap' if v['intervals_overlap'] else 'apart'}): {v['verdict']}; {paired}"
         )
     return "\n".join(lines) + "\n"
 

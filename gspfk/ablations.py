@@ -16,6 +16,10 @@ The statistics are the textbook ones, written out so a lesson can rebuild them:
   standard error of the mean);
 * :func:`welch_interval` – the interval of a difference of two means with Welch's standard error
   and Welch-Satterthwaite degrees of freedom (no equal-variance assumption);
+* :func:`paired_interval` – the t-interval of the per-seed differences, for runs matched by seed:
+  one seed fixes the batch order for every variant and, for variants that share layers, their
+  initial weights (a Table 7 variant shares all but its last rotation layer with the full model),
+  so the seed's luck largely cancels in the difference;
 * :func:`verdict` – a paper's claim "A is better than B on metric m" against the record:
   ``"replicates"`` (the difference interval excludes 0 on the paper's side), ``"contradicted"``
   (it excludes 0 on the other side) or ``"cannot be told apart"`` (it contains 0).
@@ -35,6 +39,7 @@ __all__ = [
     "evaluate_claims",
     "load_record",
     "mean_interval",
+    "paired_interval",
     "record_markdown",
     "summarize",
     "t_quantile",
@@ -156,6 +161,26 @@ def welch_interval(a, b, level: float = 0.95) -> dict:
     return dict(diff=diff, se=se, df=df, lo=diff - half, hi=diff + half)
 
 
+def paired_interval(a: dict, b: dict, level: float = 0.95) -> dict | None:
+    """The t-interval of ``a[seed] - b[seed]`` over the seeds both dicts hold (``None`` with fewer
+    than two): :func:`mean_interval` of the differences, keys ``diff`` (the mean), ``lo``, ``hi``,
+    ``n``, ``sem``."""
+    seeds = sorted(set(a) & set(b))
+    if len(seeds) < 2:
+        return None
+    iv = mean_interval([a[s] - b[s] for s in seeds], level)
+    return dict(diff=iv["mean"], lo=iv["lo"], hi=iv["hi"], n=iv["n"], sem=iv["sem"])
+
+
+def _side(lo: float, hi: float, sign: float) -> str:
+    lo, hi = sorted((sign * lo, sign * hi))
+    if hi < 0:
+        return "replicates"
+    if lo > 0:
+        return "contradicted"
+    return "cannot be told apart"
+
+
 def verdict(better, worse, lower_is_better: bool = True, level: float = 0.95) -> str:
     """A claim "``better`` beats ``worse``" (per-seed values of one metric) against the data.
 
@@ -164,13 +189,7 @@ def verdict(better, worse, lower_is_better: bool = True, level: float = 0.95) ->
     told apart"`` where it contains 0.
     """
     w = welch_interval(better, worse, level)
-    sign = 1.0 if lower_is_better else -1.0
-    lo, hi = sorted((sign * w["lo"], sign * w["hi"]))
-    if hi < 0:
-        return "replicates"
-    if lo > 0:
-        return "contradicted"
-    return "cannot be told apart"
+    return _side(w["lo"], w["hi"], 1.0 if lower_is_better else -1.0)
 
 
 def summarize(rows: list[dict], keys, level: float = 0.95) -> dict:
@@ -187,21 +206,26 @@ def summarize(rows: list[dict], keys, level: float = 0.95) -> dict:
 
 
 def evaluate_claims(rows: list[dict], claims=CLAIMS, level: float = 0.95) -> list[dict]:
-    """Each claim of :data:`CLAIMS` whose two models have >= 2 seeds, with its interval and verdict."""
+    """Each claim of :data:`CLAIMS` whose two models have >= 2 seeds: the Welch interval and its
+    ``verdict`` (unpaired), whether the two means' own intervals overlap, and, where >= 2 seeds
+    match, the paired interval and ``paired_verdict``."""
     out = []
     for claim, better, worse, metric in claims:
-        a = [r["metrics"][metric] for r in rows if r["model"] == better]
-        b = [r["metrics"][metric] for r in rows if r["model"] == worse]
+        a = {r["seed"]: r["metrics"][metric] for r in rows if r["model"] == better}
+        b = {r["seed"]: r["metrics"][metric] for r in rows if r["model"] == worse}
         if len(a) < 2 or len(b) < 2:
             continue
-        lower = "acc" not in metric
-        w = welch_interval(a, b, level)
-        ia, ib = mean_interval(a, level), mean_interval(b, level)
+        sign = -1.0 if "acc" in metric else 1.0
+        w = welch_interval(list(a.values()), list(b.values()), level)
+        ia, ib = mean_interval(a.values(), level), mean_interval(b.values(), level)
         overlap = ia["lo"] <= ib["hi"] and ib["lo"] <= ia["hi"]
-        out.append(
-            dict(claim=claim, better=better, worse=worse, metric=metric, diff=w["diff"], lo=w["lo"], hi=w["hi"],
-                 df=w["df"], intervals_overlap=overlap, verdict=verdict(a, b, lower, level))
-        )  # fmt: skip
+        v = dict(claim=claim, better=better, worse=worse, metric=metric, diff=w["diff"], lo=w["lo"], hi=w["hi"],
+                 df=w["df"], intervals_overlap=overlap, verdict=_side(w["lo"], w["hi"], sign))  # fmt: skip
+        p = paired_interval(a, b, level)
+        if p is not None:
+            v.update(paired_n=p["n"], paired_lo=p["lo"], paired_hi=p["hi"])
+            v["paired_verdict"] = _side(p["lo"], p["hi"], sign)
+        out.append(v)
     return out
 
 
@@ -253,11 +277,18 @@ def record_markdown(record: dict | None = None) -> str:
             f"{_cell(m['rot_median_deg'], 3)} | {_cell(m['rot_acc_1deg'], 1)} | "
             f"{trans} / {paper['rot_median_deg']:.2f} |"
         )
-    lines += ["", "| the paper's claim | metric | difference (95% Welch interval) | verdict |", "|---|---|---|---|"]
+    lines += [
+        "",
+        "| the paper's claim | metric | difference, 95% Welch interval | verdict | paired by seed | paired verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for v in record["verdicts"]:
+        interval = f"{v['diff']:+.3f} [{v['lo']:+.3f}, {v['hi']:+.3f}]"
+        paired = f"[{v['paired_lo']:+.3f}, {v['paired_hi']:+.3f}]" if "paired_lo" in v else "-"
         lines.append(
-            f"| {v['claim']} | {v['metric']} | {v['diff']:+.3f} [{v['lo']:+.3f}, {v['hi']:+.3f}] | {v['verdict']} |"
+            f"| {v['claim']} | {v['metric']} | {interval} | {v['verdict']} | {paired} | "
+            f"{v.get('paired_verdict', '-')} |"
         )
     if not record["verdicts"]:
-        lines.append("| (no claim has two variants with two seeds or more yet) | | | |")
+        lines.append("| (no claim has two variants with two seeds or more yet) | | | | | |")
     return "\n".join(lines) + "\n"

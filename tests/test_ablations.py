@@ -106,6 +106,17 @@ def test_summarize_and_evaluate_claims_on_synthetic_rows():
     assert v["9D beats euler"]["verdict"] == "replicates"
     assert v["Euler is worse than quaternion"]["verdict"] == "contradicted"
     assert not summarize(rows[:1], TABLE3_KEYS)  # one seed: no interval
+    assert all(c["paired_n"] == 3 for c in v.values())
+
+
+def test_pairing_by_seed_removes_the_shared_seed_effect():
+    luck = {0: 0.4, 1: -0.3, 2: 0.1}  # what a seed does to every variant alike
+    a = {s: 1.0 + x + 0.01 * s for s, x in luck.items()}
+    b = {s: 1.2 + x - 0.01 * s for s, x in luck.items()}
+    assert verdict(list(a.values()), list(b.values())) == "cannot be told apart"
+    p = ablations.paired_interval(a, b)
+    assert p["hi"] < 0 and p["diff"] == pytest.approx(-0.2) and p["n"] == 3
+    assert ablations.paired_interval(a, {0: 1.0, 5: 2.0}) is None  # one common seed
 
 
 @pytest.mark.xfail(strict=True, reason="study unfinished on the shared CPU: rerun bench_ablations, drop this mark")
@@ -125,7 +136,7 @@ def test_the_shipped_record_is_one_equal_budget_with_consistent_verdicts():
     assert rec["test"]["seed"] == 2024
     # the stored summary and verdicts are what the rows give (nothing edited by hand)
     assert summarize(rec["rows"], TABLE3_KEYS) == pytest.approx(rec["summary"])
-    assert [v["verdict"] for v in evaluate_claims(rec["rows"])] == [v["verdict"] for v in rec["verdicts"]]
+    assert evaluate_claims(rec["rows"]) == pytest.approx(rec["verdicts"])
 
 
 def test_load_record_names_a_missing_file(tmp_path):
