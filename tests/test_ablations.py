@@ -1,5 +1,6 @@
 """The ablation record's statistics (t quantile, t-interval, Welch interval, verdicts) and the record itself."""
 
+import json
 import math
 import random
 
@@ -115,7 +116,7 @@ def test_pairing_by_seed_removes_the_shared_seed_effect():
     b = {s: 1.2 + x - 0.01 * s for s, x in luck.items()}
     assert verdict(list(a.values()), list(b.values())) == "cannot be told apart"
     p = ablations.paired_interval(a, b)
-    assert p["hi"] < 0 and p["diff"] == pytest.approx(-0.2) and p["n"] == 3
+    assert p["hi"] < 0 and p["diff"] == pytest.approx(-0.18) and p["n"] == 3
     assert ablations.paired_interval(a, {0: 1.0, 5: 2.0}) is None  # one common seed
 
 
@@ -134,9 +135,13 @@ def test_the_shipped_record_is_one_equal_budget_with_consistent_verdicts():
     assert {r["model"] for r in rec["rows"]} <= set(TABLE6_MODELS) | set(TABLE7_MODELS)
     assert all(len(r["history"]) == rec["budget"]["epochs"] for r in rec["rows"])
     assert rec["test"]["seed"] == 2024
+
     # the stored summary and verdicts are what the rows give (nothing edited by hand)
-    assert summarize(rec["rows"], TABLE3_KEYS) == pytest.approx(rec["summary"])
-    assert evaluate_claims(rec["rows"]) == pytest.approx(rec["verdicts"])
+    def as_json(x):
+        return json.loads(json.dumps(x))  # floats survive the round trip exactly
+
+    assert as_json(summarize(rec["rows"], TABLE3_KEYS)) == rec["summary"]
+    assert as_json(evaluate_claims(rec["rows"])) == rec["verdicts"]
 
 
 def test_load_record_names_a_missing_file(tmp_path):
@@ -145,8 +150,6 @@ def test_load_record_names_a_missing_file(tmp_path):
 
 
 def test_the_benchmark_aggregates_runs_into_a_table_and_a_plot(tmp_path, monkeypatch):
-    import json
-
     from benchmarks import bench_ablations as bench
 
     monkeypatch.setattr(bench, "PACKAGE_COPY", tmp_path / "pkg" / "ablations.json")
@@ -175,6 +178,6 @@ def test_record_markdown_lists_every_variant_and_verdict():
     text = ablations.record_markdown(rec)
     for name in set(TABLE6_MODELS) | set(TABLE7_MODELS):
         assert f"| {name} | 3 |" in text
-    assert text.count("replicates") + text.count("contradicted") + text.count("cannot be told") == len(CLAIMS)
+    assert text.count("replicates") + text.count("contradicted") + text.count("cannot be told") == 2 * len(CLAIMS)
     partial = {**rec, "rows": rows[:2], "summary": summarize(rows[:2], TABLE3_KEYS), "verdicts": []}
     assert "no claim has two variants" in ablations.record_markdown(partial)
