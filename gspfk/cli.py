@@ -165,12 +165,16 @@ def _threads_option(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .nn.models import MODEL_NAMES
-    from .train import PRESETS
-
     p = argparse.ArgumentParser(prog="gspfk", description=DESCRIPTION)
     sub = p.add_subparsers(dest="command", required=True)
+    _add_reproduce(sub)
+    _add_train(sub)
+    _add_evaluate(sub)
+    _add_solve(sub)
+    return p
 
+
+def _add_reproduce(sub) -> None:
     r = sub.add_parser(
         "reproduce",
         help="the paper's Tables 3-7 and Figs. 6-8 beside ours, in DIR/report.md and report.html (resumable)",
@@ -188,6 +192,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     _threads_option(r)
     r.set_defaults(func=_reproduce)
+
+
+def _add_train(sub) -> None:
+    from .nn.models import MODEL_NAMES
+    from .train import PRESETS
 
     t = sub.add_parser(
         "train",
@@ -228,6 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
 
+
+def _add_evaluate(sub) -> None:
     e = sub.add_parser(
         "evaluate",
         help="Table 3 metrics of a checkpoint, weights file or shipped model",
@@ -246,6 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print the pose_metrics dict as JSON")
     e.set_defaults(func=_evaluate)
 
+
+def _add_solve(sub) -> None:
     s = sub.add_parser(
         "solve",
         help="forward kinematics of six leg lengths (mm)",
@@ -266,7 +279,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-iter", type=_count(1), default=50, help="Newton iteration cap (50)")
     s.add_argument("--pivot", default="base", choices=["base", "platform"])
     s.set_defaults(func=_solve)
-    return p
 
 
 def _message(e: BaseException) -> str:

@@ -39,10 +39,11 @@ from __future__ import annotations
 
 import functools
 import importlib.util
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+
+from .settings import numba_disabled
 
 __all__ = ["AVAILABLE", "STATUS", "track"]
 
@@ -289,7 +290,7 @@ def _compiled():
 
 
 def _enabled() -> bool:
-    return AVAILABLE and os.environ.get("GSPFK_NO_NUMBA", "0") in ("", "0")
+    return AVAILABLE and not numba_disabled()
 
 
 def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.1, h_min=1e-9, max_steps=2000, tol=1e-8, max_corr=0.1,

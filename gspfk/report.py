@@ -8,9 +8,19 @@ import base64
 import re
 from pathlib import Path
 
+from .ablations import record_markdown
 from .paper import SECTION_4_3, TABLE3
 
-__all__ = ["ROTATION_KEYS", "TRANSLATION_KEYS", "ablation_markdown", "cells", "header", "html_page", "table3_markdown"]
+__all__ = [
+    "ROTATION_KEYS",
+    "TRANSLATION_KEYS",
+    "ablation_markdown",
+    "cells",
+    "committed_study_markdown",
+    "header",
+    "html_page",
+    "table3_markdown",
+]
 
 TRANSLATION_KEYS = ("trans_median_mm", "trans_mean_mm", "trans_acc_0.5mm", "trans_acc_1mm")
 ROTATION_KEYS = ("rot_median_deg", "rot_mean_deg", "rot_acc_0.5deg", "rot_acc_1deg")
@@ -82,3 +92,13 @@ def html_page(markdown_text: str, out: Path) -> str:
     )
     head = f'<meta charset="utf-8"><title>gspfk reproduce</title><style>{style}</style>'
     return f"<!doctype html><html><head>{head}</head><body>{body}</body></html>\n"
+
+
+def committed_study_markdown() -> list[str]:
+    """The multi-seed study shipped with the package (``python -m benchmarks.bench_ablations``),
+    beside the short runs above: it trains nothing here."""
+    try:
+        study = record_markdown()
+    except FileNotFoundError:
+        return []
+    return ["## Tables 6 and 7: the committed multi-seed study", "", study, ""]

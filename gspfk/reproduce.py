@@ -52,7 +52,14 @@ from .paper import (
     table4_markdown,
     table5_markdown,
 )
-from .report import ROTATION_KEYS, TRANSLATION_KEYS, ablation_markdown, html_page, table3_markdown
+from .report import (
+    ROTATION_KEYS,
+    TRANSLATION_KEYS,
+    ablation_markdown,
+    committed_study_markdown,
+    html_page,
+    table3_markdown,
+)
 from .settings import intra_op_threads, machine
 from .train import TrainConfig, steps_per_epoch, train
 from .version import __version__
@@ -319,6 +326,7 @@ def _report(out: Path, preset: str, p: ReproducePreset, steps: dict, figs: dict,
         ablation_markdown(runs, TABLE7, ROTATION_KEYS, list(TABLE7_RUNS) + ["gct-fkp"]),
         "",
     ]
+    md += committed_study_markdown()
     return "\n".join(md)
 
 
