@@ -62,7 +62,8 @@ class FKSolution:
         rotation: ``(..., 3, 3)``.
         converged: ``(...)`` bool: the max leg residual of the solve fell below ``tol_mm``. A pose
             with ``converged = False`` is the last iterate, *not* a solution.
-        iterations: ``(...)`` int: Newton steps taken for that pose.
+        iterations: ``(...)`` int: Newton steps of the solve that produced the returned pose (for a pose
+            solved again by a second try, that try's), at most ``max_iter``.
         residual_mm: ``(...)`` ``max_i abs(l_i(pose) - l_i)`` over the six legs of the pose *as returned*
             (in the dtype of the leg lengths), mm.
         ambiguous: ``(...)`` bool: the leg lengths do not determine the pose here. Either another

@@ -165,7 +165,8 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     pick = torch.arange(n, device=dev) * m + first
     sel = bad[has]
     x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
-    iters[sel] += its.reshape(n, m).sum(-1)[has]
+    # the iterations of the solve that produced the returned pose: never above max_iter
+    iters[sel] = its[pick[has]].to(iters.dtype)
     return x, R, err, iters, sel
 
 

@@ -197,3 +197,15 @@ def test_fk_second_derivatives_are_exact_not_zero():
     (g,) = torch.autograd.grad(position(legs)[:, 0].sum(), legs, create_graph=True)
     (h,) = torch.autograd.grad(g.pow(2).sum(), legs)
     assert h.abs().max() > 0  # a constant-J implicit step would give exactly zero here
+
+
+def test_iterations_never_exceed_max_iter_when_a_second_try_solves_the_pose():
+    # a start below the base lands on the mirror mode, outside the box; the second tries solve it,
+    # and the count reported is that of the solve that produced the pose (the CLI documents a cap of
+    # max_iter; it was the sum over all 33 second-try starts, 134 here)
+    geom = gspfk.GSPGeometry.paper()
+    legs = geom.home_leg_lengths_mm[None] + 5.0
+    below = (torch.tensor([[0.0, 0.0, -2600.0]], dtype=torch.float64), torch.eye(3, dtype=torch.float64)[None])
+    for max_iter in (3, 20):
+        sol = gspfk.forward_kinematics(geom, legs, init=below, max_iter=max_iter)
+        assert bool(sol.converged.all()) and 1 <= int(sol.iterations.max()) <= max_iter
