@@ -206,7 +206,7 @@ def summarize(rows: list[dict], keys, level: float = 0.95) -> dict:
 
 
 def evaluate_claims(rows: list[dict], claims=CLAIMS, level: float = 0.95) -> list[dict]:
-    """Each claim of :data:`CLAIMS` whose two models have >= 2 seeds: the Welch interval and its
+    """Each claim of ``CLAIMS`` whose two models have >= 2 seeds: the Welch interval and its
     ``verdict`` (unpaired), whether the two means' own intervals overlap, and, where >= 2 seeds
     match, the paired interval and ``paired_verdict``."""
     out = []
@@ -230,7 +230,7 @@ def evaluate_claims(rows: list[dict], claims=CLAIMS, level: float = 0.95) -> lis
 
 
 def load_record(path=None) -> dict:
-    """The ablation record (default: the copy shipped in the package, :data:`RECORD_PATH`).
+    """The ablation record (default: the copy shipped in the package, ``RECORD_PATH``).
 
     Keys: ``budget`` (steps, epochs, batch size, poses), ``recipe``, ``rows`` (one per run:
     ``model``, ``seed``, ``metrics`` on fresh poses, ``steps``, ``train_wall_s``, ``history``),

@@ -46,8 +46,8 @@ from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = ["MAX_STARTS", "AssemblyModes", "assembly_modes", "nearby_modes"]
 
-#: the most search starts one call may run (all leg sets together): each start costs ~3 kB in the
-#: batched solve, so this bounds the search's memory to a few GB
+#: The most search starts one call may run, all leg sets together. Each start costs about 3 kB in
+#: the batched solve, so this bounds the search's memory to a few GB.
 MAX_STARTS = 2_000_000
 
 

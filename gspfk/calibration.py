@@ -77,7 +77,7 @@ class Calibration:
         n_unknowns: 36, or 42 with leg offsets.
         gauge: directions no measurement can see (3 from positions only: the turn of the top
             points about the pivot; else 0). Identifiable: ``rank + gauge == n_unknowns``.
-        unidentifiable: the unknowns (:data:`PARAMETER_NAMES`) that the measurements leave
+        unidentifiable: the unknowns (``PARAMETER_NAMES``) that the measurements leave
             undetermined, alone or in combination with others; empty when identifiable.
     """
 

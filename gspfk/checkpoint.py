@@ -1,10 +1,10 @@
 """The file formats of trained models, in one place (learning layer).
 
-* **Resume state** ``checkpoint.pt`` (:data:`CHECKPOINT_FORMAT`), written by :func:`gspfk.train.train`
+* **Resume state** ``checkpoint.pt`` (``CHECKPOINT_FORMAT``), written by :func:`gspfk.train.train`
   every epoch: model, optimiser, schedule and weight-average state, history, and the model, dataset
   and training configuration. Read with ``torch.load(weights_only=True)``: tensors and plain
   containers only, so a crafted file cannot run code.
-* **Weights** ``NAME.safetensors`` (tensors only) beside ``NAME.json`` (:data:`PRETRAINED_FORMAT`):
+* **Weights** ``NAME.safetensors`` (tensors only) beside ``NAME.json`` (``PRETRAINED_FORMAT``):
   the shipped weights and :func:`gspfk.weights.save_pretrained`. The JSON follows
   :data:`METADATA_SCHEMA` (model name, constructor arguments, geometry, dtype and the sha256 of the
   ``.safetensors`` file) plus whatever the maker records (command, wall time, machine, metrics,

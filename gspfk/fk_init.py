@@ -28,7 +28,7 @@ __all__ = ["initial_pose"]
 
 
 def initial_pose(init, geom: GSPGeometry, leg_lengths_mm: torch.Tensor, *, generator=None) -> Pose:
-    """Initial values for :func:`forward_kinematics`, by the contract of the module docstring.
+    """Initial values for :func:`gspfk.fk.forward_kinematics`, by the contract of the module docstring.
 
     Args:
         init: ``"home"``, ``"randn"``, a ``(position_mm, rotation)`` pair or an object with ``predict``.

@@ -33,7 +33,8 @@ class ModeCountMap:
 
     Attributes:
         axes: the two coordinates varied, e.g. ``("x", "rz")``.
-        values_a, values_b: ``(n_a,)``, ``(n_b,)`` grid values (mm for positions, deg for angles).
+        values_a: ``(n_a,)`` grid values of the first axis (mm for positions, deg for angles).
+        values_b: ``(n_b,)`` grid values of the second axis.
         n_real: ``(n_a, n_b)`` int, real FK solutions of each grid pose's legs.
         n_in_box: ``(n_a, n_b)`` int, those inside the box (>= 1: the pose itself).
         complete: ``(n_a, n_b)`` bool, certified (every complex solution found).

@@ -26,7 +26,7 @@ Counts measured: 40 for random general and random planar platforms (all real on 
 for the paper's (its hexagons are mirror-symmetric about one plane; 12 paths run to ``e . e = 0``).
 
 Planar base and top: the reflection through the base plane maps solutions to solutions
-(:func:`_mirror`), so they come in mirror pairs and only one of each pair is tracked (half the work).
+(``_mirror``), so they come in mirror pairs and only one of each pair is tracked (half the work).
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def _mirror(Z, mirror, patch):
 
 
 def _mirror_matrix(qb, qt, mb, mt):
-    """The linear map of :func:`_mirror` as a matrix: its rows are the images of the unit vectors."""
+    """The linear map of ``_mirror`` as a matrix: its rows are the images of the unit vectors."""
     E = np.eye(8, dtype=np.complex128)
     e, g = E[:, :4], E[:, 4:]
     e2 = _qmul(_qmul(qb, e), qt)
@@ -76,16 +76,17 @@ class PlatformStart:
 
     Attributes:
         scale_mm: lengths are divided by it in the system.
-        base, top: ``(6, 3)`` hinge points (top relative to the pivot) over the scale.
+        base: ``(6, 3)`` base hinge points over the scale.
+        top: ``(6, 3)`` top hinge points, relative to the pivot, over the scale.
         params: ``(6, 7)`` complex, the start parameters (complex legs).
         solutions: ``(n, 8)`` complex, the finite solutions for ``params``.
         n_generic: ``n`` where every one of the 40 paths from the generic start system ended at one
             of these solutions or at infinity (``e . e -> 0``): the verified number of finite
             solutions of this platform for generic legs (40 for a general platform, 28 for the
             paper's). ``-1`` where that could not be verified: nothing is then certified.
-        mirror: the ``(8, 8)`` matrix of :func:`_mirror` for planar base and top, else None.
-        tracked, partner: indices into ``solutions``: the paths tracked for each leg set, and for a
-            mirror platform the partner of each tracked one (its reflection), else empty.
+        mirror: the ``(8, 8)`` matrix of ``_mirror`` for planar base and top, else None.
+        tracked: indices into ``solutions``, the paths tracked for each leg set.
+        partner: for a mirror platform the partner (reflection) of each tracked path, else empty.
     """
 
     scale_mm: float
@@ -173,7 +174,7 @@ class HomotopyResult:
     """The ``K`` finite endpoints of each of ``B`` leg sets (``K = n_generic`` of the platform).
 
     Attributes:
-        position_mm: ``(B, K, 3)`` complex, the pose convention of :class:`gspfk.GSPGeometry`.
+        position_mm: ``(B, K, 3)`` complex, the pose convention of :class:`gspfk.geometry.GSPGeometry`.
         rotation: ``(B, K, 3, 3)`` complex (``R^T R = I`` over the complex numbers).
         good: ``(B, K)`` bool: converged, finite, nonsingular, and not a duplicate of an earlier one.
         real: ``(B, K)`` bool: good and real (imaginary parts below ``1e-8``).

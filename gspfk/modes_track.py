@@ -6,9 +6,9 @@ A pose is a point ``(e, g)`` of complex projective 7-space: ``e`` a quaternion f
 (``R v = e v e* / (e . e)``) and ``g`` a quaternion with ``x = 2 vec(g e*) / (e . e)``; ``x`` is a
 vector exactly when Study's quadric ``e . g = 0`` holds. With ``a_i`` the base and ``b_i`` the top
 hinge point of leg ``i`` (pure quaternions, top points relative to the pivot), the leg
-``|R b_i + x - a_i| = L_i`` becomes, after multiplying by ``e . e``,
+``|R b_i + x - a_i| = L_i`` becomes, after multiplying by ``e . e``::
 
-    |e b_i - a_i e + 2 g|^2 = L_i^2 (e . e),
+    |e b_i - a_i e + 2 g|^2 = L_i^2 (e . e)
 
 homogeneous of degree 2 in ``(e, g)`` (Husty 1996's kinematic-mapping form of the problem). Writing
 ``d = b - a`` and ``m = a + b``, ``u = e b - a e`` has scalar part ``-d . e_v`` and vector part

@@ -58,15 +58,15 @@ TABLE1 = {"position_range_mm": 50.0, "angle_range_deg": 30.0, "n_poses": 500_000
 #: Table 2 prints A_5y = +923.7 mm; it must be -923.7 (mirror symmetry; see :mod:`gspfk.geometry`).
 TABLE2_A5Y_PRINTED_MM = 923.7
 
-#: The seed of gspfk's Table 3 / 6 / 7 test poses: fresh Table 1 poses, never a training seed (the
-#: shipped weights' metrics, ``gspfk reproduce``, ``gspfk evaluate`` of weights, the benchmarks).
+#: The seed of gspfk's Table 3, 6 and 7 test poses, fresh Table 1 poses and never a training seed
+#: (the shipped weights' metrics, ``gspfk reproduce``, ``gspfk evaluate`` of weights, the benchmarks).
 TEST_SEED = 2024
 #: The seed of gspfk's Tables 4-5 / Fig. 8 test poses (the Newton study).
 NEWTON_SEED = 2025
 
 #: Section 4.3, the training settings of GCT-FKP.
 SECTION_4_3 = {"optimizer": "Adam", "lr": 1e-3, "batch_size": 4000, "epochs": 800, "beta": 200.0, "gpu": "RTX 3090"}
-#: Table 4's machines: the networks ran on the GPU of section 4.3, the NR solver (pose by pose, in
+#: The CPU of Table 4. The networks ran on the GPU of section 4.3, the NR solver (pose by pose, in
 #: Python) on this CPU.
 TABLE4_NR_CPU = "i7-11800H"
 

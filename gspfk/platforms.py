@@ -91,7 +91,7 @@ def perturb_platform(
     """One platform of ``regime`` around ``nominal`` (no reachability check; see the module docstring).
 
     Args:
-        nominal: the platform the family is built around (usually :meth:`GSPGeometry.paper`).
+        nominal: the platform the family is built around (usually :meth:`gspfk.geometry.GSPGeometry.paper`).
         regime: ``"calibration"`` or ``"design"``.
         generator: the ``torch.Generator`` to draw from (seed it for reproducible platforms).
         **overrides: ``hinge_sigma_mm`` (calibration) or ``scale_range``, ``scatter_mm`` (design).
@@ -192,7 +192,7 @@ def sample_platforms(
         n: how many platforms, >= 0.
         regime: ``"calibration"`` or ``"design"`` (see the module docstring).
         generator: the ``torch.Generator`` to draw from; the same seed gives the same platforms.
-        nominal: the centre of the family (default :meth:`GSPGeometry.paper`).
+        nominal: the centre of the family (default :meth:`gspfk.geometry.GSPGeometry.paper`).
         box: the workspace every platform must reach.
         max_condition, min_leg_ratio: the reachability bounds of the module docstring.
         max_tries: draws allowed before giving up (default ``10 * n + 10``).

@@ -162,7 +162,7 @@ def train(
 
     Resuming continues exactly where the run stopped (same weights, optimiser state and per-epoch
     shuffles as an uninterrupted run). A checkpoint in ``out_dir`` from a run with other settings
-    (anything but ``epochs`` and ``device``) raises :class:`CheckpointMismatchError`.
+    (anything but ``epochs`` and ``device``) raises :class:`gspfk.checkpoint.CheckpointMismatchError`.
 
     Under ``torchrun --nproc-per-node W`` the same call trains with DistributedDataParallel: every
     global batch of ``batch_size`` poses (the same seeded batches as one process) is cut into W

@@ -16,9 +16,9 @@ import torch
 
 __all__ = ["TABLE1_ANGLE_RANGE_DEG", "TABLE1_BOX", "TABLE1_POSITION_RANGE_MM", "WorkspaceBox"]
 
-#: Table 1 of the paper: x, y and z each uniform in +-50 mm.
+#: Half-width of the Table 1 box in x, y and z, mm (each uniform in +-50 mm in the paper).
 TABLE1_POSITION_RANGE_MM = 50.0
-#: Table 1 of the paper: rx, ry and rz (Euler XYZ) each uniform in +-30 deg.
+#: Half-width of the Table 1 box in rx, ry and rz (Euler XYZ), deg (+-30 deg in the paper).
 TABLE1_ANGLE_RANGE_DEG = 30.0
 
 

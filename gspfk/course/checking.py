@@ -1,7 +1,7 @@
 """Self-grading exercises: an :class:`Exercise` runs a learner's answer on fresh inputs and grades it.
 
 Every lesson's exercise is an :class:`Exercise`: a reference solution (in
-:mod:`gspfk.course.solutions`), a maker of fresh inputs, a comparison, and the typical wrong
+``gspfk.course.solutions``), a maker of fresh inputs, a comparison, and the typical wrong
 answers (:class:`Mistake`) whose outputs it recognises, so that a failing answer gets the hint that
 fits it ("your Jacobian is the transpose", "those angles are in degrees") rather than a bare "no".
 
@@ -127,7 +127,7 @@ class Exercise:
         reference: the reference solution, a function (or, for ``kind="value"``, a function of no
             arguments that returns the expected value).
         make_cases: ``(generator) -> list[Case]``, fresh inputs drawn from a seeded generator.
-        compare: ``(got, want) -> None | str``; default :func:`allclose`.
+        compare: ``(got, want) -> None | str``; default :func:`gspfk.course.checking.allclose`.
         mistakes: typical wrong answers with their hints, tried in order on a failing answer.
         hint: the hint for a failing answer that matches no known mistake.
         kind: ``"function"`` (the answer is called on each case) or ``"value"`` (the answer is
@@ -233,7 +233,8 @@ REGISTRY: dict[str, Exercise] = {}
 
 
 def register(exercise: Exercise) -> Callable[..., CheckResult]:
-    """Add ``exercise`` to :data:`REGISTRY` and return its checker (``check_<name> = register(...)``)."""
+    """Add ``exercise`` to :data:`gspfk.course.checking.REGISTRY` and return its checker
+    (``check_<name> = register(...)``)."""
     if exercise.name in REGISTRY:
         raise ValueError(f"an exercise named {exercise.name!r} is already registered")
     REGISTRY[exercise.name] = exercise
@@ -249,7 +250,7 @@ def register(exercise: Exercise) -> Callable[..., CheckResult]:
 
 
 def check(name: str, answer, *, seed: int | None = None, verbose: bool = True) -> CheckResult:
-    """Check ``answer`` against the exercise called ``name`` (see :data:`REGISTRY`)."""
+    """Check ``answer`` against the exercise called ``name`` (see :data:`gspfk.course.checking.REGISTRY`)."""
     from . import _load_all
 
     _load_all()

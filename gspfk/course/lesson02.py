@@ -23,7 +23,7 @@ __all__ = [
 ]
 
 
-#: Exercise 4's poses: indices into ``gspfk.sample_poses(100_000, generator=torch.Generator().manual_seed(0))``.
+#: The poses of exercise 4, indices into ``gspfk.sample_poses(100_000, generator=...manual_seed(0))``.
 FAR_SIDE_CANDIDATES = solutions.FAR_SIDE_CANDIDATES
 
 

@@ -72,7 +72,7 @@ class PoseRegressor(nn.Module):
     #: Poses per ONNX Runtime call on the data-parallel path (:mod:`gspfk.nn.inference`): the graph
     #: networks were fastest on 64-pose pieces on 2 cores (their activations stay in L2 cache).
     ort_chunk: int = 64
-    #: On the ONNX Runtime path: ``True`` (default) cuts a batch into :attr:`ort_chunk`-pose pieces
+    #: How the ONNX Runtime path runs. ``True`` (default) cuts a batch into :attr:`ort_chunk`-pose pieces
     #: run on single-threaded sessions by one worker thread per torch thread; ``False`` runs each
     #: call in one session with as many intra-op threads as torch has (:mod:`gspfk.nn.inference`).
     ort_data_parallel: bool = True

@@ -238,7 +238,7 @@ def _mlp(layers: int) -> ModelSpec:
     return ModelSpec("mlp", MLPBaseline, {"layers": layers}, {"width": 64})
 
 
-#: The one model table: registry name -> :class:`ModelSpec`. Adding a model is one entry here.
+#: The one model table, registry name to :class:`ModelSpec`. Adding a model is one entry here.
 #: ``mlp-N`` for any N >= 1 builds too (:func:`model_spec`); the table lists the paper's five.
 REGISTRY: dict[str, ModelSpec] = {
     "gct-fkp": _gct(),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-#: The poses of the value exercise: indices into ``gspfk.sample_poses(100_000, generator=seed 0)``.
+#: The poses of the value exercise, indices into ``gspfk.sample_poses(100_000, generator=seed 0)``.
 FAR_SIDE_CANDIDATES = (0, 95901, 15620, 86444, 2, 40587, 10261, 46402)
 
 
