@@ -29,22 +29,11 @@ import torch
 import gspfk
 from gspfk import modes_solve
 from gspfk.assembly import assembly_modes
+from gspfk.platforms import dietmaier_1998
 
 from ._common import RESULTS, add_output_argument, emit, machine, timeit
 
-# Dietmaier (1998) via the test data of Martyushev's fkSGP (github.com/martyushev/fkSGP), x 1000 mm
-DIETMAIER_BASE = [[0, 0, 0], [1.107915, 0, 0], [0.549094, 0.756063, 0], [0.735077, -0.223935, 0.525991],
-                  [0.514188, -0.526063, -0.368418], [0.590473, 0.094733, -0.205018]]  # fmt: skip
-DIETMAIER_TOP = [[0, 0, 0], [0.542805, 0, 0], [0.956919, -0.528915, 0], [0.665885, -0.353482, 1.402538],
-                 [0.478359, 1.158742, 0.107672], [-0.137087, -0.235121, 0.353913]]  # fmt: skip
-DIETMAIER_LEGS = [1, 0.645275, 1.086284, 1.503439, 1.281933, 0.771071]
-
-
-def _dietmaier():
-    lift = torch.tensor([0.0, 0.0, 500.0], dtype=torch.float64)
-    base = torch.tensor(DIETMAIER_BASE, dtype=torch.float64) * 1000
-    top = torch.tensor(DIETMAIER_TOP, dtype=torch.float64) * 1000 + lift
-    return gspfk.GSPGeometry(base, top, lift), torch.tensor(DIETMAIER_LEGS, dtype=torch.float64) * 1000
+_dietmaier = dietmaier_1998  # Dietmaier (1998): 40 real modes (see gspfk.platforms)
 
 
 def _median_single(fn, n):

@@ -7,28 +7,13 @@ import torch
 import gspfk
 from gspfk import modes_solve, modes_start
 from gspfk.assembly import assembly_modes
+from gspfk.platforms import dietmaier_1998
 from gspfk.rotations import geodesic_angle
 
 PAPER = gspfk.GSPGeometry.paper()
 
 
-def _dietmaier():
-    """Dietmaier's platform (P. Dietmaier, "The Stewart-Gough platform of general geometry can have
-    40 real postures", Advances in Robot Kinematics, 1998), whose six legs admit 40 real assembly
-    modes. Coordinates (base X, platform x in its own frame, leg lengths; unitless, here x 1000 mm)
-    as given in the test data of Martyushev's fkSGP solver (github.com/martyushev/fkSGP,
-    ``python/test1_fkSGP.py``). Its base and platform hinge 1 coincide at the origin, so the top
-    points are stored 500 mm up with the pivot there (the same poses, shifted)."""
-    base = [[0, 0, 0], [1.107915, 0, 0], [0.549094, 0.756063, 0], [0.735077, -0.223935, 0.525991],
-            [0.514188, -0.526063, -0.368418], [0.590473, 0.094733, -0.205018]]  # fmt: skip
-    top = [[0, 0, 0], [0.542805, 0, 0], [0.956919, -0.528915, 0], [0.665885, -0.353482, 1.402538],
-           [0.478359, 1.158742, 0.107672], [-0.137087, -0.235121, 0.353913]]  # fmt: skip
-    legs = [1, 0.645275, 1.086284, 1.503439, 1.281933, 0.771071]
-    lift = torch.tensor([0.0, 0.0, 500.0], dtype=torch.float64)
-    geom = gspfk.GSPGeometry(
-        torch.tensor(base, dtype=torch.float64) * 1000, torch.tensor(top, dtype=torch.float64) * 1000 + lift, lift
-    )
-    return geom, torch.tensor(legs, dtype=torch.float64) * 1000
+_dietmaier = dietmaier_1998  # Dietmaier (1998), coordinates from the test data of Martyushev's fkSGP
 
 
 def _random_platform(rng, planar=False):
