@@ -70,13 +70,26 @@ def test_a_non_checkpoint_never_suggests_unpickling(tmp_path, capsys):
     assert "weights_only" not in err and "arbitrary code" not in err
 
 
-def test_randn_init_is_seeded(capsys):
+def test_randn_init_is_seeded(capsys, monkeypatch):
+    # the starts themselves are compared: from a random start the second tries often end at the same
+    # pose in the same iterations (the count is that of the solve that produced the pose)
+    import gspfk.fk
+
+    starts, real = [], gspfk.fk.initial_pose
+
+    def spy(*args, **kwargs):
+        x0, R0 = real(*args, **kwargs)
+        starts.append(x0.clone())
+        return x0, R0
+
+    monkeypatch.setattr(gspfk.fk, "initial_pose", spy)
     outs = []
     for seed in ("3", "3", "4"):
         cli.main(["solve", *HOME_LEGS, "--init", "randn", "--seed", seed])
         outs.append(json.loads(capsys.readouterr().out))
-    assert outs[0] == outs[1]
-    assert outs[0]["position_mm"] != outs[2]["position_mm"] or outs[0]["iterations"] != outs[2]["iterations"]
+    assert outs[0] == outs[1] and len(starts) == 3
+    assert torch.equal(starts[0], starts[1]) and not torch.equal(starts[0], starts[2])
+    assert all(o["iterations"] <= 50 for o in outs)  # the documented cap
 
 
 def _run(argv, stdout):
