@@ -122,8 +122,8 @@ def read_checkpoint(path) -> dict:
 
 
 def _first_line(e: Exception) -> str:
-    """The first line of an exception's message, without torch's advice to load with
-    ``weights_only=False`` (which would run any code the file holds)."""
+    """The first line of an exception's message, without torch's advice
+    to switch weights-only loading off (which would run any code the file holds)."""
     lines = [ln.strip() for ln in str(e).strip().splitlines() if ln.strip()]
     lines = [ln for ln in lines if "weights_only" not in ln and "arbitrary code" not in ln]
     return lines[0] if lines else type(e).__name__
