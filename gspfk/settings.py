@@ -34,6 +34,8 @@ __all__ = [
     "env_int",
     "env_path",
     "fast_mode",
+    "flush_denormal",
+    "flush_denormal_enabled",
     "intra_op_threads",
     "machine",
     "numba_disabled",
@@ -156,3 +158,36 @@ class intra_op_threads:
 
         if self.n != self.old:
             torch.set_num_threads(self.old)
+
+
+def flush_denormal_enabled() -> bool:
+    """Whether the CPU flushes subnormal floats to zero now (``torch.set_flush_denormal`` has no getter:
+    a subnormal float32 times one reads back as zero when flushing is on)."""
+    import torch
+
+    return bool((torch.full((1,), 2.0**-140, dtype=torch.float32) * 1.0).item() == 0.0)
+
+
+class flush_denormal:
+    """``with flush_denormal():`` subnormal floats are flushed to zero inside (``torch.set_flush_denormal``,
+    a process-wide CPU setting, restored on exit).
+
+    Why the trainers need it: late in a one-cycle run the optimiser state fills with subnormal
+    floats, and every operation that touches them takes the CPU's slow path, so the epochs of a run
+    grow slower as it converges (the README's "Shipped weights" section has the measured run).
+    Flushing changes values below 1.2e-38 only. Does nothing where the CPU cannot flush
+    (``torch.set_flush_denormal`` returns ``False``)."""
+
+    __slots__ = ("old",)
+
+    def __enter__(self):
+        import torch
+
+        self.old = flush_denormal_enabled()
+        torch.set_flush_denormal(True)
+        return self
+
+    def __exit__(self, *exc):
+        import torch
+
+        torch.set_flush_denormal(self.old)

@@ -35,7 +35,7 @@ from .geometry import GSPGeometry
 from .metrics import pose_metrics
 from .nn.base import PoseRegressor
 from .nn.models import build_model
-from .settings import intra_op_threads
+from .settings import flush_denormal, intra_op_threads
 from .train_config import OPTIMIZERS, PRESETS, SCHEDULES, TrainConfig  # noqa: F401 (importable from here)
 from .version import __version__
 
@@ -161,7 +161,7 @@ def train(
     the log, and its history holds the test metrics (``TrainResult.rank`` says which rank returned);
     every rank records the world size.
     """
-    with intra_op_threads(threads):
+    with intra_op_threads(threads), flush_denormal():
         return _train(config or TrainConfig(), out_dir, resume=resume, progress=progress, cache_dir=cache_dir)
 
 

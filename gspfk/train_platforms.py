@@ -29,7 +29,7 @@ from .nn.conditioned import ConditionedRegressor
 from .nn.models import build_model, model_spec
 from .platform_data import PlatformSplitSpec, load_or_make_platform_splits
 from .platforms import PlatformDataset
-from .settings import intra_op_threads
+from .settings import flush_denormal, intra_op_threads
 from .train_config import check_recipe, make_onecycle, make_optimizer
 from .version import __version__
 
@@ -167,7 +167,7 @@ def train_platforms(
         gspfk.checkpoint.CheckpointMismatchError: ``out_dir`` holds a run with other settings.
     """
     config = config or PlatformTrainConfig()
-    with intra_op_threads(threads):
+    with intra_op_threads(threads), flush_denormal():
         return _train(config, out_dir, resume, progress, cache_dir, until_step or config.steps)
 
 

@@ -85,3 +85,19 @@ def test_bench_inference(tmp_path):
         r = res["results"][name]
         assert {"default_quiet", "eager_quiet", "torchscript_quiet"} <= set(r) and r["eager_quiet"]["median_ms"] > 0
     assert res["paper_ms"]["mlp-2"] == TABLE4["mlp-2"]["runtime_ms"] and res["paper_ms"]["gct-fkp"] == 382.2
+
+
+def test_bench_gct_budget(tmp_path):
+    plot, records = tmp_path / "gct_budget.png", tmp_path / "records"
+    res, text = _run(
+        "bench_gct_budget", tmp_path, "--only", "muon1e2b128", "muon2e3", "--n-total", "1000", "--n-train", "300",
+        "--epochs", "1", "--records", str(records), "--runs", str(tmp_path / "runs"), "--plot", str(plot),
+    )  # fmt: skip
+    assert set(res["variants"]) == {"muon1e2b128", "muon2e3"} and plot.stat().st_size > 5000
+    rec = res["variants"]["muon1e2b128"]
+    assert rec["config"]["batch_size"] == 128 and rec["config"]["optimizer"] == "muon"
+    assert rec["config"]["n_train"] == 300 and len(rec["history"]) == 1
+    assert (tmp_path / "bench_gct_budget.txt").read_text().startswith("variant") and "muon2e3" in text
+    # the report alone rebuilds the same table from the records
+    again, _ = _run("bench_gct_budget", tmp_path, "--report-only", "--records", str(records), "--plot", "-")
+    assert again == res

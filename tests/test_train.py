@@ -219,3 +219,34 @@ def test_cli_solve_reports_unreachable_and_ambiguous(capsys):
     assert cli.main(["solve", *[str(float(v)) for v in legs]]) == 0
     out = capsys.readouterr()
     assert json.loads(out.out)["ambiguous"] is True and "ambiguous" in out.err
+
+
+@pytest.mark.parametrize("before", [False, True])
+def test_flush_denormal_flushes_inside_and_restores(before):
+    from gspfk.settings import flush_denormal, flush_denormal_enabled
+
+    if not torch.set_flush_denormal(before):
+        pytest.skip("this CPU cannot flush subnormal floats")
+    try:
+        sub = torch.full((4,), 2.0**-140, dtype=torch.float32)
+        assert flush_denormal_enabled() is before and bool((sub * 1.0 == 0).all()) is before
+        with flush_denormal():
+            assert flush_denormal_enabled() and bool((sub * 1.0 == 0).all())
+        assert flush_denormal_enabled() is before
+    finally:
+        torch.set_flush_denormal(False)
+
+
+@pytest.mark.parametrize("trainer", ["train", "train_platforms"])
+def test_trainers_run_with_subnormals_flushed(trainer, monkeypatch):
+    # late in a run the optimiser state fills with subnormals, which made epochs 2.2x slower
+    import importlib
+
+    from gspfk.settings import flush_denormal_enabled
+
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush subnormal floats")
+    module = importlib.import_module(f"gspfk.{trainer}")
+    monkeypatch.setattr(module, "_train", lambda *a, **k: flush_denormal_enabled())
+    assert getattr(module, trainer)() is True
+    assert flush_denormal_enabled() is False

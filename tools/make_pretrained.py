@@ -1,13 +1,15 @@
 """Train (or resume) a shipped model and write its weights into the package, with its Table 3 row.
 
     python -m tools.make_pretrained NAME [--runs runs] [--n-test 100000]
+    torchrun --nproc-per-node 2 -m tools.make_pretrained NAME    # the same run with DDP, 2 processes
 
-NAME is a key of ``RECIPES`` below. The run lives in ``runs/NAME`` (checkpointed every epoch, so
-the same command resumes an interrupted run); when it has finished, the model is evaluated on
-``--n-test`` fresh Table 1 poses (seed 2024, never a training seed) with the paper's Table 3
-protocol (``gspfk.paper.table3_row``), and ``gspfk/pretrained/NAME.safetensors`` + ``NAME.json``
-are written with the command, the wall time, the machine and the metrics. The per-epoch log is
-copied to ``benchmarks/results/train_NAME_metrics.csv``.
+NAME is a key of ``RECIPES`` below, or of ``TRIALS`` (measured, not shipped). The run lives in
+``runs/NAME`` (checkpointed every epoch, so the same command resumes an interrupted run); when it
+has finished, the model is evaluated on ``--n-test`` fresh Table 1 poses (seed 2024, never a
+training seed) with the paper's Table 3 protocol (``gspfk.paper.table3_row``), and
+``gspfk/pretrained/NAME.safetensors`` + ``NAME.json`` are written with the command, the wall time,
+the machine and the metrics (a trial writes ``benchmarks/results/trial_NAME.json`` instead). The
+per-epoch log is copied to ``benchmarks/results/train_NAME_metrics.csv``.
 """
 
 from __future__ import annotations
@@ -60,6 +62,19 @@ RECIPES = {
     "mlp-1": ("paper", dict(model="mlp-1", epochs=100)),
 }
 
+#: recipes measured but not shipped: the same command trains and evaluates them and writes
+#: ``benchmarks/results/trial_NAME.json`` and the log, never package weights.
+TRIALS = {
+    # GCT-FKP in <= 15 minutes on 2 CPU cores (issue 21): the laptop recipe with Muon, one-cycle to
+    # 1e-2 and batch 128 (benchmarks/bench_gct_budget.py chose them at 250k poses: the small batch
+    # wins on poses seen although it is ~30% slower per pose), beta = 50, 4 epochs of 125k poses.
+    # Not shipped: it misses the Table 3 row (README, "Shipped weights").
+    "gct-fkp-15min": (
+        "laptop",
+        dict(model="gct-fkp", optimizer="muon", lr=1e-2, batch_size=128, beta=50.0, n_train=125_000, epochs=4),
+    ),
+}
+
 
 def history_from_log(path: Path) -> list[dict]:
     """The per-epoch rows of a run's ``metrics.csv``, reduced to :data:`HISTORY_KEYS`."""
@@ -108,7 +123,7 @@ def error_tails(model, n: int, seed: int) -> dict:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("name", choices=sorted(RECIPES))
+    ap.add_argument("name", choices=sorted(RECIPES) + sorted(TRIALS))
     ap.add_argument("--runs", default="runs", help="where the run directories live")
     ap.add_argument("--n-test", type=int, default=100_000)
     ap.add_argument("--quiet", action="store_true")
@@ -117,27 +132,39 @@ def main(argv=None) -> None:
     if a.refresh_history:
         refresh_history(a.name)
         return
-    preset, overrides = RECIPES[a.name]
+    preset, overrides = {**RECIPES, **TRIALS}[a.name]
     config = TrainConfig.preset(preset, **overrides)
     run = Path(a.runs) / a.name
     result = train(config, run, progress=not a.quiet)
+    if result.rank != 0:  # under torchrun rank 0 alone evaluates and writes
+        return
     wall_s = sum(r["epoch_s"] for r in result.history)
+    world = int(result.history[-1].get("world_size", 1))
     metrics = table3_row(result.model, n=a.n_test, seed=TEST_SEED)
     tails = error_tails(result.model, n=a.n_test, seed=TEST_SEED)
-    command = f"python -m tools.make_pretrained {a.name}"
+    launcher = "python" if world == 1 else f"torchrun --nproc-per-node {world}"
+    command = f"{launcher} -m tools.make_pretrained {a.name}"
     meta = {
         "command": command,
         "train_config": dataclasses.asdict(config),
         "train_wall_s": wall_s,
         "epochs": len(result.history),
-        "machine": machine(),
+        "machine": {**machine(), "processes": world},
         "metrics": metrics,
         "tails": tails,
         "test_poses": {"n": a.n_test, "seed": TEST_SEED, "protocol": "gspfk.paper.table3_row"},
         "history": history_from_log(run / "metrics.csv"),
     }
-    path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)
     shutil.copyfile(run / "metrics.csv", RESULTS / f"train_{a.name}_metrics.csv")
+    if a.name in TRIALS:
+        import json
+
+        (RESULTS / f"trial_{a.name}.json").write_text(json.dumps(meta, indent=1) + "\n")
+        print(f"trial {a.name}: trained in {wall_s / 60:.1f} min (not shipped)")
+        print(TABLE3_HEADER)
+        print(format_table3_row(a.name, metrics))
+        return
+    path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)
     print(f"{path} ({path.stat().st_size / 1e6:.2f} MB), trained in {wall_s / 60:.1f} min")
     print(TABLE3_HEADER)
     print(format_table3_row(a.name, metrics))
