@@ -41,12 +41,15 @@ def add_output_argument(ap, name: str) -> None:
     )
 
 
+def plain_table(rows: list[list], header: list[str]) -> str:
+    """``header`` and ``rows`` as left-aligned columns two spaces apart, one line each."""
+    widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(header)] if rows else []
+    return "\n".join("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in [header, *rows])
+
+
 def emit(result: dict, rows: list[list], header: list[str], out_json: str | None = None) -> None:
     """Print a plain table and the JSON document (last line), and write the JSON to ``out_json``."""
-    widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(header)] if rows else []
-    print("  ".join(str(h).ljust(w) for h, w in zip(header, widths, strict=True)))
-    for r in rows:
-        print("  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)))
+    print(plain_table(rows, header))
     text = json.dumps(result)
     print(text)
     if out_json and out_json != "-":

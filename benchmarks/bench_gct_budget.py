@@ -24,7 +24,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ._common import RESULTS, emit, machine
+from ._common import RESULTS, emit, machine, plain_table
 
 #: name -> (peak lr, batch size, beta); the laptop preset's AdamW at 2e-3 is the reference the
 #: recipe benchmark (``bench_recipe``) already has at 378 steps
@@ -74,6 +74,8 @@ def run_one(name: str, runs: Path, out: Path, **sizes) -> None:
 
 
 def report(out: Path, plot: str | None, out_json: str) -> None:
+    from gspfk.data import atomic_write
+
     recs = {n: json.loads((out / f"{n}.json").read_text()) for n in VARIANTS if (out / f"{n}.json").exists()}
     if not recs:
         raise SystemExit(f"no variant has a record in {out}: run without --report-only first")
@@ -87,9 +89,7 @@ def report(out: Path, plot: str | None, out_json: str) -> None:
     res = {"benchmark": "gct_budget", "variants": recs}
     emit(res, rows, header, out_json)
     if out_json != "-":  # the plain table beside the JSON
-        widths = [max(len(str(h)), *(len(str(r[i])) for r in rows)) for i, h in enumerate(header)]
-        lines = ["  ".join(str(c).ljust(w) for c, w in zip(row, widths, strict=True)) for row in [header, *rows]]
-        Path(out_json).with_suffix(".txt").write_text("\n".join(lines) + "\n")
+        atomic_write(Path(out_json).with_suffix(".txt"), lambda f: f.write_text(plain_table(rows, header) + "\n"))
     if plot:
         import matplotlib
 

@@ -156,16 +156,17 @@ def main(argv=None) -> None:
         "history": history_from_log(run / "metrics.csv"),
     }
     shutil.copyfile(run / "metrics.csv", RESULTS / f"train_{a.name}_metrics.csv")
-    if a.name in TRIALS:
+    if a.name in TRIALS:  # a record of the run, no package weights
         import json
 
-        (RESULTS / f"trial_{a.name}.json").write_text(json.dumps(meta, indent=1) + "\n")
-        print(f"trial {a.name}: trained in {wall_s / 60:.1f} min (not shipped)")
-        print(TABLE3_HEADER)
-        print(format_table3_row(a.name, metrics))
-        return
-    path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)
-    print(f"{path} ({path.stat().st_size / 1e6:.2f} MB), trained in {wall_s / 60:.1f} min")
+        from gspfk.data import atomic_write
+
+        path = RESULTS / f"trial_{a.name}.json"
+        atomic_write(path, lambda p: p.write_text(json.dumps(meta, indent=1) + "\n"))
+        print(f"{path} (a trial, not shipped), trained in {wall_s / 60:.1f} min")
+    else:
+        path = save_pretrained(result.model.to(torch.float32), PRETRAINED_DIR / a.name, name=config.model, meta=meta)
+        print(f"{path} ({path.stat().st_size / 1e6:.2f} MB), trained in {wall_s / 60:.1f} min")
     print(TABLE3_HEADER)
     print(format_table3_row(a.name, metrics))
     print({k: v for k, v in tails.items() if not isinstance(v, list)})
