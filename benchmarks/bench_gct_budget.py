@@ -37,7 +37,16 @@ VARIANTS = {
     "muon1e2b256": (1e-2, 256, 50.0),
     "muon1e2b256beta20": (1e-2, 256, 20.0),
     "muon1e2b128": (1e-2, 128, 50.0),
+    "muon2e2b128": (2e-2, 128, 50.0),
+    "muon1e2b64": (1e-2, 64, 50.0),
+    # Muon on the graph convolutions' per-term weights too (optimizer="muon-stacked")
+    "muon1e2b128stacked": (1e-2, 128, 50.0),
+    # the batch-128 recipe again with another seed (weights and shuffles): the sweep's noise
+    "muon1e2b128seed1": (1e-2, 128, 50.0),
 }
+#: variants whose optimiser is not plain "muon", or whose seed is not 0
+OPTIMIZER = {"muon1e2b128stacked": "muon-stacked"}
+SEED = {"muon1e2b128seed1": 1}
 N_TRAIN, EPOCHS = 125_000, 2
 OUT = RESULTS / "gct_budget"
 KEYS = ("epoch", "epoch_s", "trans_median_mm", "trans_acc_1mm", "rot_median_deg", "rot_acc_1deg")
@@ -49,7 +58,7 @@ def config(name: str, n_train: int = N_TRAIN, epochs: int = EPOCHS, n_total: int
 
     lr, batch, beta = VARIANTS[name]
     return TrainConfig.preset(
-        "laptop", model="gct-fkp", optimizer="muon", lr=lr, batch_size=batch, beta=beta, n_train=n_train,
+        "laptop", model="gct-fkp", optimizer=OPTIMIZER.get(name, "muon"), seed=SEED.get(name, 0), lr=lr, batch_size=batch, beta=beta, n_train=n_train,
         epochs=epochs, n_total=n_total, n_eval=min(20_000, n_total // 5),
     )  # fmt: skip
 

@@ -20,6 +20,8 @@ same class (the standard decoupled AdamW update, also held to ``torch.optim.Adam
 
 What goes where (:func:`muon_parameter_groups`): 2-D weights with both sides >= 32 (hidden layers)
 take Muon; input and output layers, biases, norms, and the graph networks' 3-D weights take AdamW.
+The optimiser ``"muon-stacked"`` of :mod:`gspfk.train_config` also gives Muon those 3-D stacks
+(``(K, A, B)``: one orthogonalisation per matrix ``W_k``).
 """
 
 from __future__ import annotations
@@ -36,27 +38,42 @@ NS_COEFFICIENTS = (3.4445, -4.7750, 2.0315)
 
 
 def newton_schulz_orthogonalize(G: torch.Tensor, steps: int = 5, eps: float = 1e-7) -> torch.Tensor:
-    """``(A, B) -> (A, B)``: ``U V^T`` of ``G = U S V^T``, approximately (singular values land in
-    ~[0.5, 1.5], which Muon tolerates), by ``steps`` quintic Newton-Schulz iterations in ``G``'s
-    dtype (float32 for float32 weights)."""
-    if G.ndim != 2:
-        raise ValueError(f"Newton-Schulz orthogonalises matrices, got shape {tuple(G.shape)}")
+    """``(A, B) -> (A, B)``, or a stack ``(K, A, B) -> (K, A, B)`` matrix by matrix: ``U V^T`` of
+    ``G = U S V^T``, approximately (singular values land in ~[0.5, 1.5], which Muon tolerates), by
+    ``steps`` quintic Newton-Schulz iterations in ``G``'s dtype (float32 for float32 weights)."""
+    if G.ndim not in (2, 3):
+        raise ValueError(f"Newton-Schulz orthogonalises matrices (A, B) or stacks (K, A, B), got shape {tuple(G.shape)}")
     a, b, c = NS_COEFFICIENTS
-    X = G.T if G.shape[0] > G.shape[1] else G  # iterate on the smaller Gram matrix
-    X = X / X.norm().clamp_min(eps)  # spectral norm <= Frobenius norm <= 1
-    for _ in range(steps):
-        gram = X @ X.T
-        X = torch.addmm(X, torch.addmm(gram, gram, gram, beta=b, alpha=c), X, beta=a)
-    return X.T if G.shape[0] > G.shape[1] else X
+    tall = G.shape[-2] > G.shape[-1]
+    X = G.mT if tall else G  # iterate on the smaller Gram matrix
+    if G.ndim == 2:
+        X = X / X.norm().clamp_min(eps)  # spectral norm <= Frobenius norm <= 1
+        for _ in range(steps):
+            gram = X @ X.T
+            X = torch.addmm(X, torch.addmm(gram, gram, gram, beta=b, alpha=c), X, beta=a)
+    else:
+        X = X / X.norm(dim=(-2, -1), keepdim=True).clamp_min(eps)
+        for _ in range(steps):
+            gram = X @ X.mT
+            X = torch.baddbmm(X, torch.baddbmm(gram, gram, gram, beta=b, alpha=c), X, beta=a)
+    return X.mT if tall else X
 
 
-def muon_parameter_groups(model: nn.Module, min_side: int = 32) -> list[dict]:
+def muon_parameter_groups(model: nn.Module, min_side: int = 32, stacked: bool = False) -> list[dict]:
     """Two parameter groups: ``use_muon=True`` for 2-D weights with both sides >= ``min_side``,
-    ``use_muon=False`` for the rest (either may be empty)."""
+    ``use_muon=False`` for the rest (either may be empty). ``stacked=True`` also gives Muon the 3-D
+    stacks of such matrices, ``(K, A, B)``, each orthogonalised on its own: the per-term weights of
+    the graph convolutions (``SemGConv.W``, ``ChebGConv.weight``), which are GCT-FKP's hidden layers."""
+
+    def hidden(p):
+        if p.ndim == 2 or (stacked and p.ndim == 3):
+            return min(p.shape[-2:]) >= min_side
+        return False
+
     muon, rest = [], []
     for p in model.parameters():
         if p.requires_grad:
-            (muon if p.ndim == 2 and min(p.shape) >= min_side else rest).append(p)
+            (muon if hidden(p) else rest).append(p)
     return [{"params": muon, "use_muon": True}, {"params": rest, "use_muon": False}]
 
 
@@ -82,8 +99,8 @@ class MuonWithAdamW(torch.optim.Optimizer):
         for group in self.param_groups:
             if "use_muon" not in group:
                 raise ValueError("every parameter group needs use_muon=True or False (see muon_parameter_groups)")
-            if group["use_muon"] and any(p.ndim != 2 for p in group["params"]):
-                raise ValueError("Muon groups take 2-D weights only")
+            if group["use_muon"] and any(p.ndim not in (2, 3) for p in group["params"]):
+                raise ValueError("Muon groups take 2-D weights (or 3-D stacks of them) only")
 
     @torch.no_grad()
     def step(self, closure=None):
@@ -93,6 +110,7 @@ class MuonWithAdamW(torch.optim.Optimizer):
                 loss = closure()
         for group in self.param_groups:
             lr, wd = group["lr"], group["weight_decay"]
+            adamw = []  # (one multi-tensor update for the whole group: ~100 small tensors in GCT-FKP)
             for p in group["params"]:
                 if p.grad is None:
                     continue
@@ -104,17 +122,38 @@ class MuonWithAdamW(torch.optim.Optimizer):
                     buf = state["momentum_buffer"]
                     buf.lerp_(g, 1 - mu)
                     update = newton_schulz_orthogonalize(g.lerp(buf, mu), group["ns_steps"])
-                    p.mul_(1 - lr * wd).add_(update, alpha=-lr * 0.2 * math.sqrt(max(p.shape)))
+                    p.mul_(1 - lr * wd).add_(update, alpha=-lr * 0.2 * math.sqrt(max(p.shape[-2:])))
                 else:
-                    b1, b2 = group["betas"]
-                    if not state:
-                        state["step"] = 0
-                        state["exp_avg"] = torch.zeros_like(p)
-                        state["exp_avg_sq"] = torch.zeros_like(p)
-                    state["step"] += 1
-                    t, m, v = state["step"], state["exp_avg"], state["exp_avg_sq"]
-                    m.lerp_(g, 1 - b1)
-                    v.mul_(b2).addcmul_(g, g, value=1 - b2)
-                    denom = (v / (1 - b2**t)).sqrt_().add_(group["eps"])
-                    p.mul_(1 - lr * wd).addcdiv_(m, denom, value=-lr / (1 - b1**t))
+                    adamw.append(p)
+            if adamw:
+                self._adamw_step(group, adamw)
         return loss
+
+    def _adamw_step(self, group: dict, params: list[torch.Tensor]) -> None:
+        """The decoupled AdamW update of ``params`` (all with gradients), with torch's multi-tensor
+        (``_foreach``) kernels: one call per operation for the whole group. Per-tensor Python calls
+        made the AdamW half of a GCT-FKP step cost 16 ms at batch 128 on 2 cores (a sixth of the
+        network's forward and backward)."""
+        lr, wd, eps = group["lr"], group["weight_decay"], group["eps"]
+        b1, b2 = group["betas"]
+        for p in params:
+            state = self.state[p]
+            if not state:
+                state["step"] = 0
+                state["exp_avg"] = torch.zeros_like(p)
+                state["exp_avg_sq"] = torch.zeros_like(p)
+            state["step"] += 1
+        states = [self.state[p] for p in params]
+        grads = [p.grad for p in params]
+        m = [s["exp_avg"] for s in states]
+        v = [s["exp_avg_sq"] for s in states]
+        steps = [s["step"] for s in states]
+        torch._foreach_lerp_(m, grads, 1 - b1)
+        torch._foreach_mul_(v, b2)
+        torch._foreach_addcmul_(v, grads, grads, value=1 - b2)
+        denom = torch._foreach_div(v, [1 - b2**t for t in steps])
+        torch._foreach_sqrt_(denom)
+        torch._foreach_add_(denom, eps)
+        if wd:
+            torch._foreach_mul_(params, 1 - lr * wd)
+        torch._foreach_addcdiv_(params, m, denom, [-lr / (1 - b1**t) for t in steps])

@@ -161,16 +161,57 @@ class intra_op_threads:
 
 
 def flush_denormal_enabled() -> bool:
-    """Whether the CPU flushes subnormal floats to zero now (``torch.set_flush_denormal`` has no getter:
-    a subnormal float32 times one reads back as zero when flushing is on)."""
+    """Whether subnormal floats are flushed to zero now, on the calling thread and on every thread of
+    torch's intra-op pool (``torch.set_flush_denormal`` has no getter). Reads the bits of a subnormal
+    float32 tensor times one, computed by all of torch's threads: zero where they flush."""
+    import numpy as np
     import torch
 
-    return bool((torch.full((1,), 2.0**-140, dtype=torch.float32) * 1.0).item() == 0.0)
+    n = 65_536 * max(2, torch.get_num_threads())  # (torch splits elementwise work in 32k pieces)
+    subnormal = torch.from_numpy(np.ones(n, dtype=np.uint32).view(np.float32))  # 1.4e-45, made bitwise
+    return not bool((subnormal * 1.0).view(torch.int32).any())
+
+
+def _on_every_thread(fn) -> None:
+    """Run ``fn()`` on the calling thread and on every thread of torch's OpenMP pool.
+
+    CPU flags such as flush-to-zero belong to a thread, and ``torch.set_flush_denormal`` sets the
+    calling thread's only: the pool's threads keep the flags they were created with (a pool made
+    before flushing was switched on kept doing half of every 2-thread operation on subnormals at
+    the slow speed). This runs one OpenMP parallel region, through the OpenMP runtime torch loaded
+    (``GOMP_parallel``: GNU libgomp, and the LLVM and Intel runtimes' compatible entry point), whose
+    threads each call ``fn``. Where no such runtime is found (a torch without OpenMP, or no
+    ``/proc/self/maps``), only the calling thread runs it.
+    """
+    import ctypes
+    import re
+
+    import torch
+
+    fn()
+    if torch.get_num_threads() < 2:
+        return
+    try:
+        with open("/proc/self/maps") as f:
+            maps = f.read()
+    except OSError:
+        return
+    match = re.search(r"(/\S*/lib(?:gomp|iomp5|omp)[^/\s]*\.so[^/\s]*)", maps)
+    if match is None:
+        return
+    parallel = getattr(ctypes.CDLL(match.group(1)), "GOMP_parallel", None)
+    if parallel is None:
+        return
+    callback = ctypes.CFUNCTYPE(None, ctypes.c_void_p)(lambda _: fn())
+    parallel.argtypes = [type(callback), ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint]
+    parallel.restype = None
+    parallel(callback, None, torch.get_num_threads(), 0)  # (ctypes releases the GIL meanwhile)
 
 
 class flush_denormal:
-    """``with flush_denormal():`` subnormal floats are flushed to zero inside (``torch.set_flush_denormal``,
-    a process-wide CPU setting, restored on exit).
+    """``with flush_denormal():`` subnormal floats are flushed to zero inside, on the calling thread and
+    on torch's intra-op threads (``torch.set_flush_denormal`` on each, see :func:`_on_every_thread`;
+    process-wide CPU settings, restored on exit).
 
     Why the trainers need it: late in a one-cycle run the optimiser state fills with subnormal
     floats, and every operation that touches them takes the CPU's slow path, so the epochs of a run
@@ -184,10 +225,10 @@ class flush_denormal:
         import torch
 
         self.old = flush_denormal_enabled()
-        torch.set_flush_denormal(True)
+        _on_every_thread(lambda: torch.set_flush_denormal(True))
         return self
 
     def __exit__(self, *exc):
         import torch
 
-        torch.set_flush_denormal(self.old)
+        _on_every_thread(lambda: torch.set_flush_denormal(self.old))

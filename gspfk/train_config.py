@@ -22,7 +22,7 @@ from .optim import MuonWithAdamW, muon_parameter_groups
 
 __all__ = ["OPTIMIZERS", "PRESETS", "SCHEDULES", "TrainConfig", "check_recipe", "make_onecycle", "make_optimizer"]
 
-OPTIMIZERS = ("adam", "adamw", "muon")
+OPTIMIZERS = ("adam", "adamw", "muon", "muon-stacked")
 SCHEDULES = ("constant", "onecycle")
 
 
@@ -49,11 +49,13 @@ def check_recipe(config, extra_numbers: tuple[str, ...] = ()) -> None:
 
 def make_optimizer(name: str, model: torch.nn.Module, lr: float, weight_decay: float = 0.0):
     """Adam as in the paper, AdamW, or ``"muon"``: Muon on the hidden weight matrices and AdamW on
-    the rest (:class:`gspfk.optim.MuonWithAdamW`)."""
+    the rest (:class:`gspfk.optim.MuonWithAdamW`); ``"muon-stacked"`` also on the graph
+    convolutions' stacks of per-term weight matrices (``muon_parameter_groups(stacked=True)``)."""
     if name == "adam":
         return torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
-    if name == "muon":
-        return MuonWithAdamW(muon_parameter_groups(model), lr=lr, weight_decay=weight_decay)
+    if name in ("muon", "muon-stacked"):
+        groups = muon_parameter_groups(model, stacked=name == "muon-stacked")
+        return MuonWithAdamW(groups, lr=lr, weight_decay=weight_decay)
     if name == "adamw":
         return torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
     raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {name!r}")

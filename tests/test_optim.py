@@ -1,6 +1,8 @@
 """MuonWithAdamW: its AdamW half equals torch.optim.AdamW, its Muon half torch.optim.Muon (up to the
 bfloat16 rounding torch's Newton-Schulz uses), and the grouping puts hidden matrices on Muon."""
 
+import math
+
 import pytest
 import torch
 from torch import nn
@@ -103,3 +105,49 @@ def test_groups_and_errors():
         MuonWithAdamW(model.parameters())
     with pytest.raises(ValueError, match="2-D"):
         MuonWithAdamW([{"params": [model.embed.bias], "use_muon": True}])
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", [(3, 40, 96), (2, 96, 40)])
+def test_newton_schulz_of_a_stack_is_matrix_by_matrix(shape, dtype):
+    G = torch.randn(shape, generator=torch.Generator().manual_seed(0), dtype=dtype)
+    G[1] *= 1e3  # each matrix is normalised on its own, not by the stack's norm
+    U = newton_schulz_orthogonalize(G)
+    assert U.shape == G.shape and U.dtype == dtype
+    tol = dict(rtol=1e-4, atol=1e-5) if dtype == torch.float32 else dict(rtol=1e-10, atol=1e-12)
+    for k in range(shape[0]):
+        torch.testing.assert_close(U[k], newton_schulz_orthogonalize(G[k]), **tol)
+    with pytest.raises(ValueError, match="stacks"):
+        newton_schulz_orthogonalize(torch.ones(2, 2, 3, 3))
+
+
+def test_stacked_groups_give_muon_the_graph_weights():
+    from gspfk import GSPGeometry
+    from gspfk.nn.models import build_model
+    from gspfk.train_config import make_optimizer
+
+    model = build_model("gct-fkp-small", GSPGeometry.paper())
+    plain, _ = muon_parameter_groups(model)
+    stacked, rest = muon_parameter_groups(model, stacked=True)
+    semgconv = {id(m.W) for m in model.modules() if type(m).__name__ == "SemGConv" and min(m.W.shape[-2:]) >= 32}
+    assert semgconv and not semgconv & {id(p) for p in plain["params"]}
+    assert {id(p) for p in stacked["params"]} == {id(p) for p in plain["params"]} | semgconv
+    assert all(p.ndim in (2, 3) for p in stacked["params"]) and all(
+        p.ndim != 3 or min(p.shape[1:]) < 32 for p in rest["params"]
+    )
+    # one step moves every stacked weight, each W_k by the RMS Muon gives a matrix of its size
+    opt = make_optimizer("muon-stacked", model, lr=1e-3)
+    W = next(m.W for m in model.modules() if type(m).__name__ == "SemGConv" and id(m.W) in semgconv)
+    before = W.detach().clone()
+    for p in model.parameters():
+        p.grad = torch.randn_like(p)
+    opt.step()
+    step = (W.detach() - before).flatten(1)
+    assert step.norm(dim=1).min() > 0
+    rms = step.pow(2).mean(1).sqrt()
+    torch.testing.assert_close(
+        rms,
+        torch.full_like(rms, 1e-3 * 0.2 * math.sqrt(max(W.shape[1:])) / math.sqrt(min(W.shape[1:]))),
+        rtol=0.5,
+        atol=0,
+    )

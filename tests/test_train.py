@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -221,6 +222,17 @@ def test_cli_solve_reports_unreachable_and_ambiguous(capsys):
     assert json.loads(out.out)["ambiguous"] is True and "ambiguous" in out.err
 
 
+def _set_flush_everywhere(flag: bool) -> None:
+    from gspfk.settings import _on_every_thread
+
+    _on_every_thread(lambda: torch.set_flush_denormal(flag))
+
+
+def _subnormals(n: int) -> torch.Tensor:
+    # made from bits: a float conversion would itself flush to zero while flushing is on
+    return torch.from_numpy(np.ones(n, dtype=np.uint32).view(np.float32))
+
+
 @pytest.mark.parametrize("before", [False, True])
 def test_flush_denormal_flushes_inside_and_restores(before):
     from gspfk.settings import flush_denormal, flush_denormal_enabled
@@ -228,13 +240,33 @@ def test_flush_denormal_flushes_inside_and_restores(before):
     if not torch.set_flush_denormal(before):
         pytest.skip("this CPU cannot flush subnormal floats")
     try:
-        sub = torch.full((4,), 2.0**-140, dtype=torch.float32)
-        assert flush_denormal_enabled() is before and bool((sub * 1.0 == 0).all()) is before
+        _set_flush_everywhere(before)
+        sub = _subnormals(4)
+        assert flush_denormal_enabled() is before and bool((sub * 1.0).view(torch.int32).eq(0).all()) is before
         with flush_denormal():
-            assert flush_denormal_enabled() and bool((sub * 1.0 == 0).all())
+            assert flush_denormal_enabled() and bool((sub * 1.0).view(torch.int32).eq(0).all())
         assert flush_denormal_enabled() is before
     finally:
-        torch.set_flush_denormal(False)
+        _set_flush_everywhere(False)
+
+
+def test_flush_denormal_reaches_torchs_worker_threads():
+    # torch.set_flush_denormal sets the calling thread's flag only; a thread pool made before it kept
+    # computing its share of every 2-thread operation on subnormals (the slow path)
+    from gspfk.settings import flush_denormal, intra_op_threads
+
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush subnormal floats")
+    sub = _subnormals(1 << 20)  # big enough for torch to split it across its threads
+    with intra_op_threads(2):
+        assert (sub * 1.0).view(torch.int32).ne(0).all()  # the pool exists, and nobody flushes
+        try:
+            with flush_denormal():
+                out = (sub * 1.0).view(torch.int32)
+            assert out.eq(0).all(), f"{int(out.ne(0).sum())} of {out.numel()} subnormals survived"
+            assert (sub * 1.0).view(torch.int32).ne(0).all()  # restored on every thread
+        finally:
+            _set_flush_everywhere(False)
 
 
 @pytest.mark.parametrize("trainer", ["train", "train_platforms"])
