@@ -210,7 +210,7 @@ def _on_every_thread(fn) -> None:
 
 class flush_denormal:
     """``with flush_denormal():`` subnormal floats are flushed to zero inside, on the calling thread and
-    on torch's intra-op threads (``torch.set_flush_denormal`` on each, see :func:`_on_every_thread`;
+    on torch's intra-op threads (``torch.set_flush_denormal`` on each, through one OpenMP parallel region;
     process-wide CPU settings, restored on exit).
 
     Why the trainers need it: late in a one-cycle run the optimiser state fills with subnormal

@@ -50,11 +50,21 @@ RECIPES = {
         "laptop",
         dict(model="resmlp", model_kwargs={"width": 64, "blocks": 2, "rotation": "6d"}, epochs=30),
     ),
-    # the faithful GCT-FKP (paper text) under the laptop recipe; beta = 50 rather
-    # than the paper's 200 moves weight from rotation (which beats the paper early) to translation
-    "gct-fkp": ("laptop", dict(model="gct-fkp", epochs=14, batch_size=512, beta=50.0)),
-    # the small GCT-FKP of section 4.4(b), same recipe, 10 epochs
-    "gct-fkp-small": ("laptop", dict(model="gct-fkp-small", epochs=10, batch_size=512, beta=50.0)),
+    # the faithful GCT-FKP (paper text) in <= 15 minutes on 2 CPU cores (issue 21): the laptop recipe
+    # with Muon, one-cycle to 1e-2 and batch 128 (benchmarks/bench_gct_budget.py chose them at 250k
+    # poses: the small batch wins on poses seen although it is ~30% slower per pose), 4 epochs of 110k
+    # poses; beta = 50 rather than the paper's 200 moves weight from rotation (which beats the paper
+    # early) to translation. Its earlier weights took 51 minutes (AdamW to 2e-3, batch 512, 14 epochs).
+    "gct-fkp": (
+        "laptop",
+        dict(model="gct-fkp", optimizer="muon", lr=1e-2, batch_size=128, beta=50.0, n_train=110_000, epochs=4),
+    ),
+    # the small GCT-FKP of section 4.4(b) in <= 15 minutes (issue 21): gct-fkp-15min's recipe (Muon,
+    # one-cycle to 1e-2, batch 128, beta = 50; benchmarks/bench_gct_budget.py), 4 epochs of 160k poses
+    "gct-fkp-small": (
+        "laptop",
+        dict(model="gct-fkp-small", optimizer="muon", lr=1e-2, batch_size=128, beta=50.0, n_train=160_000, epochs=4),
+    ),
     # the network as the authors' code builds it (gspfk.nn.authors), the code's loss (cm, beta = 200),
     # the same recipe and about the same minutes as gct-fkp (its epochs take twice as long: 8 epochs)
     "gct-fkp-authors": ("laptop", dict(model="gct-fkp-authors", epochs=8, batch_size=512, beta=SECTION_4_3["beta"])),
@@ -65,10 +75,8 @@ RECIPES = {
 #: recipes measured but not shipped: the same command trains and evaluates them and writes
 #: ``benchmarks/results/trial_NAME.json`` and the log, never package weights.
 TRIALS = {
-    # GCT-FKP in <= 15 minutes on 2 CPU cores (issue 21): the laptop recipe with Muon, one-cycle to
-    # 1e-2 and batch 128 (benchmarks/bench_gct_budget.py chose them at 250k poses: the small batch
-    # wins on poses seen although it is ~30% slower per pose), beta = 50, 4 epochs of 125k poses.
-    # Not shipped: it misses the Table 3 row (README, "Shipped weights").
+    # gct-fkp's recipe with 4 epochs of 125k poses: run 2 of the three full runs (README, "Shipped
+    # weights"), which missed the Table 3 row (0.505 mm, 81.0% < 1 mm) in 16.2 minutes.
     "gct-fkp-15min": (
         "laptop",
         dict(model="gct-fkp", optimizer="muon", lr=1e-2, batch_size=128, beta=50.0, n_train=125_000, epochs=4),
