@@ -58,8 +58,8 @@ def config(name: str, n_train: int = N_TRAIN, epochs: int = EPOCHS, n_total: int
 
     lr, batch, beta = VARIANTS[name]
     return TrainConfig.preset(
-        "laptop", model="gct-fkp", optimizer=OPTIMIZER.get(name, "muon"), seed=SEED.get(name, 0), lr=lr, batch_size=batch, beta=beta, n_train=n_train,
-        epochs=epochs, n_total=n_total, n_eval=min(20_000, n_total // 5),
+        "laptop", model="gct-fkp", optimizer=OPTIMIZER.get(name, "muon"), seed=SEED.get(name, 0), lr=lr,
+        batch_size=batch, beta=beta, n_train=n_train, epochs=epochs, n_total=n_total, n_eval=min(20_000, n_total // 5),
     )  # fmt: skip
 
 

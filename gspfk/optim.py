@@ -42,7 +42,8 @@ def newton_schulz_orthogonalize(G: torch.Tensor, steps: int = 5, eps: float = 1e
     ``G = U S V^T``, approximately (singular values land in ~[0.5, 1.5], which Muon tolerates), by
     ``steps`` quintic Newton-Schulz iterations in ``G``'s dtype (float32 for float32 weights)."""
     if G.ndim not in (2, 3):
-        raise ValueError(f"Newton-Schulz orthogonalises matrices (A, B) or stacks (K, A, B), got shape {tuple(G.shape)}")
+        shape = tuple(G.shape)
+        raise ValueError(f"Newton-Schulz orthogonalises matrices (A, B) or stacks (K, A, B), got shape {shape}")
     a, b, c = NS_COEFFICIENTS
     tall = G.shape[-2] > G.shape[-1]
     X = G.mT if tall else G  # iterate on the smaller Gram matrix

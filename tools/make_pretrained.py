@@ -66,7 +66,8 @@ RECIPES = {
         dict(model="gct-fkp-small", optimizer="muon", lr=1e-2, batch_size=128, beta=50.0, n_train=160_000, epochs=4),
     ),
     # the network as the authors' code builds it (gspfk.nn.authors), the code's loss (cm, beta = 200),
-    # the same recipe and about the same minutes as gct-fkp (its epochs take twice as long: 8 epochs)
+    # the earlier gct-fkp weights' recipe (AdamW, batch 512) and about their 51 minutes (its epochs
+    # take twice as long: 8 epochs against their 14)
     "gct-fkp-authors": ("laptop", dict(model="gct-fkp-authors", epochs=8, batch_size=512, beta=SECTION_4_3["beta"])),
     # the paper's 1-layer MLP baseline, its settings but 100 epochs (the paper: 800)
     "mlp-1": ("paper", dict(model="mlp-1", epochs=100)),
