@@ -4,10 +4,12 @@
     python -m benchmarks.bench_gct_budget [--jobs 2] [--only NAME ...] [--report-only]
 
 Every variant trains the faithful ``gct-fkp`` with the ``laptop`` preset and Muon
-(:class:`gspfk.optim.MuonWithAdamW`), seed 0, for 2 epochs of 125,000 poses (250,000 poses seen, about
-a third of what 15 minutes hold on the 2-core machine) and is evaluated after each epoch on the
-run's 20,000 held-out poses. Variants differ in the one-cycle peak ``lr``, the batch size and beta
-(the rotation weight of eq. (19)). The result is a count of poses, not of seconds: every run takes
+(:class:`gspfk.optim.MuonWithAdamW`), seed 0 (two variants change one of these: ``OVERRIDES``),
+for 2 epochs of 125,000 poses (250,000 poses seen, about a third of what 15 minutes hold on the
+2-core machine) and is evaluated after each epoch on the run's 20,000 held-out poses. Variants
+differ in the one-cycle peak ``lr``, the batch size and beta (the rotation weight of eq. (19));
+one gives Muon the graph convolutions' weights too, and one repeats the batch-128 recipe with
+seed 1 (the noise between seeds). The result is a count of poses, not of seconds: every run takes
 one thread, ``--jobs`` of them run side by side, and the metrics do not depend on the load.
 
 Each finished variant writes ``benchmarks/results/gct_budget/NAME.json`` (the run itself lives in
@@ -44,9 +46,9 @@ VARIANTS = {
     # the batch-128 recipe again with another seed (weights and shuffles): the sweep's noise
     "muon1e2b128seed1": (1e-2, 128, 50.0),
 }
-#: variants whose optimiser is not plain "muon", or whose seed is not 0
-OPTIMIZER = {"muon1e2b128stacked": "muon-stacked"}
-SEED = {"muon1e2b128seed1": 1}
+#: the variants' other settings, beside (lr, batch, beta): every other one trains with
+#: optimizer="muon" and seed 0
+OVERRIDES = {"muon1e2b128stacked": {"optimizer": "muon-stacked"}, "muon1e2b128seed1": {"seed": 1}}
 N_TRAIN, EPOCHS = 125_000, 2
 OUT = RESULTS / "gct_budget"
 KEYS = ("epoch", "epoch_s", "trans_median_mm", "trans_acc_1mm", "rot_median_deg", "rot_acc_1deg")
@@ -58,7 +60,7 @@ def config(name: str, n_train: int = N_TRAIN, epochs: int = EPOCHS, n_total: int
 
     lr, batch, beta = VARIANTS[name]
     return TrainConfig.preset(
-        "laptop", model="gct-fkp", optimizer=OPTIMIZER.get(name, "muon"), seed=SEED.get(name, 0), lr=lr,
+        "laptop", **{"model": "gct-fkp", "optimizer": "muon", "seed": 0, **OVERRIDES.get(name, {})}, lr=lr,
         batch_size=batch, beta=beta, n_train=n_train, epochs=epochs, n_total=n_total, n_eval=min(20_000, n_total // 5),
     )  # fmt: skip
 
@@ -116,7 +118,7 @@ def report(out: Path, plot: str | None, out_json: str) -> None:
             ax.set(xlabel="training poses seen (thousands)", ylabel=lab, yscale="log")
             ax.grid(alpha=0.3, which="both")
             ax.legend(fontsize=7)
-        fig.suptitle("gct-fkp with Muon: peak learning rate, batch and beta at equal poses seen (seed 0)")
+        fig.suptitle("gct-fkp with Muon: peak learning rate, batch and beta at equal poses seen")
         fig.tight_layout()
         fig.savefig(plot, dpi=110)
 
