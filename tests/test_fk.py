@@ -1,8 +1,8 @@
 import math
-from dataclasses import fields
 
 import pytest
 import torch
+from _compare import assert_same_stops
 
 import gspfk
 from gspfk import rotations
@@ -206,8 +206,14 @@ def test_threads_override_the_policy_and_leave_the_result_alone(no_numba, monkey
         sols[threads] = gspfk.forward_kinematics(geom, legs, init, tol_mm=1e-9, threads=threads)
         assert init.seen == want
         assert torch.get_num_threads() == before
-    for f in fields(sols[1]):
-        assert torch.equal(getattr(sols[1], f.name), getattr(sols[2], f.name)), f.name
+    # one thread against two: the same result within rounding (the order of a reduction may
+    # differ between thread counts on some BLAS builds), not bit for bit
+    a, b = sols[1], sols[2]
+    for f in ("converged", "ambiguous"):
+        assert torch.equal(getattr(a, f), getattr(b, f)), f
+    assert_same_stops(a.iterations, b.iterations, a.residual_mm, b.residual_mm, 1e-9)
+    torch.testing.assert_close(a.position_mm, b.position_mm, rtol=0, atol=1e-8)
+    torch.testing.assert_close(a.rotation, b.rotation, rtol=0, atol=1e-10)
     for bad in (0, -1, 1.5, "2", True):
         with pytest.raises(ValueError, match=f"threads .* got {bad!r}"):
             gspfk.forward_kinematics(geom, legs, threads=bad)

@@ -4,6 +4,7 @@ import math
 
 import pytest
 import torch
+from _compare import assert_same_converged, assert_same_stops
 
 import gspfk
 from gspfk import newton_kernel
@@ -44,9 +45,11 @@ def _both(legs, x, R, **kw):
 def test_kernel_equals_torch_loop(start, det_min):
     legs, x, R = _problem(3000, 1, start)
     (xf, Rf, ef, itf, df), (xs, Rs, es, its, ds) = _both(legs, x, R, det_min=det_min)
-    assert torch.equal(ef < 1e-9, es < 1e-9)
+    # the same iterates within rounding, not bit for bit: on some CPUs one pose stops an iteration
+    # early in one implementation, at a residual of 9.9999e-10 against the tolerance of 1e-9
+    assert_same_converged(ef, es, 1e-9)
     assert (ef < 1e-9).float().mean() > (0.99 if det_min < 1 else 0.5)
-    assert torch.equal(itf, its)
+    assert_same_stops(itf, its, ef, es, 1e-9)
     torch.testing.assert_close(xf, xs, rtol=0, atol=1e-8)
     torch.testing.assert_close(Rf, Rs, rtol=0, atol=1e-11)
     torch.testing.assert_close(df, ds, rtol=1e-9, atol=0, equal_nan=True)
@@ -86,6 +89,20 @@ def test_forward_kinematics_with_and_without_kernel(monkeypatch):
     monkeypatch.setenv("GSPFK_NO_NUMBA", "1")
     assert not newton_kernel.enabled()
     ref = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-9)
-    for f in ("converged", "iterations", "ambiguous"):
+    for f in ("converged", "ambiguous"):
         assert torch.equal(getattr(sol, f), getattr(ref, f)), f
+    assert_same_stops(sol.iterations, ref.iterations, sol.residual_mm, ref.residual_mm, 1e-9)
     torch.testing.assert_close(sol.position_mm, ref.position_mm, rtol=0, atol=1e-9)
+
+
+def test_the_stop_comparison_can_fail():
+    # A difference of iterations is excused only by a residual within rounding of the tolerance.
+    it_a, it_b = torch.tensor([3, 4, 5]), torch.tensor([3, 5, 5])
+    near, far = torch.tensor([1e-12, 0.99999e-9, 1e-12]), torch.tensor([1e-12, 0.2e-9, 1e-12])
+    assert_same_stops(it_a, it_b, near, torch.zeros(3), 1e-9)
+    with pytest.raises(AssertionError, match="different iterations"):
+        assert_same_stops(it_a, it_b, far, torch.zeros(3), 1e-9)
+    with pytest.raises(AssertionError, match="different iterations"):
+        assert_same_stops(torch.tensor([3]), torch.tensor([6]), torch.tensor([0.99999e-9]), torch.zeros(1), 1e-9)
+    with pytest.raises(AssertionError, match="converge in one run only"):
+        assert_same_converged(torch.tensor([0.5e-9]), torch.tensor([2e-9]), 1e-9)
