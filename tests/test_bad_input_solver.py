@@ -4,6 +4,7 @@ failed on the code before the fix (calibration's are in tests/test_calibration.p
 import numpy as np
 import pytest
 import torch
+from _compare import assert_same_stops
 
 import gspfk
 from gspfk.geometry import PAPER_BASE_POINTS_MM, PAPER_TOP_POINTS_MM
@@ -58,8 +59,10 @@ def test_one_pose_and_a_batch_of_one_agree_on_a_geometry_singular_at_home(no_num
     for legs in (geom.home_leg_lengths_mm, geom.home_leg_lengths_mm + torch.arange(1.0, 7.0, dtype=torch.float64)):
         one = gspfk.forward_kinematics(geom, legs)  # raised LinAlgError without numba
         batch = gspfk.forward_kinematics(geom, legs[None])
-        for f in ("converged", "ambiguous", "iterations"):
+        for f in ("converged", "ambiguous"):
             assert torch.equal(getattr(one, f), getattr(batch, f)[0]), f
+        # the one-pose path and the batch path are two implementations: equal within rounding
+        assert_same_stops(one.iterations[None], batch.iterations, one.residual_mm[None], batch.residual_mm, 1e-4)
         torch.testing.assert_close(one.position_mm, batch.position_mm[0], rtol=0, atol=1e-9)
     assert bool(one.converged) is False and bool(batch.ambiguous.any()) is False
     home = gspfk.forward_kinematics(geom, geom.home_leg_lengths_mm)
