@@ -16,7 +16,7 @@ run resumes from its per-epoch checkpoint in ``--work-dir``.
 
 Writes the aggregate ``benchmarks/results/ablations.json`` (rows with ``model``, ``seed`` and
 ``metrics``; per-variant means with 95% t-intervals; the verdict on each of the paper's claims,
-:data:`gspfk.ablations.CLAIMS`), ``ablations.txt`` (the table), ``ablations.png`` (the plot) and the
+:data:`gspfk.report.ablations.CLAIMS`), ``ablations.txt`` (the table), ``ablations.png`` (the plot) and the
 package copy ``gspfk/records/ablations.json`` that the course and ``gspfk reproduce`` read.
 """
 
@@ -27,11 +27,11 @@ import json
 import time
 from pathlib import Path
 
-from gspfk.ablations import TABLE6_MODELS, TABLE7_MODELS, evaluate_claims, summarize
 from gspfk.data import atomic_write
-from gspfk.metrics import TABLE3_KEYS
+from gspfk.learning.metrics import TABLE3_KEYS
+from gspfk.learning.train import TrainConfig, steps_per_epoch, train
 from gspfk.paper import TABLE6, TABLE7, table3_row
-from gspfk.train import TrainConfig, steps_per_epoch, train
+from gspfk.report.ablations import TABLE6_MODELS, TABLE7_MODELS, evaluate_claims, summarize
 from gspfk.version import __version__
 
 from ._common import RESULTS, machine

@@ -14,9 +14,9 @@ batched solve beside a busy process.
   same through torch (``requires_grad``, the gradient path), and ``SinglePoseSolver.solve`` from
   home and from the warm start; 1e-4 mm, the default tolerance.
 * busy: the 4000-pose solve with 1 and 2 intra-op threads, through the compiled kernel
-  (:mod:`gspfk.newton_kernel`) and through torch's tensor operations (``GSPFK_NO_NUMBA=1``), and
+  (:mod:`gspfk.solver.newton_kernel`) and through torch's tensor operations (``GSPFK_NO_NUMBA=1``), and
   the hybrid end to end, on a quiet machine and beside a process that keeps one core busy (the
-  solve's ``threads=`` sets the count; its default policy, ``gspfk.fk.SMALL_SOLVE_POSES``, is 1 thread).
+  solve's ``threads=`` sets the count; its default policy, ``gspfk.solver.fk.SMALL_SOLVE_POSES``, is 1 thread).
 
 Timings: median and min of ``--repeats`` calls (``torch.utils.benchmark.Timer``); single-pose
 latencies are medians of ``time.perf_counter`` around single calls on 200 poses (below the
@@ -33,8 +33,8 @@ import time
 import torch
 
 import gspfk
-from gspfk.fk import SMALL_SOLVE_POSES
 from gspfk.settings import intra_op_threads
+from gspfk.solver.fk import SMALL_SOLVE_POSES
 
 from ._common import add_output_argument, emit, environment, machine, machine_condition, timeit
 

@@ -4,7 +4,7 @@
     python -m benchmarks.bench_gct_budget [--jobs 2] [--only NAME ...] [--report-only]
 
 Every variant trains the faithful ``gct-fkp`` with the ``laptop`` preset and Muon
-(:class:`gspfk.optim.MuonWithAdamW`), seed 0 (two variants change one of these: ``OVERRIDES``),
+(:class:`gspfk.learning.optim.MuonWithAdamW`), seed 0 (two variants change one of these: ``OVERRIDES``),
 for 2 epochs of 125,000 poses (250,000 poses seen, about a third of what 15 minutes hold on the
 2-core machine) and is evaluated after each epoch on the run's 20,000 held-out poses. Variants
 differ in the one-cycle peak ``lr``, the batch size and beta (the rotation weight of eq. (19));
@@ -55,8 +55,8 @@ KEYS = ("epoch", "epoch_s", "trans_median_mm", "trans_acc_1mm", "rot_median_deg"
 
 
 def config(name: str, n_train: int = N_TRAIN, epochs: int = EPOCHS, n_total: int = 500_000):
-    """The variant's :class:`gspfk.train.TrainConfig` (the defaults are the committed sweep's)."""
-    from gspfk.train import TrainConfig
+    """The variant's :class:`gspfk.learning.train.TrainConfig` (the defaults are the committed sweep's)."""
+    from gspfk.learning.train import TrainConfig
 
     lr, batch, beta = VARIANTS[name]
     return TrainConfig.preset(
@@ -70,7 +70,7 @@ def run_one(name: str, runs: Path, out: Path, **sizes) -> None:
     import dataclasses
 
     from gspfk.data import atomic_write
-    from gspfk.train import train
+    from gspfk.learning.train import train
 
     c = config(name, **sizes)
     result = train(c, runs / name, progress=False, threads=1)

@@ -27,8 +27,8 @@ import numpy as np
 import torch
 
 import gspfk
-from gspfk import modes_solve
-from gspfk.assembly import assembly_modes
+from gspfk.modes import homotopy as modes_solve
+from gspfk.modes.assembly import assembly_modes
 from gspfk.platforms import dietmaier_1998
 
 from ._common import RESULTS, add_output_argument, emit, machine, timeit

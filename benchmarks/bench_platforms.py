@@ -7,7 +7,7 @@ Three networks conditioned on the platform (:mod:`gspfk.nn.conditioned`), at equ
 (496k each) and equal wall time, with one head, loss and recipe (Muon + AdamW, one-cycle to 2e-3,
 clipping at 1, batch 512): ``gct-fkp-any`` (the graph network, the real eq. (6) message and the
 hinge coordinates at each vertex), ``mlp-any`` and ``resmlp-any`` (the 48 flat features). They train
-on the platform splits of :class:`gspfk.platform_data.PlatformSplitSpec` (seed 0): 2,000 platforms of
+on the platform splits of :class:`gspfk.platforms.data.PlatformSplitSpec` (seed 0): 2,000 platforms of
 each regime (calibration: the paper's platform with N(0, 2 mm) on every hinge coordinate; design:
 radii and height scaled 0.8-1.2 and 10 mm in-plane scatter), 64 Table 1 poses each, and are tested on
 50 unseen platforms of each regime, 200 poses each.
@@ -28,7 +28,7 @@ Resumable: each finished (model, seed) writes ``benchmarks/results/platforms/MOD
 skipped on a rerun; an unfinished run resumes from its checkpoint in ``--work-dir``. Writes
 ``benchmarks/results/platforms.json`` (rows with ``model`` and ``seed``, per-model means with 95%
 t-intervals, the graph-vs-MLP comparisons) and its package copy ``gspfk/records/platforms.json``
-(:mod:`gspfk.platform_study`), ``platforms.txt`` (the table, :func:`gspfk.platform_study.record_markdown`)
+(:mod:`gspfk.report.platform_study`), ``platforms.txt`` (the table, :func:`gspfk.report.platform_study.record_markdown`)
 and ``platforms.png``.
 """
 
@@ -43,16 +43,16 @@ from types import SimpleNamespace
 
 import torch
 
-from gspfk.ablations import mean_interval, paired_interval, welch_interval
 from gspfk.data import atomic_write
-from gspfk.fk import forward_kinematics
-from gspfk.metrics import pose_errors, pose_metrics
+from gspfk.learning.config import make_optimizer
+from gspfk.learning.metrics import pose_errors, pose_metrics
+from gspfk.learning.train_platforms import PlatformTrainConfig, evaluate_platforms, train_platforms
 from gspfk.nn import build_model, count_parameters
-from gspfk.platform_data import load_or_make_platform_splits
-from gspfk.platform_study import RECORD_PATH, plot_platform_study, record_markdown
+from gspfk.platforms.data import load_or_make_platform_splits
+from gspfk.report.ablations import mean_interval, paired_interval, welch_interval
+from gspfk.report.platform_study import RECORD_PATH, plot_platform_study, record_markdown
 from gspfk.settings import intra_op_threads
-from gspfk.train_config import make_optimizer
-from gspfk.train_platforms import PlatformTrainConfig, evaluate_platforms, train_platforms
+from gspfk.solver.fk import forward_kinematics
 from gspfk.version import __version__
 
 from ._common import RESULTS, machine
@@ -120,7 +120,7 @@ def hybrid_counts(model, datasets: dict) -> dict:
 
 def baselines(splits) -> dict:
     """The nominal ``best`` model applied blindly, and Newton from home with the true geometry."""
-    from gspfk.weights import load_pretrained
+    from gspfk.learning.weights import load_pretrained
 
     best = load_pretrained("best")
     out = {"nominal_model": best.pretrained_name}
@@ -167,7 +167,7 @@ def run_one(model: str, seed: int, steps: int, budget_s: float, splits, work_dir
 
 def refresh_hybrid(splits, work_dir: Path) -> None:
     """Recompute the hybrid counts of every finished run from its checkpoint (after a solver fix)."""
-    from gspfk.checkpoint import read_checkpoint
+    from gspfk.learning.checkpoint import read_checkpoint
 
     for path in sorted(RUNS_DIR.glob("*-s*.json")):
         rec = json.loads(path.read_text())

@@ -25,8 +25,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from gspfk.learning.train import TrainConfig, train
 from gspfk.paper import TEST_SEED, table3_row
-from gspfk.train import TrainConfig, train
 
 from ._common import RESULTS, add_output_argument, emit, machine
 

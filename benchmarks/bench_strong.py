@@ -11,7 +11,7 @@ poses (seed 2024). The variants, each one change from the one before:
 
 * ``adamw``: AdamW, the SVD of eq. (16) in the loss (the recipe of the first shipped ``resmlp``);
 * ``+raw-loss``: ``rotation_loss="raw"``, the SVD only at prediction (no SVD backward per step);
-* ``+muon``: Muon on the hidden matrices (:class:`gspfk.optim.MuonWithAdamW`);
+* ``+muon``: Muon on the hidden matrices (:class:`gspfk.learning.optim.MuonWithAdamW`);
 * ``+rotation-weight-3``: the rotation term of the loss weighted 3x (the shipped recipe).
 
 Writes ``benchmarks/results/strong.json``. A short budget says which change helps at that budget;
@@ -24,8 +24,8 @@ import argparse
 import dataclasses
 import tempfile
 
+from gspfk.learning.train import TrainConfig, train
 from gspfk.paper import TEST_SEED, table3_row
-from gspfk.train import TrainConfig, train
 
 from ._common import add_output_argument, emit, machine
 

@@ -4,25 +4,21 @@ Layers, each importing only the ones below it (``tests/test_layering.py`` checks
 including those inside functions):
 
 * core (torch, pytorch-kinematics, NumPy only): :mod:`~gspfk.geometry`, :mod:`~gspfk.rotations`,
-  :mod:`~gspfk.ik` (pose -> legs), :mod:`~gspfk.workspace`, :mod:`~gspfk.newton`,
-  :mod:`~gspfk.assembly`, :mod:`~gspfk.fk`, :mod:`~gspfk.fk_init`, :mod:`~gspfk.fk_policy` and
-  :mod:`~gspfk.fk_numpy` (legs -> pose),
+  :mod:`~gspfk.ik` (pose -> legs), :mod:`~gspfk.workspace`, :mod:`~gspfk.solver.newton`,
+  :mod:`~gspfk.modes.assembly`, :mod:`~gspfk.solver.fk`, :mod:`~gspfk.solver.initial`, :mod:`~gspfk.solver.policy` and
+  :mod:`~gspfk.solver.single` (legs -> pose),
   :mod:`~gspfk.calibration` (hinge points from measurements),
   :mod:`~gspfk.graph` (prism graph, eq. (6) message), :mod:`~gspfk.data`, :mod:`~gspfk.settings`;
-* learning: :mod:`~gspfk.nn`, :mod:`~gspfk.losses`, :mod:`~gspfk.metrics`, :mod:`~gspfk.train`;
-* top: :mod:`~gspfk.paper`, :mod:`~gspfk.weights`, :mod:`~gspfk.viz`, :mod:`~gspfk.urdf`,
+* learning: :mod:`~gspfk.nn`, :mod:`~gspfk.nn.losses`, :mod:`~gspfk.learning.metrics`, :mod:`~gspfk.learning.train`;
+* top: :mod:`~gspfk.paper`, :mod:`~gspfk.learning.weights`, :mod:`~gspfk.viz`, :mod:`~gspfk.urdf`,
   :mod:`~gspfk.cli`.
 
 ``import gspfk`` loads the core only; :func:`load_model` pulls in the learning stack when called.
 """
 
-from . import graph, rotations
-from .assembly import AssemblyModes, assembly_modes
+from . import graph, platforms, rotations
 from .calibration import Calibration, calibrate, calibrate_from_fk
 from .data import DatasetSpec, FKDataset, PoseSample, load_or_make_dataset, make_dataset, sample_poses
-from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
-from .fk_numpy import SinglePoseSolution, SinglePoseSolver
-from .fk_policy import SuccessMasks, success_mask  # (documented in gspfk.metrics; core, so no learning stack)
 from .geometry import GSPGeometry
 from .graph import graph_geometric_message
 from .ik import (
@@ -33,7 +29,14 @@ from .ik import (
     leg_lengths_from_displacements,
     top_hinge_points,
 )
+from .modes.assembly import AssemblyModes, assembly_modes
 from .settings import FAST
+from .solver.fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
+from .solver.policy import (  # (documented in gspfk.learning.metrics; core, so no learning stack)
+    SuccessMasks,
+    success_mask,
+)
+from .solver.single import SinglePoseSolution, SinglePoseSolver
 from .version import __version__
 from .workspace import TABLE1_BOX, WorkspaceBox
 
@@ -68,6 +71,7 @@ __all__ = [
     "load_pretrained",
     "load_or_make_dataset",
     "make_dataset",
+    "platforms",
     "rotations",
     "sample_poses",
     "solve_trajectory",
@@ -79,25 +83,28 @@ __all__ = [
 def __getattr__(name: str):
     # the shipped weights live in the top layer; reading them loads the learning stack, on demand
     if name == "PRETRAINED":
-        from .weights import PRETRAINED
+        from .learning.weights import PRETRAINED
 
         return PRETRAINED
     raise AttributeError(f"module 'gspfk' has no attribute {name!r}")
 
 
 def load_pretrained(name: str = "best", **kwargs):
-    """Shipped trained weights by name (``"best"``: the most accurate); see :func:`gspfk.weights.load_pretrained`."""
-    from .weights import load_pretrained as _load
+    """Shipped trained weights by name (``"best"``: the most accurate).
+
+    See :func:`gspfk.learning.weights.load_pretrained`.
+    """
+    from .learning.weights import load_pretrained as _load
 
     return _load(name, **kwargs)
 
 
 def load_model(path, **kwargs):
-    """A trained model from a checkpoint written by ``gspfk train``; see :func:`gspfk.weights.load_model`.
+    """A trained model from a checkpoint written by ``gspfk train``; see :func:`gspfk.learning.weights.load_model`.
 
     The result has ``predict(leg_lengths_mm) -> (position_mm, rotation)``, so it can be passed to
-    :func:`gspfk.fk.forward_kinematics` as ``init``.
+    :func:`gspfk.solver.fk.forward_kinematics` as ``init``.
     """
-    from .weights import load_model as _load
+    from .learning.weights import load_model as _load
 
     return _load(path, **kwargs)

@@ -16,7 +16,7 @@ from measurements, by Levenberg-Marquardt (damped Gauss-Newton) on one of two re
   positions only (a laser tracker on one point). The residual is the pose error of
   ``FK_theta(l_k)`` against the measurement: position (mm) and, where rotations are measured, the
   rotation error ``log(R_meas^T R)`` times ``rotation_scale_mm``. Its Jacobian comes from autograd
-  through :func:`gspfk.fk.forward_kinematics`, whose implicit-function gradient reaches the hinge
+  through :func:`gspfk.solver.fk.forward_kinematics`, whose implicit-function gradient reaches the hinge
   points: the differentiable FK at work.
 
 Identifiability: the base frame is the frame the poses are measured in, so all 36 coordinates
@@ -36,10 +36,10 @@ from dataclasses import dataclass, field
 
 import torch
 
-from .fk import forward_kinematics
 from .geometry import GSPGeometry
 from .ik import as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
 from .rotations import so3_exp, so3_log
+from .solver.fk import forward_kinematics
 
 __all__ = [
     "Calibration",
@@ -366,7 +366,7 @@ def calibrate_from_fk(
         max_iter, tol, damping: as in :func:`calibrate`.
 
     The Jacobian of the residual is the FK solution's own derivative with respect to the hinge points
-    (the implicit-function gradient of :func:`gspfk.fk.forward_kinematics`: one Newton step with J held
+    (the implicit-function gradient of :func:`gspfk.solver.fk.forward_kinematics`: one Newton step with J held
     constant, differentiated by ``torch.func.jacrev`` and vmapped over the poses).
     """
     _check_common(geom, leg_lengths_mm, max_iter, tol, damping)

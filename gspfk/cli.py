@@ -34,8 +34,8 @@ def _out(text: str) -> None:
 
 
 def _train(args) -> int:
+    from .learning.train import TrainConfig, train
     from .paper import TABLE3_HEADER, format_table3_row
-    from .train import TrainConfig, train
 
     overrides = dict(
         epochs=args.epochs,
@@ -65,9 +65,9 @@ def _train(args) -> int:
 
 
 def _evaluate(args) -> int:
+    from .learning.train import evaluate
+    from .learning.weights import PRETRAINED, PRETRAINED_DIR, resolve_pretrained
     from .paper import TABLE3_HEADER, TEST_SEED, format_table3_row
-    from .train import evaluate
-    from .weights import PRETRAINED, PRETRAINED_DIR, resolve_pretrained
 
     target, seed = args.checkpoint, args.seed
     if not os.path.exists(target) and (target == "best" or target in PRETRAINED):
@@ -87,15 +87,15 @@ def _evaluate(args) -> int:
 def _solve(args) -> int:
     import torch
 
-    from .fk import forward_kinematics
     from .geometry import GSPGeometry
     from .rotations import matrix_to_quaternion
+    from .solver.fk import forward_kinematics
 
     geom = GSPGeometry.paper(pivot=args.pivot)
     legs = torch.tensor(args.legs, dtype=torch.float64)
     init = args.init
     if init not in ("home", "randn"):
-        from .weights import load_model
+        from .learning.weights import load_model
 
         init = load_model(init)
     generator = torch.Generator().manual_seed(args.seed) if args.init == "randn" else None
@@ -121,7 +121,7 @@ def _solve(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from .reproduce import reproduce
+    from .report.reproduce import reproduce
 
     reproduce(args.out, args.preset, progress=not args.quiet, threads=args.threads)
     return 0
@@ -195,8 +195,8 @@ def _add_reproduce(sub) -> None:
 
 
 def _add_train(sub) -> None:
+    from .learning.train import PRESETS
     from .nn.models import MODEL_NAMES
-    from .train import PRESETS
 
     t = sub.add_parser(
         "train",

@@ -22,10 +22,10 @@ import time
 import torch
 
 from .data import make_dataset
-from .fk import forward_kinematics, initial_pose, success_mask
 from .geometry import GSPGeometry
-from .metrics import TABLE3_KEYS, pose_metrics
+from .learning.metrics import TABLE3_KEYS, pose_metrics
 from .rotations import geodesic_angle
+from .solver.fk import forward_kinematics, initial_pose, success_mask
 
 __all__ = [
     "FIG8",
@@ -76,7 +76,7 @@ def _row(*values) -> dict[str, float]:
 
 
 #: Table 3, translation Md / Mn (mm, per-axis absolute error), Acc 0.5 / 1 mm (%); rotation Md / Mn
-#: (deg, geodesic), Acc 0.5 / 1 deg (%). Keys as :data:`gspfk.metrics.TABLE3_KEYS`.
+#: (deg, geodesic), Acc 0.5 / 1 deg (%). Keys as :data:`gspfk.learning.metrics.TABLE3_KEYS`.
 TABLE3 = {
     "mlp-1": _row(2.33, 3.17, 11.9, 26.3, 5.51, 6.32, 2.1, 7.3),
     "mlp-2": _row(1.72, 2.45, 16.7, 35.1, 5.35, 6.14, 2.2, 7.4),
@@ -156,7 +156,7 @@ def table3_row(model, n: int = 100_000, seed: int = TEST_SEED, geom: GSPGeometry
         geom: the platform (Table 2 by default).
 
     Returns:
-        :func:`gspfk.metrics.pose_metrics` of the predictions.
+        :func:`gspfk.learning.metrics.pose_metrics` of the predictions.
     """
     geom = geom or GSPGeometry.paper()
     test = make_dataset(geom, n, seed=seed)
@@ -183,7 +183,7 @@ def newton_study(
     Args:
         geom: the platform.
         leg_lengths_mm: ``(N, 6)`` test legs; gt_position_mm ``(N, 3)``; gt_rotation ``(N, 3, 3)``.
-        inits: name -> anything :func:`gspfk.fk.initial_pose` takes. The initial values are
+        inits: name -> anything :func:`gspfk.solver.fk.initial_pose` takes. The initial values are
             computed once per initialiser (timed apart as ``init_s``).
         tols_mm: precision levels, mm.
         max_iter: iteration cap.
@@ -197,7 +197,7 @@ def newton_study(
         E-rot of the initial values.
     """
     rows = []
-    # untimed first calls: the first solve loads the compiled Newton kernel (gspfk.newton_kernel),
+    # untimed first calls: the first solve loads the compiled Newton kernel (gspfk.solver.newton_kernel),
     # a network's first forward pass sets up its kernels
     forward_kinematics(geom, leg_lengths_mm[:2], method=method, box=None)
     for init in inits.values():

@@ -3,7 +3,7 @@
 A pose is inside the box when ``|x|, |y|, |z| <= position_range_mm`` and its XYZ Euler angles
 (``R = Rx Ry Rz``, see :mod:`gspfk.rotations`) satisfy ``|rx|, |ry|, |rz| <= angle_range_deg``.
 :data:`TABLE1_BOX` is the paper's (+-50 mm, +-30 deg); :func:`gspfk.data.sample_poses` draws from
-such a box and :func:`gspfk.assembly.assembly_modes` and ``FKSolution.ambiguous`` ask whether
+such a box and :func:`gspfk.modes.assembly.assembly_modes` and ``FKSolution.ambiguous`` ask whether
 another solution lies in one.
 """
 

@@ -6,8 +6,10 @@ import random
 
 import pytest
 
-from gspfk import ablations
-from gspfk.ablations import (
+from gspfk.learning.metrics import TABLE3_KEYS
+from gspfk.paper import TABLE6, TABLE7
+from gspfk.report import ablations
+from gspfk.report.ablations import (
     CLAIMS,
     TABLE6_MODELS,
     TABLE7_MODELS,
@@ -19,8 +21,6 @@ from gspfk.ablations import (
     verdict,
     welch_interval,
 )
-from gspfk.metrics import TABLE3_KEYS
-from gspfk.paper import TABLE6, TABLE7
 
 # Student-t quantiles from printed tables (df: t_0.975), and t_0.95 at df 4
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 10: 2.228, 30: 2.042}

@@ -4,8 +4,9 @@ import pytest
 import torch
 
 import gspfk
-from gspfk.assembly import assembly_modes, nearby_modes
+from gspfk.modes.assembly import assembly_modes
 from gspfk.rotations import geodesic_angle
+from gspfk.solver.nearby import nearby_modes
 from gspfk.workspace import TABLE1_BOX, WorkspaceBox
 
 GEOM = gspfk.GSPGeometry.paper()
@@ -92,7 +93,7 @@ def test_assembly_modes_refuses_bad_arguments_before_any_work(table1_100k, kw, m
 
 
 def test_assembly_modes_search_runs_in_bounded_chunks_of_leg_sets(table1_100k, monkeypatch):
-    import gspfk.assembly as asm
+    import gspfk.modes.assembly as asm
 
     _, legs = table1_100k
     monkeypatch.setattr(asm, "MAX_STARTS", 450)  # 3 sets x 201 starts: chunks of 2 sets, then 1
@@ -170,7 +171,7 @@ def test_box_membership_of_one_pose_agrees_with_the_batched_test():
 
 
 def test_nearby_modes_reaches_a_second_mode_100_mm_away_on_a_design_platform():
-    """A test platform of the design family (gspfk.platform_data's seed 21) whose pose has a second
+    """A test platform of the design family (gspfk.platforms.data's seed 21) whose pose has a second
     in-box solution 62 mm and 4.7 deg away: found with the 96 mm step, missed with steps up to 48."""
     from gspfk.platforms import make_platform_dataset, sample_platforms
 
@@ -180,8 +181,8 @@ def test_nearby_modes_reaches_a_second_mode_100_mm_away_on_a_design_platform():
     # the splits draw every platform's 200 poses from one generator, in order: re-draw them
     sel = ds.platform_index == 36
     x, R, legs = ds.position_mm[sel][3:4], ds.rotation[sel][3:4], ds.leg_lengths_mm[sel][3:4]
-    found, ox, oR = gspfk.assembly.nearby_modes(g, legs, x, R, box=TABLE1_BOX)
+    found, ox, oR = gspfk.solver.nearby.nearby_modes(g, legs, x, R, box=TABLE1_BOX)
     assert bool(found[0]) and float((ox - x).norm()) > 50
     torch.testing.assert_close(gspfk.inverse_kinematics(g, ox, oR), legs, rtol=0, atol=1e-6)
-    short, _, _ = gspfk.assembly.nearby_modes(g, legs, x, R, box=TABLE1_BOX, steps_mm=(3.0, 6.0, 12.0, 24.0, 48.0))
+    short, _, _ = gspfk.solver.nearby.nearby_modes(g, legs, x, R, box=TABLE1_BOX, steps_mm=(3.0, 6.0, 12.0, 24.0, 48.0))
     assert not bool(short[0])

@@ -205,7 +205,7 @@ def test_five_legs_and_non_positive_legs_are_refused():
 
 # ---------------------------------------------------------------------------- bounded work
 def _spy(monkeypatch):
-    from gspfk import fk_policy
+    from gspfk.solver import policy as fk_policy
 
     calls = []
     real = fk_policy.newton_solve
@@ -245,7 +245,7 @@ def test_unreachable_legs_skip_the_second_tries(monkeypatch):
 
 
 def test_the_box_bounds_hold_every_table1_pose():
-    from gspfk import fk_policy
+    from gspfk.solver import policy as fk_policy
 
     for pivot in ("base", "platform"):
         geom = gspfk.GSPGeometry.paper(pivot=pivot)

@@ -1,4 +1,4 @@
-"""gspfk.checkpoint: checksums, the metadata schema checked before anything is built, NaN weights."""
+"""gspfk.learning.checkpoint: checksums, the metadata schema checked before anything is built, NaN weights."""
 
 import json
 import resource
@@ -7,9 +7,9 @@ import pytest
 import torch
 
 import gspfk
-from gspfk.checkpoint import METADATA_SCHEMA, CheckpointMismatchError, file_sha256, load_weights
+from gspfk.learning.checkpoint import METADATA_SCHEMA, CheckpointMismatchError, file_sha256, load_weights
+from gspfk.learning.weights import PRETRAINED, PRETRAINED_DIR, save_pretrained
 from gspfk.nn import build_model
-from gspfk.weights import PRETRAINED, PRETRAINED_DIR, save_pretrained
 
 
 @pytest.fixture

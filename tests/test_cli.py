@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from gspfk import cli
-from gspfk.train import TrainConfig
+from gspfk.learning.train import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 HOME_LEGS = ["1306.7"] * 6
@@ -73,16 +73,16 @@ def test_a_non_checkpoint_never_suggests_unpickling(tmp_path, capsys):
 def test_randn_init_is_seeded(capsys, monkeypatch):
     # the starts themselves are compared: from a random start the second tries often end at the same
     # pose in the same iterations (the count is that of the solve that produced the pose)
-    import gspfk.fk
+    import gspfk.solver.fk
 
-    starts, real = [], gspfk.fk.initial_pose
+    starts, real = [], gspfk.solver.fk.initial_pose
 
     def spy(*args, **kwargs):
         x0, R0 = real(*args, **kwargs)
         starts.append(x0.clone())
         return x0, R0
 
-    monkeypatch.setattr(gspfk.fk, "initial_pose", spy)
+    monkeypatch.setattr(gspfk.solver.fk, "initial_pose", spy)
     outs = []
     for seed in ("3", "3", "4"):
         cli.main(["solve", *HOME_LEGS, "--init", "randn", "--seed", seed])

@@ -7,15 +7,15 @@ import pytest
 import torch
 
 import gspfk
-import gspfk.weights
+import gspfk.learning.weights
 from gspfk.graph import graph_geometric_message, hinge_message
 from gspfk.ik import inverse_kinematics
+from gspfk.learning.config import TrainConfig
+from gspfk.learning.train_platforms import PlatformTrainConfig, evaluate_platforms, train_platforms
 from gspfk.nn import build_model, count_parameters
 from gspfk.nn.conditioned import ConditionedRegressor, hinge_points_of
-from gspfk.platform_data import PlatformSplitSpec, load_or_make_platform_splits, make_platform_splits
 from gspfk.platforms import sample_platforms
-from gspfk.train_config import TrainConfig
-from gspfk.train_platforms import PlatformTrainConfig, evaluate_platforms, train_platforms
+from gspfk.platforms.data import PlatformSplitSpec, load_or_make_platform_splits, make_platform_splits
 
 CONDITIONED = ("gct-fkp-any", "mlp-any", "resmlp-any")
 TINY_DATA = dict(
@@ -175,7 +175,7 @@ def test_train_platforms_learns_and_an_interrupted_run_resumes_to_the_same_weigh
     splits = load_or_make_platform_splits(PlatformSplitSpec(**TINY_DATA), tmp_path)
     m = evaluate_platforms(whole.model, splits.test)
     assert set(m) == {"calibration", "design"} and m["design"]["n"] == 20
-    with pytest.raises(gspfk.checkpoint.CheckpointMismatchError, match="other settings"):
+    with pytest.raises(gspfk.learning.checkpoint.CheckpointMismatchError, match="other settings"):
         train_platforms(PlatformTrainConfig(**{**config.as_dict(), "lr": 1e-3}), tmp_path / "a", progress=False,
                         cache_dir=tmp_path)  # fmt: skip
     assert isinstance(whole.model, ConditionedRegressor)
@@ -184,7 +184,9 @@ def test_train_platforms_learns_and_an_interrupted_run_resumes_to_the_same_weigh
 def test_a_saved_conditioned_model_reloads_and_best_stays_a_one_platform_model(tmp_path):
     torch.manual_seed(0)
     model = build_model("gct-fkp-any", **gspfk.nn.model_spec("gct-fkp-any").tiny)
-    path = gspfk.weights.save_pretrained(model, tmp_path / "any", name="gct-fkp-any", meta={"conditioned": True})
+    path = gspfk.learning.weights.save_pretrained(
+        model, tmp_path / "any", name="gct-fkp-any", meta={"conditioned": True}
+    )
     back = gspfk.load_model(path)
     geom = _platform(5)
     legs = geom.home_leg_lengths_mm.expand(3, 6)
@@ -192,9 +194,9 @@ def test_a_saved_conditioned_model_reloads_and_best_stays_a_one_platform_model(t
     assert not getattr(gspfk.load_pretrained("best"), "needs_geometry", False)
 
 
-@pytest.mark.skipif("any-platform" not in gspfk.weights.PRETRAINED, reason="any-platform weights not shipped")
+@pytest.mark.skipif("any-platform" not in gspfk.learning.weights.PRETRAINED, reason="any-platform weights not shipped")
 def test_the_shipped_any_platform_model_reloads_and_keeps_its_recorded_accuracy_on_fresh_platforms():
-    info = gspfk.weights.PRETRAINED["any-platform"]
+    info = gspfk.learning.weights.PRETRAINED["any-platform"]
     model = gspfk.load_pretrained("any-platform")
     assert info["conditioned"] is True and model.needs_geometry and model.registry_name == info["model"]
     assert info["history"][-1]["step"] == info["steps"] and info["train_wall_s"] > 0
@@ -203,14 +205,14 @@ def test_the_shipped_any_platform_model_reloads_and_keeps_its_recorded_accuracy_
         plats = sample_platforms(8, regime, generator=torch.Generator().manual_seed(seed)).platforms
         ds = gspfk.platforms.make_platform_dataset(plats, 100, seed=seed)
         pos, rot = model.predict(ds.leg_lengths_mm, ds.hinge_points_mm())
-        m = gspfk.metrics.pose_metrics(pos, rot, ds.position_mm, ds.rotation)
+        m = gspfk.learning.metrics.pose_metrics(pos, rot, ds.position_mm, ds.rotation)
         rec = info["platform_metrics"][regime]
         for key in ("trans_median_mm", "rot_median_deg"):
             assert m[key] <= 1.3 * rec[key] + 1e-3, (regime, key, m[key], rec[key])
         # the hybrid on one of them: exact, with the model's start on the platform's own geometry
         sel = ds.platform_index == 0
         sol = gspfk.forward_kinematics(plats[0], ds.leg_lengths_mm[sel], init=model, tol_mm=1e-9)
-        err = gspfk.metrics.pose_errors(sol.position_mm, sol.rotation, ds.position_mm[sel], ds.rotation[sel])
+        err = gspfk.learning.metrics.pose_errors(sol.position_mm, sol.rotation, ds.position_mm[sel], ds.rotation[sel])
         assert bool(((err.euclid_mm < 1e-6) | sol.ambiguous).all())
 
 

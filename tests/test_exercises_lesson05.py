@@ -5,8 +5,8 @@ import torch
 
 from gspfk.course import lesson05
 from gspfk.course.solutions import lesson05 as sol
-from gspfk.losses import pose_loss, rotation_loss, translation_loss
-from gspfk.metrics import pose_metrics
+from gspfk.learning.metrics import pose_metrics
+from gspfk.nn.losses import pose_loss, rotation_loss, translation_loss
 
 
 # ---------------------------------------------------------------- eq. (20)

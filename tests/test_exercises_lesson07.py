@@ -5,10 +5,10 @@ from statistics import NormalDist
 
 import pytest
 
-from gspfk.ablations import mean_interval, t_quantile, welch_interval
 from gspfk.course import lesson07
 from gspfk.course.solutions import lesson07 as sol
-from gspfk.train import steps_per_epoch
+from gspfk.learning.train import steps_per_epoch
+from gspfk.report.ablations import mean_interval, t_quantile, welch_interval
 
 
 def _mean_sd(xs, ddof=1):

@@ -140,8 +140,8 @@ def test_warm_started_trajectory():
 
 
 def test_model_and_checkpoint_initialisers(tmp_path):
+    from gspfk.learning.train import TrainConfig, train
     from gspfk.nn import build_model
-    from gspfk.train import TrainConfig, train
 
     geom, x, R, legs = _data(20, seed=9)
     model = build_model("mlp-1", width=16).eval()

@@ -10,12 +10,15 @@ import pytest
 import torch
 
 import gspfk
-from gspfk import fk, fk_numpy, fk_policy, newton_kernel, settings, workspace
+from gspfk import settings, workspace
 from gspfk.data import DatasetSpec
+from gspfk.solver import fk, newton_kernel
+from gspfk.solver import policy as fk_policy
+from gspfk.solver import single as fk_numpy
 
 PKG = Path(gspfk.__file__).resolve().parent
-ROOM = ["fk", "fk_init", "fk_numpy", "fk_policy", "newton", "newton_kernel", "workspace", "geometry", "ik",
-        "calibration", "data", "settings"]  # fmt: skip
+ROOM = ["solver/fk", "solver/initial", "solver/single", "solver/policy", "solver/nearby", "solver/newton",
+        "solver/newton_kernel", "workspace", "geometry", "ik", "calibration", "data", "settings"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", ROOM)
@@ -25,7 +28,7 @@ def test_room_modules_and_functions_are_short(name):
     for node in ast.walk(ast.parse(src)):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             n = node.end_lineno - node.lineno + 1
-            assert n <= 80, f"gspfk.{name}.{node.name} has {n} lines"
+            assert n <= 80, f"gspfk/{name}.py: {node.name} has {n} lines"
 
 
 @pytest.mark.parametrize("name", [n for n in ROOM if n != "settings"])
@@ -110,7 +113,7 @@ def test_table1_has_one_home_and_the_sampler_uses_it():
 
 
 def test_success_mask_is_documented_in_metrics_and_importable_from_the_core():
-    from gspfk import metrics
+    from gspfk.learning import metrics
 
     assert metrics.success_mask is gspfk.success_mask is fk_policy.success_mask is fk.success_mask
     assert metrics.SuccessMasks is gspfk.SuccessMasks

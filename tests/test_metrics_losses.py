@@ -3,7 +3,9 @@ import math
 import pytest
 import torch
 
-from gspfk import losses, metrics, rotations
+from gspfk import rotations
+from gspfk.learning import metrics
+from gspfk.nn import losses
 
 
 def test_pose_metrics_by_hand():

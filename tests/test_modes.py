@@ -1,12 +1,13 @@
-"""Certified all-solutions FK: parameter homotopy over the 40 complex solutions (gspfk.modes_solve)."""
+"""Certified all-solutions FK: parameter homotopy over the 40 complex solutions (gspfk.modes.homotopy)."""
 
 import numpy as np
 import pytest
 import torch
 
 import gspfk
-from gspfk import modes_solve, modes_start
-from gspfk.assembly import assembly_modes
+from gspfk.modes import homotopy as modes_solve
+from gspfk.modes import start as modes_start
+from gspfk.modes.assembly import assembly_modes
 from gspfk.platforms import dietmaier_1998
 from gspfk.rotations import geodesic_angle
 
@@ -149,7 +150,7 @@ def test_uncertified_sets_fall_back_to_the_search(monkeypatch):
 
 
 def test_real_mode_count_map_over_a_slice_of_the_table1_box():
-    from gspfk.modes_map import real_mode_count_map
+    from gspfk.modes.map import real_mode_count_map
 
     m = real_mode_count_map(PAPER, ("x", "rz"), (5, 3))
     assert m.n_real.shape == (5, 3) and m.values_a.shape == (5,) and float(m.values_b[-1]) == 30.0

@@ -7,8 +7,8 @@ import pytest
 import torch
 from torch import nn
 
+from gspfk.learning.optim import NS_COEFFICIENTS, MuonWithAdamW, muon_parameter_groups, newton_schulz_orthogonalize
 from gspfk.nn.models import ResMLP
-from gspfk.optim import NS_COEFFICIENTS, MuonWithAdamW, muon_parameter_groups, newton_schulz_orthogonalize
 
 
 def _run(opt_factory, steps=5, seed=0):
@@ -123,8 +123,8 @@ def test_newton_schulz_of_a_stack_is_matrix_by_matrix(shape, dtype):
 
 def test_stacked_groups_give_muon_the_graph_weights():
     from gspfk import GSPGeometry
+    from gspfk.learning.config import make_optimizer
     from gspfk.nn.models import build_model
-    from gspfk.train_config import make_optimizer
 
     model = build_model("gct-fkp-small", GSPGeometry.paper())
     plain, _ = muon_parameter_groups(model)

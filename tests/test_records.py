@@ -5,10 +5,10 @@ import json
 from pathlib import Path
 
 from gspfk import paper
-from gspfk.losses import DEFAULT_BETA
-from gspfk.reproduce import ABLATIONS_RECORD, TABLE6_RUNS, TABLE7_RUNS, ablation_record, shipped_ablations
-from gspfk.train import PRESETS, TrainConfig
-from gspfk.weights import PRETRAINED
+from gspfk.learning.train import PRESETS, TrainConfig
+from gspfk.learning.weights import PRETRAINED
+from gspfk.nn.losses import DEFAULT_BETA
+from gspfk.report.reproduce import ABLATIONS_RECORD, TABLE6_RUNS, TABLE7_RUNS, ablation_record, shipped_ablations
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,7 +46,7 @@ def test_the_package_carries_the_ablation_runs_of_the_committed_report():
 def test_the_shipped_weights_carry_their_training_curves():
     for name, info in PRETRAINED.items():
         h = info["history"]
-        if info.get("conditioned"):  # trained by steps (gspfk.train_platforms): a row per eval_every steps
+        if info.get("conditioned"):  # trained by steps (gspfk.learning.train_platforms): a row per eval_every steps
             assert h[-1]["step"] == info["steps"], name
             keys = {"wall_s", "calibration_trans_median_mm", "design_rot_median_deg"}  # per regime, unseen platforms
         else:

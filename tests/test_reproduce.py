@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-import gspfk.reproduce as rp
+import gspfk.report.reproduce as rp
 from gspfk.settings import intra_op_threads
 
 pytestmark = pytest.mark.slow

@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from gspfk import cli
+from gspfk.learning.train import CheckpointMismatchError, TrainConfig, evaluate, load_checkpoint, steps_per_epoch, train
 from gspfk.nn import build_model
-from gspfk.train import CheckpointMismatchError, TrainConfig, evaluate, load_checkpoint, steps_per_epoch, train
 
 TINY = dict(model_kwargs={"hidden": 32, "blocks": 1}, n_total=2500, n_eval=500, batch_size=100, lr=2e-3)
 
@@ -278,7 +278,7 @@ def test_trainers_run_with_subnormals_flushed(trainer, monkeypatch):
 
     if not torch.set_flush_denormal(False):
         pytest.skip("this CPU cannot flush subnormal floats")
-    module = importlib.import_module(f"gspfk.{trainer}")
+    module = importlib.import_module(f"gspfk.learning.{trainer}")
     monkeypatch.setattr(module, "_train", lambda *a, **k: flush_denormal_enabled())
     assert getattr(module, trainer)() is True
     assert flush_denormal_enabled() is False

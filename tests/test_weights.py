@@ -6,9 +6,9 @@ import pytest
 import torch
 
 import gspfk
+from gspfk.learning.train import CheckpointMismatchError
+from gspfk.learning.weights import PRETRAINED, load_pretrained, save_pretrained
 from gspfk.nn import TINY_KWARGS, build_model, model_family
-from gspfk.train import CheckpointMismatchError
-from gspfk.weights import PRETRAINED, load_pretrained, save_pretrained
 
 
 @pytest.mark.parametrize("name", ["gct-fkp", "mlp-1", "resmlp"])

@@ -4,7 +4,7 @@
     python -m tools.make_any_platform --from-study mlp-any-s0   # ship a finished run of the study
 
 The run is ``resmlp-any`` (:mod:`gspfk.nn.conditioned`) on the default platform splits
-(:class:`gspfk.platform_data.PlatformSplitSpec`: 2,000 calibration and 2,000 design platforms, 64 Table
+(:class:`gspfk.platforms.data.PlatformSplitSpec`: 2,000 calibration and 2,000 design platforms, 64 Table
 1 poses each), with the study's recipe (``benchmarks/bench_platforms.py``: Muon + AdamW, one-cycle to
 2e-3, clipping at 1, batch 512), for longer. It lives in ``runs/any-platform`` (checkpointed every
 ``eval_every`` steps, so the same command resumes it). When it has finished, it is evaluated on the
@@ -27,12 +27,12 @@ import torch
 
 from benchmarks._common import RESULTS, machine
 from benchmarks.bench_platforms import RECIPE, hybrid_counts
-from gspfk.checkpoint import read_checkpoint
+from gspfk.learning.checkpoint import read_checkpoint
+from gspfk.learning.train_platforms import PlatformTrainConfig, evaluate_platforms, train_platforms
+from gspfk.learning.weights import PRETRAINED_DIR, save_pretrained
 from gspfk.nn import build_model
 from gspfk.paper import TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
-from gspfk.platform_data import load_or_make_platform_splits
-from gspfk.train_platforms import PlatformTrainConfig, evaluate_platforms, train_platforms
-from gspfk.weights import PRETRAINED_DIR, save_pretrained
+from gspfk.platforms.data import load_or_make_platform_splits
 
 NAME = "any-platform"
 

@@ -23,11 +23,11 @@ import torch
 
 import gspfk
 from benchmarks._common import RESULTS, machine
-from gspfk.checkpoint import HISTORY_KEYS, validate_metadata
-from gspfk.metrics import pose_errors
+from gspfk.learning.checkpoint import HISTORY_KEYS, validate_metadata
+from gspfk.learning.metrics import pose_errors
+from gspfk.learning.train import TrainConfig, train
+from gspfk.learning.weights import PRETRAINED_DIR, save_pretrained
 from gspfk.paper import SECTION_4_3, TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
-from gspfk.train import TrainConfig, train
-from gspfk.weights import PRETRAINED_DIR, save_pretrained
 
 #: name -> (preset, overrides) of every shipped model. What each took to train is its record:
 #: ``train_wall_s`` and ``machine`` in ``gspfk/pretrained/NAME.json``.

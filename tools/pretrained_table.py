@@ -29,7 +29,7 @@ def _row3(m: dict) -> tuple[str, str, str, str]:
 
 
 def table() -> str:
-    weights = importlib.import_module("gspfk.weights")
+    weights = importlib.import_module("gspfk.learning.weights")
     lines = [HEADER]
     for name, info in sorted(weights.PRETRAINED.items()):
         m, mach = info["metrics"], info.get("machine", {})

@@ -2,8 +2,8 @@
 
     python -m tools.ship_ablations [DIR]   (default benchmarks/results/reproduce)
 
-Writes ``gspfk/records/ablations-cpu.json`` (:data:`gspfk.reproduce.ABLATIONS_RECORD`), which an
-installed gspfk carries: lesson 07 reads it through :func:`gspfk.reproduce.shipped_ablations`.
+Writes ``gspfk/records/ablations-cpu.json`` (:data:`gspfk.report.reproduce.ABLATIONS_RECORD`), which an
+installed gspfk carries: lesson 07 reads it through :func:`gspfk.report.reproduce.shipped_ablations`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from gspfk.data import atomic_write
-from gspfk.reproduce import ABLATIONS_RECORD, ablation_record
+from gspfk.report.reproduce import ABLATIONS_RECORD, ablation_record
 
 
 def main(argv=None) -> None:

@@ -7,7 +7,7 @@ from statistics import NormalDist
 
 import torch
 
-from ..ablations import t_quantile
+from ..report.ablations import t_quantile
 from .checking import Case, Exercise, Mistake, allclose, register
 from .solutions import lesson07 as solutions
 

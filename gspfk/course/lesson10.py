@@ -9,9 +9,9 @@ import torch
 
 from ..calibration import calibrate_from_fk, perturbed_geometry
 from ..data import make_dataset
-from ..fk import forward_kinematics
 from ..geometry import GSPGeometry
 from ..ik import inverse_kinematics
+from ..solver.fk import forward_kinematics
 from .checking import Case, Exercise, Mistake, allclose, register
 from .solutions import lesson10 as solutions
 

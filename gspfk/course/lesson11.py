@@ -9,7 +9,7 @@ from ..data import sample_poses
 from ..geometry import GSPGeometry
 from ..ik import inverse_kinematics, leg_jacobian
 from ..nn.conditioned import AnyPlatformResMLP
-from ..platforms import perturb_platform
+from ..platforms.family import perturb_platform
 from .checking import Case, Exercise, Mistake, allclose, register
 from .solutions import lesson11 as solutions
 

@@ -48,10 +48,10 @@ from ..data import FKDataset
 from ..geometry import GSPGeometry
 from ..graph import graph_geometric_message
 from ..ik import Pose
-from ..losses import DEFAULT_BETA
 from ..rotations import representation_to_matrix
 from .base import PoseRegressor
 from .layers import ChebGConv, MultiHeadAttention, SemGConv
+from .losses import DEFAULT_BETA
 
 __all__ = ["AUTHORS_PARAMETER_COUNT", "GCTFKPAuthors", "authors_hop_adjacency", "authors_input_order"]
 

@@ -30,12 +30,12 @@ import torch
 from torch import nn
 
 from ..data import FKDataset
-from ..fk_init import Predictor  # noqa: F401 (the contract lives in the core, beside the solver; importable here)
 from ..ik import Pose, check_leg_lengths
-from ..losses import DEFAULT_BETA, pose_loss
 from ..rotations import orthonormalize
+from ..solver.initial import Predictor  # noqa: F401 (the contract lives in the core, beside the solver; importable here)
+from .losses import DEFAULT_BETA, pose_loss
 
-__all__ = ["PoseRegressor", "count_parameters"]  # (Predictor: documented in gspfk.fk_init)
+__all__ = ["PoseRegressor", "count_parameters"]  # (Predictor: documented in gspfk.solver.initial)
 
 
 def count_parameters(model: nn.Module) -> int:
@@ -115,7 +115,7 @@ class PoseRegressor(nn.Module):
             leg_lengths_mm: ``(..., 6)`` leg lengths, mm, any floating dtype and device.
             batch_size: poses per chunk (default :attr:`inference_chunk`).
             geometry: ignored: a one-platform model knows its platform (the grown contract of
-                :class:`~gspfk.fk_init.Predictor`; a conditioned model, :mod:`gspfk.nn.conditioned`,
+                :class:`~gspfk.solver.initial.Predictor`; a conditioned model, :mod:`gspfk.nn.conditioned`,
                 requires it).
 
         Returns:

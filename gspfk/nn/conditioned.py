@@ -85,7 +85,7 @@ class ConditionedRegressor(PoseRegressor):
     ``feature_shift`` and ``feature_scale`` (shaped like one pose's features).
     """
 
-    #: :func:`gspfk.fk.forward_kinematics` passes its ``geom`` to ``predict`` when this is ``True``.
+    #: :func:`gspfk.solver.fk.forward_kinematics` passes its ``geom`` to ``predict`` when this is ``True``.
     needs_geometry: bool = True
     inference_chunk = 4096
     rotation = "9d"

@@ -22,12 +22,12 @@ from torch import nn
 from ..data import FKDataset
 from ..geometry import GSPGeometry
 from ..ik import Pose, leg_displacements
-from ..losses import DEFAULT_BETA, mse_pose_loss
 from ..rotations import rotation_euler_to_matrix
 from .authors import GCTFKPAuthors
 from .base import PoseRegressor
 from .conditioned import AnyPlatformGCTFKP, AnyPlatformMLP, AnyPlatformResMLP
 from .gctfkp import GCTFKP  # (documented in gspfk.nn.gctfkp; importable from here as before)
+from .losses import DEFAULT_BETA, mse_pose_loss
 from .resmlp import ResMLP  # (documented in gspfk.nn.resmlp; importable from here as before)
 
 __all__ = [
@@ -116,7 +116,8 @@ class ModelSpec:
         defaults: the constructor arguments that make this name (``{"blocks": 2}`` for ``gct-fkp-small``).
         tiny: constructor overrides that make it tiny (the trainer's ``fast`` preset).
         conditioned: ``predict`` takes the platform too (:mod:`gspfk.nn.conditioned`); such models
-            train on many platforms (:mod:`gspfk.train_platforms`), not with :func:`gspfk.train.train`.
+            train on many platforms (:mod:`gspfk.learning.train_platforms`), not with
+            :func:`gspfk.learning.train.train`.
     """
 
     family: str

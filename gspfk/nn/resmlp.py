@@ -12,9 +12,9 @@ from torch import nn
 from ..data import FKDataset
 from ..geometry import GSPGeometry
 from ..ik import Pose
-from ..losses import DEFAULT_BETA
 from ..rotations import representation_dim, representation_to_matrix
 from .base import PoseRegressor
+from .losses import DEFAULT_BETA
 
 __all__ = ["ResMLP", "ResidualBlock"]
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import torch
 
-from gspfk.train import TrainConfig, train
+from gspfk.learning.train import TrainConfig, train
 
 out = Path(sys.argv[1])
 cache = Path(sys.argv[2])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ...ablations import t_quantile
+from ...report.ablations import t_quantile
 
 
 def seed_mean_interval(values: list[float], level: float = 0.95) -> tuple[float, float]:
@@ -37,7 +37,7 @@ def welch_difference_interval(a: list[float], b: list[float], level: float = 0.9
 def equal_step_budget(steps: int, n_total: int, batch_size: int, train_fraction: float = 0.8) -> int:
     """The fewest epochs whose optimiser steps reach ``steps`` when ``n_total`` poses are split
     ``train_fraction`` : rest and the training split is cut into batches of ``batch_size`` (a last
-    batch of a single pose joins the one before it, as :func:`gspfk.train.steps_per_epoch`)."""
+    batch of a single pose joins the one before it, as :func:`gspfk.learning.train.steps_per_epoch`)."""
     n_train = int(round(n_total * train_fraction))
     per_epoch = math.ceil(n_train / batch_size)
     if per_epoch > 1 and n_train % batch_size == 1:

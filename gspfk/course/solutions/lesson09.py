@@ -6,10 +6,10 @@ from __future__ import annotations
 import torch
 
 from ...data import sample_poses
-from ...fk import forward_kinematics
 from ...geometry import GSPGeometry
 from ...ik import inverse_kinematics
 from ...rotations import geodesic_angle
+from ...solver.fk import forward_kinematics
 
 #: The 8 poses of ``sample_poses(100_000, seed 0)`` whose leg Jacobian has the largest condition
 #: number (``tests/test_exercises_lesson09.py`` recomputes the list).

@@ -6,8 +6,8 @@ import torch
 
 from ...calibration import calibrate_from_fk
 from ...data import make_dataset
-from ...fk import forward_kinematics
 from ...geometry import GSPGeometry
+from ...solver.fk import forward_kinematics
 
 
 def lm_step(J: torch.Tensor, r: torch.Tensor, lam: float) -> torch.Tensor:

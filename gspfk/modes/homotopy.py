@@ -1,0 +1,273 @@
+"""All 40 complex forward-kinematics solutions of a 6-6 platform by parameter homotopy, certified.
+
+Method (coefficient-parameter continuation, Morgan & Sommese 1989, in the Study-coordinate
+formulation of :mod:`gspfk.modes.track`):
+
+1. **One generic start system, once** (:mod:`gspfk.modes.start`): random complex hinge points and
+   legs with all 40 solutions, found by monodromy and stored as package data.
+2. **One start per platform.** The 40 start paths are tracked to the platform's real hinge points
+   with random complex legs (cached per geometry for the process).
+3. **Every leg set.** The paths of step 2 are tracked to the real legs (the gamma trick), in
+   one batched compiled call for many leg sets; failed paths are retried with a new gamma.
+
+The certificate. A parameter homotopy's endpoints include every isolated solution of its target,
+and no member of a family has more nonsingular isolated solutions than a generic member. Step 2
+counts the platform's generic number ``n_generic``: the finite endpoints of the 40 paths from the
+generic start system, verified only where every other path ran to infinity (``e . e -> 0``, a
+rotation no real pose has). For leg sets of that platform, ``n_generic`` endpoints that are finite
+(``|e . e| / |e|^2 > 1e-8``), nonsingular (the Jacobian's pivot ratio above ``1e-12``), solve the
+system to ``1e-9`` (scaled units) after Newton and are pairwise distinct (``1e-6`` relative) are
+*all* the solutions: every real assembly mode is among them, and a leg set with none has no real
+pose at all. Where a path fails, two endpoints meet (after retries with new gammas), or the legs
+are singular (a double mode on det J = 0), ``complete`` is False. This is a numerical certificate
+(floating-point tests, not interval arithmetic or Smale's alpha theory).
+
+Counts measured: 40 for random general and random planar platforms (all real on Dietmaier's); 28
+for the paper's (its hexagons are mirror-symmetric about one plane; 12 paths run to ``e . e = 0``).
+
+Planar base and top: the reflection through the base plane maps solutions to solutions
+(``_mirror``), so they come in mirror pairs and only one of each pair is tracked (half the work).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .start import N_SOLUTIONS, _crand, _gammas, _qmul, leg_params, start_system
+from .track import track
+
+__all__ = ["HomotopyResult", "N_SOLUTIONS", "PlatformStart", "platform_start", "solve_all"]
+
+
+def _plane(points):
+    """``(unit normal, offset)`` of the plane through ``points (6, 3)``, or None where they are not coplanar."""
+    c = points.mean(0)
+    _, sv, vt = np.linalg.svd(points - c)
+    return (vt[-1], float(vt[-1] @ c)) if sv[-1] <= 1e-9 * max(sv[0], 1e-300) else None
+
+
+def _mirror(Z, mirror, patch):
+    """The reflection of solutions ``Z (..., 8)`` through a planar base, for a planar top.
+
+    With ``c -> M_b c + m_b`` the reflection in the base plane and ``b -> M_t b + m_t`` the one in
+    the top plane (which fixes the top points), the pose ``(R, x)`` maps to
+    ``(M_b R M_t, M_b (R m_t + x) + m_b)``; in Study coordinates that is linear:
+    ``e' = q_b e q_t``, ``g' = -q_b (g + e m_t / 2) q_t + m_b e' / 2`` (``q`` the unit normals as
+    pure quaternions), rescaled to the chart. ``mirror`` is the map's ``(8, 8)`` matrix ``W``
+    (``z' ~ z W``, from :func:`_mirror_matrix`).
+    """
+    out = Z @ mirror
+    return out / (out[..., :4] @ patch)[..., None]
+
+
+def _mirror_matrix(qb, qt, mb, mt):
+    """The linear map of ``_mirror`` as a matrix: its rows are the images of the unit vectors."""
+    E = np.eye(8, dtype=np.complex128)
+    e, g = E[:, :4], E[:, 4:]
+    e2 = _qmul(_qmul(qb, e), qt)
+    return np.concatenate([e2, -_qmul(_qmul(qb, g + _qmul(e, mt) / 2), qt) + _qmul(mb, e2) / 2], -1)
+
+
+@dataclass
+class PlatformStart:
+    """Step 2's result for one platform.
+
+    Attributes:
+        scale_mm: lengths are divided by it in the system.
+        base: ``(6, 3)`` base hinge points over the scale.
+        top: ``(6, 3)`` top hinge points, relative to the pivot, over the scale.
+        params: ``(6, 7)`` complex, the start parameters (complex legs).
+        solutions: ``(n, 8)`` complex, the finite solutions for ``params``.
+        n_generic: ``n`` where every one of the 40 paths from the generic start system ended at one
+            of these solutions or at infinity (``e . e -> 0``): the verified number of finite
+            solutions of this platform for generic legs (40 for a general platform, 28 for the
+            paper's). ``-1`` where that could not be verified: nothing is then certified.
+        mirror: the ``(8, 8)`` matrix of ``_mirror`` for planar base and top, else None.
+        tracked: indices into ``solutions``, the paths tracked for each leg set.
+        partner: for a mirror platform the partner (reflection) of each tracked path, else empty.
+    """
+
+    scale_mm: float
+    base: np.ndarray
+    top: np.ndarray
+    params: np.ndarray
+    solutions: np.ndarray
+    n_generic: int
+    mirror: np.ndarray | None
+    tracked: np.ndarray
+    partner: np.ndarray
+
+
+_PLATFORMS: dict[bytes, PlatformStart] = {}
+
+
+def _generic_count(S, P, rng, tries: int = 4):
+    """Track the 40 generic start solutions to parameters ``P``; returns ``(finite solutions, verified)``."""
+    Z, todo = S["solutions"], np.arange(N_SOLUTIONS)
+    keep, at_inf = np.zeros((0, 8), np.complex128), np.zeros(N_SOLUTIONS, bool)
+    for _ in range(tries):
+        n = todo.size
+        gam = np.full(n, _gammas(rng, 1)[0])
+        Z1, st, _, res, ratio = track(Z[todo], S["params"][None], P[None], np.zeros(n, np.int64), np.zeros(n, np.int64),
+                                      gam, S["patch"])  # fmt: skip
+        e = Z1[:, :4]
+        fin = np.abs((e * e).sum(-1)) / (np.abs(e) ** 2).sum(-1)
+        ok = (st == 0) & (res < 1e-9) & (ratio > 1e-12) & (fin > 1e-6)
+        inf = (st != 0) & (fin < 1e-3) & (np.abs(Z1).max(-1) > 5.0)  # ran off towards the null cone
+        at_inf[todo[inf]] = True
+        done = ok | inf
+        for i in np.flatnonzero(ok):
+            if not keep.shape[0] or np.abs(keep - Z1[i]).max(-1).min() > 1e-6 * (1 + np.abs(Z1[i]).max()):
+                keep = np.concatenate([keep, Z1[i : i + 1]])
+            else:
+                done[i] = False  # two paths met: jumped, try again
+        todo = todo[~done]
+        if todo.size == 0:
+            break
+    return keep, todo.size == 0 and keep.shape[0] + int(at_inf.sum()) == N_SOLUTIONS
+
+
+def _pairs(Z, mirror, patch):
+    """``(tracked, partner)``: one solution of each mirror pair and its partner (empty where unpaired)."""
+    M = _mirror(Z, mirror, patch)
+    d = np.abs(M[:, None] - Z[None]).max(-1)
+    j = d.argmin(-1)
+    if not (np.sort(j) == np.arange(len(Z))).all() or (j == np.arange(len(Z))).any() or (d.min(-1) > 1e-6).any():
+        return np.arange(len(Z)), np.zeros(0, np.int64)
+    rep = np.array([i for i in range(len(Z)) if i < j[i]])
+    return rep, j[rep]
+
+
+def platform_start(base_mm: np.ndarray, top_rel_mm: np.ndarray) -> PlatformStart:
+    """Step 2 for the platform with base points ``(6, 3)`` and top points relative to the pivot
+    ``(6, 3)`` (mm), cached for the process. Deterministic (fixed seeds)."""
+    key = np.concatenate([base_mm, top_rel_mm]).astype(np.float64).tobytes()
+    if key in _PLATFORMS:
+        return _PLATFORMS[key]
+    S = start_system()
+    rng = np.random.default_rng(1)
+    scale = float(max(np.linalg.norm(base_mm, axis=1).max(), np.linalg.norm(top_rel_mm, axis=1).max()))
+    base, top = base_mm / scale, top_rel_mm / scale
+    home_sq = ((top - base) ** 2).sum(-1)
+    P = leg_params(base, top, home_sq.mean() * (1 + 0.5 * _crand(rng, 6)))
+    sols, verified = _generic_count(S, P, rng)
+    pb, pt = _plane(base), _plane(top)
+    mirror = None
+    if pb is not None and pt is not None:
+        q = [np.concatenate([[0.0], v[0]]).astype(np.complex128) for v in (pb, pt)]
+        m = [np.concatenate([[0.0], 2 * v[1] * v[0]]).astype(np.complex128) for v in (pb, pt)]
+        mirror = _mirror_matrix(q[0], q[1], m[0], m[1])
+    tracked, partner = (np.arange(len(sols)), np.zeros(0, np.int64))
+    if mirror is not None and len(sols):
+        tracked, partner = _pairs(sols, mirror, S["patch"])
+    out = PlatformStart(scale, base, top, P, sols, len(sols) if verified else -1, mirror, tracked, partner)
+    if len(_PLATFORMS) >= 16:
+        _PLATFORMS.pop(next(iter(_PLATFORMS)))
+    _PLATFORMS[key] = out
+    return out
+
+
+@dataclass
+class HomotopyResult:
+    """The ``K`` finite endpoints of each of ``B`` leg sets (``K = n_generic`` of the platform).
+
+    Attributes:
+        position_mm: ``(B, K, 3)`` complex, the pose convention of :class:`gspfk.geometry.GSPGeometry`.
+        rotation: ``(B, K, 3, 3)`` complex (``R^T R = I`` over the complex numbers).
+        good: ``(B, K)`` bool: converged, finite, nonsingular, and not a duplicate of an earlier one.
+        real: ``(B, K)`` bool: good and real (imaginary parts below ``1e-8``).
+        complete: ``(B,)`` bool: ``K`` good endpoints and ``K`` verified (the certificate).
+        n_complex: ``(B,)`` int: the number of good endpoints (distinct complex solutions found).
+        n_generic: the platform's verified count (see :class:`PlatformStart`).
+    """
+
+    position_mm: np.ndarray
+    rotation: np.ndarray
+    good: np.ndarray
+    real: np.ndarray
+    complete: np.ndarray
+    n_complex: np.ndarray
+    n_generic: int
+
+
+def _poses(Z, ps: PlatformStart, pivot_mm):
+    """Complex ``(x_mm, R)`` of endpoints ``Z (..., 8)`` and ``|e . e| / |e|^2`` (0 at infinity)."""
+    e, g = Z[..., :4], Z[..., 4:]
+    ee = (e * e).sum(-1)
+    w, x, y, z = e[..., 0], e[..., 1], e[..., 2], e[..., 3]
+    R = np.stack([
+        w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z,
+    ], -1).reshape(Z.shape[:-1] + (3, 3)) / ee[..., None, None]  # fmt: skip
+    conj = e * np.array([1, -1, -1, -1])
+    t = 2 * _qmul(g, conj)[..., 1:] / ee[..., None]
+    return t * ps.scale_mm - pivot_mm, R, np.abs(ee) / (np.abs(e) ** 2).sum(-1)
+
+
+def _duplicates(Z, good, rel=1e-6, both=False):
+    """``(B, K)`` bool: good endpoints within ``rel`` of an earlier good endpoint of the same set
+    (``both``: of any other one, so that both ends of a meeting are tracked again)."""
+    nrm = (np.abs(Z) ** 2).sum(-1)
+    d2 = nrm[:, :, None] + nrm[:, None, :] - 2 * np.einsum("bik,bjk->bij", Z, Z.conj()).real
+    close = (d2 < (rel**2) * (1 + nrm[:, :, None])) & good[:, :, None] & good[:, None, :]
+    close = np.tril(close, -1)
+    return (close.any(-1) | close.any(-2)) if both else close.any(-1)
+
+
+def _repeated(Z, good, ps, patch):
+    """``(B, T)`` bool: tracked endpoints that meet another one or (mirror platforms) its reflection."""
+    if not ps.partner.size:
+        return _duplicates(Z, good, both=True)
+    T = Z.shape[1]
+    dup = _duplicates(np.concatenate([Z, _mirror(Z, ps.mirror, patch)], 1), np.concatenate([good, good], 1), both=True)
+    return dup[:, :T] | dup[:, T:]
+
+
+def _track_sets(ps, S, P1, B, rng, retries):
+    """Step 3's tracking: ``(Z (B, T, 8), good (B, T))`` for the platform's tracked start solutions."""
+    T = ps.tracked.size
+    start = np.repeat(ps.solutions[ps.tracked][None], B, 0).reshape(-1, 8)
+    Z = start.copy()
+    i1 = np.repeat(np.arange(B), T)
+    gam = np.repeat(_gammas(rng, B), T)
+    good = np.zeros(B * T, bool)
+    todo = np.arange(B * T)
+    for attempt in range(retries + 1):
+        Z1, st, _, res, ratio = track(start[todo], ps.params[None], P1, np.zeros(todo.size, np.int64), i1[todo],
+                                      gam[todo], S["patch"])  # fmt: skip
+        Z[todo] = Z1
+        good[todo] = (st == 0) & (res < 1e-9) & (ratio > 1e-12)
+        e = Z[:, :4]
+        fin = np.abs((e * e).sum(-1)) / (np.abs(e) ** 2).sum(-1)
+        good &= fin > 1e-8
+        good &= ~_repeated(Z.reshape(B, T, 8), good.reshape(B, T), ps, S["patch"]).reshape(-1)
+        todo = np.flatnonzero(~good)
+        if todo.size == 0 or attempt == retries:
+            break
+        gam[todo] = _gammas(rng, todo.size)
+    return Z.reshape(B, T, 8), good.reshape(B, T)
+
+
+def solve_all(base_mm, top_rel_mm, pivot_mm, legs_mm: np.ndarray, *, retries: int = 2, seed: int = 0) -> HomotopyResult:
+    """Steps 2-3: every finite complex solution of each leg set ``legs_mm (B, 6)`` (float64), certified.
+
+    On a mirror platform only one solution of each mirror pair is tracked; its reflection gives the
+    other (half the work)."""
+    ps = platform_start(base_mm, top_rel_mm)
+    S = start_system()
+    rng = np.random.default_rng(seed)
+    B = legs_mm.shape[0]
+    P1 = leg_params(ps.base, ps.top, (legs_mm / ps.scale_mm) ** 2)
+    Z, good = _track_sets(ps, S, P1, B, rng, retries)
+    if ps.partner.size:
+        Z = np.concatenate([Z, _mirror(Z, ps.mirror, S["patch"])], 1)
+        good = np.concatenate([good, good], 1)
+        good &= ~_duplicates(Z, good)
+    x, R, _ = _poses(Z, ps, pivot_mm)
+    imag = np.maximum(np.abs(R.imag).max((-1, -2)), np.abs(x.imag).max(-1) / ps.scale_mm)
+    n = good.sum(-1)
+    complete = (n == ps.n_generic) & (ps.n_generic > 0)
+    return HomotopyResult(x, R, good, good & (imag < 1e-8), complete, n, ps.n_generic)

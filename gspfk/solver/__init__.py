@@ -1,0 +1,32 @@
+"""The FK solver wing: leg lengths -> pose, exact to ``tol_mm``, with every answer's standing.
+
+* :mod:`~gspfk.solver.fk`: :func:`forward_kinematics` (the one entry point), :class:`FKSolution`,
+  :func:`solve_trajectory`, the backend choice;
+* :mod:`~gspfk.solver.initial`: initial values (``init="home"``, a pose, or any ``predict`` model);
+* :mod:`~gspfk.solver.policy`: the second tries and the ambiguity flag;
+* :mod:`~gspfk.solver.nearby`: the local search for a second solution the flag needs;
+* :mod:`~gspfk.solver.single`: :class:`SinglePoseSolver`, the float64 NumPy twin for one pose;
+* :mod:`~gspfk.solver.newton` and :mod:`~gspfk.solver.newton_kernel`: the batched Newton /
+  Levenberg-Marquardt loop, in torch and as one compiled numba kernel.
+
+It imports the core primitives only (geometry, rotations, ik, workspace, settings).
+"""
+
+from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
+from .nearby import nearby_modes
+from .newton import newton_solve
+from .policy import SuccessMasks, success_mask
+from .single import SinglePoseSolution, SinglePoseSolver
+
+__all__ = [
+    "FKSolution",
+    "SinglePoseSolution",
+    "SinglePoseSolver",
+    "SuccessMasks",
+    "forward_kinematics",
+    "initial_pose",
+    "nearby_modes",
+    "newton_solve",
+    "solve_trajectory",
+    "success_mask",
+]

@@ -1,0 +1,398 @@
+"""Forward kinematics (leg lengths -> pose): one entry point, :func:`forward_kinematics`.
+
+A batched Newton-Raphson solve on the six leg-length residuals with the analytic Jacobian of
+:mod:`gspfk.ik`, updating the rotation on SO(3) (``R <- exp([dw]x) R``, never on Euler angles),
+from initial values chosen by one contract (``init``, :mod:`gspfk.solver.initial`): ``"home"``,
+``"randn"``, a ``(position_mm, rotation)`` pair, or any object with ``predict(leg_lengths_mm) ->
+(position_mm, rotation)`` (a trained model of :mod:`gspfk.nn`, the paper's "learned initial value
++ Newton-Raphson" of section 4.4(b), or your own). This module never imports the learning stack.
+
+:func:`pick_backend` says which loop runs a call: the compiled kernel of :mod:`gspfk.solver.newton_kernel`
+(float64 CPU tensors, numba present), the torch loop of :mod:`gspfk.solver.newton`, or for one pose
+without gradient the one-pose shortcut (kernel, or the float64 NumPy twin
+:class:`gspfk.solver.single.SinglePoseSolver`). The second tries and the ambiguity flag are
+:mod:`gspfk.solver.policy`. :func:`solve_trajectory` warm-starts each step of a trajectory from the
+previous solution.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import numbers
+import warnings
+from dataclasses import dataclass, fields
+from typing import NamedTuple
+
+import torch
+
+from ..geometry import GSPGeometry
+from ..ik import (
+    SUPPORTED_DTYPES,
+    Pose,
+    as_rotation_matrix,
+    check_dtype,
+    check_leg_lengths,
+    check_position,
+    jacobian_from_vectors,
+    leg_vectors,
+)
+from ..rotations import matrix_to_quaternion, so3_exp
+from ..settings import intra_op_threads
+from ..workspace import TABLE1_BOX, WorkspaceBox
+from . import newton_kernel
+from .initial import initial_pose
+from .newton import METHODS, newton_solve
+from .policy import AMBIGUITY_DET as AMBIGUITY_DET  # (kept importable from here; home: fk_policy)
+from .policy import SINGULAR_DET as SINGULAR_DET
+from .policy import SuccessMasks as SuccessMasks
+from .policy import ambiguous_mask, second_tries
+from .policy import success_mask as success_mask  # (documented in gspfk.learning.metrics)
+from .single import _check_settings, solve_one_pose
+
+__all__ = ["Backend", "FKSolution", "forward_kinematics", "initial_pose", "pick_backend", "solve_trajectory"]
+
+
+@dataclass
+class FKSolution:
+    """Result of :func:`forward_kinematics`, batched like the leg lengths ``(...)``.
+
+    Attributes:
+        position_mm: ``(..., 3)``.
+        rotation: ``(..., 3, 3)``.
+        converged: ``(...)`` bool: the max leg residual of the solve fell below ``tol_mm``. A pose
+            with ``converged = False`` is the last iterate, *not* a solution.
+        iterations: ``(...)`` int: Newton steps of the solve that produced the returned pose (for a pose
+            solved again by a second try, that try's), at most ``max_iter``.
+        residual_mm: ``(...)`` ``max_i abs(l_i(pose) - l_i)`` over the six legs of the pose *as returned*
+            (in the dtype of the leg lengths), mm.
+        ambiguous: ``(...)`` bool: the leg lengths do not determine the pose here. Either another
+            solution with the same legs lies inside the workspace box (a few mm away, across the
+            singular surface det J = 0), or the pose sits on that surface (J numerically singular).
+            A few poses in 100,000 of the Table 1 box are ambiguous (``python -m benchmarks.bench_fk``
+            counts them); ``gspfk.assembly_modes`` lists every solution.
+    """
+
+    position_mm: torch.Tensor
+    rotation: torch.Tensor
+    converged: torch.Tensor
+    iterations: torch.Tensor
+    residual_mm: torch.Tensor
+    ambiguous: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        if self.ambiguous is None:
+            self.ambiguous = torch.zeros_like(self.converged)
+
+    @property
+    def quaternion(self) -> torch.Tensor:
+        """``(..., 4)`` wxyz."""
+        return matrix_to_quaternion(self.rotation)
+
+    @property
+    def pose(self) -> Pose:
+        """``(position_mm, rotation)``."""
+        return Pose(self.position_mm, self.rotation)
+
+    def __len__(self) -> int:
+        return self.converged.numel()
+
+    def __repr__(self) -> str:
+        n = self.converged.numel()
+        k = int(self.converged.sum())
+        a = int(self.ambiguous.sum())
+        it = self.iterations.double().mean().item() if n else float("nan")
+        return (
+            f"FKSolution(batch={tuple(self.converged.shape)}, converged={k}/{n}, ambiguous={a}, "
+            f"mean_iterations={it:.2f})"
+        )
+
+
+# ---------------------------------------------------------------------------- backend
+#: Batches up to this many poses are solved with one intra-op thread by default (``threads=None``):
+#: small tensors gain nothing from a second thread and lose much beside a busy process
+#: (``python -m benchmarks.bench_fk``).
+SMALL_SOLVE_POSES = 16384
+
+
+def _thread_policy(fn):
+    """Run ``fn`` on the intra-op threads its ``threads`` keyword asks for: ``None``, one thread up
+    to ``SMALL_SOLVE_POSES`` poses and torch's setting above; an integer >= 1, that many. The
+    whole call (checks, solve, box and ambiguity tests) runs inside; ``fn`` never sees ``threads``."""
+
+    @functools.wraps(fn)
+    def wrapper(geom, leg_lengths_mm, *args, threads=None, **kwargs):
+        if threads is None:
+            n = leg_lengths_mm.numel() // 6 if isinstance(leg_lengths_mm, torch.Tensor) else 0
+            threads = 1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()
+        elif isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
+            raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
+        with intra_op_threads(int(threads)):
+            return fn(geom, leg_lengths_mm, *args, **kwargs)
+
+    return wrapper
+
+
+class Backend(NamedTuple):
+    """What :func:`pick_backend` chose: ``one_pose`` (the one-pose shortcut, which hands a pose it
+    cannot vouch for to the batched solve) and ``loop``: ``"kernel"``, ``"numpy"`` or ``"torch"``."""
+
+    one_pose: bool
+    loop: str
+
+
+def pick_backend(
+    leg_lengths_mm: torch.Tensor,
+    init="home",
+    *,
+    method: str = "newton",
+    dtype: torch.dtype | None = torch.float64,
+    max_iter: int = 50,
+    needs_grad: bool = False,
+) -> Backend:
+    """The loop that runs a :func:`forward_kinematics` call (arguments as there).
+
+    * One pose ``(6,)``, no gradient, ``method="newton"`` in float64 on the CPU, from home or a
+      one-pose ``(position (3,), rotation)`` pair: the one-pose shortcut of
+      :func:`gspfk.solver.single.solve_one_pose`, through the compiled kernel (``"kernel"``) or, with numba
+      absent or off, the NumPy twin (``"numpy"``). A pose it hands back takes the batched path.
+    * Everything else is batched: the compiled kernel for ``method="newton"`` on float64 CPU
+      tensors with numba on, the torch loop (``"torch"``) otherwise. Second tries (Levenberg-
+      Marquardt) and the ambiguity search always run the torch loop.
+    """
+    cdtype = leg_lengths_mm.dtype if dtype is None else dtype
+    kernel = newton_kernel.enabled()
+    cpu64 = method == "newton" and leg_lengths_mm.device.type == "cpu" and cdtype == torch.float64
+    one = leg_lengths_mm.dim() == 1 and cpu64 and not needs_grad and max_iter >= 1 and _one_pose_start(init)
+    if one:
+        return Backend(True, "kernel" if kernel else "numpy")
+    return Backend(False, "kernel" if kernel and cpu64 else "torch")
+
+
+def _one_pose_start(init) -> bool:
+    """``"home"``, or a ``(position (3,), rotation (3, 3) | (4,))`` pair of CPU tensors for one pose."""
+    if isinstance(init, str):
+        return init == "home"
+    return (
+        isinstance(init, (tuple, list))
+        and len(init) == 2
+        and all(isinstance(t, torch.Tensor) and t.device.type == "cpu" and not t.requires_grad for t in init)
+        and tuple(init[0].shape) == (3,)
+        and tuple(init[1].shape) in ((3, 3), (4,))
+    )
+
+
+def _check_arguments(leg_lengths_mm, *, tol_mm, max_iter, method, dtype, det_min, damping) -> None:
+    if isinstance(leg_lengths_mm, torch.Tensor) and tuple(leg_lengths_mm.shape) == (6,):
+        check_dtype(leg_lengths_mm, "leg_lengths_mm")  # (values: the one-pose path checks them in NumPy)
+    else:
+        check_leg_lengths(leg_lengths_mm)
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    _check_settings(tol_mm, max_iter)
+    if dtype is not None and dtype not in SUPPORTED_DTYPES:
+        raise ValueError(f"dtype must be None, torch.float32 or torch.float64, got {dtype}")
+    for name, v, low in (("det_min", det_min, 0.0), ("damping", damping, 1e-300)):
+        if isinstance(v, bool) or not (isinstance(v, numbers.Real) and low <= v < math.inf):
+            raise ValueError(f"{name} must be a finite number >= {low:g}, got {v!r}")
+
+
+def _needs_grad(geom: GSPGeometry, leg_lengths_mm: torch.Tensor) -> bool:
+    return torch.is_grad_enabled() and (
+        leg_lengths_mm.requires_grad
+        or any(t.requires_grad for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
+    )
+
+
+# ---------------------------------------------------------------------------- the entry point
+@_thread_policy
+def forward_kinematics(
+    geom: GSPGeometry,
+    leg_lengths_mm: torch.Tensor,
+    init="home",
+    *,
+    tol_mm: float = 1e-4,
+    max_iter: int = 50,
+    method: str = "newton",
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype | None = torch.float64,
+    box: WorkspaceBox | None = TABLE1_BOX,
+    det_min: float = 1e-8,
+    damping: float = 1e-3,
+    threads: int | None = None,
+) -> FKSolution:
+    """Solve the FKP: the pose whose six leg lengths are ``leg_lengths_mm``.
+
+    Every pose of the batch stops as soon as its max leg residual is below ``tol_mm`` (it then no
+    longer moves), when ``max_iter`` steps are spent, or when a step is not finite or runs off.
+
+    Args:
+        geom: the platform.
+        leg_lengths_mm: ``(..., 6)`` target leg lengths of eq. (3), mm, positive, float32 or
+            float64 (add the home lengths to displacements first,
+            :func:`gspfk.ik.leg_lengths_from_displacements`).
+        init: initial values, see the module docstring (``"home"`` by default).
+        tol_mm: precision level on the max leg residual, mm, finite and > 0 (the paper's 1e-1 ... 1e-4).
+        max_iter: iteration cap (the paper's 50), an integer >= 0.
+        method: ``"newton"``: the plain Newton step, replaced by a Levenberg-Marquardt step
+            ``(J^T J + damping diag(J^T J)) d = -J^T r`` only where ``abs(det)`` of the column-scaled
+            Jacobian (rows O(1)) is below ``det_min``; ``"lm"``: adaptive Levenberg-Marquardt (a step
+            is taken only if it lowers the residual), more robust from poor initial values.
+        generator: random generator for ``init="randn"``.
+        dtype: computation dtype (float64 by default; ``None`` keeps the input's). Results are cast
+            back to the dtype of ``leg_lengths_mm``.
+        box: the workspace the platform works in (Table 1 by default). A pose that did not
+            converge, or converged outside the box, is solved again from starts inside it (a
+            bounded amount of work, :mod:`gspfk.solver.policy`), and ``ambiguous`` says where another
+            solution lies inside it. ``None``: plain Newton, no second tries, ``ambiguous`` all False.
+        det_min: singularity threshold of ``method="newton"`` (see above).
+        damping: Levenberg-Marquardt damping where a step is damped.
+        threads: torch intra-op threads for the whole call (restored afterwards). ``None``: one
+            thread up to ``SMALL_SOLVE_POSES`` poses, torch's setting above; an integer >= 1:
+            that many. The result does not depend on it.
+
+    Returns:
+        :class:`FKSolution`. Unreachable leg lengths (no pose produces them) give
+        ``converged = False`` with finite values, never an exception or NaN.
+
+    Gradients: the solve runs without autograd; the returned pose carries the implicit-function
+    derivatives (``d pose / d l* = J^{-1}``, and exact second derivatives under
+    ``create_graph=True``; two differentiable Newton steps at the solution), so a loss on the pose
+    back-propagates into ``leg_lengths_mm`` and the geometry's hinge points (and into the initial
+    pose not at all, as it should for a converged solve). A pose that did not converge is returned
+    as without gradients, with a zero gradient and a warning: the derivative holds only at a solution.
+    """
+    _check_arguments(leg_lengths_mm, tol_mm=tol_mm, max_iter=max_iter, method=method, dtype=dtype,
+                     det_min=det_min, damping=damping)  # fmt: skip
+    needs_grad = _needs_grad(geom, leg_lengths_mm)
+    backend = pick_backend(leg_lengths_mm, init, method=method, dtype=dtype, max_iter=max_iter, needs_grad=needs_grad)
+    solver = dict(tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping)
+    if backend.one_pose:
+        one = _solve_one_pose(geom, leg_lengths_mm, init, box=box, **solver)
+        if one is not None:
+            return one
+    return _solve_batched(geom, leg_lengths_mm, init, backend, generator=generator, dtype=dtype, box=box,
+                          needs_grad=needs_grad, method=method, **solver)  # fmt: skip
+
+
+def _solve_one_pose(geom, leg_lengths_mm, init, *, box, **solver) -> FKSolution | None:
+    x0, R0 = (None, None) if isinstance(init, str) else (init[0], as_rotation_matrix(init[1]))
+    s = solve_one_pose(geom, leg_lengths_mm, x0, R0, box=box, **solver)
+    if s is None:
+        return None
+    dt = leg_lengths_mm.dtype
+    # scalar_tensor / from_numpy: cheaper than torch.tensor (this path is all overhead)
+    return FKSolution(
+        position_mm=torch.from_numpy(s.position_mm).to(dt),
+        rotation=torch.from_numpy(s.rotation).to(dt),
+        converged=torch.scalar_tensor(True, dtype=torch.bool),
+        iterations=torch.scalar_tensor(s.iterations, dtype=torch.long),
+        residual_mm=torch.scalar_tensor(s.residual_mm, dtype=dt),
+        ambiguous=torch.scalar_tensor(False, dtype=torch.bool),
+    )
+
+
+def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box, needs_grad, **solver) -> FKSolution:
+    x0, R0 = initial_pose(init, geom, leg_lengths_mm, generator=generator)
+    out_dtype, dev = leg_lengths_mm.dtype, leg_lengths_mm.device
+    cdtype = dtype or out_dtype
+    # a learned start was just projected onto SO(3) by initial_pose: no need to check it again
+    R0 = (R0 if hasattr(init, "predict") else as_rotation_matrix(R0)).to(dtype=cdtype, device=dev)
+    x0 = check_position(x0).to(dtype=cdtype, device=dev)
+    batch = torch.broadcast_shapes(leg_lengths_mm.shape[:-1], x0.shape[:-1], R0.shape[:-2])
+    g = geom.to(dtype=cdtype, device=dev)
+    target = leg_lengths_mm.detach().to(cdtype).expand(batch + (6,)).reshape(-1, 6)
+    x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()
+    R = R0.detach().expand(batch + (3, 3)).reshape(-1, 3, 3).clone()
+    with torch.no_grad():
+        x, R, err, iters, ambiguous = _solve_with_policy(g, target, x, R, box, backend.loop == "kernel", **solver)
+    converged = err < solver["tol_mm"]
+    x_out, R_out = x, R
+    if needs_grad:
+        tgt = leg_lengths_mm.to(cdtype).expand(batch + (6,)).reshape(-1, 6)
+        x_out, R_out = _implicit_function_steps(g, tgt, x, R, converged)
+    x_out, R_out = x_out.to(out_dtype), R_out.to(out_dtype)
+    if out_dtype != cdtype:
+        # The residual of the pose handed back, not of the float64 iterate it was rounded from.
+        with torch.no_grad():
+            err = leg_vectors(g, x_out.detach().to(cdtype), R_out.detach().to(cdtype)).lengths_mm - target
+            err = err.abs().amax(-1)
+    return FKSolution(
+        position_mm=x_out.reshape(batch + (3,)),
+        rotation=R_out.reshape(batch + (3, 3)),
+        converged=converged.reshape(batch),
+        iterations=iters.reshape(batch),
+        residual_mm=err.reshape(batch).to(out_dtype),
+        ambiguous=ambiguous.reshape(batch),
+    )
+
+
+def _solve_with_policy(g, target, x, R, box, kernel: bool, *, tol_mm, max_iter, method, det_min, damping):
+    """Newton (flat batches, no autograd), then the second tries and the ambiguity flag of
+    :mod:`gspfk.solver.policy` where there is a box."""
+    x, R, err, iters, det = newton_solve(
+        g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping,
+        return_det=True, kernel=None if kernel else False,
+    )  # fmt: skip
+    ambiguous = torch.zeros_like(err, dtype=torch.bool)
+    if box is not None and target.shape[0] and max_iter > 0:
+        x, R, err, iters, rescued = second_tries(g, target, x, R, err, iters, box, tol_mm=tol_mm, max_iter=max_iter)
+        det[rescued] = float("nan")
+        ambiguous = ambiguous_mask(g, target, x, R, err < tol_mm, box, det)
+    return x, R, err, iters, ambiguous
+
+
+def _implicit_function_steps(g, tgt, x, R, converged):
+    """The converged poses again, now carrying implicit-function derivatives to second order.
+
+    Step 1 is a Newton step with J held constant: its value is the solution and its derivative
+    d pose / d l* = J^{-1} is exact. Step 2 is a full Newton step (J with its graph) from that:
+    Newton's map has zero derivative at a root, so step 2 keeps the first derivative and makes the
+    second exact too (``create_graph=True`` gives true Hessians, not the zeros a constant J would).
+    A pose that did not converge keeps the plain solve's value, without derivative: there the
+    steps would move it (arbitrarily far) and J^{-1} means nothing.
+    """
+    idx = converged.nonzero().squeeze(-1)
+    n_bad = converged.numel() - idx.numel()
+    if n_bad:
+        warnings.warn(
+            f"forward_kinematics: {n_bad} of {converged.numel()} poses did not converge; they are returned "
+            "as without gradients, and their gradient is zero (it exists only at a solution)",
+            RuntimeWarning,
+            stacklevel=5,
+        )
+    xs, Rs, t = x[idx], R[idx], tgt[idx]
+    r = leg_vectors(g, xs, Rs).lengths_mm - t  # g came from geom.to(): it carries geom's graph
+    with torch.no_grad():
+        J = jacobian_from_vectors(leg_vectors(g, xs, Rs))
+    step = torch.linalg.solve_ex(J, -r.unsqueeze(-1))[0].squeeze(-1)
+    x1, R1 = xs + step[:, :3], so3_exp(step[:, 3:]) @ Rs
+    v1 = leg_vectors(g, x1, R1)
+    step = torch.linalg.solve_ex(jacobian_from_vectors(v1), -(v1.lengths_mm - t).unsqueeze(-1))[0].squeeze(-1)
+    x2, R2 = x1 + step[:, :3], so3_exp(step[:, 3:]) @ R1
+    return x.index_put((idx,), x2), R.index_put((idx,), R2)
+
+
+def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home", **kwargs) -> FKSolution:
+    """Warm-started FK along a trajectory.
+
+    Args:
+        geom: the platform.
+        leg_lengths_mm: ``(T, ..., 6)`` leg lengths, one set per time step, mm.
+        init: initial values of step 0 (as :func:`forward_kinematics`); step t starts from the
+            solution of step t - 1.
+        kwargs: passed to :func:`forward_kinematics` (``tol_mm``, ``max_iter``, ``method``, ...).
+
+    Returns:
+        :class:`FKSolution` of shape ``(T, ...)``.
+    """
+    check_leg_lengths(leg_lengths_mm)
+    if leg_lengths_mm.dim() < 2:
+        raise ValueError(f"leg_lengths_mm must have shape (T, ..., 6), got {tuple(leg_lengths_mm.shape)}")
+    sols = []
+    prev = init
+    for t in range(leg_lengths_mm.shape[0]):
+        sol = forward_kinematics(geom, leg_lengths_mm[t], prev, **kwargs)
+        sols.append(sol)
+        prev = (sol.position_mm, sol.rotation)
+    return FKSolution(*(torch.stack([getattr(s, f.name) for s in sols]) for f in fields(FKSolution)))

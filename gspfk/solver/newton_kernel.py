@@ -1,0 +1,303 @@
+"""The batched Newton loop of :func:`gspfk.solver.newton.newton_solve` as one compiled kernel (numba).
+
+Torch runs the loop as ~150 tensor operations an iteration, each a pass over ``(n, 6, 3)``
+tensors in memory, of which the arithmetic (~600 flops a pose) is a small part. This kernel runs
+the same algorithm pose by pose with every 3- and 6-vector in registers or a few bytes of
+scratch: the same analytic Jacobian with rotation columns divided by the platform radius, the same
+partial-pivoting LU and ``|det|`` singularity test, the same Levenberg-Marquardt step where
+``|det| <= det_min``, the same SO(3) update ``R <- exp([dw]x) R`` and stopping rules (below
+``tol_mm``, ``max_iter`` steps, a non-finite or run-off step). Results agree with the torch loop
+to rounding (the tests compare them).
+
+Conventions: float64, CPU, column vectors, rotations as ``(3, 3)`` matrices acting on the hinge
+points relative to the pivot. Only ``method="newton"`` is compiled; ``"lm"`` (used for rare second
+tries) stays in torch.
+
+numba compiles the kernel on first use (seconds) and caches the machine code next to this file
+(or in the user's cache directory when that is read-only), so later processes load it in
+milliseconds. Without numba (``AVAILABLE`` False), or with ``GSPFK_NO_NUMBA=1`` in the environment,
+:func:`gspfk.solver.newton.newton_solve` runs the torch loop.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import math
+
+import numpy as np
+import torch
+
+from ..settings import numba_disabled
+
+__all__ = ["AVAILABLE", "KernelGeometry", "enabled", "newton_solve_kernel", "so3_exp_entries", "solve_one"]
+
+#: True where numba is installed and the compiled kernel can run (numba is imported on first use,
+#: not with gspfk: ``import numba`` alone is slow).
+AVAILABLE = importlib.util.find_spec("numba") is not None
+
+
+def enabled() -> bool:
+    """Whether :func:`gspfk.solver.newton.newton_solve` uses this kernel: numba present and ``GSPFK_NO_NUMBA``
+    off (:func:`gspfk.settings.numba_disabled`: unset, ``0`` or ``false``)."""
+    return AVAILABLE and not numba_disabled()
+
+
+def so3_exp_entries(wx: float, wy: float, wz: float) -> tuple:
+    """The nine entries (row-major) of ``exp([w]x) = I + a [w]x + b (w w^T - |w|^2 I)`` for one
+    rotation vector, as plain floats: the kernel compiles this very function and the NumPy twin of
+    :mod:`gspfk.solver.single` calls it as Python. A rotation vector that is not finite gives NaN
+    entries (never ``math``'s domain error), which the callers' finiteness tests reject."""
+    th2 = wx * wx + wy * wy + wz * wz
+    if not th2 < 1e300:  # inf, NaN or about to overflow: sin and cos would raise in Python
+        nan = math.nan
+        return (nan, nan, nan, nan, nan, nan, nan, nan, nan)
+    if th2 < 1e-8:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    c = 1.0 - b * th2
+    return (
+        c + b * wx * wx, b * wx * wy - a * wz, b * wx * wz + a * wy,
+        b * wx * wy + a * wz, c + b * wy * wy, b * wy * wz - a * wx,
+        b * wx * wz - a * wy, b * wy * wz + a * wx, c + b * wz * wz,
+    )  # fmt: skip
+
+
+def _lu_solve6(A, b, out):
+    """Solve ``A out = b`` for one 6x6 system by Gaussian elimination with partial pivoting, in
+    place on ``A`` and ``b``; returns ``|det A|`` (0 where a pivot is exactly 0, as LAPACK's
+    ``info != 0``)."""
+    det = 1.0
+    for k in range(6):
+        p, best = k, abs(A[k, k])
+        for i in range(k + 1, 6):
+            v = abs(A[i, k])
+            if v > best:
+                p, best = i, v
+        if best == 0.0:
+            for i in range(6):
+                out[i] = math.nan
+            return 0.0
+        if p != k:
+            for j in range(6):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+            b[k], b[p] = b[p], b[k]
+        piv = A[k, k]
+        det *= piv
+        for i in range(k + 1, 6):
+            f = A[i, k] / piv
+            if f != 0.0:
+                for j in range(k + 1, 6):
+                    A[i, j] -= f * A[k, j]
+                b[i] -= f * b[k]
+    for i in range(5, -1, -1):
+        s = b[i]
+        for j in range(i + 1, 6):
+            s -= A[i, j] * out[j]
+        out[i] = s / A[i, i]
+    return abs(det)
+
+
+def _legs(arm0, base, pivot, x, R, arm, leg, lengths):
+    """Leg vectors of one pose: ``arm_i = R (b_i - p)``, ``leg_i = arm_i + p + x - a_i``."""
+    for k in range(6):
+        for r in range(3):
+            arm[k, r] = R[r, 0] * arm0[k, 0] + R[r, 1] * arm0[k, 1] + R[r, 2] * arm0[k, 2]
+            leg[k, r] = arm[k, r] + pivot[r] + x[r] - base[k, r]
+        lengths[k] = math.sqrt(leg[k, 0] * leg[k, 0] + leg[k, 1] * leg[k, 1] + leg[k, 2] * leg[k, 2])
+
+
+def _scaled_jacobian(arm, leg, lengths, radius, J):
+    """Rows ``[u_i, r_i x u_i]``, rotation columns divided by the radius (rows O(1), ``|det| <= 8``)."""
+    for k in range(6):
+        ux, uy, uz = leg[k, 0] / lengths[k], leg[k, 1] / lengths[k], leg[k, 2] / lengths[k]
+        ax, ay, az = arm[k, 0], arm[k, 1], arm[k, 2]
+        J[k, 0], J[k, 1], J[k, 2] = ux, uy, uz
+        J[k, 3] = (ay * uz - az * uy) / radius
+        J[k, 4] = (az * ux - ax * uz) / radius
+        J[k, 5] = (ax * uy - ay * ux) / radius
+
+
+def _step(J, res, radius, det_min, damping, A, rhs, step):
+    """The Newton step ``J step = -res`` (the damped least-squares step where ``|det| <= det_min``),
+    unscaled to (mm, rad); zeros where it is not finite. Returns ``(|det J|, finite)``."""
+    for i in range(6):
+        rhs[i] = -res[i]
+        for j in range(6):
+            A[i, j] = J[i, j]
+    det = _lu_solve6(A, rhs, step)
+    if not det > det_min:
+        # near-singular: one damped least-squares step (J^T J + lam diag(J^T J) + eps I) d = -J^T r
+        for i in range(6):
+            s = 0.0
+            for k in range(6):
+                s -= J[k, i] * res[k]
+            rhs[i] = s
+            for j in range(6):
+                t = 0.0
+                for k in range(6):
+                    t += J[k, i] * J[k, j]
+                A[i, j] = t
+        for i in range(6):
+            A[i, i] += damping * A[i, i] + 1e-12 * damping
+        _lu_solve6(A, rhs, step)
+    ok = True
+    for i in range(6):
+        if i >= 3:
+            step[i] /= radius
+        if not math.isfinite(step[i]):
+            ok = False
+    if not ok:
+        for i in range(6):
+            step[i] = 0.0
+    return det, ok
+
+
+def _moved(x, R, step, x_n, R_n):
+    """``x_n = x + dx``, ``R_n = exp([dw]x) R``."""
+    e = so3_exp_entries(step[3], step[4], step[5])
+    for r in range(3):
+        x_n[r] = x[r] + step[r]
+        for c in range(3):
+            R_n[r, c] = e[3 * r] * R[0, c] + e[3 * r + 1] * R[1, c] + e[3 * r + 2] * R[2, c]
+
+
+def _max_abs_residual(lengths, target, p):
+    err = 0.0
+    for k in range(6):
+        a = abs(lengths[k] - target[p, k])
+        if a > err or a != a:
+            err = a
+    return err
+
+
+def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_min, damping, diverged,
+            err_out, iters_out, det_out):  # fmt: skip
+    n = target.shape[0]
+    arm, leg, lengths = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
+    arm_n, leg_n, len_n = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
+    res, rhs, step = np.empty(6), np.empty(6), np.empty(6)
+    J, A = np.empty((6, 6)), np.empty((6, 6))
+    x, R, x_n, R_n = np.empty(3), np.empty((3, 3)), np.empty(3), np.empty((3, 3))
+    for p in range(n):
+        x[:] = x_all[p]
+        R[:, :] = R_all[p]
+        _legs(arm0, base, pivot, x, R, arm, leg, lengths)
+        for k in range(6):
+            res[k] = lengths[k] - target[p, k]
+        err = _max_abs_residual(lengths, target, p)
+        it = 0
+        last_det = math.nan
+        while err >= tol and it < max_iter:
+            _scaled_jacobian(arm, leg, lengths, radius, J)
+            det, ok = _step(J, res, radius, det_min, damping, A, rhs, step)
+            _moved(x, R, step, x_n, R_n)
+            _legs(arm0, base, pivot, x_n, R_n, arm_n, leg_n, len_n)
+            e_new = _max_abs_residual(len_n, target, p)
+            it += 1
+            last_det = det
+            accept = ok and math.isfinite(e_new)
+            if accept:
+                x[:] = x_n
+                R[:, :] = R_n
+                arm[:, :] = arm_n
+                leg[:, :] = leg_n
+                for k in range(6):
+                    lengths[k] = len_n[k]
+                    res[k] = len_n[k] - target[p, k]
+                err = e_new
+            if not accept or e_new > diverged:
+                break  # a plain Newton iterate that has run off will not come back
+        x_all[p] = x
+        R_all[p] = R
+        err_out[p] = err
+        iters_out[p] = it
+        det_out[p] = last_det
+
+
+@functools.cache
+def _compiled():
+    """The kernel, compiled (or loaded from numba's cache) on first use. The helpers are compiled
+    first and rebound in this module, where the kernel's compilation looks them up."""
+    import numba
+
+    g = globals()
+    try:
+        # numba raises here when neither this file's folder nor a user cache folder is writable
+        numba.njit(cache=True)(_legs)
+        cache = True
+    except RuntimeError:
+        cache = False  # compile in every process rather than fail
+    opts = dict(cache=cache, nogil=True, error_model="numpy")
+    for name in ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_step", "_moved", "_max_abs_residual"):
+        g[name] = numba.njit(**opts)(g[name])
+    return numba.njit(**opts)(_kernel)
+
+
+class KernelGeometry:
+    """The platform as the kernel reads it: float64 NumPy arrays, made once per geometry."""
+
+    __slots__ = ("arm0", "base", "pivot", "radius")
+
+    def __init__(self, g):
+        self.base = np.ascontiguousarray(g.base_points_mm.detach().cpu().numpy(), dtype=np.float64)
+        self.pivot = np.ascontiguousarray(g.pivot_mm.detach().cpu().numpy(), dtype=np.float64)
+        self.arm0 = np.ascontiguousarray((g.top_points_mm - g.pivot_mm).detach().cpu().numpy(), dtype=np.float64)
+        self.radius = float(np.linalg.norm(self.arm0, axis=1).mean())
+
+
+def solve_one(kg: KernelGeometry, leg_lengths_mm: np.ndarray, x: np.ndarray, R: np.ndarray, *, tol_mm: float,
+              max_iter: int, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+    """One pose through the kernel, NumPy in and out, no checks (``gspfk.solver.fk``'s single-pose path;
+    its cost beside the torch loop and the NumPy twin: ``python -m benchmarks.bench_fk``).
+
+    Args:
+        kg: the platform.
+        leg_lengths_mm: ``(6,)`` float64.
+        x, R: ``(3,)``, ``(3, 3)`` float64 start, overwritten with the result.
+
+    Returns:
+        ``(err_mm, iterations, det)`` as Python numbers; the pose is in ``x`` and ``R``.
+    """
+    tgt = leg_lengths_mm.reshape(1, 6)
+    out_err, out_it, out_det = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1)
+    diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0)
+    _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x.reshape(1, 3), R.reshape(1, 3, 3), float(tol_mm),
+                int(max_iter), float(det_min), float(damping), diverged, out_err, out_it, out_det)  # fmt: skip
+    return float(out_err[0]), int(out_it[0]), float(out_det[0])
+
+
+def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3):
+    """:func:`gspfk.solver.newton.newton_solve` (``method="newton"``, ``return_det=True``) through the kernel.
+
+    Args:
+        g: the platform (float64, CPU).
+        target: ``(n, 6)`` float64 leg lengths, mm.
+        x, R: ``(n, 3)``, ``(n, 3, 3)`` float64 initial poses; not modified.
+        tol_mm, max_iter, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics`.
+
+    Returns:
+        ``(x (n, 3), R (n, 3, 3), err_mm (n,), iterations (n,) int64, det (n,))`` torch tensors.
+    """
+    if not AVAILABLE:  # pragma: no cover
+        raise RuntimeError("numba is not installed")
+    n = target.shape[0]
+    tgt = np.ascontiguousarray(target.detach().numpy(), dtype=np.float64)
+    x_np = np.array(x.detach().numpy(), dtype=np.float64, order="C")  # copies: the kernel writes in place
+    R_np = np.array(R.detach().numpy(), dtype=np.float64, order="C")
+    kg = KernelGeometry(g)
+    diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0) if n else 1.0
+    err = np.empty(n)
+    iters = np.empty(n, dtype=np.int64)
+    det = np.empty(n)
+    _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x_np, R_np, float(tol_mm), int(max_iter),
+                float(det_min), float(damping), diverged, err, iters, det)  # fmt: skip
+    return (
+        torch.from_numpy(x_np),
+        torch.from_numpy(R_np),
+        torch.from_numpy(err),
+        torch.from_numpy(iters),
+        torch.from_numpy(det),
+    )

@@ -1,0 +1,325 @@
+"""The float64 NumPy twin of the batched solver of :mod:`gspfk.solver.fk`, for one pose at a time, and
+the one-pose path of ``forward_kinematics``.
+
+The batched torch solver pays a few microseconds of dispatch per tensor operation, which adds up
+for a single pose; :class:`SinglePoseSolver` runs the same algorithm (analytic Jacobian, SO(3)
+update ``R <- exp([dw]x) R``, the same damped step where the column-scaled ``|det J|`` is below
+``det_min``, the same stopping test on the max leg residual) on 3- and 6-vectors, for control loops
+(its cost: ``python -m benchmarks.bench_fk``). Its result carries the ambiguity flag and the box
+test of :mod:`gspfk.solver.policy`, like ``FKSolution``. The tests check it against
+:func:`gspfk.solver.fk.forward_kinematics`. No autograd: use the torch solver when gradients are needed.
+
+:func:`solve_one_pose` is ``forward_kinematics``' shortcut for one pose without gradient: the
+compiled kernel of :mod:`gspfk.solver.newton_kernel` where numba is on, this twin elsewhere; it hands
+every pose that needs the batched policy (not converged, outside the box, near the singular
+surface) back to the batched solver. The NumPy copies of a geometry are cached per geometry object,
+in this module (never on the object), and rebuilt when its tensors change in place.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..geometry import GSPGeometry
+from ..workspace import TABLE1_BOX, WorkspaceBox
+from . import newton_kernel
+from .newton_kernel import so3_exp_entries
+from .policy import AMBIGUITY_DET, ambiguous_mask
+
+__all__ = ["SinglePoseSolution", "SinglePoseSolver", "so3_exp_entries", "solve_one_pose"]
+
+
+@dataclass
+class SinglePoseSolution:
+    """One solved pose, with the fields of :class:`gspfk.solver.fk.FKSolution` as NumPy values.
+
+    Attributes:
+        position_mm: ``(3,)`` float64.
+        rotation: ``(3, 3)`` float64.
+        converged: max leg residual below ``tol_mm``.
+        iterations: Newton steps taken.
+        residual_mm: ``max_i abs(l_i(pose) - l_i)`` over the six legs, mm.
+        ambiguous: converged, and the legs do not determine the pose: another solution lies inside
+            the solver's box, or the pose is on the singular surface (as ``FKSolution.ambiguous``).
+        in_box: the pose lies inside the solver's box (``None`` for a solver without a box).
+    """
+
+    position_mm: np.ndarray
+    rotation: np.ndarray
+    converged: bool
+    iterations: int
+    residual_mm: float
+    ambiguous: bool = False
+    in_box: bool | None = None
+
+
+def _so3_exp(w: np.ndarray) -> np.ndarray:
+    # written out on floats: NumPy's per-call overhead dominates 3x3 arithmetic
+    return np.array(so3_exp_entries(float(w[0]), float(w[1]), float(w[2]))).reshape(3, 3)
+
+
+def _jacobian(arm: np.ndarray, leg: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Rows ``[u_i^T, (r_i x u_i)^T]``, the cross product by columns (np.cross is slow on tiny arrays)."""
+    u = leg / lengths[:, None]
+    cross = arm[:, _I1] * u[:, _I2] - arm[:, _I2] * u[:, _I1]
+    return np.concatenate((u, cross), axis=1)
+
+
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+try:  # NumPy's own gufuncs behind np.linalg.solve / det: no wrapper checks, a few us saved a call
+    from numpy.linalg import _umath_linalg
+
+    def _solve6(J: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _umath_linalg.solve1(J, b)
+
+    _det = _umath_linalg.det
+except (ImportError, AttributeError):  # pragma: no cover - a NumPy without it
+
+    def _solve6(J: np.ndarray, b: np.ndarray) -> np.ndarray:
+        try:
+            return np.linalg.solve(J, b)
+        except np.linalg.LinAlgError:
+            return np.full(6, np.nan)
+
+    _det = np.linalg.det
+
+
+def _check_settings(tol_mm, max_iter, minimum: int = 0) -> None:
+    if isinstance(tol_mm, bool) or not (isinstance(tol_mm, numbers.Real) and 0 < tol_mm < math.inf):
+        raise ValueError(f"tol_mm must be a finite number > 0, got {tol_mm!r}")
+    if isinstance(max_iter, bool) or not (isinstance(max_iter, numbers.Integral) and max_iter >= minimum):
+        raise ValueError(f"max_iter must be an integer >= {minimum}, got {max_iter!r}")
+
+
+def _legs_array(leg_lengths_mm) -> np.ndarray:
+    if isinstance(leg_lengths_mm, torch.Tensor):
+        if leg_lengths_mm.dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"leg_lengths_mm must be float32 or float64, got {leg_lengths_mm.dtype}")
+        leg_lengths_mm = leg_lengths_mm.detach().cpu().numpy()
+    elif isinstance(leg_lengths_mm, np.ndarray) and leg_lengths_mm.dtype not in (np.float32, np.float64):
+        raise ValueError(f"leg_lengths_mm must be float32 or float64, got {leg_lengths_mm.dtype}")
+    L = np.asarray(leg_lengths_mm, dtype=np.float64)
+    if L.shape != (6,):
+        raise ValueError(
+            f"leg_lengths_mm must be 6 finite values, one length per leg (shape (6,)); got shape {L.shape}"
+        )
+    if not np.isfinite(L).all():
+        raise ValueError("leg_lengths_mm must be 6 finite values (no NaN or inf)")
+    if not (L > 0).all():
+        raise ValueError(f"leg lengths must be positive (they are distances, mm), got {L.tolist()}")
+    return L
+
+
+class SinglePoseSolver:
+    """Newton-Raphson for **one** pose in float64 NumPy.
+
+    Args:
+        geom: the platform (its hinge points are copied to NumPy once).
+        tol_mm: precision on the max leg residual, mm (> 0).
+        max_iter: iteration cap (>= 1).
+        box: the workspace box of ``in_box`` and ``ambiguous`` (Table 1 by default; ``None``: no
+            box, ``in_box`` None and ``ambiguous`` False, as ``forward_kinematics(box=None)``).
+        det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics`.
+
+    Example::
+
+        solver = SinglePoseSolver(geom)
+        sol = solver.solve(leg_lengths_mm)                       # from home
+        sol = solver.solve(leg_lengths_mm, sol.position_mm, sol.rotation)  # warm start
+    """
+
+    def __init__(self, geom: GSPGeometry, tol_mm: float = 1e-4, max_iter: int = 50, *,
+                 box: WorkspaceBox | None = TABLE1_BOX, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+        _check_settings(tol_mm, max_iter, minimum=1)
+        # a detached float64 copy for the (rare) torch ambiguity search; no reference to ``geom``
+        # itself, so that the per-geometry cache below cannot keep it alive
+        self._geometry = GSPGeometry._unchecked(
+            *(
+                t.detach().to(dtype=torch.float64, device="cpu")
+                for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm)
+            )
+        )
+        self.base_mm = geom.base_points_mm.detach().double().cpu().numpy()
+        self.pivot_mm = geom.pivot_mm.detach().double().cpu().numpy()
+        self.arm_home_mm = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
+        self.tol_mm, self.max_iter = float(tol_mm), int(max_iter)
+        self.box, self.det_min, self.damping = box, float(det_min), float(damping)
+        self.radius_mm = float(np.linalg.norm(self.arm_home_mm, axis=1).mean())
+        leg0 = self.arm_home_mm + self.pivot_mm - self.base_mm
+        self.home_jacobian = _jacobian(self.arm_home_mm, leg0, np.sqrt((leg0 * leg0).sum(1)))
+        self.home_det = abs(float(_det(self.home_jacobian))) / self.radius_mm**3
+        # a geometry singular at home has no inverse there: its first step is the damped one
+        self.home_jacobian_inv = np.linalg.inv(self.home_jacobian) if self.home_det > self.det_min else None
+        self.last_jacobian: np.ndarray | None = None
+
+    @staticmethod
+    def _check_start(position_mm, rotation) -> tuple[np.ndarray, np.ndarray]:
+        x = np.zeros(3) if position_mm is None else np.array(position_mm, dtype=np.float64)
+        if x.shape != (3,) or not np.isfinite(x).all():
+            raise ValueError(f"position_mm must be 3 finite values, got shape {x.shape}")
+        if rotation is None:
+            return x, np.eye(3)
+        R = np.array(rotation, dtype=np.float64)
+        if R.shape != (3, 3) or not np.isfinite(R).all():
+            raise ValueError(f"rotation must be a finite (3, 3) matrix, got shape {R.shape}")
+        err = np.abs(R.T @ R - np.eye(3)).max()
+        if err > 1e-6:
+            raise ValueError(f"rotation must be orthonormal (max |R^T R - I| <= 1e-6), found {err:.3g}")
+        if np.linalg.det(R) <= 0:
+            raise ValueError("rotation must have det +1; a reflection would give a mirrored pose")
+        return x, R
+
+    def scaled_abs_det(self, position_mm: np.ndarray, rotation: np.ndarray) -> float:
+        """``|det|`` of the column-scaled Jacobian (as ``gspfk.solver.fk`` uses for its ambiguity test)."""
+        arm = self.arm_home_mm @ rotation.T
+        leg = arm + (self.pivot_mm + position_mm) - self.base_mm
+        J = _jacobian(arm, leg, np.sqrt((leg * leg).sum(1)))
+        return abs(float(_det(J))) / self.radius_mm**3
+
+    def solve(self, leg_lengths_mm, position_mm=None, rotation=None, *, tol_mm: float | None = None,
+              max_iter: int | None = None) -> SinglePoseSolution:  # fmt: skip
+        """Solve for the pose with these six leg lengths.
+
+        Args:
+            leg_lengths_mm: ``(6,)`` target leg lengths, mm, positive (any array-like; a tensor or
+                array must be float32 or float64).
+            position_mm: ``(3,)`` initial position; home (0) if omitted.
+            rotation: ``(3, 3)`` initial rotation; I if omitted.
+            tol_mm, max_iter: override the solver's for this call (``max_iter >= 0``).
+
+        Returns:
+            :class:`SinglePoseSolution`, with ``ambiguous`` and ``in_box`` for the solver's box.
+
+        Raises:
+            ValueError: a wrong shape or dtype, a non-finite or non-positive leg length, bad
+                settings, or a start rotation that is not a rotation.
+        """
+        L = _legs_array(leg_lengths_mm)
+        x, R = self._check_start(position_mm, rotation)
+        tol = self.tol_mm if tol_mm is None else tol_mm
+        cap = self.max_iter if max_iter is None else max_iter
+        _check_settings(tol, cap)
+        home = position_mm is None and rotation is None
+        sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
+        if self.box is not None:
+            sol.in_box = self.box.contains_one(sol.position_mm, sol.rotation)
+            if sol.converged and math.isnan(det):  # no step taken
+                det = self.scaled_abs_det(sol.position_mm, sol.rotation)
+            if sol.converged and det < AMBIGUITY_DET:
+                sol.ambiguous = self._ambiguous(L, sol.position_mm, sol.rotation)
+        return sol
+
+    def _ambiguous(self, L, x, R) -> bool:
+        # the batched policy on a batch of one: rare (near the singular surface only)
+        g = self._geometry
+        t = [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, x, R)]
+        return bool(ambiguous_mask(g, t[0], t[1], t[2], torch.ones(1, dtype=torch.bool), self.box)[0])
+
+    def _iterate(self, L, x, R, tol, cap, home, det_min, damping) -> tuple[SinglePoseSolution, float]:
+        """The Newton loop on checked inputs; also returns the scaled ``|det J|`` of the last step
+        (NaN where none was taken)."""
+        limit = 1e3 * max(float(np.abs(L).max()), 1.0)
+        err, det, r3 = float("inf"), float("nan"), self.radius_mm**3
+        x_prev, R_prev = x, R
+        self.last_jacobian = None
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            for it in range(cap + 1):
+                arm = self.arm_home_mm @ R.T  # rows R (b_i - p)
+                leg = arm + (self.pivot_mm + x) - self.base_mm
+                lengths = np.sqrt((leg * leg).sum(1))
+                res = lengths - L
+                e = float(np.abs(res).max())
+                if not math.isfinite(e):  # the step overflowed: the last finite iterate, as the torch loop
+                    return SinglePoseSolution(x_prev, R_prev, False, it, err), det
+                err = e
+                if err < tol:
+                    return SinglePoseSolution(x, R, True, it, err), det
+                if it == cap or not err < limit:  # (ran off: it will not come back)
+                    return SinglePoseSolution(x, R, False, it, err), det
+                if it == 0 and home and self.home_jacobian_inv is not None:
+                    # the first step from home uses J(home), factored once in the constructor:
+                    # the same iterate, without building and solving J
+                    J, det, step = self.home_jacobian, self.home_det, self.home_jacobian_inv @ -res
+                else:
+                    J = _jacobian(arm, leg, lengths)
+                    det = abs(float(_det(J))) / r3
+                    step = _solve6(J, -res) if det > det_min else np.full(6, np.nan)
+                if not np.isfinite(step).all():  # singular: damped least squares instead
+                    JtJ = J.T @ J
+                    step = np.linalg.solve(JtJ + damping * np.diag(np.diag(JtJ)) + 1e-12 * np.eye(6), -J.T @ res)
+                self.last_jacobian = J
+                x_prev, R_prev = x, R
+                x = x + step[:3]
+                R = _so3_exp(step[3:]) @ R
+        return SinglePoseSolution(x, R, False, cap, err), det  # pragma: no cover - the loop returns
+
+
+# ---------------------------------------------------------------------------- forward_kinematics' one-pose path
+_CACHE: dict = {}
+
+
+def _per_geometry(geom: GSPGeometry, kind: str, make):
+    """``make()`` once per geometry object and ``kind``, kept in this module (never written onto the
+    user's object) while the object lives, and remade when its tensors change (storage or version)."""
+    key = tuple((t.data_ptr(), t._version) for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
+    slot = (id(geom), kind)
+    entry = _CACHE.get(slot)
+    if entry is not None and entry[0]() is geom and entry[1] == key:
+        return entry[2]
+    value = make()
+    # the weak reference drops the entry with the geometry (ids are reused after that)
+    ref = weakref.ref(geom, lambda _, slot=slot, cache=_CACHE: cache.pop(slot, None))
+    _CACHE[slot] = (ref, key, value)
+    return value
+
+
+def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, tol_mm: float, max_iter: int,
+                   box: WorkspaceBox | None, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+    """One pose without autograd through the compiled kernel (or this twin without numba).
+
+    Args:
+        geom: the platform; leg_lengths_mm: ``(6,)`` tensor (float32 or float64, CPU).
+        x0, R0: ``(3,)`` and ``(3, 3)`` start tensors, or ``None`` for home.
+        tol_mm, max_iter, box, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics` (``max_iter >= 1``).
+
+    Returns:
+        :class:`SinglePoseSolution`, or ``None`` where the batched solver must decide: not
+        converged, outside the box, or close enough to the singular surface to need the ambiguity
+        search.
+    """
+    legs = _legs_array(leg_lengths_mm)
+    x_np = x0.detach().double().numpy() if x0 is not None else None
+    R_np = R0.detach().double().numpy() if R0 is not None else None
+    if newton_kernel.enabled():
+        x_np, R_np = SinglePoseSolver._check_start(x_np, R_np)  # (copies: the kernel writes into them)
+        kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
+        err, iterations, det = newton_kernel.solve_one(
+            kg, legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping
+        )
+        sol = SinglePoseSolution(x_np, R_np, err < tol_mm, iterations, err)
+    else:
+        solver = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None))
+        x_np, R_np = solver._check_start(x_np, R_np)
+        sol, det = solver._iterate(legs, x_np, R_np, tol_mm, max_iter, x0 is None and R0 is None, det_min, damping)
+    if not sol.converged:
+        return None
+    if box is not None:
+        if not box.contains_one(sol.position_mm, sol.rotation):
+            return None
+        if math.isnan(det):  # no step taken
+            det = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None)).scaled_abs_det(
+                sol.position_mm, sol.rotation
+            )
+        # |det| at the last Newton iterate (tol_mm from the solution at most): the threshold has
+        # a margin of 3, and the torch path re-tests any pose that comes near it
+        if not det >= AMBIGUITY_DET:
+            return None
+        sol.in_box = True
+    return sol
