@@ -1,0 +1,73 @@
+"""``gspfk solve``: forward kinematics of six leg lengths."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from .common import count, number, out
+
+__all__ = ["add"]
+
+
+def add(sub) -> None:
+    _add_solve(sub)
+
+
+def _solve(args) -> int:
+    import torch
+
+    from ..geometry import GSPGeometry
+    from ..rotations import matrix_to_quaternion
+    from ..solver.fk import forward_kinematics
+
+    geom = GSPGeometry.paper(pivot=args.pivot)
+    legs = torch.tensor(args.legs, dtype=torch.float64)
+    init = args.init
+    if init not in ("home", "randn"):
+        from ..learning.weights import load_model
+
+        init = load_model(init)
+    generator = torch.Generator().manual_seed(args.seed) if args.init == "randn" else None
+    sol = forward_kinematics(geom, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter, generator=generator)
+    result = {
+        "converged": bool(sol.converged),
+        "ambiguous": bool(sol.ambiguous),
+        "iterations": int(sol.iterations),
+        "residual_mm": float(sol.residual_mm),
+        "position_mm": sol.position_mm.tolist(),
+        "quaternion_wxyz": matrix_to_quaternion(sol.rotation).tolist(),
+    }
+    out(json.dumps(result, indent=2))
+    if not sol.converged:
+        print(
+            f"gspfk solve: no pose reproduces these legs to {args.tol_mm} mm (unreachable, or not found in "
+            f"{args.max_iter} iterations); the last iterate is {sol.residual_mm:.3g} mm off",
+            file=sys.stderr,
+        )
+    elif sol.ambiguous:
+        print("gspfk solve: ambiguous: another pose with the same legs lies in the Table 1 box", file=sys.stderr)
+    return 0 if sol.converged else 1
+
+
+def _add_solve(sub) -> None:
+    s = sub.add_parser(
+        "solve",
+        help="forward kinematics of six leg lengths (mm)",
+        description="Forward kinematics of six leg lengths in mm; prints the pose as JSON (position mm, wxyz "
+        "quaternion). Example: gspfk solve 1306.7 1306.7 1306.7 1306.7 1306.7 1306.7",
+    )
+    s.add_argument("legs", type=float, nargs=6, metavar="L_MM", help="the six leg lengths, mm")
+    s.add_argument(
+        "--init",
+        default="home",
+        help="initial value: home (default), randn, a shipped name (best, resmlp-fast, ...), a checkpoint.pt or a "
+        ".safetensors file",
+    )
+    s.add_argument("--seed", type=int, default=0, help="seed of the randn initial value (0)")
+    s.add_argument(
+        "--tol-mm", type=number(0, strict=True), default=1e-4, help="precision on the max leg residual, mm (1e-4)"
+    )
+    s.add_argument("--max-iter", type=count(1), default=50, help="Newton iteration cap (50)")
+    s.add_argument("--pivot", default="base", choices=["base", "platform"])
+    s.set_defaults(func=_solve)
