@@ -14,7 +14,7 @@ batched solve beside a busy process.
   same through torch (``requires_grad``, the gradient path), and ``SinglePoseSolver.solve`` from
   home and from the warm start; 1e-4 mm, the default tolerance.
 * busy: the 4000-pose solve with 1 and 2 intra-op threads, through the compiled kernel
-  (:mod:`gspfk.solver.newton_kernel`) and through torch's tensor operations (``GSPFK_NO_NUMBA=1``), and
+  (:mod:`gspfk.newton.kernel`) and through torch's tensor operations (``GSPFK_NO_NUMBA=1``), and
   the hybrid end to end, on a quiet machine and beside a process that keeps one core busy (the
   solve's ``threads=`` sets the count; its default policy, ``gspfk.solver.fk.SMALL_SOLVE_POSES``, is 1 thread).
 

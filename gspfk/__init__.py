@@ -4,7 +4,7 @@ Layers, each importing only the ones below it (``tests/test_layering.py`` checks
 including those inside functions):
 
 * core (torch, pytorch-kinematics, NumPy only): :mod:`~gspfk.geometry`, :mod:`~gspfk.rotations`,
-  :mod:`~gspfk.ik` (pose -> legs), :mod:`~gspfk.workspace`, :mod:`~gspfk.solver.newton`,
+  :mod:`~gspfk.ik` (pose -> legs), :mod:`~gspfk.workspace`, :mod:`~gspfk.newton.loop`,
   :mod:`~gspfk.modes.assembly`, :mod:`~gspfk.solver.fk`, :mod:`~gspfk.solver.initial`, :mod:`~gspfk.solver.policy` and
   :mod:`~gspfk.solver.single` (legs -> pose),
   :mod:`~gspfk.calibration` (hinge points from measurements),

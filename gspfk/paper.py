@@ -197,7 +197,7 @@ def newton_study(
         E-rot of the initial values.
     """
     rows = []
-    # untimed first calls: the first solve loads the compiled Newton kernel (gspfk.solver.newton_kernel),
+    # untimed first calls: the first solve loads the compiled Newton kernel (gspfk.newton.kernel),
     # a network's first forward pass sets up its kernels
     forward_kinematics(geom, leg_lengths_mm[:2], method=method, box=None)
     for init in inits.values():

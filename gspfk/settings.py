@@ -14,7 +14,7 @@ The switches:
   sets it; notebooks read :data:`gspfk.FAST` and take their small and full configurations from the
   trainer's presets (``"fast"`` and ``"cpu"``). :func:`fast_mode`.
 * ``GSPFK_NO_NUMBA``: run the torch Newton loop instead of the compiled kernel of
-  :mod:`gspfk.solver.newton_kernel` (:func:`numba_disabled`); ``GSPFK_NO_NUMBA=0`` or ``=false`` keeps the
+  :mod:`gspfk.newton.kernel` (:func:`numba_disabled`); ``GSPFK_NO_NUMBA=0`` or ``=false`` keeps the
   kernel.
 * ``GSPFK_CACHE``: the folder of the dataset cache, ``~/.cache/gspfk`` when unset
   (:func:`cache_dir`).

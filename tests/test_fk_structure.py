@@ -12,13 +12,14 @@ import torch
 import gspfk
 from gspfk import settings, workspace
 from gspfk.data import DatasetSpec
-from gspfk.solver import fk, newton_kernel
+from gspfk.newton import kernel as newton_kernel
+from gspfk.solver import fk
 from gspfk.solver import policy as fk_policy
 from gspfk.solver import single as fk_numpy
 
 PKG = Path(gspfk.__file__).resolve().parent
-ROOM = ["solver/fk", "solver/initial", "solver/single", "solver/policy", "solver/nearby", "solver/newton",
-        "solver/newton_kernel", "workspace", "geometry", "ik", "calibration", "data", "settings"]  # fmt: skip
+ROOM = ["solver/fk", "solver/initial", "solver/single", "solver/policy", "solver/nearby", "newton/loop",
+        "newton/kernel", "workspace", "geometry", "ik", "calibration", "data", "settings"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", ROOM)

@@ -5,9 +5,10 @@ folders import each other without a cycle; and ``import gspfk`` loads the core o
 
 Layers, bottom up (the README and ``CONTRIBUTING.md`` show the same picture):
 
-0. core: the primitives at the top of ``gspfk/`` and the ``platforms/`` wing;
-1. the ``solver/`` wing (exact FK);
-2. the ``modes/`` wing (every assembly mode) and ``calibration`` (which solves FK);
+0. core: the primitives at the top of ``gspfk/``, the ``platforms/`` wing and the ``newton/`` wing
+   (the shared Newton loop and its compiled kernel);
+1. the ``modes/`` wing (every assembly mode, certified by homotopy);
+2. the ``solver/`` wing (exact FK, which may ask the certified modes), then ``calibration``;
 3. learning: ``nn/`` (networks and their losses) below ``learning/`` (trainers, weights, metrics);
 4. top: ``paper``, ``urdf``, ``cli``, ``report/``, ``viz/``, ``course/``.
 """
@@ -23,15 +24,15 @@ PKG = Path(__file__).resolve().parents[1] / "gspfk"
 
 LAYER = {
     **dict.fromkeys(["geometry", "rotations", "ik", "workspace", "graph", "settings", "data", "version"], 0),
-    **dict.fromkeys(["platform", "platforms"], 0),
-    "solver": 1,
-    "modes": 2,
-    "calibration": 2,
+    **dict.fromkeys(["platform", "platforms", "newton"], 0),
+    "modes": 1,
+    "solver": 2,
+    "calibration": 2.5,  # it solves FK
     "nn": 3,
     "learning": 3.5,  # above nn: the trainers import the networks, never the other way
     **dict.fromkeys(["paper", "urdf", "cli", "report", "viz", "course", "__main__"], 4),
 }
-NAMES = {0: "core", 1: "solver", 2: "modes", 3: "learning", 3.5: "learning", 4: "top"}
+NAMES = {0: "core", 1: "modes", 2: "solver", 2.5: "calibration", 3: "learning", 3.5: "learning", 4: "top"}
 FOLDERS = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
 THIRD_PARTY_TOP_ONLY = {"matplotlib", "meshcat", "IPython"}
 #: the top of gspfk/ holds at most this many modules besides __init__ and __main__ (issue 29)
@@ -154,7 +155,7 @@ def test_the_checker_sees_lazy_imports_and_cycles(tmp_path):
     found = set(_imports(bad, ("solver", "fk")))
     assert ("learning", "gspfk") in found and (None, "meshcat") in found and ("viz", "gspfk") in found
     assert _cycle({"solver": {"modes"}, "modes": {"solver"}}) is not None
-    assert _cycle({"solver": {"geometry"}, "modes": {"solver"}}) is None
+    assert _cycle({"solver": {"modes"}, "modes": {"newton"}}) is None
 
 
 HEAVY = ["gspfk.nn", "gspfk.learning", "gspfk.viz", "gspfk.cli", "gspfk.paper", "gspfk.report", "meshcat"]

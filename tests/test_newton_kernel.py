@@ -1,4 +1,4 @@
-"""The compiled Newton kernel (gspfk.solver.newton_kernel) against the torch loop it replaces."""
+"""The compiled Newton kernel (gspfk.newton.kernel) against the torch loop it replaces."""
 
 import math
 
@@ -7,9 +7,9 @@ import torch
 from _compare import assert_same_converged, assert_same_stops
 
 import gspfk
+from gspfk.newton import kernel as newton_kernel
+from gspfk.newton.loop import newton_solve
 from gspfk.rotations import euler_to_matrix
-from gspfk.solver import newton_kernel
-from gspfk.solver.newton import newton_solve
 
 pytestmark = pytest.mark.skipif(not newton_kernel.AVAILABLE, reason="numba is not installed")
 

@@ -6,7 +6,7 @@
 * :mod:`~gspfk.modes.track`: the compiled path tracker;
 * :mod:`~gspfk.modes.map`: real-mode counts over a slice of the workspace.
 
-It sits above the solver wing (it polishes with :func:`gspfk.solver.newton.newton_solve`).
+It sits above the solver wing (it polishes with :func:`gspfk.newton.loop.newton_solve`).
 """
 
 from .assembly import MAX_STARTS, AssemblyModes, assembly_modes

@@ -39,8 +39,8 @@ import torch
 
 from ..geometry import GSPGeometry
 from ..ik import check_leg_lengths, jacobian_from_vectors, leg_vectors
+from ..newton.loop import newton_solve
 from ..rotations import geodesic_angle, orthonormalize, quaternion_to_matrix
-from ..solver.newton import newton_solve
 from ..workspace import TABLE1_BOX, WorkspaceBox
 from . import homotopy
 

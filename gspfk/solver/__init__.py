@@ -6,15 +6,12 @@
 * :mod:`~gspfk.solver.policy`: the second tries and the ambiguity flag;
 * :mod:`~gspfk.solver.nearby`: the local search for a second solution the flag needs;
 * :mod:`~gspfk.solver.single`: :class:`SinglePoseSolver`, the float64 NumPy twin for one pose;
-* :mod:`~gspfk.solver.newton` and :mod:`~gspfk.solver.newton_kernel`: the batched Newton /
-  Levenberg-Marquardt loop, in torch and as one compiled numba kernel.
-
-It imports the core primitives only (geometry, rotations, ik, workspace, settings).
+It runs the batched Newton / Levenberg-Marquardt loop of :mod:`gspfk.newton` (a core wing, which
+the modes wing polishes with too), and may ask the certified homotopy of :mod:`gspfk.modes`.
 """
 
 from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
 from .nearby import nearby_modes
-from .newton import newton_solve
 from .policy import SuccessMasks, success_mask
 from .single import SinglePoseSolution, SinglePoseSolver
 
@@ -26,7 +23,6 @@ __all__ = [
     "forward_kinematics",
     "initial_pose",
     "nearby_modes",
-    "newton_solve",
     "solve_trajectory",
     "success_mask",
 ]

@@ -7,8 +7,8 @@ from initial values chosen by one contract (``init``, :mod:`gspfk.solver.initial
 (position_mm, rotation)`` (a trained model of :mod:`gspfk.nn`, the paper's "learned initial value
 + Newton-Raphson" of section 4.4(b), or your own). This module never imports the learning stack.
 
-:func:`pick_backend` says which loop runs a call: the compiled kernel of :mod:`gspfk.solver.newton_kernel`
-(float64 CPU tensors, numba present), the torch loop of :mod:`gspfk.solver.newton`, or for one pose
+:func:`pick_backend` says which loop runs a call: the compiled kernel of :mod:`gspfk.newton.kernel`
+(float64 CPU tensors, numba present), the torch loop of :mod:`gspfk.newton.loop`, or for one pose
 without gradient the one-pose shortcut (kernel, or the float64 NumPy twin
 :class:`gspfk.solver.single.SinglePoseSolver`). The second tries and the ambiguity flag are
 :mod:`gspfk.solver.policy`. :func:`solve_trajectory` warm-starts each step of a trajectory from the
@@ -37,12 +37,12 @@ from ..ik import (
     jacobian_from_vectors,
     leg_vectors,
 )
+from ..newton import kernel as newton_kernel
+from ..newton.loop import METHODS, newton_solve
 from ..rotations import matrix_to_quaternion, so3_exp
 from ..settings import intra_op_threads
 from ..workspace import TABLE1_BOX, WorkspaceBox
-from . import newton_kernel
 from .initial import initial_pose
-from .newton import METHODS, newton_solve
 from .policy import AMBIGUITY_DET as AMBIGUITY_DET  # (kept importable from here; home: fk_policy)
 from .policy import SINGULAR_DET as SINGULAR_DET
 from .policy import SuccessMasks as SuccessMasks

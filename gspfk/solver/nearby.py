@@ -14,9 +14,9 @@ import torch
 
 from ..geometry import GSPGeometry
 from ..ik import jacobian_from_vectors, leg_vectors
+from ..newton.loop import newton_solve
 from ..rotations import geodesic_angle, so3_exp
 from ..workspace import WorkspaceBox
-from .newton import newton_solve
 
 __all__ = ["nearby_modes"]
 

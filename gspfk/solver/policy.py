@@ -25,10 +25,10 @@ from typing import NamedTuple
 import torch
 
 from ..ik import jacobian_from_vectors, leg_vectors
+from ..newton.loop import newton_solve
 from ..rotations import euler_to_matrix, geodesic_angle
 from ..workspace import WorkspaceBox
 from .nearby import nearby_modes
-from .newton import newton_solve
 
 __all__ = [
     "AMBIGUITY_DET",

@@ -10,7 +10,7 @@ test of :mod:`gspfk.solver.policy`, like ``FKSolution``. The tests check it agai
 :func:`gspfk.solver.fk.forward_kinematics`. No autograd: use the torch solver when gradients are needed.
 
 :func:`solve_one_pose` is ``forward_kinematics``' shortcut for one pose without gradient: the
-compiled kernel of :mod:`gspfk.solver.newton_kernel` where numba is on, this twin elsewhere; it hands
+compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, this twin elsewhere; it hands
 every pose that needs the batched policy (not converged, outside the box, near the singular
 surface) back to the batched solver. The NumPy copies of a geometry are cached per geometry object,
 in this module (never on the object), and rebuilt when its tensors change in place.
@@ -27,9 +27,9 @@ import numpy as np
 import torch
 
 from ..geometry import GSPGeometry
+from ..newton import kernel as newton_kernel
+from ..newton.kernel import so3_exp_entries
 from ..workspace import TABLE1_BOX, WorkspaceBox
-from . import newton_kernel
-from .newton_kernel import so3_exp_entries
 from .policy import AMBIGUITY_DET, ambiguous_mask
 
 __all__ = ["SinglePoseSolution", "SinglePoseSolver", "so3_exp_entries", "solve_one_pose"]

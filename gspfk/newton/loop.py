@@ -11,7 +11,7 @@ import torch
 
 from ..ik import LegVectors, jacobian_from_vectors, leg_vectors
 from ..rotations import so3_exp
-from . import newton_kernel
+from . import kernel as newton_kernel
 
 __all__ = ["METHODS", "newton_solve"]
 
@@ -40,7 +40,7 @@ def newton_solve(
         tol_mm, max_iter, method, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics`.
         return_det: also return ``|det|`` of the column-scaled Jacobian at each pose's last Newton
             step (NaN where no step was taken or ``method="lm"``).
-        kernel: run the compiled kernel of :mod:`gspfk.solver.newton_kernel` (the same algorithm, faster
+        kernel: run the compiled kernel of :mod:`gspfk.newton.kernel` (the same algorithm, faster
             than these tensor operations: ``python -m benchmarks.bench_fk``). ``None``: wherever it can, i.e.
             ``method="newton"`` on float64 CPU tensors with numba present; ``False``: never.
 

@@ -1,4 +1,4 @@
-"""The batched Newton loop of :func:`gspfk.solver.newton.newton_solve` as one compiled kernel (numba).
+"""The batched Newton loop of :func:`gspfk.newton.loop.newton_solve` as one compiled kernel (numba).
 
 Torch runs the loop as ~150 tensor operations an iteration, each a pass over ``(n, 6, 3)``
 tensors in memory, of which the arithmetic (~600 flops a pose) is a small part. This kernel runs
@@ -16,7 +16,7 @@ tries) stays in torch.
 numba compiles the kernel on first use (seconds) and caches the machine code next to this file
 (or in the user's cache directory when that is read-only), so later processes load it in
 milliseconds. Without numba (``AVAILABLE`` False), or with ``GSPFK_NO_NUMBA=1`` in the environment,
-:func:`gspfk.solver.newton.newton_solve` runs the torch loop.
+:func:`gspfk.newton.loop.newton_solve` runs the torch loop.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
 def enabled() -> bool:
-    """Whether :func:`gspfk.solver.newton.newton_solve` uses this kernel: numba present and ``GSPFK_NO_NUMBA``
+    """Whether :func:`gspfk.newton.loop.newton_solve` uses this kernel: numba present and ``GSPFK_NO_NUMBA``
     off (:func:`gspfk.settings.numba_disabled`: unset, ``0`` or ``false``)."""
     return AVAILABLE and not numba_disabled()
 
@@ -270,7 +270,7 @@ def solve_one(kg: KernelGeometry, leg_lengths_mm: np.ndarray, x: np.ndarray, R: 
 
 
 def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3):
-    """:func:`gspfk.solver.newton.newton_solve` (``method="newton"``, ``return_det=True``) through the kernel.
+    """:func:`gspfk.newton.loop.newton_solve` (``method="newton"``, ``return_det=True``) through the kernel.
 
     Args:
         g: the platform (float64, CPU).

@@ -1,0 +1,14 @@
+"""The Newton wing (core): the batched Newton / Levenberg-Marquardt loop on SE(3) that every
+solver of the package shares.
+
+* :mod:`~gspfk.newton.loop`: :func:`newton_solve`, in torch (any dtype and device, autograd-free);
+* :mod:`~gspfk.newton.kernel`: the same loop as one compiled numba kernel over poses (float64 CPU),
+  and the one-pose step the NumPy twin uses.
+
+It sits in the core, below the ``modes/`` wing (which polishes its homotopy's solutions with it) and
+the ``solver/`` wing (exact FK, which may ask the certified modes whether an answer is ambiguous).
+"""
+
+from .loop import METHODS, newton_solve
+
+__all__ = ["METHODS", "newton_solve"]
