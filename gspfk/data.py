@@ -27,7 +27,7 @@ from .graph import graph_geometric_message
 from .ik import leg_vectors
 from .rotations import euler_to_matrix
 from .settings import cache_dir
-from .workspace import TABLE1_BOX
+from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = [
     "CacheMismatchError",
@@ -66,8 +66,9 @@ def sample_poses(
     position_range_mm: float = TABLE1_BOX.position_range_mm,
     angle_range_deg: float = TABLE1_BOX.angle_range_deg,
     dtype=torch.float64,
+    box: WorkspaceBox | None = None,
 ) -> PoseSample:
-    """``n`` poses uniform in the Table 1 box (each coordinate independently).
+    """``n`` poses uniform in the Table 1 box (each coordinate independently), or in ``box``.
 
     Args:
         n: number of poses, >= 0.
@@ -76,6 +77,8 @@ def sample_poses(
         angle_range_deg: rx, ry, rz uniform in ``[-r, r]`` deg (finite, >= 0; Table 1 by
             default), convention XYZ.
         dtype: dtype of the returned tensors (drawn in float64 either way).
+        box: a :class:`gspfk.workspace.WorkspaceBox` (per-axis bounds, a platform's workspace) to draw
+            from instead of the two ranges; Table 1's box draws the same bits as the ranges.
 
     Returns:
         :class:`PoseSample` ``(position_mm (n, 3), euler_rad (n, 3), rotation (n, 3, 3))``.
@@ -86,6 +89,9 @@ def sample_poses(
         if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {r!r}")
     u = torch.rand(n, 6, generator=generator, dtype=torch.float64)
+    if box is not None:
+        pos, eul = box.map_unit(u)
+        return PoseSample(pos.to(dtype), eul.to(dtype), euler_to_matrix(eul).to(dtype))
     pos = (2 * u[:, :3] - 1) * position_range_mm
     eul = (2 * u[:, 3:] - 1) * math.radians(angle_range_deg)
     return PoseSample(pos.to(dtype), eul.to(dtype), euler_to_matrix(eul).to(dtype))

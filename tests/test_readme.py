@@ -10,6 +10,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+#: the book's results pages, where the measurements the README points to stand in full
+RESULT_PAGES = sorted((ROOT / "book" / "results").glob("*.md"))
 
 
 def _bash_blocks():
@@ -46,10 +48,12 @@ def test_readme_test_command_collects_tests_and_notebooks_and_is_what_ci_runs():
     assert any(ln.startswith("tests/test_fk.py::") for ln in collected)
 
 
-def test_readme_pretrained_table_is_generated_from_the_shipped_metadata():
-    from tools.pretrained_table import readme_block, table
+def test_pretrained_table_is_generated_from_the_shipped_metadata():
+    from tools.pretrained_table import PAGE, readme_block, table
 
-    assert readme_block(README.read_text()) == table().strip(), "run: python -m tools.pretrained_table --write-readme"
+    assert readme_block((ROOT / PAGE).read_text()) == table().strip(), (
+        "run: python -m tools.pretrained_table --write-page"
+    )
 
 
 def _paper_numbers() -> set[float]:
@@ -72,10 +76,11 @@ def _paper_numbers() -> set[float]:
     return found
 
 
-def test_readme_paper_column_quotes_gspfk_paper():
-    """Every number in a README table's 'paper' column is one of gspfk.paper's (the source of truth)."""
+def test_paper_columns_quote_gspfk_paper():
+    """Every number in a 'paper' column of a table in the README or a results page of the book is
+    one of gspfk.paper's (the source of truth)."""
     numbers = _paper_numbers()
-    text = README.read_text()
+    text = "\n\n".join(p.read_text() for p in [README, *RESULT_PAGES])
     checked = 0
     for table in re.findall(r"((?:^\|.*\|\n)+)", text, re.M):
         rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in table.strip().splitlines()]
@@ -97,3 +102,25 @@ def test_readme_says_what_to_do_offline_and_quotes_no_stale_test_count():
     assert "pip install\n/path/to/torch-*.whl" in text or "pip install /path/to/torch-*.whl" in text
     assert not re.search(r"\b\d{2,} tests\b", text), "a test count goes stale: say it without the number"
     assert "runs/gct-fkp/checkpoint.pt" not in re.search(r"```python\n(.*?)```", text, re.S).group(1)
+
+
+def test_readme_is_a_front_door():
+    """At most 150 lines; every page it links to exists and is in the book's table of contents."""
+    text = README.read_text()
+    assert len(text.splitlines()) <= 150, f"README.md has {len(text.splitlines())} lines"
+    links = re.findall(r"\]\(([^)#]+)\)", text)
+    assert len(links) >= 8
+    toc = (ROOT / "book" / "_toc.yml").read_text()
+    for link in links:
+        assert (ROOT / link).exists(), f"README links to a missing {link}"
+        if link.startswith("book/") and link.endswith(".md"):
+            assert f"file: {link[5:-3]}" in toc, f"{link} is not in book/_toc.yml"
+    assert len(RESULT_PAGES) >= 6
+
+
+def test_results_pages_name_their_commands_and_figures_exist():
+    for page in RESULT_PAGES:
+        text = page.read_text()
+        assert "python -m " in text or "gspfk " in text, f"{page.name} names no command"
+        for fig in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
+            assert (page.parent / fig).exists(), f"{page.name}: missing figure {fig}"

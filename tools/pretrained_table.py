@@ -1,10 +1,10 @@
-"""The README's table of shipped weights, generated from their metadata (``gspfk/pretrained/*.json``).
+"""The book's table of shipped weights (``book/results/learned_fk.md``), generated from their metadata (``gspfk/pretrained/*.json``).
 
     python -m tools.pretrained_table
 
 Prints a Markdown table: for each shipped model, the command that made it, its training wall time
 and machine, and its Table 3 row on 100,000 fresh Table 1 poses, with the paper's row where the
-paper has one. ``tests/test_readme.py`` checks that the README holds exactly this table.
+paper has one. ``tests/test_readme.py`` checks that the page holds exactly this table.
 """
 
 from __future__ import annotations
@@ -45,10 +45,12 @@ def table() -> str:
 
 
 START, END = "<!-- pretrained-table -->", "<!-- /pretrained-table -->"
+#: the page that holds the table, relative to the repository root
+PAGE = "book/results/learned_fk.md"
 
 
 def readme_block(readme_text: str) -> str:
-    """What the README holds between its two markers."""
+    """What a page holds between its two markers."""
     a, b = readme_text.index(START) + len(START), readme_text.index(END)
     return readme_text[a:b].strip()
 
@@ -58,11 +60,11 @@ def main(argv=None) -> None:
     from pathlib import Path
 
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--write-readme", action="store_true", help="replace the table in README.md")
+    ap.add_argument("--write-page", action="store_true", help=f"replace the table in {PAGE}")
     a = ap.parse_args(argv)
     text = table()
-    if a.write_readme:
-        readme = Path(__file__).resolve().parents[1] / "README.md"
+    if a.write_page:
+        readme = Path(__file__).resolve().parents[1] / PAGE
         s = readme.read_text()
         i, j = s.index(START) + len(START), s.index(END)
         readme.write_text(s[:i] + "\n" + text + "\n" + s[j:])

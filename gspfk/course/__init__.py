@@ -8,8 +8,9 @@ reference solutions. A learner writes the stub in the notebook, then calls the c
     lesson02.check_leg_jacobian(my_leg_jacobian)
 
 :func:`check` does the same by name, and :func:`show_solution` prints a reference solution once you
-have tried. See :mod:`gspfk.course.checking` for how grading works (fresh seeds, hints from typical
-mistakes, what fast mode does with an unfilled stub).
+have tried (after a graded attempt in this kernel, or with ``force=True``). See
+:mod:`gspfk.course.checking` for how grading works (fresh seeds, staged hints, what fast mode does
+with an unfilled stub).
 """
 
 from __future__ import annotations
@@ -17,9 +18,9 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from .checking import REGISTRY, CheckResult, Exercise, Mistake, check
+from .checking import REGISTRY, CheckResult, Exercise, Mistake, check, reset_attempts, show_solution
 
-__all__ = ["REGISTRY", "CheckResult", "Exercise", "Mistake", "check", "lessons", "show_solution"]
+__all__ = ["REGISTRY", "CheckResult", "Exercise", "Mistake", "check", "lessons", "reset_attempts", "show_solution"]
 
 
 def lessons() -> list[str]:
@@ -30,11 +31,3 @@ def lessons() -> list[str]:
 def _load_all() -> None:
     for name in lessons():
         importlib.import_module(f"{__name__}.{name}")
-
-
-def show_solution(name: str) -> None:
-    """Print the reference solution of the exercise called ``name``."""
-    _load_all()
-    if name not in REGISTRY:
-        raise KeyError(f"no exercise named {name!r}; known: {sorted(REGISTRY)}")
-    print(REGISTRY[name].solution_source)
