@@ -134,7 +134,7 @@ def machine() -> dict:
 class intra_op_threads:
     """``with intra_op_threads(n):`` torch's intra-op thread count is ``n`` inside (a process-wide
     setting, restored on exit; ``None`` leaves it alone). On a machine whose cores are busy, fewer
-    threads than cores avoid OpenMP's spin-waiting (the measurements are in the README's table,
+    threads than cores avoid OpenMP's spin-waiting (the measurements are on the book's results pages,
     ``python -m benchmarks.bench_fk``). A class, not a generator context manager: it sits on the single-pose path."""
 
     __slots__ = ("n", "old")
@@ -215,7 +215,7 @@ class flush_denormal:
 
     Why the trainers need it: late in a one-cycle run the optimiser state fills with subnormal
     floats, and every operation that touches them takes the CPU's slow path, so the epochs of a run
-    grow slower as it converges (the README's "Shipped weights" section has the measured run).
+    grow slower as it converges (the book's page on the recipe searches has the measured run).
     Flushing changes values below 1.2e-38 only. Does nothing where the CPU cannot flush
     (``torch.set_flush_denormal`` returns ``False``)."""
 

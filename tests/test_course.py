@@ -9,6 +9,7 @@ every equation (1)-(20) of the paper cited.
 
 import json
 import re
+import time
 from pathlib import Path
 
 import pytest
@@ -110,3 +111,203 @@ def test_the_counters_can_fail():
     assert display_math("$$a$$ and $$b$$ \\begin{align} c \\end{align}") == 3
     assert cited_equations("eqs. (1)-(4) and eq. (9), see (12)") == {1, 2, 3, 4, 9}
     assert cited_equations("Eqs. (17), (18) and (19)") == {17, 18, 19}
+
+
+# ---------------------------------------------------------------------------- the checker (issue 28)
+NO_SPOILERS = ("course.solutions", "show_solution(")
+
+
+@pytest.mark.parametrize("nb", LESSONS, ids=lambda p: p.stem)
+def test_no_lesson_imports_the_solutions_or_shows_one(nb):
+    for i, src in enumerate(_cells(nb, "code")):
+        for bad in NO_SPOILERS:
+            assert bad not in src, f"{nb.name}: code cell {i} has {bad!r}: a spoiler a learner runs without asking"
+
+
+def test_the_spoiler_scan_can_fail(tmp_path):
+    cell = {"cell_type": "code", "source": ["from gspfk.course.solutions import lesson02\n"], "metadata": {}}
+    nb = tmp_path / "99_x.ipynb"
+    nb.write_text(json.dumps({"cells": [cell]}))
+    assert any(bad in src for src in _cells(nb, "code") for bad in NO_SPOILERS)
+
+
+def _toy(**kw):
+    from gspfk.course.checking import Case, Exercise
+
+    def double(x):
+        return 2 * x
+
+    def cases(g):
+        return [Case((torch.randn(4, 3, generator=g, dtype=torch.float64),)) for _ in range(3)]
+
+    return Exercise("toy_double", "twice a tensor", kw.pop("reference", double), cases, **kw)
+
+
+torch = pytest.importorskip("torch")
+
+
+def _stub(*args, **kwargs):
+    raise NotImplementedError
+
+
+def test_no_stub_of_any_exercise_is_reported_as_passed():
+    from gspfk.course import REGISTRY, _load_all
+
+    _load_all()
+    assert len(REGISTRY) >= 30
+    for name, ex in REGISTRY.items():
+        r = ex.grade(... if ex.kind == "value" else _stub, seed=0)
+        assert not r and not r.attempted, f"{name}: a stub graded {r!r}"
+
+
+def test_fast_mode_grades_the_reference_but_a_stub_never_passes(monkeypatch, capsys):
+    monkeypatch.setenv("GSPFK_FAST", "1")
+    r = _toy().check(_stub, seed=0)
+    out = capsys.readouterr().out
+    assert not r and not r.attempted and r.used_reference and r.reference_passed
+    assert out.startswith("NOT ATTEMPTED (reference graded: PASS)"), out
+    broken = _toy()
+    broken.reference = lambda x: 2 * x + torch.nan  # a reference that fails its own checker says so
+    r = broken.check(_stub, seed=0)
+    assert not r and r.reference_passed is False and "reference graded: FAIL" in capsys.readouterr().out
+    monkeypatch.setenv("GSPFK_FAST", "0")
+    r = _toy().check(_stub, seed=0)
+    assert not r and not r.used_reference and capsys.readouterr().out.startswith("NOT ATTEMPTED ·")
+
+
+def test_show_solution_prints_code_only_after_a_graded_attempt(capsys):
+    from gspfk.course import REGISTRY, _load_all, check, reset_attempts, show_solution
+
+    _load_all()
+    reset_attempts()
+    for name in REGISTRY:
+        show_solution(name)
+        out = capsys.readouterr().out
+        assert "def " not in out and "return" not in out and "try it first" in out, f"{name}: {out[:200]}"
+    check("leg_lengths", _stub, seed=0, verbose=False)  # a stub is not an attempt
+    show_solution("leg_lengths")
+    assert "def " not in capsys.readouterr().out
+    check("leg_lengths", lambda a, b, x, q: torch.zeros(6, dtype=torch.float64), seed=0, verbose=False)
+    show_solution("leg_lengths")
+    assert "def leg_lengths" in capsys.readouterr().out
+    show_solution("wxyz_quaternion_to_matrix", force=True)
+    assert "def wxyz_quaternion_to_matrix" in capsys.readouterr().out
+    reset_attempts()
+
+
+def test_staged_hints_idea_first_then_recipe_and_precision_failures_say_so():
+    from gspfk.course.checking import Mistake, reset_attempts
+
+    ex = _toy(
+        idea="IDEA: reread eq. (1)",
+        recipe="RECIPE: multiply by two",
+        mistakes=[Mistake("tripled", "HINT3: reread cell 4", lambda x: 3 * x, recipe="RECIPE3: two, not three")],
+    )
+    reset_attempts("toy_double")
+    first = ex.check(lambda x: x + 1, seed=0, verbose=False)
+    second = ex.check(lambda x: x + 1, seed=1, verbose=False)
+    assert "IDEA" in first.message and "RECIPE" not in first.hint and first.stage == 1
+    assert "RECIPE: multiply" in second.message and second.stage == 2
+    reset_attempts("toy_double")
+    first, second = (ex.check(lambda x: 3 * x, seed=s, verbose=False) for s in (0, 1))
+    assert first.mistake == second.mistake == "tripled"
+    assert "HINT3" in first.message and "RECIPE3" not in first.message and "RECIPE3" in second.message
+    r = ex.check(lambda x: 2 * x * (1 + 3e-6), seed=0, verbose=False)
+    assert not r and r.mistake == "precision" and "precision" in r.message and "RECIPE" not in r.message
+    reset_attempts("toy_double")
+
+
+def test_mutating_answers_right_ones_pass_wrong_ones_are_told():
+    ex = _toy()
+
+    def right_in_place(x):
+        return x.mul_(2)
+
+    def wrong_in_place(x):
+        x.add_(1)
+        return 3 * x
+
+    r = ex.grade(right_in_place, seed=0)
+    assert r and r.modified_inputs
+    r = ex.grade(wrong_in_place, seed=0)
+    assert not r and r.modified_inputs and "modified its inputs" in r.message
+    assert ex.grade(lambda x: 2 * x, seed=0)  # the cases themselves were left alone
+
+
+def test_crashes_nan_shapes_types_and_endless_loops_are_fail_verdicts():
+    from gspfk.course.checking import Exercise
+
+    ex = _toy(time_limit_s=0.5)
+
+    def endless(x):
+        while True:
+            pass
+
+    def swallows(x):
+        while True:
+            try:
+                time.sleep(10)
+            except Exception:  # noqa: BLE001 - an answer that would swallow a plain exception
+                pass
+
+    verdicts = {
+        "raises": (lambda x: 1 / 0, "ZeroDivisionError"),
+        "nan": (lambda x: x * torch.nan, "NaN"),
+        "shape": (lambda x: (2 * x).T, "shape"),
+        "type": (lambda x: {1, 2}, "expected an array"),
+        "not a function": (torch.zeros(3), "expected a function"),
+        "endless": (endless, "time limit"),
+        "swallows": (swallows, "time limit"),
+    }
+    for what, (answer, said) in verdicts.items():
+        r = ex.grade(answer, seed=0)
+        assert not r and r.attempted and said in r.message and "\n" not in r.message, (what, r.message)
+    pairs = Exercise("toy_pairs", "a set", lambda: {(0, 1), (1, 2)}, kind="value")
+    for wrong in (torch.zeros(2), 3, lambda: {(0, 1)}, [[0, 1]], "01"):
+        r = pairs.grade(wrong, seed=0)
+        assert not r and r.attempted, (wrong, r)
+    assert pairs.grade([(1, 2), (0, 1)], seed=0)
+
+
+def test_the_time_limit_puts_an_earlier_timer_back():
+    import signal
+
+    from gspfk.course.running import time_limit
+
+    if not hasattr(signal, "setitimer"):
+        pytest.skip("no interval timers on this platform")
+    old = signal.signal(signal.SIGALRM, lambda *a: None)
+    signal.setitimer(signal.ITIMER_REAL, 100.0)
+    try:
+        with time_limit(5.0):
+            pass
+        left, _ = signal.getitimer(signal.ITIMER_REAL)
+        assert 90.0 < left <= 100.0
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def test_forbidden_package_calls_are_named_and_audited():
+    def package_double(x):  # stands for the package's function: it solves the lesson's case, x + x
+        return x + x
+
+    ex = _toy(reference=lambda x: 2 * x.flip(0), forbidden=(package_double,))
+    r = ex.grade(package_double, seed=0)
+    assert not r and r.mistake.startswith("forbidden:") and "package_double" in r.message
+    assert ex.audit_forbidden(seed=0) == []
+    assert _toy(forbidden=(package_double,)).audit_forbidden(seed=0) == [
+        "test_forbidden_package_calls_are_named_and_audited.<locals>.package_double"
+    ]
+
+
+def test_reloading_a_lesson_replaces_its_exercises_and_other_modules_cannot():
+    import importlib
+
+    from gspfk.course import REGISTRY, lesson01, register
+
+    before = REGISTRY["leg_lengths"]
+    importlib.reload(lesson01)
+    assert REGISTRY["leg_lengths"] is not before and REGISTRY["leg_lengths"].module == "gspfk.course.lesson01"
+    with pytest.raises(ValueError, match="already registered"):
+        register(_toy(reference=lambda x: x).__class__("leg_lengths", "x", lambda x: x, lambda g: []))

@@ -18,9 +18,19 @@ from __future__ import annotations
 import importlib
 import pkgutil
 
-from .checking import REGISTRY, CheckResult, Exercise, Mistake, check, reset_attempts, show_solution
+from .checking import REGISTRY, CheckResult, Exercise, Mistake, check, register, reset_attempts, show_solution
 
-__all__ = ["REGISTRY", "CheckResult", "Exercise", "Mistake", "check", "lessons", "reset_attempts", "show_solution"]
+__all__ = [
+    "REGISTRY",
+    "CheckResult",
+    "Exercise",
+    "Mistake",
+    "check",
+    "lessons",
+    "register",
+    "reset_attempts",
+    "show_solution",
+]
 
 
 def lessons() -> list[str]:

@@ -15,7 +15,7 @@ What each part uses (and every row of the report names it):
 
 Presets: ``cpu`` (default, minutes on a 2-core CPU), ``fast`` (tiny models, for tests and fast mode),
 ``paper`` (the paper's scale, section 4.3 (:data:`gspfk.paper.SECTION_4_3`) for every ablation; a GPU
-job). The report's header gives the time its steps took; the README quotes the ``cpu`` preset's.
+job). The report's header gives the time its steps took; the usage page of the book quotes the ``cpu`` preset's.
 
 Resuming: every finished step is saved in ``DIR/steps/*.json`` and every training run checkpoints
 each epoch in ``DIR/runs/``; the same command after an interrupt picks up where it stopped. A saved
