@@ -11,10 +11,13 @@ The graph-geometric message of eq. (6) is :func:`gspfk.graph.graph_geometric_mes
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
+import numbers
 import os
+import tempfile
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,12 +33,15 @@ from .settings import cache_dir
 from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = [
+    "MAX_POSES",
+    "MAX_SEED",
     "CacheMismatchError",
     "DatasetSpec",
     "FKDataset",
     "PoseSample",
     "atomic_write",
     "build_dataset",
+    "check_seed",
     "default_cache_dir",
     "load_or_make_dataset",
     "make_dataset",
@@ -43,6 +49,32 @@ __all__ = [
 ]
 
 DATASET_FORMAT_VERSION = 1
+#: The most poses one dataset (or one draw of :func:`sample_poses`) may hold: 168 bytes a pose in
+#: float64 and a few times that while it is made, so about 2 GB at most (the paper's set is 500,000).
+MAX_POSES = 10_000_000
+#: Seeds are integers in ``[0, MAX_SEED]`` (NumPy's range; the trainers derive per-epoch seeds
+#: from them, which must stay inside torch's 64 bits).
+MAX_SEED = 2**32 - 1
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """``seed`` as an ``int``, or a one-line error naming ``name``.
+
+    Raises:
+        TypeError: not an integer (a float such as 1.7, a string, a bool).
+        ValueError: outside ``[0, MAX_SEED]``.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise TypeError(f"{name} must be an integer in [0, {MAX_SEED}], got {type(seed).__name__} {seed!r:.40}")
+    if not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"{name} must be an integer in [0, {MAX_SEED}] (2**32 - 1), got {seed}")
+    return int(seed)
+
+
+def _check_count(n, name: str = "n") -> int:
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not 0 <= n <= MAX_POSES:
+        raise ValueError(f"{name} must be an integer in [0, {MAX_POSES:,}] (gspfk.data.MAX_POSES), got {n!r:.40}")
+    return int(n)
 
 
 class CacheMismatchError(ValueError):
@@ -71,7 +103,7 @@ def sample_poses(
     """``n`` poses uniform in the Table 1 box (each coordinate independently), or in ``box``.
 
     Args:
-        n: number of poses, >= 0.
+        n: number of poses, in ``[0, MAX_POSES]``.
         generator: the ``torch.Generator`` to draw from (seed it for reproducible poses).
         position_range_mm: x, y, z uniform in ``[-r, r]`` mm (finite, >= 0; Table 1 by default).
         angle_range_deg: rx, ry, rz uniform in ``[-r, r]`` deg (finite, >= 0; Table 1 by
@@ -83,8 +115,10 @@ def sample_poses(
     Returns:
         :class:`PoseSample` ``(position_mm (n, 3), euler_rad (n, 3), rotation (n, 3, 3))``.
     """
-    if not (isinstance(n, int) and n >= 0):
-        raise ValueError(f"n must be an integer >= 0, got {n!r}")
+    n = _check_count(n)
+    if generator is not None and not isinstance(generator, torch.Generator):
+        kind = f"{type(generator).__module__}.{type(generator).__qualname__}"
+        raise TypeError(f"generator must be a torch.Generator or None, got {kind}")
     for name, r in (("position_range_mm", position_range_mm), ("angle_range_deg", angle_range_deg)):
         if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r >= 0):
             raise ValueError(f"{name} must be a finite number >= 0, got {r!r}")
@@ -133,8 +167,8 @@ class FKDataset:
 
 def make_dataset(geom: GSPGeometry, n: int, seed: int = 0, **ranges) -> FKDataset:
     """Sample ``n`` Table 1 poses with ``torch.Generator().manual_seed(seed)`` and compute their
-    leg lengths by IK in float64. Same seed, same bytes."""
-    gen = torch.Generator().manual_seed(int(seed))
+    leg lengths by IK in float64. Same seed, same bytes (``seed``: :func:`check_seed`)."""
+    gen = torch.Generator().manual_seed(check_seed(seed))
     pos, eul, R = sample_poses(n, generator=gen, **ranges)
     g = geom.to(dtype=torch.float64, device="cpu")
     return FKDataset(pos, eul, R, leg_vectors(g, pos, R).lengths_mm)
@@ -157,6 +191,10 @@ class DatasetSpec:
     geometry: dict = field(default_factory=lambda: GSPGeometry.paper().as_dict())
     version: int = DATASET_FORMAT_VERSION
 
+    def __post_init__(self) -> None:
+        _check_count(self.n, "n")
+        check_seed(self.seed)
+
     def as_dict(self) -> dict:
         return asdict(self)
 
@@ -173,16 +211,98 @@ def default_cache_dir() -> Path:
     return cache_dir()
 
 
-def atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``: readers
-    never see a half-written file, and an interrupt leaves the previous version intact."""
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+class _TempFile:
+    """The binary file :func:`atomic_write` hands its writer; ``write_text`` and ``write_bytes`` too,
+    so a writer written for a ``Path`` (``lambda p: p.write_text(s)``) writes through it."""
+
+    def __init__(self, f):
+        self._f = f
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+    def write(self, data) -> int:
+        return self._f.write(data)
+
+    def write_bytes(self, data: bytes) -> int:
+        return self._f.write(data)
+
+    def write_text(self, text: str, encoding: str = "utf-8") -> int:
+        return self._f.write(text.encode(encoding))
+
+
+def atomic_write(path, content) -> None:
+    """Write ``path`` atomically: ``content`` (a ``str``, written as UTF-8, ``bytes``, or a function
+    ``write(f)`` of a binary file object) goes to a new temporary file beside ``path``, which is
+    flushed to disk and then renamed onto ``path``. Readers never see a half-written file, an
+    interrupt leaves the previous version intact, and the temporary file is made with ``O_EXCL``
+    under an unpredictable name (``tempfile.mkstemp``), so a link planted beside ``path`` is never
+    followed. The one writer of gspfk's caches, checkpoints, weights, reports and records.
+
+    Raises:
+        OSError: the file cannot be written; a full disk reads "No space left on device: PATH".
+    """
+    path = Path(os.fspath(path))
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = Path(name)
     try:
-        write(tmp)
+        with os.fdopen(fd, "wb") as f:
+            if isinstance(content, str):
+                f.write(content.encode("utf-8"))
+            elif isinstance(content, (bytes, bytearray, memoryview)):
+                f.write(content)
+            else:
+                content(_TempFile(f))
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0o600 would hide a shared cache from its other users
         os.replace(tmp, path)
-    except BaseException:  # a failed or interrupted write leaves no temporary file behind
+    except BaseException as e:  # a failed or interrupted write leaves no temporary file behind
         tmp.unlink(missing_ok=True)
+        if _disk_full(e, path):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from None
         raise
+    _fsync_folder(path.parent)
+
+
+def _umask() -> int:
+    """The process's umask, read without changing it where Linux says it (``/proc/self/status``)."""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(ln.split()[1], 8) for ln in f if ln.startswith("Umask:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        mask = os.umask(0o022)
+        os.umask(mask)
+        return mask
+
+
+def _disk_full(e: BaseException, path: Path) -> bool:
+    """Whether a failed write ran out of space: ENOSPC, or torch's "unexpected pos" (its zip writer's
+    report of a short write) on a disk that is now full."""
+    if isinstance(e, OSError):
+        return e.errno in (errno.ENOSPC, errno.EDQUOT)
+    if isinstance(e, RuntimeError) and "unexpected pos" in str(e):
+        import shutil
+
+        try:
+            return shutil.disk_usage(path.parent).free < 1 << 20
+        except OSError:
+            return False
+    return False
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Flush the rename itself (the folder's entry) to disk, where the platform allows it."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def _checksum(tensors) -> str:
@@ -263,7 +383,7 @@ def load_or_make_dataset(
     }
     try:
         cache.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, lambda p: torch.save(blob, p))
+        atomic_write(path, lambda f: torch.save(blob, f))
     except OSError as e:  # read-only directory, full disk: the dataset itself is fine
         warnings.warn(f"dataset built but not cached ({path}: {e})", stacklevel=2)
     return train, test

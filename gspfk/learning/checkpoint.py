@@ -18,11 +18,11 @@ Every failure is a :class:`CheckpointMismatchError` (a ``ValueError``) naming th
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -32,6 +32,14 @@ from ..data import atomic_write
 from ..geometry import GSPGeometry
 from ..nn.base import PoseRegressor
 from ..nn.models import MODEL_NAMES, build_model
+from .integrity import (
+    GEOMETRY_KEY,
+    MAX_METADATA_BYTES,
+    check_safetensors_size,
+    file_sha256,
+    geometry_sha256,
+    regular_file,
+)
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -42,6 +50,7 @@ __all__ = [
     "CheckpointMismatchError",
     "LoadedCheckpoint",
     "file_sha256",
+    "geometry_sha256",
     "load_checkpoint",
     "load_weights",
     "read_checkpoint",
@@ -141,12 +150,12 @@ def write_metrics_csv(path: Path, history: list[dict]) -> None:
     w = csv.DictWriter(buf, fieldnames=list(history[-1].keys()))
     w.writeheader()
     w.writerows(history)
-    atomic_write(Path(path), lambda p: p.write_text(buf.getvalue()))
+    atomic_write(Path(path), buf.getvalue())
 
 
 def write_checkpoint(path: Path, blob: dict) -> None:
     """Write a resume state atomically (readers never see half a file)."""
-    atomic_write(Path(path), lambda p: torch.save({"format": CHECKPOINT_FORMAT, **blob}, p))
+    atomic_write(Path(path), lambda f: torch.save({"format": CHECKPOINT_FORMAT, **blob}, f))
 
 
 def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_overrides) -> LoadedCheckpoint:
@@ -183,15 +192,6 @@ def load_checkpoint(path, model: str | None = None, map_location="cpu", **model_
 
 
 # ---------------------------------------------------------------------------- weights (safetensors + JSON)
-def file_sha256(path) -> str:
-    """The sha256 hex digest of a file's bytes."""
-    h = hashlib.sha256()
-    with Path(path).open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _json_scalar(v) -> bool:
     if isinstance(v, float):
         return math.isfinite(v)
@@ -221,6 +221,10 @@ def validate_metadata(info, source) -> dict:
         raise CheckpointMismatchError(f"{source}: model_kwargs must be finite JSON scalars, got {bad!r:.80}")
     if len(info["sha256"]) != 64 or any(c not in "0123456789abcdef" for c in info["sha256"]):
         raise CheckpointMismatchError(f"{source}: sha256 must be 64 lowercase hex digits")
+    if GEOMETRY_KEY in info and info[GEOMETRY_KEY] != geometry_sha256(info["geometry"]):
+        raise CheckpointMismatchError(
+            f"{source}: the geometry does not match its {GEOMETRY_KEY} (edited or damaged): restore the file"
+        )
     for key, typ in RECORD_SCHEMA.items():
         if key in info and (isinstance(info[key], bool) or not isinstance(info[key], typ)):
             raise CheckpointMismatchError(f"{source}: {key!r} must be a {typ}, not {type(info[key]).__name__}")
@@ -232,38 +236,51 @@ def validate_metadata(info, source) -> dict:
 def save_weights(model: PoseRegressor, stem, *, name: str, meta: dict | None = None) -> Path:
     """Write ``model`` as ``stem.safetensors`` + ``stem.json`` (atomically; the JSON carries the
     file's sha256). ``meta``: anything to record beside it (its keys may not shadow the schema's)."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     stem = Path(os.fspath(stem))
     stem.parent.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous().clone() for k, v in model.state_dict().items()}
     weights, meta_path = stem.with_suffix(".safetensors"), stem.with_suffix(".json")
-    atomic_write(weights, lambda p: save_file(tensors, str(p)))
+    atomic_write(weights, save(tensors))
     info = {
         **(meta or {}),
         "format": PRETRAINED_FORMAT,
         "model": name,
         "model_kwargs": dict(model.config),
         "geometry": model.geometry.as_dict(),
+        GEOMETRY_KEY: geometry_sha256(model.geometry.as_dict()),
         # the parameters' dtype (a state dict may begin with an integer buffer)
         "dtype": str(next(model.parameters()).dtype).replace("torch.", ""),
         "sha256": file_sha256(weights),
     }
     validate_metadata(info, meta_path)
-    atomic_write(meta_path, lambda p: p.write_text(json.dumps(info, indent=1) + "\n"))
+    atomic_write(meta_path, json.dumps(info, indent=1) + "\n")
     for p in (weights, meta_path):
         p.chmod(0o644)  # package data: readable by every user of an install
     return weights
 
 
 def read_metadata(weights) -> dict:
-    """The validated JSON beside a ``.safetensors`` file."""
+    """The validated JSON beside a ``.safetensors`` file (a regular file of at most
+    :data:`MAX_METADATA_BYTES`, its geometry checked against its digest)."""
     meta_path = Path(weights).with_suffix(".json")
     try:
-        info = json.loads(meta_path.read_text())
+        regular_file(meta_path, MAX_METADATA_BYTES, "model description", CheckpointMismatchError)
+        with meta_path.open("rb") as f:
+            info = json.loads(f.read(MAX_METADATA_BYTES + 1))
     except (OSError, ValueError) as e:
+        if isinstance(e, CheckpointMismatchError):
+            raise
         raise CheckpointMismatchError(f"{meta_path}: cannot read the model description ({e})") from None
-    return validate_metadata(info, meta_path)
+    info = validate_metadata(info, meta_path)
+    if GEOMETRY_KEY not in info:
+        warnings.warn(
+            f"{meta_path} has no {GEOMETRY_KEY} (written by an older gspfk): its geometry is not checked; "
+            "save the model again to add it",
+            stacklevel=3,
+        )
+    return info
 
 
 def load_weights(weights, device="cpu") -> PoseRegressor:
@@ -274,9 +291,10 @@ def load_weights(weights, device="cpu") -> PoseRegressor:
     from safetensors.torch import load_file
 
     weights = Path(weights)
-    if not weights.is_file():
+    if not weights.exists():
         raise FileNotFoundError(f"no weights at {weights}")
     info = read_metadata(weights)
+    check_safetensors_size(weights, CheckpointMismatchError)  # (before hashing: a 3 GB file is refused unread)
     if file_sha256(weights) != info["sha256"]:
         raise CheckpointMismatchError(
             f"{weights}: checksum mismatch (sha256 differs from its JSON): the file is damaged or not the one described"

@@ -14,31 +14,49 @@ from dataclasses import dataclass, field
 
 import torch
 
-from ..data import DatasetSpec
+from ..data import MAX_POSES, DatasetSpec, check_seed
 from ..geometry import GSPGeometry
 from ..nn.losses import DEFAULT_BETA
 from ..nn.models import TINY_KWARGS, model_family, model_spec
 from .optim import MuonWithAdamW, muon_parameter_groups
 
-__all__ = ["OPTIMIZERS", "PRESETS", "SCHEDULES", "TrainConfig", "check_recipe", "make_onecycle", "make_optimizer"]
+__all__ = [
+    "MAX_LR",
+    "OPTIMIZERS",
+    "PRESETS",
+    "SCHEDULES",
+    "TrainConfig",
+    "check_recipe",
+    "make_onecycle",
+    "make_optimizer",
+]
 
 OPTIMIZERS = ("adam", "adamw", "muon", "muon-stacked")
 SCHEDULES = ("constant", "onecycle")
 
 
+#: The largest learning rate a trainer takes: every model here diverges far below it, and a float32
+#: optimiser state cannot even hold a rate such as 1e300.
+MAX_LR = 10.0
+
+
 def check_recipe(config, extra_numbers: tuple[str, ...] = ()) -> None:
-    """The checks every trainer's configuration shares: ``lr`` (> 0), ``weight_decay`` and
-    ``extra_numbers`` (finite, >= 0), ``optimizer``, ``grad_clip`` and ``warmup_fraction``.
+    """The checks every trainer's configuration shares: ``lr`` (in ``(0, MAX_LR]``), ``weight_decay``
+    and ``extra_numbers`` (finite, >= 0), ``optimizer``, ``grad_clip``, ``warmup_fraction`` and the
+    seeds (``seed``, ``data_seed`` where the configuration has one: :func:`gspfk.data.check_seed`).
 
     Raises:
-        ValueError: naming the first bad field and its value.
+        ValueError (TypeError for a seed that is not an integer): naming the first bad field and its value.
     """
+    for name in ("seed", "data_seed"):
+        if hasattr(config, name):
+            check_seed(getattr(config, name), name)
     for name in ("lr", *extra_numbers, "weight_decay"):
         v = getattr(config, name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-    if not config.lr > 0:
-        raise ValueError(f"lr must be positive, got {config.lr}")
+    if not 0 < config.lr <= MAX_LR:
+        raise ValueError(f"lr must be a number in (0, {MAX_LR:g}] (gspfk.learning.config.MAX_LR), got {config.lr}")
     if config.optimizer not in OPTIMIZERS:
         raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {config.optimizer!r}")
     if not 0 < config.warmup_fraction < 1:
@@ -132,8 +150,11 @@ class TrainConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if self.n_total < 2:
-            raise ValueError(f"n_total must be >= 2 (a training and a test split), got {self.n_total}")
+        if not 3 <= self.n_total <= MAX_POSES:
+            raise ValueError(
+                f"n_total must be in [3, {MAX_POSES:,}] (gspfk.data.MAX_POSES): its 8:2 split needs a test pose, "
+                f"got {self.n_total}"
+            )
         if self.n_train is not None and not (isinstance(self.n_train, int) and self.n_train >= 1):
             raise ValueError(
                 f"n_train must be an integer >= 1 (or None: the whole training split), got {self.n_train!r}"

@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from ..data import DatasetSpec, load_or_make_dataset, make_dataset
+from ..data import MAX_POSES, DatasetSpec, check_seed, load_or_make_dataset, make_dataset
 from ..geometry import GSPGeometry
 from ..nn.base import PoseRegressor
 from ..nn.models import build_model
@@ -37,6 +37,7 @@ from .checkpoint import (
     write_metrics_csv,
 )
 from .config import OPTIMIZERS, PRESETS, SCHEDULES, TrainConfig  # noqa: F401 (importable from here)
+from .lock import folder_lock
 from .metrics import pose_metrics
 
 # CheckpointMismatchError, LoadedCheckpoint and load_checkpoint (gspfk.learning.checkpoint), TrainConfig and
@@ -159,9 +160,10 @@ def train(
     single-process one step for step (exactly so for models without BatchNorm: ResMLP; BatchNorm
     statistics stay per rank). Rank 0 alone evaluates the model it saves, writes the checkpoint and
     the log, and its history holds the test metrics (``TrainResult.rank`` says which rank returned);
-    every rank records the world size.
+    every rank records the world size. One run at a time writes into ``out_dir``: a second is
+    refused with :class:`gspfk.learning.lock.FolderLockedError`.
     """
-    with intra_op_threads(threads), flush_denormal():
+    with intra_op_threads(threads), folder_lock(out_dir, "training run"), flush_denormal():
         return _train(config or TrainConfig(), out_dir, resume=resume, progress=progress, cache_dir=cache_dir)
 
 
@@ -354,8 +356,9 @@ def evaluate(checkpoint, n_test: int | None = None, seed: int | None = None, cac
     Returns:
         The metrics dict plus ``model`` and ``epoch`` (``None`` for weights files).
     """
-    if n_test is not None and not (isinstance(n_test, int) and n_test >= 1):
-        raise ValueError(f"n_test must be an integer >= 1, got {n_test!r}")
+    if n_test is not None and not (isinstance(n_test, int) and 1 <= n_test <= MAX_POSES):
+        raise ValueError(f"n_test must be an integer in [1, {MAX_POSES:,}] (gspfk.data.MAX_POSES), got {n_test!r}")
+    seed = None if seed is None else check_seed(seed)
     path = Path(os.fspath(checkpoint))
     if path.is_dir() and (path / "checkpoint.pt").is_file():
         path = path / "checkpoint.pt"

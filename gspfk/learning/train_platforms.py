@@ -31,6 +31,7 @@ from ..settings import flush_denormal, intra_op_threads
 from ..version import __version__
 from .checkpoint import CheckpointMismatchError, config_diff, read_checkpoint, write_checkpoint, write_metrics_csv
 from .config import check_recipe, make_onecycle, make_optimizer
+from .lock import folder_lock
 from .metrics import pose_metrics
 
 __all__ = ["PlatformTrainConfig", "PlatformTrainResult", "evaluate_platforms", "train_platforms"]
@@ -165,9 +166,10 @@ def train_platforms(
 
     Raises:
         gspfk.learning.checkpoint.CheckpointMismatchError: ``out_dir`` holds a run with other settings.
+        gspfk.learning.lock.FolderLockedError: another process trains into ``out_dir``.
     """
     config = config or PlatformTrainConfig()
-    with intra_op_threads(threads), flush_denormal():
+    with intra_op_threads(threads), folder_lock(out_dir, "training run"), flush_denormal():
         return _train(config, out_dir, resume, progress, cache_dir, until_step or config.steps)
 
 

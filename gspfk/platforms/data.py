@@ -13,7 +13,7 @@ a training platform (and a pose is never shared, see :func:`gspfk.platforms.fami
 Drawing a reachable platform costs tens of milliseconds (its reachability check), so the splits are
 cached like :func:`gspfk.data.load_or_make_dataset`'s: ``gspfk-platforms-<key>.pt`` in
 :func:`gspfk.settings.cache_dir`, tensors only (read with ``weights_only=True``), written atomically,
-checked against the spec it was made for.
+checked against the spec it was made for and against its checksum.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import torch
 
-from ..data import atomic_write
+from ..data import atomic_write, check_seed
 from ..settings import cache_dir as default_cache_dir
 from .family import REGIMES, PlatformDataset, make_platform_dataset, sample_platforms
 
@@ -69,8 +69,7 @@ class PlatformSplitSpec:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        object.__setattr__(self, "seed", check_seed(self.seed))
 
     def as_dict(self) -> dict:
         return {**dataclasses.asdict(self), "regimes": list(self.regimes)}
@@ -121,6 +120,16 @@ def make_platform_splits(spec: PlatformSplitSpec) -> PlatformSplits:
     return PlatformSplits(out["train"], out["val"], out["test"])
 
 
+def _checksum(blob: dict) -> str:
+    """SHA-256 of the spec and of every tensor's name, dtype, shape and bytes (in name order)."""
+    h = hashlib.sha256(blob["spec"].encode())
+    for k in sorted(k for k in blob if k not in ("spec", "sha256")):
+        t = blob[k]
+        h.update(f"{k}:{t.dtype}:{tuple(t.shape)}".encode())
+        h.update(t.contiguous().cpu().numpy().tobytes())
+    return h.hexdigest()
+
+
 def _to_blob(spec: PlatformSplitSpec, splits: PlatformSplits) -> dict:
     blob = {"spec": json.dumps(spec.as_dict(), sort_keys=True)}
     for f in _FIELDS:
@@ -129,6 +138,7 @@ def _to_blob(spec: PlatformSplitSpec, splits: PlatformSplits) -> dict:
         for regime, ds in getattr(splits, split).items():
             for f in _FIELDS:
                 blob[f"{split}/{regime}/{f}"] = getattr(ds, f)
+    blob["sha256"] = _checksum(blob)
     return blob
 
 
@@ -146,8 +156,9 @@ def load_or_make_platform_splits(
 ) -> PlatformSplits:
     """The splits of ``spec`` (default :class:`PlatformSplitSpec()`), from the cache when it holds them.
 
-    ``cache_dir=False`` disables the cache; a cache file that cannot be read or was made for
-    another spec is rebuilt (with a warning), never trusted.
+    ``cache_dir=False`` disables the cache; a cache file that cannot be read, was made for
+    another spec or fails its SHA-256 (of the spec and every tensor, stored beside them) is rebuilt
+    (with a warning), never trusted.
     """
     spec = spec or PlatformSplitSpec()
     if cache_dir is False:
@@ -159,13 +170,15 @@ def load_or_make_platform_splits(
             blob = torch.load(path, map_location="cpu", weights_only=True)
             if json.loads(blob["spec"]) != spec.as_dict():
                 raise ValueError("it was made for another spec")
+            if blob.get("sha256") != _checksum(blob):
+                raise ValueError("its checksum does not match its contents")
             return _from_blob(spec, blob)
         except Exception as e:  # a damaged or foreign file: rebuild it
             warnings.warn(f"platform cache {path} rejected ({e}); rebuilding it", stacklevel=2)
     splits = make_platform_splits(spec)
     try:
         cache.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, lambda p: torch.save(_to_blob(spec, splits), p))
+        atomic_write(path, lambda f: torch.save(_to_blob(spec, splits), f))
     except OSError as e:
         warnings.warn(f"platform splits built but not cached ({path}: {e})", stacklevel=2)
     return splits
