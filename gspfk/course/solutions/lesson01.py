@@ -1,4 +1,4 @@
-"""Reference solutions for lesson 01 (geometry and quaternion inverse kinematics)."""
+"""Reference solutions for lesson 01 (geometry, poses and quaternion inverse kinematics)."""
 
 from __future__ import annotations
 
@@ -24,37 +24,46 @@ def leg_lengths(
     return (c - base_points_mm).norm(dim=-1)  # eq. (3)
 
 
-def wxyz_quaternion_to_matrix(quaternion: torch.Tensor) -> torch.Tensor:
-    """``R(q)`` of a wxyz quaternion of any nonzero norm, ``(..., 4) -> (..., 3, 3)``: normalise,
-    then the matrix of ``v -> q v q*`` (column vectors)."""
-    q = quaternion / quaternion.norm(dim=-1, keepdim=True)
-    w, x, y, z = q.unbind(-1)
-    rows = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
+def _frame(points: torch.Tensor) -> torch.Tensor:
+    """An orthonormal frame (columns) built from the first three rows of ``points``."""
+    e1 = points[1] - points[0]
+    e1 = e1 / e1.norm()
+    v = points[2] - points[0]
+    e2 = v - (v @ e1) * e1  # Gram-Schmidt
+    e2 = e2 / e2.norm()
+    return torch.stack([e1, e2, torch.linalg.cross(e1, e2)], dim=-1)
+
+
+def pose_from_hinge_points(
+    top_points_mm: torch.Tensor, current_points_mm: torch.Tensor, pivot_mm: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The pose ``(x, R)`` that moved the home top hinge points ``b_i`` to the measured ``c_i``
+    for a platform turning about the pivot ``p``: ``c_i = R (b_i - p) + p + x``. Differences of
+    points do not see ``x``, so two of them fix ``R`` (a frame built from the same three points
+    before and after); then the centroids fix ``x``. Shapes ``(6, 3), (6, 3), (3,) -> ((3,), (3, 3))``."""
+    R = _frame(current_points_mm) @ _frame(top_points_mm).T
+    x = current_points_mm.mean(0) - pivot_mm - R @ (top_points_mm.mean(0) - pivot_mm)
+    return x, R
+
+
+def _elementary(axis: str, a: torch.Tensor) -> torch.Tensor:
+    c, s, one, zero = a.cos(), a.sin(), torch.ones_like(a), torch.zeros_like(a)
+    rows = {
+        "x": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
+        "y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
+        "z": [[c, -s, zero], [s, c, zero], [zero, zero, one]],
+    }[axis]
     return torch.stack([torch.stack(r, -1) for r in rows], -2)
 
 
-def euler_xyz_deg_to_matrix(euler_deg: torch.Tensor) -> torch.Tensor:
-    """``R = Rx(rx) Ry(ry) Rz(rz)`` from XYZ Euler angles in **degrees**, ``(..., 3) -> (..., 3, 3)``."""
-    rx, ry, rz = (euler_deg * (math.pi / 180)).unbind(-1)
-    one, zero = torch.ones_like(rx), torch.zeros_like(rx)
-
-    def mat(rows):
-        return torch.stack([torch.stack(r, -1) for r in rows], -2)
-
-    Rx = mat([[one, zero, zero], [zero, rx.cos(), -rx.sin()], [zero, rx.sin(), rx.cos()]])
-    Ry = mat([[ry.cos(), zero, ry.sin()], [zero, one, zero], [-ry.sin(), zero, ry.cos()]])
-    Rz = mat([[rz.cos(), -rz.sin(), zero], [rz.sin(), rz.cos(), zero], [zero, zero, one]])
-    return Rx @ Ry @ Rz
-
-
-def hinge_points_about_pivot(
-    top_points_mm: torch.Tensor, pivot_mm: torch.Tensor, position_mm: torch.Tensor, rotation: torch.Tensor
-) -> torch.Tensor:
-    """Top hinge points of a pose that rotates about the pivot ``p``: ``c_i = R (b_i - p) + p + x``,
-    i.e. ``T = Trans(p + x) Rot(R) Trans(-p)`` applied to ``b_i``. Shapes ``(6, 3), (3,), (3,),
-    (3, 3) -> (6, 3)``."""
-    return (top_points_mm - pivot_mm) @ rotation.T + pivot_mm + position_mm
+def ypr_deg_to_xyz_deg(ypr_deg: torch.Tensor) -> torch.Tensor:
+    """Yaw-pitch-roll angles ``(yaw, pitch, roll)`` in degrees, ``R = Rz(yaw) Ry(pitch) Rx(roll)``,
+    to gspfk's XYZ angles ``(r_x, r_y, r_z)`` in degrees of the same rotation, ``R = Rx Ry Rz``
+    (read back from ``R[0, 2] = sin r_y``, ``R[1, 2] / R[2, 2]`` and ``R[0, 1] / R[0, 0]``).
+    Shapes ``(..., 3) -> (..., 3)``."""
+    yaw, pitch, roll = (ypr_deg * (math.pi / 180)).unbind(-1)
+    R = _elementary("z", yaw) @ _elementary("y", pitch) @ _elementary("x", roll)
+    rx = torch.atan2(-R[..., 1, 2], R[..., 2, 2])
+    ry = torch.asin(R[..., 0, 2].clamp(-1.0, 1.0))
+    rz = torch.atan2(-R[..., 0, 1], R[..., 0, 0])
+    return torch.stack([rx, ry, rz], -1) * (180 / math.pi)

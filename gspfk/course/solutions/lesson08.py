@@ -2,49 +2,22 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 
 from ...geometry import GSPGeometry
-from ...ik import inverse_kinematics, leg_jacobian
+from ...ik import leg_jacobian
 from ...rotations import so3_exp
 
 
-def newton_step(
-    geom: GSPGeometry, leg_lengths_mm: torch.Tensor, position_mm: torch.Tensor, rotation: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """One Newton step on the leg residuals ``r = IK(x, R) - l``: solve ``J [dx; dw] = -r`` and
-    update ``x <- x + dx``, ``R <- exp([dw]x) R``. Shapes ``(6,), (3,), (3, 3) -> (3,), (3, 3)``."""
-    r = inverse_kinematics(geom, position_mm, rotation) - leg_lengths_mm  # (6,) mm
-    J = leg_jacobian(geom, position_mm, rotation)  # (6, 6): columns dx (mm/mm), dw (mm/rad)
-    step = torch.linalg.solve(J, -r)
-    return position_mm + step[:3], so3_exp(step[3:]) @ rotation
+def body_leg_jacobian(geom: GSPGeometry, position_mm: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
+    """The leg Jacobian for a *body-frame* rotation increment ``R <- R exp([dtheta]x)``: poses
+    ``(N, 3), (N, 3, 3) -> (N, 6, 6)``, columns dx (mm per mm) then dtheta (mm per rad).
 
-
-def line_search_step(
-    geom: GSPGeometry,
-    leg_lengths_mm: torch.Tensor,
-    position_mm: torch.Tensor,
-    rotation: torch.Tensor,
-    c: float = 1e-4,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """A Newton step with Armijo backtracking on ``f = |r|^2 / 2``: the first ``alpha`` of
-    1, 1/2, 1/4, ..., 2^-20 with ``f(alpha) <= (1 - 2 c alpha) f(0)`` (the Newton direction's
-    directional derivative is ``-2 f(0)``); the start unchanged if none qualifies."""
-    r = inverse_kinematics(geom, position_mm, rotation) - leg_lengths_mm
-    f0 = 0.5 * float(r @ r)
-    step = torch.linalg.solve(leg_jacobian(geom, position_mm, rotation), -r)
-    alpha = 1.0
-    for _ in range(21):
-        x = position_mm + alpha * step[:3]
-        R = so3_exp(alpha * step[3:]) @ rotation
-        r_new = inverse_kinematics(geom, x, R) - leg_lengths_mm
-        f = 0.5 * float(r_new @ r_new)
-        if math.isfinite(f) and f <= (1.0 - 2.0 * c * alpha) * f0:
-            return x, R
-        alpha *= 0.5
-    return position_mm, rotation
+    The body increment turns the arm ``s_i = R (b_i - p)`` by ``R (dtheta x (b_i - p)) =
+    (R dtheta) x s_i``: the spatial increment ``dw = R dtheta``. So the rotation columns are the
+    spatial ones times ``R`` on the right, row ``i`` being ``(R^T (s_i x u_i))^T``."""
+    J = leg_jacobian(geom, position_mm, rotation)  # spatial: rows [u_i^T, (s_i x u_i)^T]
+    return torch.cat([J[..., :3], J[..., 3:] @ rotation], dim=-1)
 
 
 def convergence_order(errors_mm: torch.Tensor) -> float:
@@ -52,3 +25,33 @@ def convergence_order(errors_mm: torch.Tensor) -> float:
     ``K >= 3``: ``p = log(e_K / e_{K-1}) / log(e_{K-1} / e_{K-2})``."""
     e = torch.as_tensor(errors_mm, dtype=torch.float64)
     return float(torch.log(e[-1] / e[-2]) / torch.log(e[-2] / e[-3]))
+
+
+def redundant_fk(
+    base_points_mm: torch.Tensor,
+    top_points_mm: torch.Tensor,
+    leg_lengths_mm: torch.Tensor,
+    position_mm: torch.Tensor,
+    rotation: torch.Tensor,
+    max_iter: int = 100,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Gauss-Newton FK of a platform with ``n >= 6`` legs (hinge points ``(n, 3)``, pivot at the base
+    origin: ``c_i = R b_i + x``) from measured lengths ``(n,)`` and a start ``(3,), (3, 3)``: the
+    pose minimising ``sum_i (||c_i - a_i|| - l_i)^2`` near the start, ``(position_mm, rotation)``.
+
+    With more legs than unknowns the measured lengths are inconsistent (noise): no pose has zero
+    residual, so Newton's ``J d = -r`` has no solution; Gauss-Newton solves the least-squares
+    problem ``min |r + J d|`` (the normal equations ``J^T J d = -J^T r``) instead."""
+    a, b, legs = base_points_mm, top_points_mm, leg_lengths_mm
+    x, R = position_mm.clone(), rotation.clone()
+    for _ in range(max_iter):
+        arm = b @ R.T  # (n, 3): R b_i
+        leg = arm + x - a
+        length = torch.linalg.norm(leg, dim=-1)
+        u = leg / length[:, None]
+        J = torch.cat([u, torch.linalg.cross(arm, u, dim=-1)], dim=1)  # (n, 6), spatial increment
+        step = torch.linalg.lstsq(J, -(length - legs)[:, None]).solution[:, 0]
+        x, R = x + step[:3], so3_exp(step[3:]) @ R
+        if float(step.abs().max()) < 1e-13 * (1.0 + float(x.abs().max())):
+            break
+    return x, R
