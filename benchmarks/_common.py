@@ -55,9 +55,9 @@ def emit(result: dict, rows: list[list], header: list[str], out_json: str | None
     if out_json and out_json != "-":
         path = Path(out_json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=1) + "\n")
-        tmp.replace(path)
+        from gspfk.data import atomic_write  # (a temporary file no planted link can redirect)
+
+        atomic_write(path, json.dumps(result, indent=1) + "\n")
 
 
 def _spin(stop) -> None:

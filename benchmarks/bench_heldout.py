@@ -57,6 +57,7 @@ def platform_box(geom: GSPGeometry, angle_range_deg: float = 30.0) -> WorkspaceB
 def small_hexapod() -> GSPGeometry:
     """A 0.5 m hexapod of one's own design: base ring 250 mm, top ring 150 mm, 300 mm high, hinge
     pairs 20 deg apart, rotating about the top ring's centre."""
+
     def ring(radius, centres_deg, half_deg, z):
         ang = [math.radians(c + s * half_deg) for c in centres_deg for s in (-1, 1)]
         return [[radius * math.cos(a), radius * math.sin(a), z] for a in ang]

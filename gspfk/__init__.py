@@ -19,7 +19,7 @@ including those inside functions):
 from . import graph, platforms, rotations
 from .calibration import Calibration, calibrate, calibrate_from_fk
 from .data import DatasetSpec, FKDataset, PoseSample, load_or_make_dataset, make_dataset, sample_poses
-from .geometry import GSPGeometry
+from .geometry import GSPGeometry, convert_pivot
 from .graph import graph_geometric_message
 from .ik import (
     Pose,
@@ -30,6 +30,8 @@ from .ik import (
     top_hinge_points,
 )
 from .modes.assembly import AssemblyModes, assembly_modes
+from .platform import LimitMargins, Limits, Platform, as_geometry, limit_margins
+from .platforms.file import PlatformFileError, load_platform
 from .settings import FAST
 from .solver.fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
 from .solver.policy import (  # (documented in gspfk.learning.metrics; core, so no learning stack)
@@ -49,10 +51,18 @@ __all__ = [
     "AssemblyModes",
     "WorkspaceBox",
     "assembly_modes",
+    "convert_pivot",
     "DatasetSpec",
     "FKDataset",
     "FKSolution",
     "GSPGeometry",
+    "LimitMargins",
+    "Limits",
+    "Platform",
+    "PlatformFileError",
+    "as_geometry",
+    "limit_margins",
+    "load_platform",
     "Pose",
     "PoseSample",
     "SinglePoseSolution",

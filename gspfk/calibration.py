@@ -38,6 +38,7 @@ import torch
 
 from .geometry import GSPGeometry
 from .ik import as_rotation_matrix, check_leg_lengths, check_position, jacobian_from_vectors, leg_vectors
+from .platform import as_geometry
 from .rotations import so3_exp, so3_log
 from .solver.fk import forward_kinematics
 
@@ -249,7 +250,8 @@ def calibrate(
     """Hinge points (and leg offsets) from measured poses and leg lengths (``residual = IK - legs``).
 
     Args:
-        geom: the nominal platform (the starting point; its pivot is kept).
+        geom: the nominal platform (the starting point; its pivot is kept), a ``GSPGeometry`` or a
+            :class:`~gspfk.platform.Platform` (its hinge points).
         position_mm: ``(N, 3)`` measured positions, mm.
         rotation: ``(N, 3, 3)`` measured rotations (or ``(N, 4)`` wxyz quaternions).
         leg_lengths_mm: ``(N, 6)`` measured leg lengths, mm.
@@ -261,6 +263,7 @@ def calibrate(
         :class:`Calibration`. With exact measurements of N >= 7 varied poses it recovers the true
         hinge points to ~1e-9 mm; with noise, the error falls like 1/sqrt(N).
     """
+    geom = as_geometry(geom)[0]  # a Platform: its hinge points
     _check_common(geom, leg_lengths_mm, max_iter, tol, damping)
     R = as_rotation_matrix(rotation).to(torch.float64)
     x = check_position(position_mm).to(torch.float64)
@@ -354,7 +357,7 @@ def calibrate_from_fk(
     differentiable FK (``residual = FK_theta(legs) - measured pose``).
 
     Args:
-        geom: the nominal platform (start, pivot kept).
+        geom: the nominal platform (start, pivot kept), a ``GSPGeometry`` or a ``Platform``.
         leg_lengths_mm: ``(N, 6)`` measured leg lengths, mm.
         position_mm: ``(N, 3)`` measured positions, mm.
         rotation: ``(N, 3, 3)`` measured rotations, or ``None`` when only positions are measured
@@ -369,6 +372,7 @@ def calibrate_from_fk(
     (the implicit-function gradient of :func:`gspfk.solver.fk.forward_kinematics`: one Newton step with J held
     constant, differentiated by ``torch.func.jacrev`` and vmapped over the poses).
     """
+    geom = as_geometry(geom)[0]  # a Platform: its hinge points
     _check_common(geom, leg_lengths_mm, max_iter, tol, damping)
     legs = leg_lengths_mm.to(torch.float64)
     x_meas = check_position(position_mm).to(torch.float64)

@@ -25,12 +25,13 @@ the three base hinge pairs are all 500 mm apart, and the six home leg lengths ag
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 import torch
 
-__all__ = ["GSPGeometry", "PAPER_BASE_POINTS_MM", "PAPER_TOP_POINTS_MM", "ring_edges"]
+__all__ = ["GSPGeometry", "PAPER_BASE_POINTS_MM", "PAPER_TOP_POINTS_MM", "convert_pivot", "ring_edges"]
 
 #: Table 2 of the paper, base hinge points A_1..A_6 (mm), with the erratum A_5y = -923.7 (printed +923.7).
 PAPER_BASE_POINTS_MM = (
@@ -136,6 +137,54 @@ class GSPGeometry:
         else:
             raise ValueError(f"pivot must be 'base' or 'platform', got {pivot!r}")
         return cls(base, top, p)
+
+    @classmethod
+    def from_rings(
+        cls,
+        base_radius_mm: float,
+        base_angles_deg: Sequence[float],
+        top_radius_mm: float,
+        top_angles_deg: Sequence[float],
+        height_mm: float,
+        pivot="base",
+        *,
+        dtype=torch.float64,
+        device=None,
+    ) -> GSPGeometry:
+        """A platform as engineers draw it: two circles of hinge points, the top one ``height_mm`` above.
+
+        ``A_i = (r_b cos a_i, r_b sin a_i, 0)`` and ``B_i = (r_t cos b_i, r_t sin b_i, h)``, the angles
+        in deg from +x towards +y (counter-clockwise seen from above), in the ring order of the legs.
+
+        Args:
+            base_radius_mm, top_radius_mm: the circles' radii, mm, > 0.
+            base_angles_deg, top_angles_deg: 6 angles each, deg.
+            height_mm: the top circle's height above the base plane at home, mm, != 0.
+            pivot: ``"base"`` (the base origin, eq. (4)), ``"platform"`` (the top circle's centre
+                ``(0, 0, h)``) or a point ``(3,)`` in mm.
+        """
+        for name, v in (("base_radius_mm", base_radius_mm), ("top_radius_mm", top_radius_mm)):
+            if not (isinstance(v, (int, float)) and 0 < v < math.inf):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        if not (isinstance(height_mm, (int, float)) and math.isfinite(height_mm) and height_mm != 0):
+            raise ValueError(f"height_mm must be a finite nonzero number, got {height_mm!r}")
+        rings = []
+        for name, r, angles, z in (("base_angles_deg", base_radius_mm, base_angles_deg, 0.0),
+                                   ("top_angles_deg", top_radius_mm, top_angles_deg, height_mm)):  # fmt: skip
+            a = torch.deg2rad(torch.as_tensor(np.asarray(angles, dtype=np.float64)))
+            if a.shape != (6,) or not torch.isfinite(a).all():
+                raise ValueError(f"{name} must be 6 finite angles in deg, got {angles!r}")
+            rings.append(torch.stack([r * torch.cos(a), r * torch.sin(a), torch.full_like(a, float(z))], -1))
+        if isinstance(pivot, str):
+            if pivot not in ("base", "platform"):
+                raise ValueError(f"pivot must be 'base', 'platform' or a point (3,) in mm, got {pivot!r}")
+            pivot = None if pivot == "base" else torch.tensor([0.0, 0.0, float(height_mm)], dtype=torch.float64)
+        return cls(*(t.to(dtype=dtype, device=device) for t in rings), pivot)
+
+    def with_pivot(self, pivot_mm) -> GSPGeometry:
+        """The same hinge points with another rotation pivot ``(3,)`` mm (``None``: the base origin).
+        A pose of ``self`` becomes the same physical pose of the result by :func:`convert_pivot`."""
+        return GSPGeometry(self.base_points_mm, self.top_points_mm, pivot_mm)
 
     # ------------------------------------------------------------------ conversions
     def to(self, dtype=None, device=None) -> GSPGeometry:
@@ -246,3 +295,35 @@ class GSPGeometry:
 def mirror_pairs() -> Sequence[tuple[int, int]]:
     """0-based hinge index pairs that the Table 2 layout maps onto each other under x -> -x."""
     return ((0, 1), (2, 5), (3, 4))
+
+
+def _pivot_of(p, like: torch.Tensor, name: str) -> torch.Tensor:
+    if isinstance(p, GSPGeometry):
+        p = p.pivot_mm
+    t = torch.as_tensor(p if isinstance(p, torch.Tensor) else np.asarray(p, dtype=np.float64))
+    if t.shape != (3,) or not torch.isfinite(t).all():
+        raise ValueError(f"{name} must be a point (3,) in mm or a GSPGeometry, got {p!r}")
+    return t.to(dtype=like.dtype, device=like.device)
+
+
+def convert_pivot(position_mm: torch.Tensor, rotation: torch.Tensor, from_pivot_mm, to_pivot_mm) -> torch.Tensor:
+    """The position of the same physical pose in another pivot convention; the rotation is unchanged.
+
+    With pivot p the top hinge points are ``c_i = R (b_i - p) + p + x`` (module docstring). The same
+    ``c_i`` with pivot p' need ``x' = x + (R - I)(p' - p)``: the two conventions agree at R = I and
+    differ by the pivot offset turned by R otherwise.
+
+    Args:
+        position_mm: ``(..., 3)`` x in the ``from`` convention, mm.
+        rotation: ``(..., 3, 3)`` rotation matrices (the same in both conventions).
+        from_pivot_mm, to_pivot_mm: the pivots, points ``(3,)`` in mm or geometries (their ``pivot_mm``).
+
+    Returns:
+        ``(..., 3)`` x' in the ``to`` convention.
+    """
+    if not (isinstance(rotation, torch.Tensor) and rotation.dim() >= 2 and rotation.shape[-2:] == (3, 3)):
+        raise ValueError(f"rotation must be a tensor (..., 3, 3), got {getattr(rotation, 'shape', type(rotation))}")
+    if not (isinstance(position_mm, torch.Tensor) and position_mm.shape[-1:] == (3,)):
+        raise ValueError(f"position_mm must be a tensor (..., 3), got {getattr(position_mm, 'shape', position_mm)}")
+    d = _pivot_of(to_pivot_mm, rotation, "to_pivot_mm") - _pivot_of(from_pivot_mm, rotation, "from_pivot_mm")
+    return position_mm + (rotation @ d) - d

@@ -34,16 +34,19 @@ import torch
 
 from .geometry import GSPGeometry
 from .ik import as_rotation_matrix, check_leg_lengths
+from .platform import Platform, as_geometry
 
-__all__ = ["MJCF_SERVO", "leg_controls", "make_mjcf", "pose_from_body"]
+__all__ = ["MJCF_SERVO", "leg_controls", "make_mjcf", "pose_from_body", "settle"]
 
-#: The servo and solver settings of :func:`make_mjcf`, chosen so that the model settles onto a
-#: commanded pose to well under 0.1 mm within a second of simulated time (tests/test_export.py):
-#: stiff, critically damped servos on light bodies, stiff equality constraints, Newton's solver
-#: to a tight tolerance, an implicit integrator for the joint damping.
+#: The servo, mass and solver settings of :func:`make_mjcf`, chosen so that the model settles onto a
+#: commanded pose to well under 0.1 mm within a second of simulated time (tests/test_export.py),
+#: on the paper's 3 m platform and on one 5x smaller: stiff servos, about critically damped on
+#: these masses (``kv`` must stay below ``2 m / timestep`` of the lightest part, or the explicit
+#: damping goes unstable: 400 N s/m on 50 g parts did), stiff equality constraints (``solref``
+#: time constant 4 ms, twice ``timestep`` at least), Newton's solver to a tight tolerance.
 MJCF_SERVO = {
     "kp_n_per_m": 1.0e4,
-    "kv_n_s_per_m": 1.0e2,
+    "kv_n_s_per_m": 2.0e2,
     "leg_part_mass_kg": 0.2,
     "platform_mass_kg": 2.0,
     "timestep_s": 1.0e-3,
@@ -62,19 +65,20 @@ def _v(p) -> str:
 
 
 def _unpack(geom_or_platform):
-    """(geometry, stroke (min, max) in mm or None, name) of a GSPGeometry or a Platform."""
-    if isinstance(geom_or_platform, GSPGeometry):
-        return geom_or_platform, None, "gsp_6ups"
-    geom = getattr(geom_or_platform, "geometry", None)
+    """(geometry, stroke (min, max) (6,) mm each or None, name) of a GSPGeometry or a Platform."""
+    geom, _, limits = as_geometry(geom_or_platform)
     if not isinstance(geom, GSPGeometry):
         raise TypeError(f"geom must be a GSPGeometry or a gspfk.Platform, got {type(geom_or_platform).__name__}")
-    limits = getattr(geom_or_platform, "limits", None)
-    lo, hi = getattr(limits, "leg_min_mm", None), getattr(limits, "leg_max_mm", None)
     stroke = None
-    if lo is not None and hi is not None:
-        stroke = (np.broadcast_to(np.asarray(lo, float), (6,)), np.broadcast_to(np.asarray(hi, float), (6,)))
-    name = str(getattr(geom_or_platform, "name", "gsp_6ups") or "gsp_6ups")
+    if limits is not None and limits.leg_min_mm and limits.leg_max_mm:
+        stroke = (np.array(limits.leg_min_mm), np.array(limits.leg_max_mm))
+    name = geom_or_platform.name if isinstance(geom_or_platform, Platform) else "gsp_6ups"
     return geom, stroke, name
+
+
+def _xml_name(name: str) -> str:
+    """A model name safe in an XML attribute: letters, digits, ``-_.``; anything else becomes ``_``."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name))
 
 
 def _size_m(A: np.ndarray, B: np.ndarray) -> float:
@@ -106,6 +110,33 @@ def _leg_xml(i: int, a, b, L: float, r: float, stroke_m, mass_kg: float) -> list
     ]
 
 
+def _platform_xml(B: np.ndarray, r: float, size: float, mass_kg: float) -> list[str]:
+    inertia = _v([0.1 * mass_kg * size**2] * 3)
+    out = ['    <body name="platform">', '      <freejoint name="platform_free"/>']
+    out.append(f'      <inertial pos="{_v(B.mean(0))}" mass="{_f(mass_kg)}" diaginertia="{inertia}"/>')
+    for i in range(6):
+        j = (i + 1) % 6
+        out.append(f'      <geom type="capsule" fromto="{_v(B[i])} {_v(B[j])}" size="{_f(0.6 * r)}" material="top"/>')
+        out.append(f'      <site name="top{i + 1}" pos="{_v(B[i])}" size="{_f(1.5 * r)}"/>')
+    return out + ["    </body>", "  </worldbody>"]
+
+
+def _closure_xml(home: np.ndarray, stroke_m, settings: dict) -> list[str]:
+    """The spherical joints (``connect`` equalities, anchored at the rod tips) and the servos."""
+    out = ["  <equality>"]
+    for i in range(6):
+        n = i + 1
+        out.append(f'    <connect name="leg{n}_top" body1="leg{n}_rod" body2="platform" anchor="0 0 {_f(home[i])}"/>')
+    out += ["  </equality>", "  <actuator>"]
+    kp, kv = _f(settings["kp_n_per_m"]), _f(settings["kv_n_s_per_m"])
+    for i in range(6):
+        ctrl = ""
+        if stroke_m is not None:
+            ctrl = f' ctrlrange="{_f(stroke_m[0][i] - home[i])} {_f(stroke_m[1][i] - home[i])}"'
+        out.append(f'    <position name="leg{i + 1}_act" joint="leg{i + 1}_slide" kp="{kp}" kv="{kv}"{ctrl}/>')
+    return out + ["  </actuator>", "</mujoco>", ""]
+
+
 def make_mjcf(geom, name: str | None = None, *, servo: dict | None = None) -> str:
     """The MJCF text of a platform (deterministic: the same platform gives the same bytes).
 
@@ -130,7 +161,7 @@ def make_mjcf(geom, name: str | None = None, *, servo: dict | None = None) -> st
     r = 0.0125 * size  # leg radius: 18 mm on the paper's 1.44 m platform, as the meshcat scene
     stroke_m = None if stroke is None else (stroke[0] / 1000, stroke[1] / 1000)
     out = [
-        f'<mujoco model="{name or default_name}">',
+        f'<mujoco model="{_xml_name(name or default_name)}">',
         "  <!-- Generated by gspfk.mjcf.make_mjcf; slides are displacements from home (m). -->",
         '  <compiler angle="radian" autolimits="true"/>',
         f'  <option timestep="{_f(settings["timestep_s"])}" gravity="0 0 0" integrator="implicitfast" '
@@ -150,22 +181,8 @@ def make_mjcf(geom, name: str | None = None, *, servo: dict | None = None) -> st
         out.append(f'    <geom type="capsule" fromto="{_v(A[i])} {_v(A[j])}" size="{_f(0.6 * r)}" material="base"/>')
     for i in range(6):
         out += _leg_xml(i, A[i], B[i], float(home[i]), r, stroke_m, settings["leg_part_mass_kg"])
-    out += ['    <body name="platform">', '      <freejoint name="platform_free"/>']
-    M = settings["platform_mass_kg"]
-    out.append(f'      <inertial pos="{_v(B.mean(0))}" mass="{_f(M)}" diaginertia="{_v([0.1 * M * size**2] * 3)}"/>')
-    for i in range(6):
-        j = (i + 1) % 6
-        out.append(f'      <geom type="capsule" fromto="{_v(B[i])} {_v(B[j])}" size="{_f(0.6 * r)}" material="top"/>')
-        out.append(f'      <site name="top{i + 1}" pos="{_v(B[i])}" size="{_f(1.5 * r)}"/>')
-    out += ["    </body>", "  </worldbody>", "  <equality>"]
-    for i in range(6):
-        out.append(f'    <connect name="leg{i + 1}_top" body1="leg{i + 1}_rod" body2="platform" anchor="0 0 {_f(home[i])}"/>')
-    out += ["  </equality>", "  <actuator>"]
-    kp, kv = settings["kp_n_per_m"], settings["kv_n_s_per_m"]
-    for i in range(6):
-        ctrl = "" if stroke_m is None else f' ctrlrange="{_f(stroke_m[0][i] - home[i])} {_f(stroke_m[1][i] - home[i])}"'
-        out.append(f'    <position name="leg{i + 1}_act" joint="leg{i + 1}_slide" kp="{_f(kp)}" kv="{_f(kv)}"{ctrl}/>')
-    out += ["  </actuator>", "</mujoco>", ""]
+    out += _platform_xml(B, r, size, settings["platform_mass_kg"])
+    out += _closure_xml(home, stroke_m, settings)
     return "\n".join(out)
 
 
@@ -188,3 +205,37 @@ def pose_from_body(geom, xpos_m, xmat) -> tuple[torch.Tensor, torch.Tensor]:
     if not math.isfinite(float(t_mm.abs().sum())):
         raise ValueError("xpos_m contains NaN or inf values (the simulation diverged)")
     return t_mm - p + R @ p, R
+
+
+def settle(geom, leg_lengths_mm, *, ramp_s: float = 0.3, duration_s: float = 1.5, xml: str | None = None):
+    """Simulate the MJCF of ``geom`` from home while its servos follow a smooth ramp (smoothstep over
+    ``ramp_s``) to ``leg_lengths_mm``, then hold them until ``duration_s``; needs ``mujoco``
+    (``pip install gspfk[sim]``).
+
+    A step command would throw the light legs about (forces of ``kp`` times the whole stroke); the
+    ramp keeps the model near the closed configuration all the way.
+
+    Returns:
+        ``(position_mm (3,), rotation (3, 3), legs_mm (6,))``: the platform's pose (gspfk's
+        convention) and the distances between the base hinges and the rod tips at the end.
+    """
+    import mujoco
+
+    if not (0 < ramp_s <= duration_s < math.inf):
+        raise ValueError(f"ramp_s and duration_s need 0 < ramp_s <= duration_s, got {ramp_s}, {duration_s}")
+    g, _, _ = _unpack(geom)
+    model = mujoco.MjModel.from_xml_string(xml if xml is not None else make_mjcf(geom))
+    data = mujoco.MjData(model)
+    target = leg_controls(g, leg_lengths_mm)
+    if target.shape != (6,):
+        raise ValueError(f"leg_lengths_mm must have shape (6,), got {tuple(target.shape)}")
+    for _ in range(int(round(duration_s / model.opt.timestep))):
+        s = min(1.0, data.time / ramp_s)
+        data.ctrl[:] = s * s * (3 - 2 * s) * target
+        mujoco.mj_step(model, data)
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "platform")
+    site = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"leg{i}_tip") for i in range(1, 7)]
+    tips = data.site_xpos[site]
+    legs = np.linalg.norm(tips - g.base_points_mm.double().cpu().numpy() / 1000, axis=-1) * 1000
+    x, R = pose_from_body(g, data.xpos[body], data.xmat[body])
+    return x, R, torch.from_numpy(legs)

@@ -28,6 +28,7 @@ from pathlib import Path
 
 __all__ = [
     "ENVIRONMENT",
+    "THREADS_PER_CORE",
     "FAST",
     "cache_dir",
     "env_flag",
@@ -38,6 +39,7 @@ __all__ = [
     "flush_denormal_enabled",
     "intra_op_threads",
     "machine",
+    "max_threads",
     "numba_disabled",
 ]
 
@@ -131,6 +133,16 @@ def machine() -> dict:
     }
 
 
+#: ``threads`` may ask for at most this many threads per core (:func:`max_threads`): more only
+#: oversubscribes the CPU, and a million threads exhausts memory or aborts the interpreter.
+THREADS_PER_CORE = 4
+
+
+def max_threads() -> int:
+    """The most intra-op threads gspfk sets: :data:`THREADS_PER_CORE` per core of this machine."""
+    return THREADS_PER_CORE * (os.cpu_count() or 1)
+
+
 class intra_op_threads:
     """``with intra_op_threads(n):`` torch's intra-op thread count is ``n`` inside (a process-wide
     setting, restored on exit; ``None`` leaves it alone). On a machine whose cores are busy, fewer
@@ -140,8 +152,12 @@ class intra_op_threads:
     __slots__ = ("n", "old")
 
     def __init__(self, n: int | None):
-        if n is not None and not (isinstance(n, int) and n >= 1):
-            raise ValueError(f"threads must be an integer >= 1 or None, got {n!r}")
+        # (at most max_threads(): a million threads exhausts memory or aborts the interpreter)
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= max_threads()):
+            raise ValueError(
+                f"threads must be None or an integer in [1, {max_threads()}] ({THREADS_PER_CORE} per core of the "
+                f"{os.cpu_count()} here, gspfk.settings.THREADS_PER_CORE), got {n!r}"
+            )
         self.n = n
 
     def __enter__(self):

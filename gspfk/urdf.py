@@ -10,6 +10,9 @@ legs, each **U - C - U**:
 * ``leg{i}_u3`` (revolute, x) and ``leg{i}_u4`` (revolute, y) at B_i: the top universal joint,
   ending in link ``leg{i}_top`` whose frame is the platform's orientation at the hinge point c_i.
 
+A :class:`~gspfk.platform.Platform`'s stroke and joint-angle limits become joint limits
+(:func:`make_urdf`); its visuals are sized to the platform.
+
 The platform link hangs off leg 1 by a fixed joint (frame origin ``x + p - R p``, so that the top
 hinge points have their Table 2 coordinates b_i in it). :func:`leg_joint_values` computes, from a
 pose, the joint values that close every loop; the tests check with pytorch-kinematics that each
@@ -26,6 +29,7 @@ import torch
 
 from .geometry import GSPGeometry
 from .ik import as_rotation_matrix, check_position, leg_vectors
+from .platform import Platform, as_geometry
 
 __all__ = ["JOINTS_PER_LEG", "leg_joint_names", "leg_joint_values", "make_urdf"]
 
@@ -43,12 +47,74 @@ def _f(v: float) -> str:
     return f"{v:.6f}".rstrip("0").rstrip(".") if v != 0 else "0"
 
 
-def make_urdf(geom: GSPGeometry, name: str = "gsp_6ucu", leg_radius_m: float = 0.02) -> str:
-    """The URDF text for ``geom`` (deterministic: same geometry, same bytes)."""
-    A = (geom.base_points_mm.double().cpu() / 1000).tolist()
-    B = (geom.top_points_mm.double().cpu() / 1000).tolist()
-    home = (geom.home_leg_lengths_mm.double().cpu() / 1000).tolist()
-    lim = math.pi / 2
+def _slide_limits_m(home_m: list[float], limits) -> list[tuple[float, float]]:
+    """The prismatic joints' range (full leg length, m): the stroke, or half to twice home."""
+    if limits is not None and limits.leg_min_mm and limits.leg_max_mm:
+        return [(lo / 1000, hi / 1000) for lo, hi in zip(limits.leg_min_mm, limits.leg_max_mm, strict=True)]
+    return [(round(0.5 * min(home_m), 3), round(2.0 * max(home_m), 3))] * 6
+
+
+def _hinge_limits_rad(limits, side: str) -> list[float]:
+    """Per leg, the bound of both hinges of a U joint: the cone's half-angle where the joint's axis
+    is +z (the box |u1|, |u2| <= theta holds the cone; limit_margins checks the cone itself), else 90 deg."""
+    if limits is None or not getattr(limits, f"{side}_max_deg"):
+        return [math.pi / 2] * 6
+    axes, max_deg = getattr(limits, f"{side}_axes"), getattr(limits, f"{side}_max_deg")
+    return [math.radians(d) if axes[i] == (0.0, 0.0, 1.0) else math.pi / 2 for i, d in enumerate(max_deg)]
+
+
+def _joint_xml(i: int, jn: str, parent: str, child: str, a, slide_m, hinge_rad) -> list[str]:
+    origin = f'<origin xyz="{_f(a[0])} {_f(a[1])} {_f(a[2])}"/>' if jn == "u1" else '<origin xyz="0 0 0"/>'
+    if jn == "slide":
+        lo, hi = _f(slide_m[0]), _f(slide_m[1])
+        kind, limit = "prismatic", f'<limit lower="{lo}" upper="{hi}" effort="1000" velocity="1"/>'
+    else:
+        lim = math.pi if jn == "roll" else hinge_rad[0 if jn in ("u1", "u2") else 1]
+        kind, limit = "revolute", f'<limit lower="{_f(-lim)}" upper="{_f(lim)}" effort="100" velocity="3"/>'
+    return [
+        f'  <joint name="leg{i}_{jn}" type="{kind}">',
+        f'    <parent link="{parent}"/><child link="{child}"/>{origin}<axis xyz="{_AXES[jn]}"/>{limit}',
+        "  </joint>",
+    ]
+
+
+def _disk(xyz, radius_m: float, thickness_m: float, material: str) -> str:
+    xyz, radius_m, thickness_m = [round(v, 3) for v in xyz], round(radius_m, 3), round(thickness_m, 3)
+    return (
+        f'    <visual><origin xyz="{" ".join(_f(v) for v in xyz)}"/><geometry><cylinder radius="{_f(radius_m)}" '
+        f'length="{_f(thickness_m)}"/></geometry><material name="{material}"/></visual>'
+    )
+
+
+def make_urdf(geom, name: str | None = None, leg_radius_m: float | None = None) -> str:
+    """The URDF text of a platform (deterministic: same platform, same bytes).
+
+    Args:
+        geom: a :class:`~gspfk.geometry.GSPGeometry` or a :class:`~gspfk.platform.Platform`. A
+            platform's stroke becomes the prismatic joints' range (else half to twice the home
+            length), and a joint-angle limit about +z bounds both hinges of that U joint (the
+            smallest box of hinge angles that holds the cone); other axes leave them at +-90 deg.
+        name: the robot's name (default the platform's, or ``gsp_6ucu``).
+        leg_radius_m: the legs' visual radius; by default 1.34 % of the platform's size (20 mm on
+            the paper's). The base and top disks are sized to their hinge circles.
+    """
+    g, _, limits = as_geometry(geom)
+    if not isinstance(g, GSPGeometry):
+        raise TypeError(f"geom must be a GSPGeometry or a gspfk.Platform, got {type(geom).__name__}")
+    if name is None:
+        name = geom.name if isinstance(geom, Platform) else "gsp_6ucu"
+    name = "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name))
+    A = (g.base_points_mm.double().cpu() / 1000).tolist()
+    B = (g.top_points_mm.double().cpu() / 1000).tolist()
+    home = (g.home_leg_lengths_mm.double().cpu() / 1000).tolist()
+    P = g.points_mm.double().cpu() / 1000
+    size = float((P - P.mean(0)).norm(dim=-1).max())
+    r_leg = round(0.0134 * size, 3) if leg_radius_m is None else float(leg_radius_m)  # visuals: mm suffice
+    slide = _slide_limits_m(home, limits)
+    hinges = list(zip(_hinge_limits_rad(limits, "base"), _hinge_limits_rad(limits, "top"), strict=True))
+    ca, cb = [sum(p[k] for p in A) / 6 for k in range(3)], [sum(p[k] for p in B) / 6 for k in range(3)]
+    ra = max(math.dist(p[:2], ca[:2]) for p in A)
+    rb = max(math.dist(p[:2], cb[:2]) for p in B)
     out = [
         '<?xml version="1.0"?>',
         "<!-- Generated by gspfk.urdf.make_urdf (urdf/generate_urdf.py); do not edit by hand. -->",
@@ -56,39 +122,15 @@ def make_urdf(geom: GSPGeometry, name: str = "gsp_6ucu", leg_radius_m: float = 0
         '  <material name="grey"><color rgba="0.6 0.6 0.6 1"/></material>',
         '  <material name="blue"><color rgba="0.2 0.4 0.8 1"/></material>',
         '  <link name="base_link">',
-        '    <visual><origin xyz="0 0 -0.01"/><geometry><cylinder radius="1.5" length="0.02"/></geometry>'
-        '<material name="grey"/></visual>',
+        _disk((ca[0], ca[1], min(p[2] for p in A) - 0.0067 * size), 1.05 * ra, 0.0134 * size, "grey"),
         "  </link>",
     ]
     for i in range(1, 7):
-        a = A[i - 1]
         parent = "base_link"
         links = [f"leg{i}_ux", f"leg{i}_lower", f"leg{i}_upper", f"leg{i}_rolled", f"leg{i}_tx", f"leg{i}_top"]
-        for j, (jn, child) in enumerate(zip(JOINTS_PER_LEG, links, strict=True)):
-            origin = f'<origin xyz="{_f(a[0])} {_f(a[1])} {_f(a[2])}"/>' if j == 0 else '<origin xyz="0 0 0"/>'
-            if jn == "slide":
-                kind, limit = "prismatic", '<limit lower="0.1" upper="3.0" effort="1000" velocity="1"/>'
-            else:
-                kind, limit = "revolute", f'<limit lower="{_f(-lim)}" upper="{_f(lim)}" effort="100" velocity="3"/>'
-                if jn == "roll":
-                    limit = f'<limit lower="{_f(-math.pi)}" upper="{_f(math.pi)}" effort="100" velocity="3"/>'
-            out.append(f'  <joint name="leg{i}_{jn}" type="{kind}">')
-            out.append(f'    <parent link="{parent}"/><child link="{child}"/>{origin}<axis xyz="{_AXES[jn]}"/>{limit}')
-            out.append("  </joint>")
-            visual = ""
-            if child.endswith("_lower"):  # cylinder barrel, from A_i up along the leg axis
-                h = 0.55 * home[i - 1]
-                visual = (
-                    f'<visual><origin xyz="0 0 {_f(h / 2)}"/><geometry><cylinder radius="{_f(leg_radius_m)}" '
-                    f'length="{_f(h)}"/></geometry><material name="grey"/></visual>'
-                )
-            elif child.endswith("_upper"):  # piston rod, ending at B_i
-                h = 0.55 * home[i - 1]
-                visual = (
-                    f'<visual><origin xyz="0 0 {_f(-h / 2)}"/><geometry><cylinder radius="{_f(0.6 * leg_radius_m)}" '
-                    f'length="{_f(h)}"/></geometry><material name="blue"/></visual>'
-                )
-            out.append(f'  <link name="{child}">{visual}</link>')
+        for jn, child in zip(JOINTS_PER_LEG, links, strict=True):
+            out += _joint_xml(i, jn, parent, child, A[i - 1], slide[i - 1], hinges[i - 1])
+            out.append(f'  <link name="{child}">{_leg_visual(child, 0.55 * home[i - 1], r_leg)}</link>')
             parent = child
     b1 = B[0]
     out += [
@@ -96,8 +138,7 @@ def make_urdf(geom: GSPGeometry, name: str = "gsp_6ucu", leg_radius_m: float = 0
         f'    <parent link="leg1_top"/><child link="platform"/><origin xyz="{_f(-b1[0])} {_f(-b1[1])} {_f(-b1[2])}"/>',
         "  </joint>",
         '  <link name="platform">',
-        f'    <visual><origin xyz="0 {_f(sum(p[1] for p in B) / 6)} {_f(B[0][2])}"/><geometry><cylinder radius="0.6" '
-        'length="0.02"/></geometry><material name="blue"/></visual>',
+        _disk(cb, 1.05 * rb, 0.0134 * size, "blue"),
         "  </link>",
         "</robot>",
         "",
@@ -105,8 +146,23 @@ def make_urdf(geom: GSPGeometry, name: str = "gsp_6ucu", leg_radius_m: float = 0
     return "\n".join(out)
 
 
-def leg_joint_values(geom: GSPGeometry, position_mm: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
-    """Joint values of the six open chains that close every loop at pose ``(x, R)``.
+def _leg_visual(child: str, h: float, r_leg: float) -> str:
+    if child.endswith("_lower"):  # cylinder barrel, from A_i up along the leg axis
+        return (
+            f'<visual><origin xyz="0 0 {_f(h / 2)}"/><geometry><cylinder radius="{_f(r_leg)}" '
+            f'length="{_f(h)}"/></geometry><material name="grey"/></visual>'
+        )
+    if child.endswith("_upper"):  # piston rod, ending at B_i
+        return (
+            f'<visual><origin xyz="0 0 {_f(-h / 2)}"/><geometry><cylinder radius="{_f(0.6 * r_leg)}" '
+            f'length="{_f(h)}"/></geometry><material name="blue"/></visual>'
+        )
+    return ""
+
+
+def leg_joint_values(geom, position_mm: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
+    """Joint values of the six open chains that close every loop at pose ``(x, R)`` (``geom``: a
+    :class:`~gspfk.geometry.GSPGeometry` or a :class:`~gspfk.platform.Platform`).
 
     Returns:
         ``(..., 6, 6)``: per leg (rows 1..6), the values of :data:`JOINTS_PER_LEG` (rad; the
@@ -118,7 +174,7 @@ def leg_joint_values(geom: GSPGeometry, position_mm: torch.Tensor, rotation: tor
 
     R = as_rotation_matrix(rotation)
     x = check_position(position_mm).to(R.dtype)
-    g = geom.to(dtype=R.dtype, device=R.device)
+    g = as_geometry(geom)[0].to(dtype=R.dtype, device=R.device)
     _, d, length = leg_vectors(g, x, R)  # c_i - a_i, (..., 6, 3)
     u = d / length.unsqueeze(-1)
     # Rx(t1) Ry(t2) e_z = (sin t2, -sin t1 cos t2, cos t1 cos t2)

@@ -39,7 +39,9 @@ def _bound(name: str, value) -> tuple[float, float]:
     if not lo <= 0 <= hi:
         raise ValueError(f"workspace bound {name} must contain home (lo <= 0 <= hi), got [{lo}, {hi}]")
     if name.endswith("_deg") and not (-90 < lo and hi < 90):
-        raise ValueError(f"workspace bound {name} must lie within (-90, 90) deg (Euler XYZ is unique there), got [{lo}, {hi}]")
+        raise ValueError(
+            f"workspace bound {name} must lie within (-90, 90) deg (Euler XYZ is unique there), got [{lo}, {hi}]"
+        )
     return lo, hi
 
 

@@ -10,7 +10,7 @@ Layers, bottom up (the README and ``CONTRIBUTING.md`` show the same picture):
 1. the ``modes/`` wing (every assembly mode, certified by homotopy);
 2. the ``solver/`` wing (exact FK, which may ask the certified modes), then ``calibration``;
 3. learning: ``nn/`` (networks and their losses) below ``learning/`` (trainers, weights, metrics);
-4. top: ``paper``, ``urdf``, ``cli``, ``report/``, ``viz/``, ``course/``.
+4. top: ``paper``, ``urdf``, ``mjcf``, ``cli``, ``report/``, ``viz/``, ``course/``.
 """
 
 import ast
@@ -30,7 +30,7 @@ LAYER = {
     "calibration": 2.5,  # it solves FK
     "nn": 3,
     "learning": 3.5,  # above nn: the trainers import the networks, never the other way
-    **dict.fromkeys(["paper", "urdf", "cli", "report", "viz", "course", "__main__"], 4),
+    **dict.fromkeys(["paper", "urdf", "mjcf", "cli", "report", "viz", "course", "__main__"], 4),
 }
 NAMES = {0: "core", 1: "modes", 2: "solver", 2.5: "calibration", 3: "learning", 3.5: "learning", 4: "top"}
 FOLDERS = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}

@@ -1,4 +1,5 @@
-"""The book's table of shipped weights (``book/results/learned_fk.md``), generated from their metadata (``gspfk/pretrained/*.json``).
+"""The book's table of shipped weights (``book/results/learned_fk.md``), generated from their metadata
+(``gspfk/pretrained/*.json``).
 
     python -m tools.pretrained_table
 

@@ -4,7 +4,7 @@
   <material name="grey"><color rgba="0.6 0.6 0.6 1"/></material>
   <material name="blue"><color rgba="0.2 0.4 0.8 1"/></material>
   <link name="base_link">
-    <visual><origin xyz="0 0 -0.01"/><geometry><cylinder radius="1.5" length="0.02"/></geometry><material name="grey"/></visual>
+    <visual><origin xyz="0 0 -0.01"/><geometry><cylinder radius="1.508" length="0.02"/></geometry><material name="grey"/></visual>
   </link>
   <joint name="leg1_u1" type="revolute">
     <parent link="base_link"/><child link="leg1_ux"/><origin xyz="-0.25 1.4145 0"/><axis xyz="1 0 0"/><limit lower="-1.570796" upper="1.570796" effort="100" velocity="3"/>
@@ -15,7 +15,7 @@
   </joint>
   <link name="leg1_lower"><visual><origin xyz="0 0 0.359361"/><geometry><cylinder radius="0.02" length="0.718722"/></geometry><material name="grey"/></visual></link>
   <joint name="leg1_slide" type="prismatic">
-    <parent link="leg1_lower"/><child link="leg1_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.1" upper="3.0" effort="1000" velocity="1"/>
+    <parent link="leg1_lower"/><child link="leg1_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.653" upper="2.614" effort="1000" velocity="1"/>
   </joint>
   <link name="leg1_upper"><visual><origin xyz="0 0 -0.359361"/><geometry><cylinder radius="0.012" length="0.718722"/></geometry><material name="blue"/></visual></link>
   <joint name="leg1_roll" type="revolute">
@@ -39,7 +39,7 @@
   </joint>
   <link name="leg2_lower"><visual><origin xyz="0 0 0.359361"/><geometry><cylinder radius="0.02" length="0.718722"/></geometry><material name="grey"/></visual></link>
   <joint name="leg2_slide" type="prismatic">
-    <parent link="leg2_lower"/><child link="leg2_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.1" upper="3.0" effort="1000" velocity="1"/>
+    <parent link="leg2_lower"/><child link="leg2_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.653" upper="2.614" effort="1000" velocity="1"/>
   </joint>
   <link name="leg2_upper"><visual><origin xyz="0 0 -0.359361"/><geometry><cylinder radius="0.012" length="0.718722"/></geometry><material name="blue"/></visual></link>
   <joint name="leg2_roll" type="revolute">
@@ -63,7 +63,7 @@
   </joint>
   <link name="leg3_lower"><visual><origin xyz="0 0 0.359327"/><geometry><cylinder radius="0.02" length="0.718655"/></geometry><material name="grey"/></visual></link>
   <joint name="leg3_slide" type="prismatic">
-    <parent link="leg3_lower"/><child link="leg3_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.1" upper="3.0" effort="1000" velocity="1"/>
+    <parent link="leg3_lower"/><child link="leg3_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.653" upper="2.614" effort="1000" velocity="1"/>
   </joint>
   <link name="leg3_upper"><visual><origin xyz="0 0 -0.359327"/><geometry><cylinder radius="0.012" length="0.718655"/></geometry><material name="blue"/></visual></link>
   <joint name="leg3_roll" type="revolute">
@@ -87,7 +87,7 @@
   </joint>
   <link name="leg4_lower"><visual><origin xyz="0 0 0.359346"/><geometry><cylinder radius="0.02" length="0.718692"/></geometry><material name="grey"/></visual></link>
   <joint name="leg4_slide" type="prismatic">
-    <parent link="leg4_lower"/><child link="leg4_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.1" upper="3.0" effort="1000" velocity="1"/>
+    <parent link="leg4_lower"/><child link="leg4_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.653" upper="2.614" effort="1000" velocity="1"/>
   </joint>
   <link name="leg4_upper"><visual><origin xyz="0 0 -0.359346"/><geometry><cylinder radius="0.012" length="0.718692"/></geometry><material name="blue"/></visual></link>
   <joint name="leg4_roll" type="revolute">
@@ -111,7 +111,7 @@
   </joint>
   <link name="leg5_lower"><visual><origin xyz="0 0 0.359346"/><geometry><cylinder radius="0.02" length="0.718692"/></geometry><material name="grey"/></visual></link>
   <joint name="leg5_slide" type="prismatic">
-    <parent link="leg5_lower"/><child link="leg5_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.1" upper="3.0" effort="1000" velocity="1"/>
+    <parent link="leg5_lower"/><child link="leg5_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.653" upper="2.614" effort="1000" velocity="1"/>
   </joint>
   <link name="leg5_upper"><visual><origin xyz="0 0 -0.359346"/><geometry><cylinder radius="0.012" length="0.718692"/></geometry><material name="blue"/></visual></link>
   <joint name="leg5_roll" type="revolute">
@@ -135,7 +135,7 @@
   </joint>
   <link name="leg6_lower"><visual><origin xyz="0 0 0.359327"/><geometry><cylinder radius="0.02" length="0.718655"/></geometry><material name="grey"/></visual></link>
   <joint name="leg6_slide" type="prismatic">
-    <parent link="leg6_lower"/><child link="leg6_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.1" upper="3.0" effort="1000" velocity="1"/>
+    <parent link="leg6_lower"/><child link="leg6_upper"/><origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="0.653" upper="2.614" effort="1000" velocity="1"/>
   </joint>
   <link name="leg6_upper"><visual><origin xyz="0 0 -0.359327"/><geometry><cylinder radius="0.012" length="0.718655"/></geometry><material name="blue"/></visual></link>
   <joint name="leg6_roll" type="revolute">
@@ -154,6 +154,6 @@
     <parent link="leg1_top"/><child link="platform"/><origin xyz="0.525 -0.4185 -0.8"/>
   </joint>
   <link name="platform">
-    <visual><origin xyz="0 -0.000033 0.8"/><geometry><cylinder radius="0.6" length="0.02"/></geometry><material name="blue"/></visual>
+    <visual><origin xyz="0 0 0.8"/><geometry><cylinder radius="0.705" length="0.02"/></geometry><material name="blue"/></visual>
   </link>
 </robot>

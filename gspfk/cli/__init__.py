@@ -10,12 +10,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import learning_cmds, reproduce_cmd, solve_cmd
+from ..version import __version__
+from . import learning_cmds, platform_cmds, reproduce_cmd, solve_cmd
 from .common import silence_stdout
 
 #: The command modules, in the order ``gspfk --help`` lists them; each has ``add(subparsers)``,
 #: which adds its commands and sets ``func`` to the function that runs one.
-COMMANDS = (reproduce_cmd, learning_cmds, solve_cmd)
+COMMANDS = (reproduce_cmd, learning_cmds, solve_cmd, platform_cmds)
 
 DESCRIPTION = (
     "gspfk: exact and learned forward kinematics of the 6-UCU Gough-Stewart platform, and the "
@@ -27,6 +28,7 @@ DESCRIPTION = (
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gspfk", description=DESCRIPTION)
+    p.add_argument("--version", action="version", version=f"gspfk {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for module in COMMANDS:
         module.add(sub)

@@ -5,7 +5,12 @@ from __future__ import annotations
 import json
 import os
 
-from .common import count, number, out, threads_option
+from ..data import MAX_POSES
+from ..learning.config import MAX_LR
+from .common import count, folder, number, out, seed, threads_option
+
+#: where the size caps live, for the usage errors
+_POSES = " (gspfk.data.MAX_POSES)"
 
 __all__ = ["add"]
 
@@ -43,6 +48,11 @@ def _train(args) -> int:
     if last and "trans_median_mm" in last:
         out(TABLE3_HEADER)
         out(format_table3_row(args.model, last))
+    else:  # say so: a run without test metrics must not look like one whose report went missing
+        out(
+            f"test metrics: none (n_eval = {config.n_eval}: no test poses evaluated); "
+            f"`gspfk evaluate {result.checkpoint}` gives them"
+        )
     return 0
 
 
@@ -83,7 +93,7 @@ def _add_train(sub) -> None:
         metavar="MODEL",
         help=f"one of {', '.join(MODEL_NAMES)} (default gct-fkp)",
     )
-    t.add_argument("--out", required=True, help="output directory (checkpoint.pt, metrics.csv)")
+    t.add_argument("--out", required=True, type=folder, help="output directory (checkpoint.pt, metrics.csv)")
     t.add_argument(
         "--preset",
         default="cpu",
@@ -94,16 +104,20 @@ def _add_train(sub) -> None:
     t.add_argument("--epochs", type=count(1), help="passes over the training poses (preset's default)")
     t.add_argument("--batch-size", type=count(1), help="poses per optimiser step")
     t.add_argument(
-        "--lr", type=number(0, strict=True), help="learning rate (peak of the one-cycle schedule in the laptop preset)"
+        "--lr",
+        type=number(0, strict=True, max_value=MAX_LR, cap=" (gspfk.learning.config.MAX_LR)"),
+        help="learning rate (peak of the one-cycle schedule in the laptop preset)",
     )
     t.add_argument("--beta", type=number(0), help="weight of the rotation term of eq. (19) (the paper: 200)")
-    t.add_argument("--n-total", type=count(2), help="poses generated (8:2 train/test)")
-    t.add_argument("--n-train", type=count(1), help="training poses used (default: the whole training split)")
-    t.add_argument("--n-eval", type=count(0), help="test poses evaluated after every epoch")
-    t.add_argument("--seed", type=int, help="seed of the initial weights and the shuffles")
-    t.add_argument("--data-seed", type=int, help="seed of the generated poses")
+    t.add_argument("--n-total", type=count(3, MAX_POSES, _POSES), help="poses generated (8:2 train/test)")
+    t.add_argument(
+        "--n-train", type=count(1, MAX_POSES, _POSES), help="training poses used (default: the whole training split)"
+    )
+    t.add_argument("--n-eval", type=count(0, MAX_POSES, _POSES), help="test poses evaluated after every epoch")
+    t.add_argument("--seed", type=seed, help="seed of the initial weights and the shuffles")
+    t.add_argument("--data-seed", type=seed, help="seed of the generated poses")
     t.add_argument("--device", help="auto (default), cpu, cuda, mps")
-    t.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
+    t.add_argument("--cache-dir", type=folder, help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if DIR holds a checkpoint")
     threads_option(t)
     t.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -123,8 +137,10 @@ def _add_evaluate(sub) -> None:
         help="a checkpoint.pt written by gspfk train (or its run directory), a .safetensors weights file, or a "
         "shipped name (best, gct-fkp, resmlp, ...; evaluated on fresh poses of seed 2024 unless --seed)",
     )
-    e.add_argument("--n-test", type=count(1), help="number of test poses (default: the run's test split)")
-    e.add_argument("--seed", type=int, help="evaluate on fresh poses drawn with this seed")
-    e.add_argument("--cache-dir", help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
+    e.add_argument(
+        "--n-test", type=count(1, MAX_POSES, _POSES), help="number of test poses (default: the run's test split)"
+    )
+    e.add_argument("--seed", type=seed, help="evaluate on fresh poses drawn with this seed")
+    e.add_argument("--cache-dir", type=folder, help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     e.add_argument("--json", action="store_true", help="print the pose_metrics dict as JSON")
     e.set_defaults(func=_evaluate)

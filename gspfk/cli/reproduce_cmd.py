@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import threads_option
+from .common import folder, threads_option
 
 __all__ = ["add"]
 
@@ -26,7 +26,12 @@ def _add_reproduce(sub) -> None:
         "minutes on 2 CPU cores (shipped weights, plus short equal-step runs for Tables 6-7; the report's "
         "header gives the time); an interrupted run resumes from DIR. Example: gspfk reproduce --out results",
     )
-    r.add_argument("--out", required=True, help="output directory: report.md, report.html, fig6-8.png, steps/, runs/")
+    r.add_argument(
+        "--out",
+        required=True,
+        type=folder,
+        help="output directory: report.md, report.html, fig6-8.png, steps/, runs/",
+    )
     r.add_argument(
         "--preset",
         default="cpu",

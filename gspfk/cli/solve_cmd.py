@@ -6,6 +6,7 @@ import json
 import sys
 
 from .common import count, number, out
+from .platform_cmds import platform_from, platform_option
 
 __all__ = ["add"]
 
@@ -17,11 +18,15 @@ def add(sub) -> None:
 def _solve(args) -> int:
     import torch
 
-    from ..geometry import GSPGeometry
+    from ..platform import Platform, limit_margins
     from ..rotations import matrix_to_quaternion
     from ..solver.fk import forward_kinematics
 
-    geom = GSPGeometry.paper(pivot=args.pivot)
+    if args.platform is not None and args.pivot is not None:
+        raise ValueError("--pivot is the paper's platform's; a platform file sets its own pivot (give one of the two)")
+    platform = platform_from(args)
+    if args.pivot == "platform":
+        platform = Platform(platform.name, platform.geometry.with_pivot(platform.geometry.top_points_mm.mean(0)))
     legs = torch.tensor(args.legs, dtype=torch.float64)
     init = args.init
     if init not in ("home", "randn"):
@@ -29,7 +34,7 @@ def _solve(args) -> int:
 
         init = load_model(init)
     generator = torch.Generator().manual_seed(args.seed) if args.init == "randn" else None
-    sol = forward_kinematics(geom, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter, generator=generator)
+    sol = forward_kinematics(platform, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter, generator=generator)
     result = {
         "converged": bool(sol.converged),
         "ambiguous": bool(sol.ambiguous),
@@ -37,6 +42,8 @@ def _solve(args) -> int:
         "residual_mm": float(sol.residual_mm),
         "position_mm": sol.position_mm.tolist(),
         "quaternion_wxyz": matrix_to_quaternion(sol.rotation).tolist(),
+        "in_box": bool(platform.workspace.contains(sol.position_mm, sol.rotation)),
+        "feasible": bool(limit_margins(platform, None, sol.position_mm, sol.rotation).feasible),
     }
     out(json.dumps(result, indent=2))
     if not sol.converged:
@@ -46,7 +53,10 @@ def _solve(args) -> int:
             file=sys.stderr,
         )
     elif sol.ambiguous:
-        print("gspfk solve: ambiguous: another pose with the same legs lies in the Table 1 box", file=sys.stderr)
+        print(f"gspfk solve: ambiguous: another pose with the same legs lies in {platform.name}'s workspace box",
+              file=sys.stderr)  # fmt: skip
+    elif not result["feasible"]:
+        print(f"gspfk solve: the pose is outside {platform.name}'s stroke or joint limits", file=sys.stderr)
     return 0 if sol.converged else 1
 
 
@@ -55,7 +65,8 @@ def _add_solve(sub) -> None:
         "solve",
         help="forward kinematics of six leg lengths (mm)",
         description="Forward kinematics of six leg lengths in mm; prints the pose as JSON (position mm, wxyz "
-        "quaternion). Example: gspfk solve 1306.7 1306.7 1306.7 1306.7 1306.7 1306.7",
+        "quaternion), whether it lies in the platform's workspace box and within its limits. "
+        "Example: gspfk solve 1306.7 1306.7 1306.7 1306.7 1306.7 1306.7",
     )
     s.add_argument("legs", type=float, nargs=6, metavar="L_MM", help="the six leg lengths, mm")
     s.add_argument(
@@ -69,5 +80,10 @@ def _add_solve(sub) -> None:
         "--tol-mm", type=number(0, strict=True), default=1e-4, help="precision on the max leg residual, mm (1e-4)"
     )
     s.add_argument("--max-iter", type=count(1), default=50, help="Newton iteration cap (50)")
-    s.add_argument("--pivot", default="base", choices=["base", "platform"])
+    s.add_argument(
+        "--pivot",
+        choices=["base", "platform"],
+        help="the paper's platform rotating about the base origin (base, the default) or the top centroid",
+    )
+    platform_option(s)
     s.set_defaults(func=_solve)

@@ -17,8 +17,11 @@ two ways:
   a few platform sizes and rotations uniform on SO(3)), polished with Newton to ``tol_mm``, distinct
   ones kept. A search can miss modes; it never certifies.
 
-Each mode carries the sign of ``det J`` (the side of the singular surface it lies on; home has
-det J > 0 here) and whether it lies inside a workspace box (Table 1 by default).
+Each mode carries ``det_sign``, the side of the singular surface det J = 0 it lies on, normalised
+so that +1 is the side of the platform's home pose (x = 0, R = I; the raw sign of det J at home
+depends on the hinge numbering and is negative on some platforms: ``home_det_sign`` keeps it), and
+whether it lies inside a workspace box (Table 1 by default, a :class:`~gspfk.platform.Platform`'s own
+workspace) and respects the platform's stroke and joint limits (``feasible``, ``limit_margins``).
 
 Because the base hinge points of the Table 2 platform are coplanar, reflecting a solution through
 the base plane gives another one (the platform below the base): modes come in such pairs.
@@ -40,6 +43,7 @@ import torch
 from ..geometry import GSPGeometry
 from ..ik import check_leg_lengths, jacobian_from_vectors, leg_vectors
 from ..newton.loop import newton_solve
+from ..platform import LimitMargins, Limits, as_geometry, limit_margins
 from ..rotations import geodesic_angle, orthonormalize, quaternion_to_matrix
 from ..workspace import TABLE1_BOX, WorkspaceBox
 from . import homotopy
@@ -58,13 +62,20 @@ class AssemblyModes:
     Attributes:
         position_mm: ``(M, 3)``.
         rotation: ``(M, 3, 3)``.
-        det_sign: ``(M,)`` int, the sign of ``det J`` at each mode (+1 on the home side).
+        det_sign: ``(M,)`` int: +1 where ``det J`` has the sign it has at the home pose (the home
+            side of the singular surface), -1 on the other side (0 on it). The raw sign of ``det J``
+            is ``det_sign * home_det_sign``.
         in_box: ``(M,)`` bool: inside the workspace box asked for.
         residual_mm: ``(M,)`` max leg residual of each mode, mm.
         complete: the certificate: True where the homotopy found every complex solution of the
             platform (``n_complex`` of them, each finite, nonsingular, polished by Newton and
             distinct from the others), so that no real mode is missing. Always False for the search.
         n_complex: distinct complex solutions (real ones included) the homotopy found; 0 for the search.
+        feasible: ``(M,)`` bool: within the stroke and joint limits (all True without limits).
+        limit_margins: the margins of each mode to the limits (:class:`~gspfk.platform.LimitMargins`,
+            ``(M, 6)`` each; negative = violated), ``None`` without limits.
+        home_det_sign: the raw sign of ``det J`` at the home pose of this platform (+1 or -1; +1 for
+            a platform singular at home, where det_sign is then the raw sign).
     """
 
     position_mm: torch.Tensor
@@ -74,13 +85,20 @@ class AssemblyModes:
     residual_mm: torch.Tensor
     complete: bool = False
     n_complex: int = 0
+    feasible: torch.Tensor | None = None
+    limit_margins: LimitMargins | None = None
+    home_det_sign: int = 1
+
+    def __post_init__(self) -> None:
+        if self.feasible is None:
+            self.feasible = torch.ones(self.position_mm.shape[0], dtype=torch.bool)
 
     def __len__(self) -> int:
         return self.position_mm.shape[0]
 
     def __repr__(self) -> str:
         return (
-            f"AssemblyModes(n={len(self)}, in_box={int(self.in_box.sum())}, "
+            f"AssemblyModes(n={len(self)}, in_box={int(self.in_box.sum())}, feasible={int(self.feasible.sum())}, "
             f"det>0: {int((self.det_sign > 0).sum())}, det<0: {int((self.det_sign < 0).sum())}, "
             f"complete={self.complete}, n_complex={self.n_complex})"
         )
@@ -141,9 +159,26 @@ def _modes_batched(g, legs, x, R, owner, B, box) -> list[AssemblyModes]:
     return [AssemblyModes(*c) for c in zip(*cols, strict=True)]
 
 
-def _check_args(legs, method, n_starts, tol_mm, position_spread_mm, extra_starts):
-    """Everything :func:`assembly_modes` is given, checked before any work (issue 20's bounds)."""
+def _check_types(geom, box, generator, legs) -> None:
+    if not isinstance(geom, GSPGeometry):
+        raise TypeError(f"geom must be a GSPGeometry or a gspfk.platform.Platform, got {type(geom).__name__}")
+    if not isinstance(box, WorkspaceBox):
+        raise TypeError(f"box must be a WorkspaceBox such as gspfk.TABLE1_BOX, got {type(box).__name__} {box!r:.30}")
+    if generator is not None and not isinstance(generator, torch.Generator):
+        kind = f"{type(generator).__module__}.{type(generator).__qualname__}"
+        raise TypeError(f"generator must be a torch.Generator or None, got {kind}")
+    if isinstance(legs, torch.Tensor) and legs.device.type == "meta":
+        raise ValueError("leg_lengths_mm is on torch's meta device, which holds no values: give a CPU or GPU tensor")
+
+
+def _check_args(legs, method, n_starts, tol_mm, position_spread_mm, extra_starts, *, geom=..., box=..., generator=None):
+    """Everything :func:`assembly_modes` is given, checked before any work (issue 20's bounds; issue 31's
+    types, float64's resolution and architecturally singular platforms where ``geom`` is given)."""
+    if geom is not ...:
+        _check_types(geom, box, generator, legs)
     check_leg_lengths(legs)
+    if isinstance(tol_mm, torch.Tensor) and tol_mm.dim() == 0 and not tol_mm.dtype.is_complex:
+        tol_mm = float(tol_mm)  # (a 0-d real tensor is a number)
     if legs.dim() > 2:
         raise ValueError(f"leg_lengths_mm must have shape (6,) or (B, 6), got {tuple(legs.shape)}")
     if method not in ("homotopy", "search"):
@@ -159,6 +194,11 @@ def _check_args(legs, method, n_starts, tol_mm, position_spread_mm, extra_starts
             f"{n_starts + 1 + n_extra} search starts a leg set exceed the limit of {MAX_STARTS} "
             "(gspfk.modes.assembly.MAX_STARTS): use fewer n_starts"
         )
+    if geom is not ...:  # (float64's resolution, an architecturally singular platform: no modes to find)
+        base, top, pivot = (
+            t.detach().double().cpu().numpy() for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm)
+        )
+        homotopy.check_platform(base, top - pivot, pivot, legs.detach().double().cpu().numpy(), tol_mm)
 
 
 def _search(g, legs, n_starts, position_spread_mm, tol_mm, gen, extra_starts):
@@ -230,11 +270,13 @@ def assembly_modes(
     tol_mm: float = 1e-10,
     generator: torch.Generator | None = None,
     extra_starts: tuple[torch.Tensor, torch.Tensor] | None = None,
+    limits: Limits | None = None,
 ) -> AssemblyModes | list[AssemblyModes]:
     """Every real FK solution of each set of leg lengths (certified where ``complete``).
 
     Args:
-        geom: the platform.
+        geom: the platform, a ``GSPGeometry`` or a :class:`~gspfk.platform.Platform` (whose
+            workspace is then the default ``box`` and whose limits give ``feasible``).
         leg_lengths_mm: ``(6,)`` or ``(B, 6)`` leg lengths, mm.
         method: ``"homotopy"`` (all complex solutions by parameter homotopy, certified; the search
             runs too for any set the certificate fails on) or ``"search"`` (random starts only).
@@ -247,6 +289,8 @@ def assembly_modes(
         generator: random generator of the search's starts (seed it for reproducible searches).
         extra_starts: optional ``(position_mm, rotation)`` search starts added to every set's:
             ``(S, 3), (S, 3, 3)`` for all sets, or ``(B, S, 3), (B, S, 3, 3)`` one group per set.
+        limits: stroke and joint limits of ``feasible`` and ``limit_margins`` (a Platform's own by
+            default; ``None`` with a ``GSPGeometry``: every mode feasible).
 
     Returns:
         :class:`AssemblyModes` for ``(6,)`` input, a list of ``B`` of them for ``(B, 6)``.
@@ -260,7 +304,9 @@ def assembly_modes(
     system and compiles or loads numba's kernel, and the search) are the record of
     ``python -m benchmarks.bench_modes``.
     """
-    _check_args(leg_lengths_mm, method, n_starts, tol_mm, position_spread_mm, extra_starts)
+    geom, box, limits = as_geometry(geom, box, limits)
+    _check_args(leg_lengths_mm, method, n_starts, tol_mm, position_spread_mm, extra_starts, geom=geom, box=box,
+                generator=generator)  # fmt: skip
     tol_mm = float(tol_mm)
     single = leg_lengths_mm.dim() == 1
     legs = leg_lengths_mm.detach().double().cpu().reshape(-1, 6)
@@ -270,6 +316,7 @@ def assembly_modes(
     if method == "search":
         x, R, ok, owner = _search(g, legs, n_starts, float(position_spread_mm), tol_mm, gen, extra_starts)
         out = [_modes_from_candidates(g, legs[b], x[owner == b], R[owner == b], ok[owner == b], box) for b in range(B)]
+        out = _home_side_and_limits(out, g, limits)
         return out[0] if single else out
     x, R, ok, owner, complete, n_complex = _homotopy(g, legs, tol_mm)
     sure = complete[owner]
@@ -287,4 +334,25 @@ def assembly_modes(
             out[b] = _modes_from_candidates(g, legs[b], cx, cR, cok, box)
     for b, m in enumerate(out):
         m.complete, m.n_complex = bool(complete[b]), int(n_complex[b])
+    out = _home_side_and_limits(out, g, limits)
     return out[0] if single else out
+
+
+def _home_side_and_limits(out: list[AssemblyModes], g: GSPGeometry, limits) -> list[AssemblyModes]:
+    """``det_sign`` relative to home (the modes reordered: home side first, then by distance from
+    home), and ``feasible`` / ``limit_margins`` where there are limits."""
+    with torch.no_grad():
+        z, eye = torch.zeros(3, dtype=torch.float64), torch.eye(3, dtype=torch.float64)
+        home = int(torch.linalg.det(jacobian_from_vectors(leg_vectors(g, z, eye))).sign())
+    home = -1 if home < 0 else 1
+    for m in out:
+        m.home_det_sign = home
+        if home < 0 and len(m):
+            m.det_sign = -m.det_sign
+            o = torch.from_numpy(np.lexsort((m.position_mm.norm(dim=-1).numpy(), -m.det_sign.numpy())))
+            for f in ("position_mm", "rotation", "det_sign", "in_box", "residual_mm"):
+                setattr(m, f, getattr(m, f)[o])
+        if limits is not None:
+            m.limit_margins = limit_margins(limits, g, m.position_mm, m.rotation)
+            m.feasible = m.limit_margins.feasible
+    return out

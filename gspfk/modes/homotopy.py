@@ -38,7 +38,66 @@ import numpy as np
 from .start import N_SOLUTIONS, _crand, _gammas, _qmul, leg_params, start_system
 from .track import track
 
-__all__ = ["HomotopyResult", "N_SOLUTIONS", "PlatformStart", "platform_start", "solve_all"]
+__all__ = ["HomotopyResult", "N_SOLUTIONS", "PlatformStart", "check_platform", "platform_start", "solve_all"]
+
+#: Legs longer than this many platform sizes (the largest hinge radius, the system's scale) are
+#: refused: the platform is then a needle whose pose the legs barely determine (equal legs of 1e6 mm
+#: on the paper's platform gave duplicated, uncertified "modes"), far from any built platform.
+MAX_LEG_TO_SIZE = 100.0
+#: Newton's residual in float64 stops at a few ulps of the lengths involved: a ``tol_mm`` below this
+#: many ulps of (longest leg + platform size + pivot) cannot be met and is refused.
+RESOLUTION_ULPS = 8
+#: A platform whose column-scaled Jacobian has ``s_min / s_max`` below this at every one of a few
+#: random poses is architecturally singular (det J = 0 identically): measured ~1e-16 for congruent or
+#: similar hexagons and collinear hinges, above 0.03 for general platforms and Dietmaier's.
+ARCHITECTURE_RTOL = 1e-10
+
+
+def check_platform(base_mm, top_rel_mm, pivot_mm, legs_mm, tol_mm: float) -> None:
+    """Refuse what has no finite set of modes to find, before any path is tracked: legs that float64
+    cannot resolve to ``tol_mm`` on this platform, legs of no platform's proportions, and an
+    architecturally singular platform (a continuum of solutions).
+
+    Raises:
+        ValueError: naming ``leg_lengths_mm``, ``tol_mm`` or ``geom`` and what would be accepted.
+    """
+    size = float(max(np.linalg.norm(base_mm, axis=-1).max(), np.linalg.norm(top_rel_mm, axis=-1).max()))
+    longest = float(np.max(legs_mm)) if np.size(legs_mm) else 0.0
+    if longest > MAX_LEG_TO_SIZE * size:
+        raise ValueError(
+            f"leg_lengths_mm up to {longest:.3g} mm exceed {MAX_LEG_TO_SIZE:g} x the platform's size of {size:.4g} "
+            f"mm (gspfk.modes.homotopy.MAX_LEG_TO_SIZE): give legs up to {MAX_LEG_TO_SIZE * size:.4g} mm"
+        )
+    floor = RESOLUTION_ULPS * np.finfo(np.float64).eps * (longest + size + float(np.linalg.norm(pivot_mm)))
+    if tol_mm < floor:
+        raise ValueError(
+            f"tol_mm={tol_mm:g} is below float64's resolution for leg_lengths_mm up to {longest:.4g} mm on this "
+            f"platform ({RESOLUTION_ULPS} ulps: {floor:.2g} mm): give tol_mm >= {floor:.2g}"
+        )
+    if _architecturally_singular(np.asarray(base_mm), np.asarray(top_rel_mm), np.asarray(pivot_mm), size):
+        raise ValueError(
+            "geom is architecturally singular (det J = 0 at every pose: congruent or similar hexagons, collinear "
+            "hinges, ...): its solution set is a continuum, not a finite set of modes; give a platform whose "
+            "Jacobian is regular somewhere"
+        )
+
+
+def _architecturally_singular(base, top_rel, pivot, size: float, n: int = 8) -> bool:
+    """Whether the column-scaled Jacobian ``[u_i, (r_i x u_i) / size]`` is singular at ``n`` seeded
+    random poses above the base (rotations up to ~30 deg)."""
+    u = np.random.default_rng(0).uniform(-1.0, 1.0, (n, 6))
+    q = np.concatenate([np.ones((n, 1)), 0.25 * u[:, 3:]], 1)
+    w, x, y, z = (q / np.linalg.norm(q, axis=1, keepdims=True)).T
+    R = np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ], -1).reshape(n, 3, 3)  # fmt: skip
+    arm = np.einsum("nij,kj->nki", R, top_rel)  # (n, 6, 3)
+    leg = arm + (pivot + u[:, None, :3] * 0.3 * size + np.array([0.0, 0.0, 0.5 * size])) - base
+    unit = leg / np.linalg.norm(leg, axis=-1, keepdims=True)
+    s = np.linalg.svd(np.concatenate([unit, np.cross(arm, unit) / size], -1), compute_uv=False)
+    return not bool((s[:, -1] > ARCHITECTURE_RTOL * s[:, 0]).any())
 
 
 def _plane(points):

@@ -210,7 +210,7 @@ def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
-    atomic_write(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
     plt.close(fig)
     return path
 
@@ -367,7 +367,7 @@ def _reproduce(out_dir, preset: str, *, progress: bool, log) -> Path:
     marker = out / "steps" / "preset.json"
     if marker.exists() and json.loads(marker.read_text())["preset"] != preset:
         raise ValueError(f"{out} holds a run of another preset; use a new --out or the same --preset")
-    atomic_write(marker, lambda f: f.write_text(json.dumps({"preset": preset})))
+    atomic_write(marker, json.dumps({"preset": preset}))
 
     todo = [("table3", lambda: _step_table3(p, out)), ("newton", lambda: _step_newton(p, out))]
     for name, n_seeds in (TABLE6_RUNS | TABLE7_RUNS).items():
@@ -388,13 +388,13 @@ def _reproduce(out_dir, preset: str, *, progress: bool, log) -> Path:
         result = fn()
         result["step_s"] = time.perf_counter() - t_step
         result["key"] = want
-        atomic_write(path, lambda f, r=result: f.write_text(json.dumps(r, indent=1)))
+        atomic_write(path, json.dumps(result, indent=1))
         steps[key] = result
     bar.close()
     figs = {"fig6": _fig6(out), "fig7": _fig7(out), "fig8": _fig8(out, steps["newton"])}
     text = _report(out, preset, p, steps, figs, time.perf_counter() - t0)
     md_path = out / "report.md"
-    atomic_write(md_path, lambda f: f.write_text(text))
-    atomic_write(out / "report.html", lambda f: f.write_text(html_page(text, out)))
+    atomic_write(md_path, text)
+    atomic_write(out / "report.html", html_page(text, out))
     log(f"report: {md_path} and {out / 'report.html'}")
     return md_path

@@ -20,7 +20,6 @@ from __future__ import annotations
 import functools
 import math
 import numbers
-import warnings
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
@@ -34,19 +33,20 @@ from ..ik import (
     check_dtype,
     check_leg_lengths,
     check_position,
-    jacobian_from_vectors,
     leg_vectors,
 )
 from ..newton import kernel as newton_kernel
 from ..newton.loop import METHODS, newton_solve
-from ..rotations import matrix_to_quaternion, so3_exp
+from ..platform import as_geometry
+from ..rotations import matrix_to_quaternion
 from ..settings import intra_op_threads
 from ..workspace import TABLE1_BOX, WorkspaceBox
+from .branch import in_workspace
+from .implicit import implicit_function_steps
 from .initial import initial_pose
-from .policy import AMBIGUITY_DET as AMBIGUITY_DET  # (kept importable from here; home: fk_policy)
 from .policy import SINGULAR_DET as SINGULAR_DET
 from .policy import SuccessMasks as SuccessMasks
-from .policy import ambiguous_mask, second_tries
+from .policy import apply_policy
 from .policy import success_mask as success_mask  # (documented in gspfk.learning.metrics)
 from .single import _check_settings, solve_one_pose
 
@@ -67,10 +67,23 @@ class FKSolution:
         residual_mm: ``(...)`` ``max_i abs(l_i(pose) - l_i)`` over the six legs of the pose *as returned*
             (in the dtype of the leg lengths), mm.
         ambiguous: ``(...)`` bool: the leg lengths do not determine the pose here. Either another
-            solution with the same legs lies inside the workspace box (a few mm away, across the
-            singular surface det J = 0), or the pose sits on that surface (J numerically singular).
-            A few poses in 100,000 of the Table 1 box are ambiguous (``python -m benchmarks.bench_fk``
-            counts them); ``gspfk.assembly_modes`` lists every solution.
+            solution with the same legs lies inside the workspace (the box, and with a
+            :class:`~gspfk.platform.Platform` its stroke and joint limits: only feasible solutions
+            count), or the pose sits on the singular surface det J = 0 (J numerically singular).
+            Decided by the certified modes wherever the answer's branch is not certain
+            (:mod:`gspfk.solver.branch`). A few poses in 100,000 of the Table 1 box are ambiguous
+            (``python -m benchmarks.bench_fk`` counts them); ``gspfk.assembly_modes`` lists every solution.
+        in_workspace: ``(...)`` bool: the returned pose lies in the workspace: inside the box and,
+            with a Platform that has limits, within them (a geometric test of the pose returned,
+            converged or not; every pose where ``box=None`` and no limits are given).
+        second_tries: ``(...)`` bool: the pose was worked on beyond the first solve: solved again
+            from starts in the box (it did not converge, or converged far outside the workspace),
+            or its branch decided by the certified modes (:mod:`gspfk.solver.policy`).
+
+    The promise, **exact or flagged**: where the true pose lies in the workspace, a converged
+    answer with ``in_workspace`` True and ``ambiguous`` False is that pose (to ``tol_mm``), on any
+    platform and in any units (``python -m benchmarks.bench_heldout``). An answer outside the
+    workspace is a solution of the legs, but no branch is promised there.
     """
 
     position_mm: torch.Tensor
@@ -79,10 +92,16 @@ class FKSolution:
     iterations: torch.Tensor
     residual_mm: torch.Tensor
     ambiguous: torch.Tensor | None = None
+    in_workspace: torch.Tensor | None = None
+    second_tries: torch.Tensor | None = None
 
     def __post_init__(self) -> None:
         if self.ambiguous is None:
             self.ambiguous = torch.zeros_like(self.converged)
+        if self.in_workspace is None:
+            self.in_workspace = torch.ones_like(self.converged)
+        if self.second_tries is None:
+            self.second_tries = torch.zeros_like(self.converged)
 
     @property
     def quaternion(self) -> torch.Tensor:
@@ -227,7 +246,8 @@ def forward_kinematics(
     longer moves), when ``max_iter`` steps are spent, or when a step is not finite or runs off.
 
     Args:
-        geom: the platform.
+        geom: the platform, a :class:`~gspfk.geometry.GSPGeometry` or a :class:`~gspfk.platform.Platform`
+            (whose workspace is then the default ``box``).
         leg_lengths_mm: ``(..., 6)`` target leg lengths of eq. (3), mm, positive, float32 or
             float64 (add the home lengths to displacements first,
             :func:`gspfk.ik.leg_lengths_from_displacements`).
@@ -241,10 +261,13 @@ def forward_kinematics(
         generator: random generator for ``init="randn"``.
         dtype: computation dtype (float64 by default; ``None`` keeps the input's). Results are cast
             back to the dtype of ``leg_lengths_mm``.
-        box: the workspace the platform works in (Table 1 by default). A pose that did not
-            converge, or converged outside the box, is solved again from starts inside it (a
-            bounded amount of work, :mod:`gspfk.solver.policy`), and ``ambiguous`` says where another
-            solution lies inside it. ``None``: plain Newton, no second tries, ``ambiguous`` all False.
+        box: the workspace the platform works in (Table 1 by default; a Platform's own workspace
+            where ``geom`` is one and ``box`` is left at its default). A pose that did not converge,
+            or converged far outside the workspace, is solved again from starts inside it (a
+            bounded amount of work); an answer whose branch is not certain is decided by the
+            certified modes (:mod:`gspfk.solver.policy`); ``ambiguous`` says where another solution
+            lies inside the workspace, ``in_workspace`` where the answer does. ``None``: plain
+            Newton, no second tries, ``ambiguous`` all False.
         det_min: singularity threshold of ``method="newton"`` (see above).
         damping: Levenberg-Marquardt damping where a step is damped.
         threads: torch intra-op threads for the whole call (restored afterwards). ``None``: one
@@ -262,22 +285,23 @@ def forward_kinematics(
     pose not at all, as it should for a converged solve). A pose that did not converge is returned
     as without gradients, with a zero gradient and a warning: the derivative holds only at a solution.
     """
+    geom, box, _limits = as_geometry(geom, box)  # a Platform: its workspace is the box (limits: gspfk.platform)
     _check_arguments(leg_lengths_mm, tol_mm=tol_mm, max_iter=max_iter, method=method, dtype=dtype,
                      det_min=det_min, damping=damping)  # fmt: skip
     needs_grad = _needs_grad(geom, leg_lengths_mm)
     backend = pick_backend(leg_lengths_mm, init, method=method, dtype=dtype, max_iter=max_iter, needs_grad=needs_grad)
     solver = dict(tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping)
     if backend.one_pose:
-        one = _solve_one_pose(geom, leg_lengths_mm, init, box=box, **solver)
+        one = _solve_one_pose(geom, leg_lengths_mm, init, box=box, limits=_limits, **solver)
         if one is not None:
             return one
     return _solve_batched(geom, leg_lengths_mm, init, backend, generator=generator, dtype=dtype, box=box,
-                          needs_grad=needs_grad, method=method, **solver)  # fmt: skip
+                          limits=_limits, needs_grad=needs_grad, method=method, **solver)  # fmt: skip
 
 
-def _solve_one_pose(geom, leg_lengths_mm, init, *, box, **solver) -> FKSolution | None:
+def _solve_one_pose(geom, leg_lengths_mm, init, *, box, limits, **solver) -> FKSolution | None:
     x0, R0 = (None, None) if isinstance(init, str) else (init[0], as_rotation_matrix(init[1]))
-    s = solve_one_pose(geom, leg_lengths_mm, x0, R0, box=box, **solver)
+    s = solve_one_pose(geom, leg_lengths_mm, x0, R0, box=box, limits=limits, **solver)
     if s is None:
         return None
     dt = leg_lengths_mm.dtype
@@ -289,10 +313,13 @@ def _solve_one_pose(geom, leg_lengths_mm, init, *, box, **solver) -> FKSolution 
         iterations=torch.scalar_tensor(s.iterations, dtype=torch.long),
         residual_mm=torch.scalar_tensor(s.residual_mm, dtype=dt),
         ambiguous=torch.scalar_tensor(False, dtype=torch.bool),
+        in_workspace=torch.scalar_tensor(bool(s.in_workspace), dtype=torch.bool),
+        second_tries=torch.scalar_tensor(False, dtype=torch.bool),
     )
 
 
-def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box, needs_grad, **solver) -> FKSolution:
+def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box, limits, needs_grad,
+                   **solver) -> FKSolution:  # fmt: skip
     x0, R0 = initial_pose(init, geom, leg_lengths_mm, generator=generator)
     out_dtype, dev = leg_lengths_mm.dtype, leg_lengths_mm.device
     cdtype = dtype or out_dtype
@@ -305,12 +332,13 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
     x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()
     R = R0.detach().expand(batch + (3, 3)).reshape(-1, 3, 3).clone()
     with torch.no_grad():
-        x, R, err, iters, ambiguous = _solve_with_policy(g, target, x, R, box, backend.loop == "kernel", **solver)
+        x, R, err, iters, ambiguous, inside, tries = _solve_with_policy(g, target, x, R, box, limits,
+                                                                        backend.loop == "kernel", **solver)  # fmt: skip
     converged = err < solver["tol_mm"]
     x_out, R_out = x, R
     if needs_grad:
         tgt = leg_lengths_mm.to(cdtype).expand(batch + (6,)).reshape(-1, 6)
-        x_out, R_out = _implicit_function_steps(g, tgt, x, R, converged)
+        x_out, R_out = implicit_function_steps(g, tgt, x, R, converged)
     x_out, R_out = x_out.to(out_dtype), R_out.to(out_dtype)
     if out_dtype != cdtype:
         # The residual of the pose handed back, not of the float64 iterate it was rounded from.
@@ -324,53 +352,23 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
         iterations=iters.reshape(batch),
         residual_mm=err.reshape(batch).to(out_dtype),
         ambiguous=ambiguous.reshape(batch),
+        in_workspace=inside.reshape(batch),
+        second_tries=tries.reshape(batch),
     )
 
 
-def _solve_with_policy(g, target, x, R, box, kernel: bool, *, tol_mm, max_iter, method, det_min, damping):
-    """Newton (flat batches, no autograd), then the second tries and the ambiguity flag of
-    :mod:`gspfk.solver.policy` where there is a box."""
+def _solve_with_policy(g, target, x, R, box, limits, kernel: bool, *, tol_mm, max_iter, method, det_min, damping):
+    """Newton (flat batches, no autograd), then :func:`gspfk.solver.policy.apply_policy` where there
+    is a box: ``(x, R, err, iterations, ambiguous, in_workspace, second_tries)``."""
     x, R, err, iters, det = newton_solve(
         g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping,
         return_det=True, kernel=None if kernel else False,
     )  # fmt: skip
-    ambiguous = torch.zeros_like(err, dtype=torch.bool)
     if box is not None and target.shape[0] and max_iter > 0:
-        x, R, err, iters, rescued = second_tries(g, target, x, R, err, iters, box, tol_mm=tol_mm, max_iter=max_iter)
-        det[rescued] = float("nan")
-        ambiguous = ambiguous_mask(g, target, x, R, err < tol_mm, box, det)
-    return x, R, err, iters, ambiguous
-
-
-def _implicit_function_steps(g, tgt, x, R, converged):
-    """The converged poses again, now carrying implicit-function derivatives to second order.
-
-    Step 1 is a Newton step with J held constant: its value is the solution and its derivative
-    d pose / d l* = J^{-1} is exact. Step 2 is a full Newton step (J with its graph) from that:
-    Newton's map has zero derivative at a root, so step 2 keeps the first derivative and makes the
-    second exact too (``create_graph=True`` gives true Hessians, not the zeros a constant J would).
-    A pose that did not converge keeps the plain solve's value, without derivative: there the
-    steps would move it (arbitrarily far) and J^{-1} means nothing.
-    """
-    idx = converged.nonzero().squeeze(-1)
-    n_bad = converged.numel() - idx.numel()
-    if n_bad:
-        warnings.warn(
-            f"forward_kinematics: {n_bad} of {converged.numel()} poses did not converge; they are returned "
-            "as without gradients, and their gradient is zero (it exists only at a solution)",
-            RuntimeWarning,
-            stacklevel=5,
-        )
-    xs, Rs, t = x[idx], R[idx], tgt[idx]
-    r = leg_vectors(g, xs, Rs).lengths_mm - t  # g came from geom.to(): it carries geom's graph
-    with torch.no_grad():
-        J = jacobian_from_vectors(leg_vectors(g, xs, Rs))
-    step = torch.linalg.solve_ex(J, -r.unsqueeze(-1))[0].squeeze(-1)
-    x1, R1 = xs + step[:, :3], so3_exp(step[:, 3:]) @ Rs
-    v1 = leg_vectors(g, x1, R1)
-    step = torch.linalg.solve_ex(jacobian_from_vectors(v1), -(v1.lengths_mm - t).unsqueeze(-1))[0].squeeze(-1)
-    x2, R2 = x1 + step[:, :3], so3_exp(step[:, 3:]) @ R1
-    return x.index_put((idx,), x2), R.index_put((idx,), R2)
+        return tuple(apply_policy(g, target, x, R, err, iters, det, box, limits, tol_mm=tol_mm, max_iter=max_iter))
+    ambiguous = torch.zeros_like(err, dtype=torch.bool)
+    inside = in_workspace(g, x, R, box, limits).to(err.device)
+    return x, R, err, iters, ambiguous, inside, torch.zeros_like(ambiguous)
 
 
 def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home", **kwargs) -> FKSolution:

@@ -18,7 +18,12 @@ from ..newton.loop import newton_solve
 from ..rotations import geodesic_angle, so3_exp
 from ..workspace import WorkspaceBox
 
-__all__ = ["nearby_modes"]
+__all__ = ["STEP_FRACTIONS", "nearby_modes"]
+
+#: Start offsets along the weak directions, as fractions of the platform radius (on the paper's
+#: platform 3-100 mm). The largest finds second solutions 60-100 mm away: on platforms of the design
+#: family (gspfk.platforms) two such cases were missed with offsets up to half of it.
+STEP_FRACTIONS = (0.003, 0.006, 0.012, 0.024, 0.048, 0.096)
 
 
 def nearby_modes(
@@ -28,12 +33,12 @@ def nearby_modes(
     rotation: torch.Tensor,
     *,
     box: WorkspaceBox | None = None,
-    steps_mm=(3.0, 6.0, 12.0, 24.0, 48.0, 96.0),
+    steps_mm=None,
     n_directions: int = 1,
     max_iter: int = 15,
     method: str = "newton",
-    tol_mm: float = 1e-6,
-    distinct_mm: float = 1e-2,
+    tol_mm: float | None = None,
+    distinct_mm: float | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Other solutions near given ones, searched along the Jacobian's weakest direction.
 
@@ -48,11 +53,10 @@ def nearby_modes(
         leg_lengths_mm: ``(N, 6)``.
         position_mm, rotation: ``(N, 3)``, ``(N, 3, 3)``: one solution per set of legs.
         steps_mm: start offsets along the weak directions (scaled units: mm, and mm at the platform
-            radius). The 96 mm step finds second solutions that lie 60-100 mm away: on platforms
-            of the design family (gspfk.platforms) two such cases were missed with steps up to 48 mm.
-        tol_mm: leg residual a second solution must reach, mm.
+            radius); ``None``: :data:`STEP_FRACTIONS` of the platform radius.
+        tol_mm: leg residual a second solution must reach, mm; ``None``: 1e-9 of the longest leg.
         distinct_mm: a solution closer than this (position, or rotation times the platform
-            radius) counts as the same one.
+            radius) counts as the same one; ``None``: 1e-5 of the platform radius.
 
     Returns:
         ``(found (N,) bool, other_position_mm (N, 3), other_rotation (N, 3, 3))``: for each input,
@@ -67,6 +71,10 @@ def nearby_modes(
     if n == 0:
         return found, ox, oR
     radius = float(g.platform_radius_mm)
+    # defaults in the platform's own scale: the same search in mm and in m
+    steps_mm = [f * radius for f in STEP_FRACTIONS] if steps_mm is None else steps_mm
+    tol_mm = 1e-9 * float(legs.abs().max()) if tol_mm is None else tol_mm
+    distinct_mm = 1e-5 * radius if distinct_mm is None else distinct_mm
     scale = torch.tensor([1.0, 1.0, 1.0, radius, radius, radius], dtype=torch.float64)
     with torch.no_grad():
         Js = jacobian_from_vectors(leg_vectors(g, x, R)) / scale

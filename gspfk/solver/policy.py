@@ -1,15 +1,24 @@
-"""What ``forward_kinematics`` promises beyond plain Newton, beside :mod:`gspfk.modes.assembly`: second
-tries, the ambiguity flag, and how a solve is scored against the truth.
+"""What ``forward_kinematics`` promises beyond plain Newton: second tries, the ambiguity flag, where
+each answer stands, and how a solve is scored against the truth.
 
-* **Second tries** (:func:`second_tries`): a pose that did not converge, or converged outside the
-  workspace box, is solved again by Levenberg-Marquardt from home, then from starts spread through
-  the box (Newton from home can run off, or jump to a far assembly mode, for a few poses in 10^6;
-  ``tests/test_assembly.py``). Their work is bounded whatever the caller's ``max_iter``: at most
-  :data:`RESCUE_MAX_ITER` iterations a start, and none for leg lengths that no pose produces
-  (:func:`reachable`, a necessary condition from the triangle inequality).
-* **Ambiguity** (:func:`ambiguous_mask`): a converged pose near the singular surface det J = 0 is
-  searched for a second solution with the same legs inside the box (:func:`gspfk.solver.nearby.nearby_modes`);
-  on the surface itself the legs do not fix the pose even locally.
+:func:`apply_policy` runs after the first Newton solve, on flat batches:
+
+* **Second tries** (:func:`second_tries`) where the first answer cannot stand: it did not converge,
+  or converged *far* outside the workspace (beyond the box grown by
+  :data:`gspfk.solver.branch.NEAR_MARGIN`; Newton from home can run off, or jump to a mode 1.6 m
+  away, for a few poses in 10^6, ``tests/test_assembly.py``). Levenberg-Marquardt from home, then
+  from starts spread through the box. Their work is bounded whatever the caller's ``max_iter``: at
+  most :data:`RESCUE_MAX_ITER` iterations a start, and none for legs that no pose of the box
+  produces (:func:`reachable`, :func:`box_leg_bounds`).
+* **The branch** (:mod:`gspfk.solver.branch`): a converged answer in or just outside the workspace
+  whose scaled ``|det J|`` is below the platform's threshold (its own scale, surveyed once per
+  box) is decided by the certified modes: ``ambiguous`` where another mode lies in the workspace,
+  and an answer just outside it replaced by the workspace mode nearest to it, where there is one.
+  Every other converged answer keeps its branch, inside or outside the box: that costs nothing
+  beyond the solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix
+  the pose even locally: ambiguous too.
+* **Where it stands**: ``in_workspace`` (the box, and the stroke and joint limits where given) and
+  ``second_tries`` (restarted, or decided by the certified modes) for every pose.
 * **Scoring** (:func:`success_mask`): converged *and* near the ground truth (Table 5's "< 1 mm and
   < 1 deg"), or converged to another assembly mode. Its documented home is :mod:`gspfk.learning.metrics`,
   which re-exports it; it lives in the core so that ``gspfk.success_mask`` needs no learning stack.
@@ -24,19 +33,19 @@ from typing import NamedTuple
 
 import torch
 
-from ..ik import jacobian_from_vectors, leg_vectors
+from ..ik import leg_vectors
 from ..newton.loop import newton_solve
 from ..rotations import euler_to_matrix, geodesic_angle
 from ..workspace import WorkspaceBox
-from .nearby import nearby_modes
+from .branch import AMBIGUITY_MARGIN, branch_survey, certified_check, grown_box, in_workspace, scaled_abs_det
 
 __all__ = [
-    "AMBIGUITY_DET",
     "RESCUE_MAX_ITER",
     "RESCUE_STARTS",
     "SINGULAR_DET",
+    "PolicyResult",
     "SuccessMasks",
-    "ambiguous_mask",
+    "apply_policy",
     "box_leg_bounds",
     "reachable",
     "scaled_abs_det",
@@ -44,50 +53,88 @@ __all__ = [
     "success_mask",
 ]
 
-#: ``|det|`` of the column-scaled Jacobian (rows O(1), ``|det| <= 8``) below which a converged pose
-#: is searched for a second solution nearby. On 10^6 Table 1 poses every pose with a second in-box
-#: solution had ``|det| <= 0.082`` at the solution found (``tests/test_assembly.py`` re-checks the
-#: known ones); 0.25 leaves a margin of 3 and sends about 0.1% of the poses to the search.
-AMBIGUITY_DET = 0.25
-#: Below this ``|det|`` the pose is on the singular surface: the legs do not fix it locally.
+#: Below this ``|det|`` of the column-scaled Jacobian the pose is on the singular surface: the legs
+#: do not fix it locally.
 SINGULAR_DET = 1e-6
 #: Levenberg-Marquardt iterations a second-try start runs at most (fewer where the caller's
 #: ``max_iter`` is smaller), so that an unreachable pose costs the same whatever ``max_iter``.
 RESCUE_MAX_ITER = 50
 #: Starts spread through the box for the second tries, besides home.
 RESCUE_STARTS = 32
+#: Rounds in which a batch's own ambiguous answers may raise the threshold (``apply_policy``).
+_MAX_RAISES = 3
 
 
-def scaled_abs_det(g, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
-    """``(n,)`` ``|det|`` of the Jacobian with its rotation columns divided by the platform radius."""
-    scale = torch.ones(6, dtype=x.dtype, device=x.device)
-    scale[3:] = g.platform_radius_mm
-    return torch.linalg.det(jacobian_from_vectors(leg_vectors(g, x, R)) / scale).abs()
+class PolicyResult(NamedTuple):
+    """What :func:`apply_policy` returns, flat ``(n, ...)``: the answers and their standing."""
+
+    position_mm: torch.Tensor
+    rotation: torch.Tensor
+    residual_mm: torch.Tensor
+    iterations: torch.Tensor
+    ambiguous: torch.Tensor
+    in_workspace: torch.Tensor
+    second_tries: torch.Tensor
 
 
-def ambiguous_mask(g, target, x, R, converged, box: WorkspaceBox, det=None) -> torch.Tensor:
-    """``(n,)`` bool: converged poses whose legs do not determine them (flat batches, no autograd).
+def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=None, *, tol_mm: float,
+                 max_iter: int) -> PolicyResult:  # fmt: skip
+    """Second tries, branch decisions and standing of a first solve (see the module docstring).
 
     Args:
-        g: the platform, on the poses' dtype and device.
-        target: ``(n, 6)`` leg lengths; x, R: ``(n, 3)``, ``(n, 3, 3)`` the solutions.
-        converged: ``(n,)`` bool; box: where a second solution counts.
-        det: ``(n,)`` ``|det|`` at each pose's last Newton step where known (NaN elsewhere; it
-            lies within ``tol_mm`` of the solution, and the threshold's margin of 3 covers that).
+        g: the platform, on the poses' dtype and device; target: ``(n, 6)`` leg lengths.
+        x, R, err, iters: ``(n, 3)``, ``(n, 3, 3)``, ``(n,)``, ``(n,)``: the first solve (updated in place).
+        det: ``(n,)`` scaled ``|det J|`` at each pose's last Newton step, NaN where unknown (it lies
+            within ``tol_mm`` of the solution; the threshold's margin covers that).
+        box: the workspace box; limits: :class:`gspfk.platform.Limits` or ``None``.
+        tol_mm, max_iter: the caller's.
     """
-    if det is None:
-        det = scaled_abs_det(g, x, R)
-    else:
-        fresh = torch.isnan(det)
-        if bool(fresh.any()):
-            det = det.clone()
-            det[fresh] = scaled_abs_det(g, x[fresh], R[fresh])
-    ambiguous = converged & (det < SINGULAR_DET)
-    suspect = (converged & (det < AMBIGUITY_DET) & ~ambiguous).nonzero().squeeze(-1)
-    if suspect.numel():
-        found, _, _ = nearby_modes(g, target[suspect], x[suspect], R[suspect], box=box)
-        ambiguous[suspect] = found.to(ambiguous.device)
-    return ambiguous
+    n, dev = target.shape[0], x.device
+    tries = torch.zeros(n, dtype=torch.bool)
+    near = grown_box(box).contains(x, R).cpu()
+    redo = ~(err < tol_mm).cpu() | ~near
+    x, R, err, iters, rescued, tried = second_tries(g, target, x, R, err, iters, box, tol_mm=tol_mm,
+                                                    max_iter=max_iter, only=redo, limits=limits)  # fmt: skip
+    tries[tried.cpu()] = True
+    det = det.detach().clone().cpu()
+    det[rescued.cpu()] = math.nan
+    conv = (err < tol_mm).cpu()
+    fresh = (conv & torch.isnan(det)).nonzero().squeeze(-1)
+    if fresh.numel():
+        det[fresh] = scaled_abs_det(g, x[fresh.to(dev)], R[fresh.to(dev)]).cpu().to(det.dtype)
+    ambiguous = torch.zeros(n, dtype=torch.bool)
+    _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries)
+    ambiguous |= conv & (det < SINGULAR_DET)
+    inside = in_workspace(g, x, R, box, limits)
+    return PolicyResult(x, R, err, iters, ambiguous.to(dev), inside.to(dev), tries.to(dev))
+
+
+def _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries) -> None:
+    """The certified modes decide the uncertain answers (in place). A batch whose ambiguous answers
+    have modes with ``|det J|`` above the survey's threshold raises it for its other answers."""
+    near = grown_box(box).contains(x, R).cpu()
+    g64 = g.to(dtype=torch.float64, device="cpu")
+    threshold = branch_survey(g64, box).det_threshold
+    done = torch.zeros_like(conv)
+    for _ in range(_MAX_RAISES + 1):
+        idx = (conv & near & (det < threshold) & ~done).nonzero().squeeze(-1)
+        if idx.numel() == 0:
+            break
+        d = idx.to(x.device)
+        r = certified_check(g64, target[d].double().cpu(), x[d].double().cpu(), R[d].double().cpu(), box, limits)
+        done[idx], tries[idx], ambiguous[idx] = True, True, r.ambiguous
+        rep = r.replaced.nonzero().squeeze(-1)
+        if rep.numel():
+            i = idx[rep].to(x.device)
+            xn, Rn = r.position_mm[rep].to(x), r.rotation[rep].to(R)
+            en = (leg_vectors(g, xn, Rn).lengths_mm - target[i]).abs().amax(-1)
+            ok = en < tol_mm  # (in float32 a mode may not round to tol_mm: the first answer stays)
+            x[i[ok]], R[i[ok]], err[i[ok]] = xn[ok], Rn[ok], en[ok]
+            det[idx[rep][ok.cpu()]] = scaled_abs_det(g, xn[ok], Rn[ok]).cpu().to(det.dtype)
+        raised = AMBIGUITY_MARGIN * r.max_ambiguous_det
+        if raised <= threshold:
+            break
+        threshold = raised
 
 
 def reachable(g, target: torch.Tensor) -> torch.Tensor:
@@ -127,31 +174,33 @@ def box_leg_bounds(g, box: WorkspaceBox, cells: int = 12) -> tuple[torch.Tensor,
 def _spread_starts(box: WorkspaceBox, dtype, device):
     """Home, then :data:`RESCUE_STARTS` seeded poses spread through the box."""
     gen = torch.Generator().manual_seed(0)
-    u = 2 * torch.rand(RESCUE_STARTS, 6, generator=gen, dtype=torch.float64) - 1
-    sx = torch.cat([torch.zeros(1, 3, dtype=torch.float64), u[:, :3] * box.position_range_mm])
-    sR = torch.cat(
-        [torch.eye(3, dtype=torch.float64)[None], euler_to_matrix(u[:, 3:] * math.radians(box.angle_range_deg))]
-    )
+    x, eul = box.map_unit(torch.rand(RESCUE_STARTS, 6, generator=gen, dtype=torch.float64))
+    sx = torch.cat([torch.zeros(1, 3, dtype=torch.float64), x])
+    sR = torch.cat([torch.eye(3, dtype=torch.float64)[None], euler_to_matrix(eul)])
     return sx.to(dtype=dtype, device=device), sR.to(dtype=dtype, device=device)
 
 
-def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: float, max_iter: int):
-    """Solve again the poses that did not converge or converged outside the box (flat batches,
-    updated in place): Levenberg-Marquardt from home and from the spread starts, at most
-    ``min(max_iter, RESCUE_MAX_ITER)`` iterations each; the first start (home first) that converges
-    inside the box replaces what the first solve found. Legs that fail :func:`reachable` or lie
-    outside :func:`box_leg_bounds` have no solution in the box and are not tried.
+def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: float, max_iter: int, only=None,
+                 limits=None):  # fmt: skip
+    """Solve again the poses of ``only`` (default: those that did not converge or converged outside
+    the box; flat batches, updated in place): Levenberg-Marquardt from home and from the spread
+    starts, at most ``min(max_iter, RESCUE_MAX_ITER)`` iterations each; the first start (home first)
+    that converges inside the workspace (the box and ``limits``) replaces what the first solve found.
+    Legs that fail :func:`reachable` or lie outside :func:`box_leg_bounds` have no solution in the
+    box and are not tried.
 
     Returns:
-        ``(x, R, err, iterations, rescued)``: ``rescued`` the indices of the replaced poses.
+        ``(x, R, err, iterations, rescued, tried)``: the indices of the replaced poses and of those tried.
     """
-    bad = ((err >= tol_mm) | ~box.contains(x, R)).nonzero().squeeze(-1)
+    if only is None:
+        only = (err >= tol_mm) | ~box.contains(x, R)
+    bad = only.to(x.device).nonzero().squeeze(-1)
     if bad.numel():  # only where a solution in the box may exist
         low, high = (t.to(target) for t in box_leg_bounds(g, box))
         t = target[bad]
         bad = bad[reachable(g, t) & ((t >= low) & (t <= high)).all(-1)]
     if bad.numel() == 0:
-        return x, R, err, iters, bad
+        return x, R, err, iters, bad, bad
     n, dev = bad.numel(), x.device
     sx, sR = _spread_starts(box, x.dtype, dev)
     m = sx.shape[0]
@@ -159,7 +208,7 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     xs, Rs = sx.repeat(n, 1), sR.repeat(n, 1, 1)
     cap = min(max_iter, RESCUE_MAX_ITER)
     xs, Rs, es, its = newton_solve(g, tgt, xs, Rs, tol_mm=tol_mm, max_iter=cap, method="lm")
-    good = ((es < tol_mm) & box.contains(xs, Rs)).reshape(n, m)
+    good = ((es < tol_mm).cpu() & in_workspace(g, xs, Rs, box, limits)).to(dev).reshape(n, m)
     has = good.any(-1)
     first = good.to(torch.uint8).argmax(-1)  # home first, then the spread starts
     pick = torch.arange(n, device=dev) * m + first
@@ -167,7 +216,7 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
     # the iterations of the solve that produced the returned pose: never above max_iter
     iters[sel] = its[pick[has]].to(iters.dtype)
-    return x, R, err, iters, sel
+    return x, R, err, iters, sel, bad
 
 
 class SuccessMasks(NamedTuple):

@@ -29,8 +29,10 @@ import torch
 from ..geometry import GSPGeometry
 from ..newton import kernel as newton_kernel
 from ..newton.kernel import so3_exp_entries
+from ..platform import as_geometry, limit_margins
 from ..workspace import TABLE1_BOX, WorkspaceBox
-from .policy import AMBIGUITY_DET, ambiguous_mask
+from . import branch
+from .policy import SINGULAR_DET
 
 __all__ = ["SinglePoseSolution", "SinglePoseSolver", "so3_exp_entries", "solve_one_pose"]
 
@@ -46,8 +48,13 @@ class SinglePoseSolution:
         iterations: Newton steps taken.
         residual_mm: ``max_i abs(l_i(pose) - l_i)`` over the six legs, mm.
         ambiguous: converged, and the legs do not determine the pose: another solution lies inside
-            the solver's box, or the pose is on the singular surface (as ``FKSolution.ambiguous``).
+            the solver's workspace, or the pose is on the singular surface (as ``FKSolution.ambiguous``).
         in_box: the pose lies inside the solver's box (``None`` for a solver without a box).
+        in_workspace: the pose lies in the workspace: inside the box (where there is one) and
+            within a Platform's limits (where it has them). "Exact or flagged" is promised for
+            answers in the workspace, as ``FKSolution.in_workspace``.
+        second_tries: the answer's branch was decided by the certified modes (its branch was not
+            certain, :mod:`gspfk.solver.branch`); this twin never restarts a solve.
     """
 
     position_mm: np.ndarray
@@ -57,6 +64,8 @@ class SinglePoseSolution:
     residual_mm: float
     ambiguous: bool = False
     in_box: bool | None = None
+    in_workspace: bool = True
+    second_tries: bool = False
 
 
 def _so3_exp(w: np.ndarray) -> np.ndarray:
@@ -121,7 +130,8 @@ class SinglePoseSolver:
     """Newton-Raphson for **one** pose in float64 NumPy.
 
     Args:
-        geom: the platform (its hinge points are copied to NumPy once).
+        geom: the platform (its hinge points are copied to NumPy once), a ``GSPGeometry`` or a
+            :class:`~gspfk.platform.Platform` (whose workspace is then the default ``box``).
         tol_mm: precision on the max leg residual, mm (> 0).
         max_iter: iteration cap (>= 1).
         box: the workspace box of ``in_box`` and ``ambiguous`` (Table 1 by default; ``None``: no
@@ -137,6 +147,7 @@ class SinglePoseSolver:
 
     def __init__(self, geom: GSPGeometry, tol_mm: float = 1e-4, max_iter: int = 50, *,
                  box: WorkspaceBox | None = TABLE1_BOX, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+        geom, box, _limits = as_geometry(geom, box)  # a Platform: its workspace is the box
         _check_settings(tol_mm, max_iter, minimum=1)
         # a detached float64 copy for the (rare) torch ambiguity search; no reference to ``geom``
         # itself, so that the per-geometry cache below cannot keep it alive
@@ -151,6 +162,7 @@ class SinglePoseSolver:
         self.arm_home_mm = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
         self.tol_mm, self.max_iter = float(tol_mm), int(max_iter)
         self.box, self.det_min, self.damping = box, float(det_min), float(damping)
+        self.limits = _limits
         self.radius_mm = float(np.linalg.norm(self.arm_home_mm, axis=1).mean())
         leg0 = self.arm_home_mm + self.pivot_mm - self.base_mm
         self.home_jacobian = _jacobian(self.arm_home_mm, leg0, np.sqrt((leg0 * leg0).sum(1)))
@@ -208,19 +220,38 @@ class SinglePoseSolver:
         _check_settings(tol, cap)
         home = position_mm is None and rotation is None
         sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
-        if self.box is not None:
-            sol.in_box = self.box.contains_one(sol.position_mm, sol.rotation)
-            if sol.converged and math.isnan(det):  # no step taken
-                det = self.scaled_abs_det(sol.position_mm, sol.rotation)
-            if sol.converged and det < AMBIGUITY_DET:
-                sol.ambiguous = self._ambiguous(L, sol.position_mm, sol.rotation)
+        sol.in_workspace = _feasible(self._geometry, self.limits, sol.position_mm, sol.rotation)
+        if self.box is None:
+            return sol
+        sol.in_box = self.box.contains_one(sol.position_mm, sol.rotation)
+        sol.in_workspace = sol.in_box and sol.in_workspace
+        if not sol.converged:
+            return sol
+        if math.isnan(det):  # no step taken
+            det = self.scaled_abs_det(sol.position_mm, sol.rotation)
+        near = branch.grown_box(self.box).contains_one(sol.position_mm, sol.rotation)
+        if near and det < branch.branch_survey(self._geometry, self.box).det_threshold:
+            self._decide(L, sol)
+        else:
+            sol.ambiguous = det < SINGULAR_DET
         return sol
 
-    def _ambiguous(self, L, x, R) -> bool:
-        # the batched policy on a batch of one: rare (near the singular surface only)
+    def _decide(self, L, sol: SinglePoseSolution) -> None:
+        """The certified modes decide a branch that is not certain (in place; as the batched policy)."""
         g = self._geometry
-        t = [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, x, R)]
-        return bool(ambiguous_mask(g, t[0], t[1], t[2], torch.ones(1, dtype=torch.bool), self.box)[0])
+        t = [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, sol.position_mm, sol.rotation)]
+        r = branch.certified_check(g, t[0], t[1], t[2], self.box, self.limits)
+        sol.second_tries = True
+        if bool(r.replaced[0]):
+            sol.position_mm, sol.rotation = r.position_mm[0].numpy(), r.rotation[0].numpy()
+            sol.residual_mm = float(np.abs(self._lengths(sol.position_mm, sol.rotation) - L).max())
+            sol.in_box = self.box.contains_one(sol.position_mm, sol.rotation)
+            sol.in_workspace = sol.in_box and _feasible(g, self.limits, sol.position_mm, sol.rotation)
+        sol.ambiguous = bool(r.ambiguous[0]) or self.scaled_abs_det(sol.position_mm, sol.rotation) < SINGULAR_DET
+
+    def _lengths(self, x, R) -> np.ndarray:
+        leg = self.arm_home_mm @ R.T + (self.pivot_mm + x) - self.base_mm
+        return np.sqrt((leg * leg).sum(1))
 
     def _iterate(self, L, x, R, tol, cap, home, det_min, damping) -> tuple[SinglePoseSolution, float]:
         """The Newton loop on checked inputs; also returns the scaled ``|det J|`` of the last step
@@ -281,18 +312,20 @@ def _per_geometry(geom: GSPGeometry, kind: str, make):
 
 
 def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, tol_mm: float, max_iter: int,
-                   box: WorkspaceBox | None, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+                   box: WorkspaceBox | None, limits=None, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
     """One pose without autograd through the compiled kernel (or this twin without numba).
 
     Args:
         geom: the platform; leg_lengths_mm: ``(6,)`` tensor (float32 or float64, CPU).
         x0, R0: ``(3,)`` and ``(3, 3)`` start tensors, or ``None`` for home.
         tol_mm, max_iter, box, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics` (``max_iter >= 1``).
+        limits: :class:`gspfk.platform.Limits` or ``None``.
 
     Returns:
         :class:`SinglePoseSolution`, or ``None`` where the batched solver must decide: not
-        converged, outside the box, or close enough to the singular surface to need the ambiguity
-        search.
+        converged, far outside the workspace, or a branch that is not certain
+        (:mod:`gspfk.solver.branch`). A converged answer just outside the box with a certain branch
+        is returned here, ``in_workspace`` False, at the cost of one inside it.
     """
     legs = _legs_array(leg_lengths_mm)
     x_np = x0.detach().double().numpy() if x0 is not None else None
@@ -310,16 +343,27 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
         sol, det = solver._iterate(legs, x_np, R_np, tol_mm, max_iter, x0 is None and R0 is None, det_min, damping)
     if not sol.converged:
         return None
+    sol.in_workspace = _feasible(geom, limits, sol.position_mm, sol.rotation)
     if box is not None:
-        if not box.contains_one(sol.position_mm, sol.rotation):
+        if not branch.grown_box(box).contains_one(sol.position_mm, sol.rotation):
             return None
         if math.isnan(det):  # no step taken
             det = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None)).scaled_abs_det(
                 sol.position_mm, sol.rotation
             )
-        # |det| at the last Newton iterate (tol_mm from the solution at most): the threshold has
-        # a margin of 3, and the torch path re-tests any pose that comes near it
-        if not det >= AMBIGUITY_DET:
+        # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path
+        # decides every pose whose branch is not certain
+        threshold = _per_geometry(geom, ("branch", box), lambda: branch.branch_survey(geom, box).det_threshold)
+        if not det >= threshold:
             return None
-        sol.in_box = True
+        sol.in_box = box.contains_one(sol.position_mm, sol.rotation)
+        sol.in_workspace = sol.in_box and sol.in_workspace
     return sol
+
+
+def _feasible(geom, limits, position_mm, rotation) -> bool:
+    """Within ``limits`` (True where ``None``), for one pose as NumPy arrays."""
+    if limits is None:
+        return True
+    x, R = (torch.from_numpy(np.asarray(a, dtype=np.float64)) for a in (position_mm, rotation))
+    return bool(limit_margins(limits, geom.to(dtype=torch.float64, device="cpu"), x, R).feasible)

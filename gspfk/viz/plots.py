@@ -14,6 +14,7 @@ import torch
 
 from ..geometry import GSPGeometry
 from ..ik import top_hinge_points
+from ..platform import as_geometry
 
 __all__ = [
     "plot_accuracy_curves",
@@ -25,8 +26,47 @@ __all__ = [
     "plot_platform",
     "plot_predicted_poses",
     "plot_training_curves",
+    "platform_size_mm",
     "prism_layout",
+    "set_equal_aspect",
 ]
+
+
+def _geometry(geom) -> GSPGeometry:
+    """The :class:`~gspfk.geometry.GSPGeometry` of a geometry or of a :class:`~gspfk.platform.Platform`."""
+    g = as_geometry(geom)[0]
+    if not isinstance(g, GSPGeometry):
+        raise TypeError(f"geom must be a GSPGeometry or a gspfk.Platform, got {type(geom).__name__}")
+    return g
+
+
+def platform_size_mm(geom) -> float:
+    """The platform's size, mm: the largest distance of a hinge point (home pose) from the centroid
+    of the twelve. 1491 mm for the paper's platform. Scenes and plots scale their sizes, line
+    widths, grid and camera by it, so that a 0.5 m platform looks like the 3 m one."""
+    P = _geometry(geom).points_mm.detach().double().cpu()
+    return float(torch.linalg.norm(P - P.mean(0), dim=-1).max())
+
+
+def set_equal_aspect(ax, points_mm, *, margin: float = 0.05):
+    """Make a 3D axis show ``points_mm`` (``(..., 3)``) at one scale on x, y and z: the limits are the
+    points' bounding box (joined with the box of what earlier calls of this function showed on
+    ``ax``), padded by ``margin`` of the largest extent, and the box aspect is their extents.
+    A flat extent gets at least 5 % of the largest, so that a planar drawing keeps a visible depth."""
+    P = torch.as_tensor(points_mm, dtype=torch.float64).reshape(-1, 3)
+    lo, hi = P.min(0).values, P.max(0).values
+    seen = getattr(ax, "_gspfk_extent_mm", None)
+    if seen is not None:
+        lo, hi = torch.minimum(lo, seen[0]), torch.maximum(hi, seen[1])
+    ax._gspfk_extent_mm = (lo, hi)
+    span = float((hi - lo).max()) or 1.0
+    half = torch.clamp((hi - lo) / 2, min=0.025 * span) + margin * span
+    mid = (hi + lo) / 2
+    ax.set_xlim(float(mid[0] - half[0]), float(mid[0] + half[0]))
+    ax.set_ylim(float(mid[1] - half[1]), float(mid[1] + half[1]))
+    ax.set_zlim(float(mid[2] - half[2]), float(mid[2] + half[2]))
+    ax.set_box_aspect(tuple(float(h) for h in half))
+    return ax
 
 
 def _pose(geom, position_mm, rotation):
@@ -36,10 +76,15 @@ def _pose(geom, position_mm, rotation):
     return x, R
 
 
-def plot_platform(geom: GSPGeometry, position_mm=None, rotation=None, ax=None, color="C0", label=None, alpha=1.0):
-    """Draw base hexagon, top hexagon and legs at a pose (default: home) on a 3D axis."""
+def plot_platform(geom, position_mm=None, rotation=None, ax=None, color="C0", label=None, alpha=1.0):
+    """Draw base hexagon, top hexagon and legs at a pose (default: home) on a 3D axis.
+
+    ``geom`` is a :class:`~gspfk.geometry.GSPGeometry` or a :class:`~gspfk.platform.Platform`. The axis shows x, y and z
+    at one scale (:func:`set_equal_aspect`), fitted to every platform drawn on it, whatever its size.
+    """
     import matplotlib.pyplot as plt
 
+    geom = _geometry(geom)
     if ax is None:
         ax = plt.figure(figsize=(6, 5)).add_subplot(projection="3d")
     x, R = _pose(geom, position_mm, rotation)
@@ -57,7 +102,7 @@ def plot_platform(geom: GSPGeometry, position_mm=None, rotation=None, ax=None, c
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
-    ax.set_box_aspect((1, 1, 0.45))
+    set_equal_aspect(ax, torch.cat([A, C]))
     return ax
 
 
@@ -197,11 +242,11 @@ def plot_accuracy_curves(errors: dict, thresholds, xlabel: str, ax=None):
     return ax
 
 
-def plot_predicted_poses(geom: GSPGeometry, position_mm, rotation, predictions: dict, *, gain: float = 20.0):
+def plot_predicted_poses(geom, position_mm, rotation, predictions: dict, *, gain: float = 20.0):
     """Fig. 6: ground-truth top platforms against predicted ones, the prediction error magnified.
 
     Args:
-        geom: the platform.
+        geom: the platform (a :class:`~gspfk.geometry.GSPGeometry` or a :class:`~gspfk.platform.Platform`).
         position_mm, rotation: ``(N, 3)`` mm and ``(N, 3, 3)`` ground-truth poses (N even, drawn in
             two rows).
         predictions: name -> ``(position_mm (N, 3), rotation (N, 3, 3))``, e.g. ``model.predict(legs)``.
@@ -212,6 +257,7 @@ def plot_predicted_poses(geom: GSPGeometry, position_mm, rotation, predictions: 
     """
     import matplotlib.pyplot as plt
 
+    geom = _geometry(geom)
     n_poses = len(position_mm)
     colors = ("C3", "C0", "C2", "C4", "C1")
     fig = plt.figure(figsize=(2 * n_poses, 7.5))
@@ -230,7 +276,7 @@ def plot_predicted_poses(geom: GSPGeometry, position_mm, rotation, predictions: 
             err = float(torch.linalg.norm(x[k].double() - position_mm[k].double()))
             ax.plot(*C_mag[ring].T, color=c, lw=1.5, ls="--", label=f"{name} ({err:.2f} mm)")
         ax.view_init(elev=25, azim=-60)
-        ax.set_box_aspect((1, 1, 0.5))
+        set_equal_aspect(ax, torch.cat([A, C_gt]))
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_zticks([])

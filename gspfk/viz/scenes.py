@@ -11,15 +11,18 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import math
+from dataclasses import dataclass
 
 import torch
 
-from ..geometry import GSPGeometry
 from ..ik import top_hinge_points
-from .plots import _pose
+from ..platform import as_geometry
+from .plots import _geometry, _pose, platform_size_mm
 
 __all__ = [
-    "LEG_COLOR_RANGE_MM",
+    "LEG_COLOR_RANGE",
+    "SceneLayout",
     "close_visualizer",
     "inline_html",
     "leg_colors",
@@ -27,6 +30,7 @@ __all__ = [
     "meshcat_static_html",
     "meshcat_trajectory",
     "new_visualizer",
+    "scene_layout",
 ]
 
 
@@ -39,8 +43,12 @@ def new_visualizer():
         return meshcat.Visualizer()
 
 
-#: Leg-length change in mm at either end of the leg colour scale; blue is shorter than at home, red longer.
-LEG_COLOR_RANGE_MM = 300.0
+#: Leg-length change at either end of the leg colour scale, as a share of the mean home leg length
+#: (300 mm on the paper's platform), for a platform without a stroke; blue is shorter than at home, red longer.
+LEG_COLOR_RANGE = 0.23
+#: The colour scale is drawn this much darker than matplotlib's ``coolwarm``, whose light grey middle
+#: (a leg at its home length) would vanish against the scene's light floor and background.
+_LEG_SHADE = 0.78
 
 
 def _hex(rgb) -> int:
@@ -48,14 +56,33 @@ def _hex(rgb) -> int:
     return (r << 16) | (g << 8) | b
 
 
-def leg_colors(geom: GSPGeometry, leg_lengths_mm: torch.Tensor) -> list[int]:
-    """Hex colours of six legs by their length change from home, on a blue-white-red scale
-    spanning +-:data:`LEG_COLOR_RANGE_MM`."""
+def _stroke_mm(geom):
+    """``(shortest (6,), longest (6,))`` leg lengths of a Platform's stroke, or None."""
+    limits = as_geometry(geom)[2]
+    if limits is None or not limits.leg_min_mm or not limits.leg_max_mm:
+        return None
+    return torch.tensor(limits.leg_min_mm, dtype=torch.float64), torch.tensor(limits.leg_max_mm, dtype=torch.float64)
+
+
+def leg_colors(geom, leg_lengths_mm: torch.Tensor) -> list[int]:
+    """Hex colours of six legs by their length change from home, on a blue-grey-red scale.
+
+    With a :class:`~gspfk.platform.Platform` that has a stroke, full blue is the shortest leg and full
+    red the longest; otherwise the ends are +-:data:`LEG_COLOR_RANGE` of the mean home leg length,
+    so that the colours read the same on a platform of any size."""
     from matplotlib import colormaps
 
-    d = (torch.as_tensor(leg_lengths_mm, dtype=torch.float64) - geom.home_leg_lengths_mm.double()).tolist()
+    g = _geometry(geom)
+    home = g.home_leg_lengths_mm.detach().double().cpu()
+    d = torch.as_tensor(leg_lengths_mm, dtype=torch.float64) - home
+    stroke = _stroke_mm(geom)
+    if stroke is None:
+        reach = torch.full((6,), LEG_COLOR_RANGE * float(home.mean()), dtype=torch.float64)
+        t = d / reach
+    else:
+        t = torch.where(d < 0, d / (home - stroke[0]).clamp(min=1e-9), d / (stroke[1] - home).clamp(min=1e-9))
     cmap = colormaps["coolwarm"]
-    return [_hex(cmap(0.5 + 0.5 * max(-1.0, min(1.0, v / LEG_COLOR_RANGE_MM)))) for v in d]
+    return [_hex([_LEG_SHADE * c for c in cmap(0.5 + 0.5 * max(-1.0, min(1.0, v)))[:3]]) for v in t.tolist()]
 
 
 @functools.cache
@@ -87,7 +114,7 @@ def _leg_transform(a, c):
     return T
 
 
-def _platform_transform(geom: GSPGeometry, x, R):
+def _platform_transform(geom, x, R):
     """4x4 (m) moving the top hinge points from their home coordinates to the pose: ``c = R (b - p) + p + x``."""
     import numpy as np
 
@@ -99,8 +126,56 @@ def _platform_transform(geom: GSPGeometry, x, R):
     return T
 
 
+@dataclass(frozen=True)
+class SceneLayout:
+    """Sizes and camera of a meshcat scene of one platform, metres, all proportional to its size
+    (:func:`~gspfk.viz.plots.platform_size_mm`); on the paper's platform (1.49 m) they are the
+    scene's sizes before it scaled: 18 mm legs, 3 cm hinges, a 25 cm grid, the camera 3.1 m away."""
+
+    size_m: float
+    leg_radius_m: float
+    hinge_radius_m: float
+    label_size_m: tuple[float, float]
+    target_m: tuple[float, float, float]
+    camera_offset_m: tuple[float, float, float]
+    floor_centre_m: tuple[float, float, float]
+    floor_half_m: float
+    grid_step_m: float
+
+    @property
+    def camera_distance_m(self) -> float:
+        return math.dist((0.0, 0.0, 0.0), self.camera_offset_m)
+
+
+def _nice_step(v: float) -> float:
+    """The largest of 1, 2, 2.5, 5 times a power of ten that is at most ``v``."""
+    p = 10.0 ** math.floor(math.log10(v))
+    return max(m * p for m in (1.0, 2.0, 2.5, 5.0) if m * p <= v * (1 + 1e-9))
+
+
+def scene_layout(geom) -> SceneLayout:
+    """The :class:`SceneLayout` of a :class:`~gspfk.geometry.GSPGeometry` or :class:`~gspfk.platform.Platform`."""
+    g = _geometry(geom)
+    size = platform_size_mm(g) / 1000
+    P = g.points_mm.detach().double().cpu() / 1000
+    centre = P.mean(0).tolist()
+    floor_z = float(g.base_points_mm.detach().double().cpu()[:, 2].min()) / 1000
+    return SceneLayout(
+        size_m=size,
+        leg_radius_m=0.012 * size,
+        hinge_radius_m=0.02 * size,
+        label_size_m=(0.175 * size, 0.087 * size),
+        target_m=tuple(centre),
+        # above and beside (x, -y, +z of the target), 1.27/1.27/1.07 sizes away
+        camera_offset_m=(1.27 * size, -1.27 * size, 1.07 * size),
+        floor_centre_m=(centre[0], centre[1], floor_z),
+        floor_half_m=1.35 * size,
+        grid_step_m=_nice_step(size / 5),
+    )
+
+
 def meshcat_platform(
-    geom: GSPGeometry,
+    geom,
     position_mm=None,
     rotation=None,
     vis=None,
@@ -108,88 +183,111 @@ def meshcat_platform(
     color=0x3366CC,
     *,
     labels: bool = True,
-    leg_radius_m: float = 0.018,
+    leg_radius_m: float | None = None,
 ):
     """Draw the platform at a pose in a meshcat scene (metres, z up) and return the Visualizer.
 
-    The base hexagon stands on a floor at z = 0 (meshcat's own grid is hidden); the legs are cylinders coloured by their
-    length change from home (:func:`leg_colors`: blue shorter, red longer); the hinge points are
-    spheres labelled A1..A6 (base) and B1..B6 (top); the top platform (``color``) is one node,
+    ``geom`` is a :class:`~gspfk.geometry.GSPGeometry` or a :class:`~gspfk.platform.Platform`. The base
+    hexagon stands on a floor at its lowest hinge (meshcat's own grid is hidden); the legs are cylinders coloured by
+    their length change from home (:func:`leg_colors`: blue shorter, red longer); the hinge points
+    are spheres labelled A1..A6 (base) and B1..B6 (top); the top platform (``color``) is one node,
     ``{prefix}/top``, so that :func:`meshcat_static_html` can animate it. The camera looks from
-    above and beside.
+    above and beside. Every size (legs, hinges, labels, floor, grid) and the camera's distance are
+    proportional to the platform's size (:func:`scene_layout`); ``leg_radius_m`` overrides the legs'.
 
     ``vis.static_html()`` gives a self-contained page (works offline); :func:`meshcat_static_html`
     builds one and stops the server; :func:`inline_html` shows a page in a notebook.
     """
-    import meshcat.geometry as mg
     import numpy as np
 
+    layout = scene_layout(geom)
+    g = _geometry(geom)
     if vis is None:
         vis = new_visualizer()
-    x, R = _pose(geom, position_mm, rotation)
-    A = geom.base_points_mm.cpu().double().numpy() / 1000
-    B = geom.top_points_mm.cpu().double().numpy() / 1000  # home coordinates; the top node moves them
-    T_top = _platform_transform(geom, x, R)
-    C_mm = top_hinge_points(geom, x, R).cpu().double()
-    C = C_mm.numpy() / 1000
-
-    def put(path, p):
-        vis[path].set_transform(_translation(p))
-
-    def label(path, text, p):
-        tex = mg.ImageTexture(image=mg.PngImage(_label_png(text)))
-        vis[path].set_object(mg.Box([0.26, 0.13, 0.001]), mg.MeshBasicMaterial(map=tex, transparent=True))
-        put(path, p)
-
-    for i in range(6):  # the hexagons as thin rods (WebGL draws lines 1 px wide whatever the width)
-        j = (i + 1) % 6
-        for part, P, c in (("base", A, 0x555555), ("top", B, color)):
-            edge = vis[f"{prefix}/{part}/ring/{i + 1}"]
-            edge.set_object(mg.Cylinder(1.0, 0.4 * leg_radius_m), mg.MeshLambertMaterial(color=c))
-            edge.set_transform(_leg_transform(P[i], P[j]))
-    vis[f"{prefix}/top"].set_transform(T_top)
-    legs_mm = torch.linalg.norm(C_mm - geom.base_points_mm.cpu().double(), dim=-1)  # eq. (3)
-    for i, c in enumerate(leg_colors(geom, legs_mm)):
-        node = vis[f"{prefix}/legs/{i + 1}"]
-        node.set_object(mg.Cylinder(1.0, leg_radius_m), mg.MeshLambertMaterial(color=c))
-        node.set_transform(_leg_transform(A[i], C[i]))
-    centre_a, centre_b = A.mean(0), B.mean(0)
-    for i in range(6):
-        vis[f"{prefix}/base/hinge/{i + 1}"].set_object(mg.Sphere(0.03), mg.MeshLambertMaterial(color=0x333333))
-        put(f"{prefix}/base/hinge/{i + 1}", A[i])
-        vis[f"{prefix}/top/hinge/{i + 1}"].set_object(mg.Sphere(0.03), mg.MeshLambertMaterial(color=color))
-        put(f"{prefix}/top/hinge/{i + 1}", B[i])
-        if labels:  # just outside each hinge, flat, readable from above
-            out_a = (A[i] - centre_a) * 0.12 + np.array([0, 0, 0.002])
-            out_b = (B[i] - centre_b) * 0.25 + np.array([0, 0, 0.04])
-            label(f"{prefix}/base/label/{i + 1}", f"A{i + 1}", A[i] + out_a)
-            label(f"{prefix}/top/label/{i + 1}", f"B{i + 1}", B[i] + out_b)
-    _ground(vis)
+    x, R = _pose(g, position_mm, rotation)
+    A = g.base_points_mm.cpu().double().numpy() / 1000
+    B = g.top_points_mm.cpu().double().numpy() / 1000  # home coordinates; the top node moves them
+    C_mm = top_hinge_points(g, x, R).cpu().double()
+    r_leg = layout.leg_radius_m if leg_radius_m is None else float(leg_radius_m)
+    _rings(vis, prefix, A, B, color, 0.4 * r_leg)
+    vis[f"{prefix}/top"].set_transform(_platform_transform(g, x, R))
+    legs_mm = torch.linalg.norm(C_mm - g.base_points_mm.cpu().double(), dim=-1)  # eq. (3)
+    _legs(vis, prefix, A, C_mm.numpy() / 1000, leg_colors(geom, legs_mm), r_leg)
+    _hinges(vis, prefix, A, B, color, layout, labels)
+    _ground(vis, layout)
     # meshcat's default camera sits low and close; look at the platform from above and to the side
-    # (the camera's own frame is y-up, hence the swapped axes: this is x = 1.9, y = -1.9, z = 1.6 m).
-    vis["/Cameras/default/rotated/<object>"].set_property("position", [1.9, 1.6, 1.9])
-    vis["/Cameras/default"].set_transform(_translation(np.array([0.0, 0.0, 0.4])))
+    # (the camera's own frame is y-up, hence the swapped axes: offset (x, y, z) is (x, z, -y) there)
+    off = layout.camera_offset_m
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [off[0], off[2], -off[1]])
+    vis["/Cameras/default"].set_transform(_translation(np.array(layout.target_m)))
     return vis
 
 
-def _ground(vis, half_m: float = 2.0, step_m: float = 0.25) -> None:
-    """A light floor with a 25 cm grid at z = 0 (the base plane) instead of meshcat's default grid,
-    whose far half reads as a ceiling from an elevated camera, and a plain light background."""
+def _rings(vis, prefix, A, B, color, radius_m) -> None:
+    """The hexagons as thin rods (WebGL draws lines 1 px wide whatever the width)."""
+    import meshcat.geometry as mg
+
+    for i in range(6):
+        j = (i + 1) % 6
+        for part, P, c in (("base", A, 0x555555), ("top", B, color)):
+            edge = vis[f"{prefix}/{part}/ring/{i + 1}"]
+            edge.set_object(mg.Cylinder(1.0, radius_m), mg.MeshLambertMaterial(color=c))
+            edge.set_transform(_leg_transform(P[i], P[j]))
+
+
+def _legs(vis, prefix, A, C, colors, radius_m) -> None:
+    import meshcat.geometry as mg
+
+    for i, c in enumerate(colors):
+        node = vis[f"{prefix}/legs/{i + 1}"]
+        node.set_object(mg.Cylinder(1.0, radius_m), mg.MeshLambertMaterial(color=c))
+        node.set_transform(_leg_transform(A[i], C[i]))
+
+
+def _hinges(vis, prefix, A, B, color, layout: SceneLayout, labels: bool) -> None:
+    """Hinge spheres, and flat labels just outside each hinge, readable from above."""
     import meshcat.geometry as mg
     import numpy as np
 
+    s = layout.size_m
+    centre_a, centre_b = A.mean(0), B.mean(0)
+    for i in range(6):
+        for part, P, c in (("base", A, 0x333333), ("top", B, color)):
+            vis[f"{prefix}/{part}/hinge/{i + 1}"].set_object(
+                mg.Sphere(layout.hinge_radius_m), mg.MeshLambertMaterial(color=c)
+            )
+            vis[f"{prefix}/{part}/hinge/{i + 1}"].set_transform(_translation(P[i]))
+        if labels:
+            out_a = (A[i] - centre_a) * 0.12 + np.array([0, 0, 0.0013 * s])
+            out_b = (B[i] - centre_b) * 0.25 + np.array([0, 0, 0.027 * s])
+            for path, text, p in ((f"base/label/{i + 1}", f"A{i + 1}", A[i] + out_a),
+                                  (f"top/label/{i + 1}", f"B{i + 1}", B[i] + out_b)):  # fmt: skip
+                tex = mg.ImageTexture(image=mg.PngImage(_label_png(text)))
+                box = mg.Box([*layout.label_size_m, 0.0007 * s])
+                vis[f"{prefix}/{path}"].set_object(box, mg.MeshBasicMaterial(map=tex, transparent=True))
+                vis[f"{prefix}/{path}"].set_transform(_translation(p))
+
+
+def _ground(vis, layout: SceneLayout) -> None:
+    """A light floor with a grid at the base plane instead of meshcat's default grid, whose far
+    half reads as a ceiling from an elevated camera, and a plain light background."""
+    import meshcat.geometry as mg
+    import numpy as np
+
+    half, step, s = layout.floor_half_m, layout.grid_step_m, layout.size_m
+    cx, cy, cz = layout.floor_centre_m
     vis["/Grid"].set_property("visible", False)
     vis["/Axes"].set_property("visible", False)
     vis["/Background"].set_property("top_color", [0.97, 0.97, 0.98])
     vis["/Background"].set_property("bottom_color", [0.80, 0.83, 0.88])
     vis["ground/floor"].set_object(
-        mg.Box([2 * half_m, 2 * half_m, 0.004]), mg.MeshLambertMaterial(color=0xD9DCE1, opacity=0.85, transparent=True)
+        mg.Box([2 * half, 2 * half, 0.0027 * s]), mg.MeshLambertMaterial(color=0xD9DCE1, opacity=0.85, transparent=True)
     )
-    vis["ground/floor"].set_transform(_translation(np.array([0.0, 0.0, -0.003])))
-    ticks = np.arange(-half_m, half_m + 1e-9, step_m)
+    vis["ground/floor"].set_transform(_translation(np.array([cx, cy, cz - 0.002 * s])))
+    ticks = np.arange(-math.floor(half / step), math.floor(half / step) + 1) * step
     segs = []
     for t in ticks:
-        segs += [[t, -half_m, 0.0], [t, half_m, 0.0], [-half_m, t, 0.0], [half_m, t, 0.0]]
+        segs += [[cx + t, cy - half, cz], [cx + t, cy + half, cz], [cx - half, cy + t, cz], [cx + half, cy + t, cz]]
     vis["ground/grid"].set_object(
         mg.LineSegments(
             mg.PointsGeometry(np.ascontiguousarray(np.array(segs).T, dtype=np.float32)),
@@ -208,7 +306,7 @@ def _check_trajectory(position_mm, rotation):
     return x, R
 
 
-def meshcat_trajectory(vis, geom: GSPGeometry, position_mm, rotation, *, prefix="gsp", fps: int = 20):
+def meshcat_trajectory(vis, geom, position_mm, rotation, *, prefix="gsp", fps: int = 20):
     """Animate the platform drawn by :func:`meshcat_platform` under ``prefix`` along a trajectory
     (``(T, 3)`` mm, ``(T, 3, 3)``): the top node moves, each leg cylinder stretches between its
     hinges. The animation is part of ``vis.static_html()`` (the page has play controls)."""
@@ -216,6 +314,7 @@ def meshcat_trajectory(vis, geom: GSPGeometry, position_mm, rotation, *, prefix=
     import numpy as np
 
     x, R = _check_trajectory(position_mm, rotation)
+    geom = _geometry(geom)
     g = geom.to(dtype=torch.float64)
     A = g.base_points_mm.cpu().numpy() / 1000
     C_all = top_hinge_points(g, x, R).cpu().numpy() / 1000  # every frame at once
@@ -256,14 +355,14 @@ def close_visualizer(vis) -> None:
 
 
 def meshcat_static_html(
-    geom: GSPGeometry, position_mm=None, rotation=None, *, poses=None, trajectory=None, labels: bool = True
+    geom, position_mm=None, rotation=None, *, poses=None, trajectory=None, labels: bool = True
 ) -> str:
     """A self-contained HTML page of the platform: builds the scene, renders it and stops the
     meshcat server again. Save it and open it in any browser, offline, or show it inline with
     :func:`inline_html`.
 
     Args:
-        geom: the platform.
+        geom: the platform (a :class:`~gspfk.geometry.GSPGeometry` or a :class:`~gspfk.platform.Platform`).
         position_mm, rotation: one pose (home if omitted), or
         poses: a list of ``(position_mm, rotation, color)`` drawn together (e.g. two assembly modes
             with the same legs, or ground truth and a prediction).

@@ -1,0 +1,252 @@
+"""Is the branch of an FK answer certain? The platform's own threshold, and the certified modes where it is not.
+
+Six leg lengths can have several poses (assembly modes) in one workspace. ``forward_kinematics``
+answers with one and flags ``ambiguous`` where another lies in the workspace. No local test sees
+every such case: how far from the singular surface ``det J = 0`` a second in-box solution can sit
+depends on the platform and its box. On the paper's platform every Table 1 pose with a second in-box
+solution had scaled ``|det J| <= 0.082`` at its solutions; on the same platform at 0.3x its height a
+quarter of the box is ambiguous, at ``|det J|`` up to 0.49; on Dietmaier's every ``|det J|`` is ten
+times smaller (``python -m benchmarks.bench_heldout``). So the test is in the platform's own scale:
+
+* :func:`branch_survey` looks at the platform once per box (cached for the process):
+  :data:`SURVEY_POSES` seeded poses of the box, every real mode of their legs by the certified
+  homotopy (:mod:`gspfk.modes.homotopy`). A converged answer's branch is *uncertain* below the
+  threshold: the larger of :data:`AMBIGUITY_FRACTION` times the median scaled ``|det J|`` of the box
+  and :data:`AMBIGUITY_MARGIN` times the largest ``|det J|`` at an in-box mode of a surveyed leg set
+  with two or more modes in the box. Scaled ``|det J|`` is dimensionless (the rows' translation
+  parts are unit vectors, the rotation columns are divided by the platform radius): the same
+  platform in metres gets the same threshold. The survey is geometric (box only, no limits), which
+  can only make more answers uncertain.
+* :func:`certified_check` decides the uncertain answers: every real mode of their legs, certified
+  ``complete`` (no real mode missing). The answer is ambiguous when another mode lies in the
+  workspace (the box and, where given, the stroke and joint limits of :mod:`gspfk.platform`). An
+  answer outside the workspace is replaced by the workspace mode nearest to it, where there is one.
+  Where the count cannot be certified (legs on the singular surface, or a platform whose generic
+  count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
+
+A certified call costs a few ms a leg set (``python -m benchmarks.bench_modes``); only uncertain
+answers pay it. Orchestration (which answers are checked, second tries) is :mod:`gspfk.solver.policy`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+from ..ik import inverse_kinematics, jacobian_from_vectors, leg_vectors
+from ..modes import homotopy
+from ..newton.loop import newton_solve
+from ..platform import limit_margins
+from ..rotations import euler_to_matrix, geodesic_angle, orthonormalize
+from ..workspace import AXES, WorkspaceBox
+from .nearby import nearby_modes
+
+__all__ = [
+    "AMBIGUITY_FRACTION",
+    "AMBIGUITY_MARGIN",
+    "NEAR_MARGIN",
+    "SURVEY_POSES",
+    "BranchSurvey",
+    "CheckResult",
+    "branch_survey",
+    "certified_check",
+    "grown_box",
+    "in_workspace",
+    "scaled_abs_det",
+]
+
+#: Leg sets a survey solves for all their modes (seeded poses of the box): ~1 s once per platform and box.
+SURVEY_POSES = 256
+#: The floor of the threshold: a quarter of the box's median scaled ``|det J|`` (0.23 on the paper's
+#: platform and Table 1 box, three times the largest ``|det J|`` of an ambiguous pose in 10^6).
+AMBIGUITY_FRACTION = 0.25
+#: The threshold is at least this times the largest ``|det J|`` at an in-box mode of an ambiguous survey set.
+AMBIGUITY_MARGIN = 3.0
+#: "Just outside the workspace": within the box grown by this fraction of its half-width on every side.
+NEAR_MARGIN = 0.25
+#: Relative leg residual to which the homotopy's modes are polished (of the longest leg).
+_POLISH_REL = 1e-11
+_CACHE: dict = {}
+
+
+def scaled_abs_det(g, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+    """``(n,)`` ``|det|`` of the Jacobian with its rotation columns divided by the platform radius."""
+    scale = torch.ones(6, dtype=x.dtype, device=x.device)
+    scale[3:] = g.platform_radius_mm
+    return torch.linalg.det(jacobian_from_vectors(leg_vectors(g, x, R)) / scale).abs()
+
+
+def grown_box(box: WorkspaceBox, margin: float = NEAR_MARGIN) -> WorkspaceBox:
+    """``box`` with every axis widened by ``margin`` times its half-width on each side (angles
+    kept within +-89 deg, where Euler XYZ is unique)."""
+    out = {}
+    for k in AXES:
+        lo, hi = getattr(box, k)
+        w = margin * (hi - lo) / 2
+        lo, hi = lo - w, hi + w
+        out[k] = (max(lo, -89.0), min(hi, 89.0)) if k.endswith("_deg") else (lo, hi)
+    return WorkspaceBox.from_bounds(out)
+
+
+def in_workspace(g, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox | None, limits=None) -> torch.Tensor:
+    """``(n,)`` bool: inside ``box`` (everywhere where ``None``) and within ``limits`` (where given)."""
+    ok = torch.ones(x.shape[:-1], dtype=torch.bool) if box is None else box.contains(x, R).cpu()
+    if limits is not None and x.numel():
+        ok = ok & limit_margins(limits, g.to(dtype=x.dtype, device=x.device), x, R).feasible.cpu()
+    return ok
+
+
+def _distance(g, x1, R1, x2, R2) -> torch.Tensor:
+    """Pose distance in the platform's scale: max(position, platform radius x rotation angle)."""
+    return torch.maximum(torch.linalg.norm(x1 - x2, dim=-1), g.platform_radius_mm * geodesic_angle(R1, R2))
+
+
+def real_modes(g, legs: torch.Tensor):
+    """Every real mode of each leg set ``legs (B, 6)`` by the homotopy, polished by Newton (float64 CPU).
+
+    Returns:
+        ``(x (M, 3), R (M, 3, 3), owner (M,), complete (B,) bool)``: the modes of all sets, the set
+        of each, and the certificate of each set (a real endpoint Newton cannot polish breaks it).
+    """
+    res = homotopy.solve_all(g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy(),
+                             legs.numpy())  # fmt: skip
+    b_idx, k_idx = res.real.nonzero()
+    x = torch.from_numpy(res.position_mm.real[b_idx, k_idx].copy())
+    R = orthonormalize(torch.from_numpy(res.rotation.real[b_idx, k_idx].copy()))
+    owner = torch.from_numpy(b_idx).long()
+    tol = _POLISH_REL * float(legs.abs().max()) if legs.numel() else 1.0
+    x, R, err, _ = newton_solve(g, legs[owner], x, R, tol_mm=tol, max_iter=20, method="newton", det_min=1e-12)
+    complete = torch.from_numpy(res.complete.copy())
+    ok = err < tol
+    complete[owner[~ok].unique()] = False
+    return x[ok], R[ok], owner[ok], complete
+
+
+class BranchSurvey(NamedTuple):
+    """What :func:`branch_survey` found for a platform and box.
+
+    Attributes:
+        det_threshold: scaled ``|det J|`` below which a converged answer's branch is uncertain.
+        median_det: the median scaled ``|det J|`` over the surveyed poses.
+        n_poses: surveyed leg sets; n_ambiguous: of them, with two or more modes in the box;
+        n_uncertified: of them, whose count the homotopy could not certify.
+        max_ambiguous_det: the largest ``|det J|`` at an in-box mode of an ambiguous set (0 where none).
+    """
+
+    det_threshold: float
+    median_det: float
+    n_poses: int
+    n_ambiguous: int
+    n_uncertified: int
+    max_ambiguous_det: float
+
+
+def _key(g, box) -> tuple:
+    pts = torch.cat([g.base_points_mm.reshape(-1), g.top_points_mm.reshape(-1), g.pivot_mm.reshape(-1)])
+    return pts.detach().double().cpu().numpy().tobytes(), box
+
+
+def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
+    """The platform's branch threshold for ``box`` (see the module docstring), cached per geometry
+    values and box for the process. Deterministic (a fixed seed)."""
+    key = _key(geom, box)
+    if key in _CACHE:
+        return _CACHE[key]
+    g = geom.to(dtype=torch.float64, device="cpu")
+    u = torch.rand(SURVEY_POSES, 6, generator=torch.Generator().manual_seed(20270), dtype=torch.float64)
+    x, eul = box.map_unit(u)
+    R = euler_to_matrix(eul)
+    with torch.no_grad():
+        legs = inverse_kinematics(g, x, R)
+        median = float(scaled_abs_det(g, x, R).median())
+        mx, mR, owner, complete = real_modes(g, legs)
+        inside = box.contains(mx, mR)
+        n_in = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, inside.long())
+        amb = (n_in >= 2) & complete
+        pick = inside & amb[owner]
+        top = float(scaled_abs_det(g, mx[pick], mR[pick]).max()) if bool(pick.any()) else 0.0
+    threshold = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
+    out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top)
+    if len(_CACHE) >= 32:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = out
+    return out
+
+
+class CheckResult(NamedTuple):
+    """What :func:`certified_check` decided for ``n`` converged answers (all ``(n,)`` unless said).
+
+    Attributes:
+        ambiguous: another solution lies in the workspace (or, uncertified, the local search found one).
+        replaced: the answer lay outside the workspace and a workspace mode replaces it.
+        position_mm, rotation: ``(n, 3)``, ``(n, 3, 3)``: the answers after replacement.
+        certified: the set's modes were certified complete and the answer matched one of them.
+        max_ambiguous_det: the largest ``|det J|`` at an in-box mode of a set with two or more
+            modes in the box (a float; 0 where none): what the threshold must exceed.
+    """
+
+    ambiguous: torch.Tensor
+    replaced: torch.Tensor
+    position_mm: torch.Tensor
+    rotation: torch.Tensor
+    certified: torch.Tensor
+    max_ambiguous_det: float
+
+
+def _first_per_owner(owner: torch.Tensor, key: torch.Tensor, n: int) -> torch.Tensor:
+    """``(n,)`` index of the mode with the smallest ``key`` of each set (-1 for a set without modes)."""
+    out = torch.full((n,), -1, dtype=torch.long)
+    if owner.numel():
+        order = np.lexsort((key.numpy(), owner.numpy()))
+        first = np.unique(owner.numpy()[order], return_index=True)
+        out[torch.from_numpy(first[0])] = torch.from_numpy(order[first[1]])
+    return out
+
+
+def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckResult:
+    """Decide converged answers ``x (n, 3), R (n, 3, 3)`` of legs ``target (n, 6)`` by every real mode.
+
+    ``g`` float64 on the CPU (as the poses). An answer inside the workspace is ambiguous when
+    another mode lies in the workspace; one outside it is replaced by the workspace mode nearest to
+    it (ambiguous when there are two or more). Sets whose modes are not certified, or whose answer
+    matches no mode, fall back on :func:`gspfk.solver.nearby.nearby_modes`.
+    """
+    n = target.shape[0]
+    if n == 0:
+        none = torch.zeros(0, dtype=torch.bool)
+        return CheckResult(none, none, x, R, none, 0.0)
+    mx, mR, owner, complete = real_modes(g, target)
+    d = _distance(g, mx, mR, x[owner], R[owner])
+    ws = in_workspace(g, mx, mR, box, limits)
+    near_i = _first_per_owner(owner, d, n)
+    has = near_i >= 0
+    nearest = torch.zeros_like(ws)
+    nearest[near_i[has]] = True
+    # the answer is its nearest mode when close to it and much closer to it than to any other
+    d2 = torch.where(nearest, torch.full_like(d, math.inf), d)
+    second = torch.full((n,), math.inf, dtype=d.dtype).scatter_reduce(0, owner, d2, "amin")
+    first = torch.full((n,), math.inf, dtype=d.dtype).scatter_reduce(0, owner, d, "amin")
+    matched = has & (first < 1e-3 * g.platform_radius_mm) & (first < 0.25 * second)
+    certified = complete & matched
+    same = nearest & matched[owner]
+    inside = in_workspace(g, x, R, box, limits)
+    n_ws = torch.zeros(n, dtype=torch.long).index_add_(0, owner, ws.long())
+    n_other = torch.zeros(n, dtype=torch.long).index_add_(0, owner, (ws & ~same).long())
+    ambiguous = torch.where(inside, n_other >= 1, n_ws >= 2)
+    # an answer outside the workspace: the workspace mode nearest to it, where there is one
+    pick = _first_per_owner(owner, torch.where(ws, d, torch.full_like(d, math.inf)), n)
+    replaced = ~inside & (n_ws >= 1) & (pick >= 0)
+    x_out, R_out = x.clone(), R.clone()
+    x_out[replaced], R_out[replaced] = mx[pick[replaced]], mR[pick[replaced]]
+    fall = inside & ~certified
+    if bool(fall.any()):
+        found, _, _ = nearby_modes(g, target[fall], x[fall], R[fall], box=box)
+        ambiguous[fall] = ambiguous[fall] | found
+    geo = box.contains(mx, mR)
+    n_geo = torch.zeros(n, dtype=torch.long).index_add_(0, owner, geo.long())
+    sel = geo & (n_geo >= 2)[owner] & complete[owner]
+    top = float(scaled_abs_det(g, mx[sel], mR[sel]).max()) if bool(sel.any()) else 0.0
+    return CheckResult(ambiguous, replaced, x_out, R_out, certified, top)

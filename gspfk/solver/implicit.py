@@ -1,0 +1,48 @@
+"""The implicit-function derivatives of an FK solve: the converged poses again, now differentiable.
+
+:func:`gspfk.solver.fk.forward_kinematics` solves without autograd; where the legs or the hinge
+points require gradients, :func:`implicit_function_steps` gives the solution back carrying
+``d pose / d l* = J^{-1}`` (and exact second derivatives).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+
+from ..ik import jacobian_from_vectors, leg_vectors
+from ..rotations import so3_exp
+
+__all__ = ["implicit_function_steps"]
+
+
+def implicit_function_steps(g, tgt, x, R, converged):
+    """The converged poses again, now carrying implicit-function derivatives to second order.
+
+    Step 1 is a Newton step with J held constant: its value is the solution and its derivative
+    d pose / d l* = J^{-1} is exact. Step 2 is a full Newton step (J with its graph) from that:
+    Newton's map has zero derivative at a root, so step 2 keeps the first derivative and makes the
+    second exact too (``create_graph=True`` gives true Hessians, not the zeros a constant J would).
+    A pose that did not converge keeps the plain solve's value, without derivative: there the
+    steps would move it (arbitrarily far) and J^{-1} means nothing.
+    """
+    idx = converged.nonzero().squeeze(-1)
+    n_bad = converged.numel() - idx.numel()
+    if n_bad:
+        warnings.warn(
+            f"forward_kinematics: {n_bad} of {converged.numel()} poses did not converge; they are returned "
+            "as without gradients, and their gradient is zero (it exists only at a solution)",
+            RuntimeWarning,
+            stacklevel=5,
+        )
+    xs, Rs, t = x[idx], R[idx], tgt[idx]
+    r = leg_vectors(g, xs, Rs).lengths_mm - t  # g came from geom.to(): it carries geom's graph
+    with torch.no_grad():
+        J = jacobian_from_vectors(leg_vectors(g, xs, Rs))
+    step = torch.linalg.solve_ex(J, -r.unsqueeze(-1))[0].squeeze(-1)
+    x1, R1 = xs + step[:, :3], so3_exp(step[:, 3:]) @ Rs
+    v1 = leg_vectors(g, x1, R1)
+    step = torch.linalg.solve_ex(jacobian_from_vectors(v1), -(v1.lengths_mm - t).unsqueeze(-1))[0].squeeze(-1)
+    x2, R2 = x1 + step[:, :3], so3_exp(step[:, 3:]) @ R1
+    return x.index_put((idx,), x2), R.index_put((idx,), R2)
