@@ -106,9 +106,8 @@ def test_spec_key_depends_on_everything():
 def test_failed_cache_write_keeps_the_dataset_and_leaves_no_temporary_file(tmp_path, monkeypatch):
     import errno
 
-    def full_disk(obj, f, *a, **k):
-        with open(f, "wb") as fh:
-            fh.write(b"partial")
+    def full_disk(obj, f, *a, **k):  # atomic_write hands torch.save an open binary file, not a path
+        f.write(b"partial")
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(torch, "save", full_disk)
@@ -116,7 +115,7 @@ def test_failed_cache_write_keeps_the_dataset_and_leaves_no_temporary_file(tmp_p
     with pytest.warns(UserWarning, match="not cached"):
         train, test = load_or_make_dataset(spec, tmp_path)
     assert len(train) == 160 and len(test) == 40
-    assert list(tmp_path.iterdir()) == []  # no half-written cache, no .tmpPID file
+    assert list(tmp_path.iterdir()) == []  # no half-written cache, no temporary file
 
 
 def test_sample_poses_returns_named_fields():
