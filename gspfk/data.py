@@ -35,6 +35,7 @@ from .workspace import TABLE1_BOX, WorkspaceBox
 __all__ = [
     "MAX_POSES",
     "MAX_SEED",
+    "MIN_KEPT_FRACTION",
     "CacheMismatchError",
     "DatasetSpec",
     "FKDataset",
@@ -165,13 +166,51 @@ class FKDataset:
         return f"FKDataset(n={len(self)}, dtype={self.position_mm.dtype})"
 
 
-def make_dataset(geom: GSPGeometry, n: int, seed: int = 0, **ranges) -> FKDataset:
-    """Sample ``n`` Table 1 poses with ``torch.Generator().manual_seed(seed)`` and compute their
-    leg lengths by IK in float64. Same seed, same bytes (``seed``: :func:`check_seed`)."""
+#: :func:`make_dataset` with ``keep`` gives up when fewer than this fraction of the poses it drew are kept.
+MIN_KEPT_FRACTION = 1e-3
+
+
+def make_dataset(geom: GSPGeometry, n: int, seed: int = 0, *, keep=None, **ranges) -> FKDataset:
+    """Sample ``n`` Table 1 poses (or poses of ``box=``, see :func:`sample_poses`) with
+    ``torch.Generator().manual_seed(seed)`` and compute their leg lengths by IK in float64. Same
+    seed, same bytes (``seed``: :func:`check_seed`).
+
+    ``keep``: a function ``keep(position_mm (m, 3), rotation (m, 3, 3)) -> (m,) bool`` (a platform's
+    stroke and joint limits, :meth:`gspfk.platform.LimitMargins.feasible`); poses it rejects are
+    drawn again, from the same generator, until ``n`` are kept (rejection sampling: the poses are
+    uniform in the part of the box that ``keep`` accepts).
+
+    Raises:
+        ValueError: ``keep`` accepts fewer than :data:`MIN_KEPT_FRACTION` of the poses drawn (the box
+            lies almost wholly outside the limits).
+    """
     gen = torch.Generator().manual_seed(check_seed(seed))
-    pos, eul, R = sample_poses(n, generator=gen, **ranges)
+    if keep is None:
+        pos, eul, R = sample_poses(n, generator=gen, **ranges)
+    else:
+        pos, eul, R = _rejection_sample(n, gen, keep, ranges)
     g = geom.to(dtype=torch.float64, device="cpu")
     return FKDataset(pos, eul, R, leg_vectors(g, pos, R).lengths_mm)
+
+
+def _rejection_sample(n: int, gen: torch.Generator, keep, ranges: dict) -> PoseSample:
+    n = _check_count(n)
+    parts, kept, drawn = [sample_poses(0, generator=gen, **ranges)], 0, 0
+    while kept < n:
+        chunk = max(4096, 2 * (n - kept))
+        s = sample_poses(chunk, generator=gen, **ranges)
+        mask = torch.as_tensor(keep(s.position_mm, s.rotation), dtype=torch.bool)
+        if mask.shape != (chunk,):
+            raise ValueError(f"keep must return a ({chunk},) bool mask, got shape {tuple(mask.shape)}")
+        drawn += chunk
+        kept += int(mask.sum())
+        parts.append(PoseSample(*(t[mask] for t in s)))
+        if kept < n and kept < MIN_KEPT_FRACTION * drawn:
+            raise ValueError(
+                f"keep accepted {kept:,} of {drawn:,} poses drawn (fewer than {MIN_KEPT_FRACTION:g}): the box lies "
+                "almost wholly outside the limits; shrink the workspace or widen the limits"
+            )
+    return PoseSample(*(torch.cat(ts)[:n] for ts in zip(*parts, strict=True)))
 
 
 # ---------------------------------------------------------------------------- cache

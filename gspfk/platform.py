@@ -236,7 +236,9 @@ class Platform:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip() or not self.name.isprintable():
-            raise ValueError(f"name: must be a non-empty one-line string, got {self.name!r}")
+            raise ValueError(
+                f"name: must be a non-empty one-line string (printable: no tab, newline or control character), got {self.name!r}"
+            )
         for f, cls, what in (("geometry", GSPGeometry, "GSPGeometry"), ("workspace", WorkspaceBox, "WorkspaceBox"),
                              ("limits", (Limits, type(None)), "Limits or None")):  # fmt: skip
             if not isinstance(getattr(self, f), cls):

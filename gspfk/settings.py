@@ -1,5 +1,5 @@
 """Process-wide switches read from the environment, in one place: no other gspfk module reads
-``os.environ`` (torchrun's ``WORLD_SIZE`` and ``LOCAL_RANK`` are listed too, for :func:`env_int`).
+``os.environ`` (torchrun's ``WORLD_SIZE``, ``RANK`` and ``LOCAL_RANK`` are listed too, for :func:`env_int`).
 
 Every switch is listed in :data:`ENVIRONMENT` and parsed by one of three readers, each reading the
 environment anew on every call:
@@ -49,6 +49,7 @@ ENVIRONMENT = {
     "GSPFK_NO_NUMBA": "run the torch Newton loop instead of the compiled numba kernel",
     "GSPFK_CACHE": "folder of the dataset cache (default ~/.cache/gspfk)",
     "WORLD_SIZE": "torchrun: number of processes",
+    "RANK": "torchrun: this process's rank (only rank 0 writes and locks the output folder)",
     "LOCAL_RANK": "torchrun: this process's GPU",
 }
 

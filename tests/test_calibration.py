@@ -3,13 +3,13 @@ import torch
 
 import gspfk
 from gspfk.calibration import (
-    _fk_problem,
     align_top_points,
     calibrate,
     calibrate_from_fk,
     hinge_error_mm,
     perturbed_geometry,
 )
+from gspfk.calibration.fit import _fk_problem
 
 NOMINAL = gspfk.GSPGeometry.paper()
 

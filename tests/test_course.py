@@ -9,6 +9,7 @@ every equation (1)-(20) of the paper cited.
 
 import json
 import re
+import sys
 import time
 from pathlib import Path
 
@@ -190,8 +191,8 @@ def test_show_solution_prints_code_only_after_a_graded_attempt(capsys):
     check("leg_lengths", lambda a, b, x, q: torch.zeros(6, dtype=torch.float64), seed=0, verbose=False)
     show_solution("leg_lengths")
     assert "def leg_lengths" in capsys.readouterr().out
-    show_solution("wxyz_quaternion_to_matrix", force=True)
-    assert "def wxyz_quaternion_to_matrix" in capsys.readouterr().out
+    show_solution("pick_branch", force=True)  # force prints it before any attempt
+    assert "def pick_branch" in capsys.readouterr().out
     reset_attempts()
 
 
@@ -259,6 +260,7 @@ def test_crashes_nan_shapes_types_and_endless_loops_are_fail_verdicts():
         "endless": (endless, "time limit"),
         "swallows": (swallows, "time limit"),
     }
+    verdicts["exits"] = (lambda x: sys.exit(3), "SystemExit")  # sys.exit in an answer ends no kernel
     for what, (answer, said) in verdicts.items():
         r = ex.grade(answer, seed=0)
         assert not r and r.attempted and said in r.message and "\n" not in r.message, (what, r.message)
@@ -311,3 +313,44 @@ def test_reloading_a_lesson_replaces_its_exercises_and_other_modules_cannot():
     assert REGISTRY["leg_lengths"] is not before and REGISTRY["leg_lengths"].module == "gspfk.course.lesson01"
     with pytest.raises(ValueError, match="already registered"):
         register(_toy(reference=lambda x: x).__class__("leg_lengths", "x", lambda x: x, lambda g: []))
+
+
+def test_a_property_comparison_reads_the_case_and_accepts_any_right_form():
+    from gspfk.course.checking import Case, Exercise
+
+    def null_direction(A):  # any nonzero vector v with A v = 0 is right, in any scale or sign
+        return torch.linalg.svd(A).Vh[-1]
+
+    def cases(g):
+        out = []
+        for _ in range(3):
+            A = torch.randn(3, 4, generator=g, dtype=torch.float64)
+            out.append(Case((A,)))
+        return out
+
+    def in_null_space(got, want, case):
+        (A,) = case.args
+        v = torch.as_tensor(got, dtype=torch.float64)
+        if v.shape != (4,) or float(v.norm()) < 1e-9:
+            return "expected a nonzero vector of 4 numbers"
+        return None if float((A @ v).norm()) < 1e-9 * float(v.norm()) else "A v is not zero"
+
+    ex = Exercise("toy_null", "a null direction", null_direction, cases, compare=in_null_space, compare_case=True)
+    assert ex.grade(lambda A: -3.0 * null_direction(A), seed=0)  # another scale and sign: right
+    r = ex.grade(lambda A: torch.ones(4, dtype=torch.float64), seed=0)
+    assert not r and "A v is not zero" in r.message and r.mistake is None
+    r = ex.grade(lambda A: null_direction(A) * (1 + 1e-6), seed=0)
+    assert r  # a property check has no 'precision' verdict for a scaled right answer
+
+
+def test_the_time_limit_is_configurable(monkeypatch):
+    from gspfk.course.checking import TIME_LIMIT_S
+
+    assert _toy().time_limit_s == TIME_LIMIT_S
+    assert _toy(time_limit_s=2).time_limit_s == 2.0
+    monkeypatch.setenv("GSPFK_CHECK_TIME_LIMIT_S", "7.5")
+    assert _toy().time_limit_s == 7.5
+    for bad in ("soon", "0", "-1", "nan"):
+        monkeypatch.setenv("GSPFK_CHECK_TIME_LIMIT_S", bad)
+        with pytest.raises(ValueError, match="GSPFK_CHECK_TIME_LIMIT_S|time_limit_s"):
+            _toy()

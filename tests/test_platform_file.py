@@ -54,9 +54,23 @@ def test_round_trip_of_per_leg_limits_axes_odd_floats_and_names(tmp_path):
     lim = Limits([h - 100 - i for i, h in enumerate(home)], [h + 0.1 + i for i, h in enumerate(home)], 80.0,
                  [85.0, 86, 87, 88, 89, 90], [(0, 0.1, 2.0)] * 6, None)  # fmt: skip
     box = WorkspaceBox(x_mm=(-1e-3, 7.25), rz_deg=(-89.5, 1e-9))
-    p = Platform('quote " back\\slash ü\x7f', g, box, lim)
-    q = load_platform(p.save(tmp_path / "odd.toml"))
-    assert q == p and q.limits.base_axes == ((0.0, 0.1, 2.0),) * 6
+    p = Platform('quote " back\\slash ü \u00e9 [x] = # not a comment', g, box, lim)
+    path = p.save(tmp_path / "odd.toml")
+    q = load_platform(path)
+    assert q == p and q.limits.base_axes == ((0.0, 0.1, 2.0),) * 6 and q.name == p.name
+    assert tomllib.loads(path.read_text(encoding="utf-8"))["name"] == p.name
+
+
+@pytest.mark.parametrize("name", ["two\nlines", "tab\there", "del\x7f", "bell\x07", "  ", "", "line\u2028sep"])
+def test_a_name_is_one_printable_line_in_python_and_in_a_file(tmp_path, name):
+    # the rule: str.isprintable() (no control characters, tab, DEL or line separators) and not blank
+    with pytest.raises(ValueError, match="name: must be a non-empty one-line string"):
+        Platform(name, GSPGeometry.paper())
+    path = tmp_path / "named.toml"
+    path.write_text(_edit(PAPER_TEXT, 'name = "paper"', "name = " + json.dumps(name)), encoding="utf-8")
+    with pytest.raises(PlatformFileError) as e:
+        load_platform(path)
+    _one_line(e.value, path, "name", "one-line string")
 
 
 def test_metres_and_millimetres_give_the_same_legs(tmp_path):
@@ -188,9 +202,12 @@ def test_missing_and_undecodable_files(tmp_path):
 def test_the_bad_cases_differ_from_a_good_file_only_where_they_say(tmp_path):
     # each case is an edit of a valid file: the valid one loads (the checks can fail and pass)
     path = tmp_path / "good.toml"
-    path.write_text(PAPER_TEXT + "[legs]\nmin_mm = 1000.0\nmax_mm = 1500.0\n[joints]\nbase_max_deg = 80.0\n")
+    good = PAPER_TEXT + "[legs]\nmin_mm = 1000.0\nmax_mm = 1500.0\n[joints]\nbase_max_deg = 80.0\n"
+    path.write_text(good)
     p = load_platform(path)
-    assert p.limits.leg_max_mm == (1500.0,) * 6 and p.limits.top_max_deg is None and p.name == "good"
+    assert p.limits.leg_max_mm == (1500.0,) * 6 and p.limits.top_max_deg is None and p.name == "paper"
+    path.write_text(_edit(good, 'name = "paper"\n', ""))  # without a name: the file's stem
+    assert load_platform(path).name == "good"
 
 
 # ---------------------------------------------------------------------------- limits and margins
@@ -262,10 +279,12 @@ def test_asymmetric_box_membership_agrees_with_matrix_to_euler_and_contains_one(
     box = WorkspaceBox(x_mm=(-10.0, 40.0), y_mm=(-5.0, 0.0), z_mm=(0.0, 30.0), rx_deg=(-20.0, 5.0),
                        ry_deg=(-3.0, 25.0), rz_deg=(-1.0, 1.0))  # fmt: skip
     g = torch.Generator().manual_seed(7)
-    x = (2 * torch.rand(3000, 3, generator=g, dtype=F64) - 1) * 45
-    R = euler_to_matrix((2 * torch.rand(3000, 3, generator=g, dtype=F64) - 1) * 0.5)
-    e = torch.rad2deg(matrix_to_euler(R))
     lo, hi = torch.tensor(box.low, dtype=F64), torch.tensor(box.high, dtype=F64)
+    # each axis 25% beyond the box on either side: about (1/1.5)^6 = 9% of the poses inside, the rest
+    # outside on one axis or more
+    u = lo - 0.25 * (hi - lo) + 1.5 * (hi - lo) * torch.rand(3000, 6, generator=g, dtype=F64)
+    x, R = u[:, :3], euler_to_matrix(torch.deg2rad(u[:, 3:]))
+    e = torch.rad2deg(matrix_to_euler(R))
     v = torch.cat([x, e], -1)
     want = ((v >= lo - 1e-9) & (v <= hi + 1e-9)).all(-1)
     got = box.contains(x, R)
@@ -313,11 +332,20 @@ def test_from_rings_reproduces_a_hand_built_geometry():
     assert g.with_pivot(None).pivot_name == "base"
     top_c = GSPGeometry.from_rings(100, [0, 30, 90, 180, 270, 300], 40, [30, 90, 120, 180, 210, 0], 70, "platform")
     assert top_c.pivot_mm.tolist() == [0.0, 0.0, 70.0]
-    # the paper's hinge rings: 1436.42 and 671.40 mm, within 0.01 mm of circles
+    # the paper's hinge points, printed to 0.1 mm, are not on exact circles: radii 1436.392-1436.423 and
+    # 671.389-671.414 mm. Each point is from_rings' point at its own radius and angle (to rounding),
+    # and the mid radii put every point within 0.02 mm.
     paper = GSPGeometry.paper()
     ang = [torch.rad2deg(torch.atan2(p[:, 1], p[:, 0])).tolist() for p in (paper.base_points_mm, paper.top_points_mm)]
-    rings = GSPGeometry.from_rings(1436.42, ang[0], 671.40, ang[1], 800.0)
-    torch.testing.assert_close(rings.points_mm, paper.points_mm, rtol=0, atol=0.01)
+    rb, rt = (p[:, :2].norm(dim=-1) for p in (paper.base_points_mm, paper.top_points_mm))
+    assert 0.02 < float(rb.max() - rb.min()) < 0.04 and 0.02 < float(rt.max() - rt.min()) < 0.04
+    for i in range(6):
+        one = GSPGeometry.from_rings(float(rb[i]), ang[0], float(rt[i]), ang[1], 800.0)
+        torch.testing.assert_close(one.base_points_mm[i], paper.base_points_mm[i], rtol=0, atol=1e-9)
+        torch.testing.assert_close(one.top_points_mm[i], paper.top_points_mm[i], rtol=0, atol=1e-9)
+    mid = [float(r.max() + r.min()) / 2 for r in (rb, rt)]
+    rings = GSPGeometry.from_rings(mid[0], ang[0], mid[1], ang[1], 800.0)
+    torch.testing.assert_close(rings.points_mm, paper.points_mm, rtol=0, atol=0.02)
     a, b = ang
     for args, msg in (((0, a, 1, b, 1), "base_radius_mm"), ((1, a[:5], 1, b, 1), "base_angles"),
                       ((1, a, 1, b, 0), "height_mm"), ((1, a, 1, b, 1, "middle"), "pivot")):  # fmt: skip

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 import secrets
 import sys
 import time
@@ -62,6 +63,23 @@ __all__ = [
 
 #: A miss smaller than this, relative to the expected value's size, is a precision failure.
 PRECISION_RTOL = 1e-4
+
+#: The default wall-clock limit of one check, seconds (an answer that runs longer FAILs).
+TIME_LIMIT_S = 30.0
+
+
+def _time_limit(seconds: float | None) -> float:
+    """``seconds``, else ``GSPFK_CHECK_TIME_LIMIT_S`` from the environment, else :data:`TIME_LIMIT_S`."""
+    if seconds is None:
+        text = os.environ.get("GSPFK_CHECK_TIME_LIMIT_S", "").strip()
+        try:
+            seconds = float(text) if text else TIME_LIMIT_S
+        except ValueError:
+            raise ValueError(f"GSPFK_CHECK_TIME_LIMIT_S must be a number of seconds, got {text!r}") from None
+    seconds = float(seconds)
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"time_limit_s must be a positive number of seconds, got {seconds!r}")
+    return seconds
 
 
 @dataclass(frozen=True)
@@ -134,6 +152,8 @@ class Exercise:
             arguments that returns the expected value).
         make_cases: ``(generator) -> list[Case]``, fresh inputs drawn from a seeded generator.
         compare: ``(got, want) -> None | str``; default :func:`gspfk.course.comparing.allclose`.
+            With ``compare_case=True`` it is ``(got, want, case) -> None | str``: a property check
+            that reads the inputs (for answers that are right in many forms, a basis of a subspace, say).
         mistakes: typical wrong answers with their hints, tried in order on a failing answer.
         hint: the old name of ``idea`` (kept: an exercise that gives only ``hint`` shows it).
         idea: first failure that matches no mistake: the idea and the equation or cell to reread.
@@ -142,7 +162,9 @@ class Exercise:
             answer whose outputs match one of them where the expected answer differs is told so.
         kind: ``"function"`` (the answer is called on each case) or ``"value"`` (the answer is
             compared with ``reference()``).
-        time_limit_s: wall-clock limit for all the answer's runs in one check.
+        time_limit_s: wall-clock limit for all the answer's runs in one check (default
+            :data:`TIME_LIMIT_S`, or the environment's ``GSPFK_CHECK_TIME_LIMIT_S``).
+        compare_case: pass the :class:`Case` to ``compare`` as a third argument (see ``compare``).
     """
 
     def __init__(
@@ -159,7 +181,8 @@ class Exercise:
         recipe: str = "",
         forbidden: Sequence[Callable[..., Any]] = (),
         kind: str = "function",
-        time_limit_s: float = 30.0,
+        time_limit_s: float | None = None,
+        compare_case: bool = False,
     ):
         if kind not in ("function", "value"):
             raise ValueError(f"kind must be 'function' or 'value', got {kind!r}")
@@ -171,7 +194,8 @@ class Exercise:
         self.mistakes = tuple(mistakes)
         self.idea, self.recipe = idea or hint, recipe
         self.hint = self.idea  # the old attribute
-        self.forbidden, self.time_limit_s = tuple(forbidden), float(time_limit_s)
+        self.forbidden, self.time_limit_s = tuple(forbidden), _time_limit(time_limit_s)
+        self.compare_case = bool(compare_case)
         self.module: str | None = None  # set by register()
 
     def __repr__(self) -> str:
@@ -194,20 +218,23 @@ class Exercise:
         c = copy_inputs(case)
         return self.reference(*c.args, **c.kwargs)
 
-    def _compare(self, got, want) -> str | None:
+    def _compare_raw(self, got, want, case: Case) -> str | None:
+        return self.compare(got, want, case) if self.compare_case else self.compare(got, want)
+
+    def _compare(self, got, want, case: Case) -> str | None:
         if self.kind == "value" and callable(got) and not callable(want):
             return f"expected a value, got a {type(got).__name__}: call it and pass what it returns"
         if has_nonfinite(got, want):
             return "your answer holds NaN or infinite values"
         try:
-            return self.compare(got, want)
+            return self._compare_raw(got, want, case)
         except Exception as e:  # noqa: BLE001 - an answer of the wrong type is simply wrong
             return f"could not compare your answer ({type(got).__name__}) with the expected value: {one_line(e)}"
 
     def _matches(self, fn: Callable[..., Any], got, case: Case) -> bool:
         try:
             c = copy_inputs(case)
-            return self.compare(got, fn(*c.args, **c.kwargs)) is None
+            return self._compare_raw(got, fn(*c.args, **c.kwargs), case) is None
         except Exception:  # noqa: BLE001 - a mistake or package call that cannot run does not match
             return False
 
@@ -226,7 +253,7 @@ class Exercise:
                     "asks: reread the exercise's statement (its inputs or convention differ from the lesson's)."
                 )
                 return f"forbidden:{what}", text, "hint"
-        gap = relative_gap(got, want)
+        gap = None if self.compare_case else relative_gap(got, want)  # a property: many right answers
         if gap is not None and 0 < gap < PRECISION_RTOL:
             text = (
                 f"a precision failure: your answer is off by a relative {gap:.1e}, above the tolerance. The idea "
@@ -254,10 +281,13 @@ class Exercise:
             return CheckResult(self.name, False, False, msg, seed), False
         except TimeUp:
             return fail(f"{where}: your answer ran past the time limit of {self.time_limit_s:g} s", "time_limit")
-        except Exception as e:  # noqa: BLE001 - the learner's error is the verdict
+        except (Exception, SystemExit) as e:  # noqa: BLE001 - the learner's error is the verdict
             return fail(f"{where}: your answer raised {one_line(e)}")
-        changed = mine is not case and not same_value(mine, case)
-        why = self._compare(got, want)
+        try:
+            changed = mine is not case and not same_value(mine, case)
+        except Exception:  # noqa: BLE001 - inputs turned into something we cannot compare: changed
+            changed = True
+        why = self._compare(got, want, case)
         if why is None:
             return None, changed
         mistake, hint, label = self._diagnose(got, want, case, stage)

@@ -12,8 +12,11 @@ Under ``torchrun`` only rank 0, the one writer, takes it.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 from pathlib import Path
+
+from ..settings import env_int
 
 __all__ = ["LOCK_NAME", "FolderLockedError", "folder_lock"]
 
@@ -37,13 +40,20 @@ def folder_lock(folder, what: str = "gspfk run"):
         import fcntl
     except ImportError:  # pragma: no cover - Windows: no advisory locks
         fcntl = None
-    if folder is None or fcntl is None or os.environ.get("RANK", "0") != "0":
+    if folder is None or fcntl is None or env_int("RANK", 0) != 0:
         yield
         return
     folder = Path(os.fspath(folder))
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    try:  # (O_NOFOLLOW: a link planted at the lock's name is refused, never followed)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+    except OSError as e:
+        if path.is_symlink() or e.errno == errno.ELOOP:
+            raise FolderLockedError(
+                f"{path} is a symbolic link, not gspfk's lock file: remove it or choose another output folder"
+            ) from None
+        raise
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

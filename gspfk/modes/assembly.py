@@ -65,8 +65,8 @@ class AssemblyModes:
         det_sign: ``(M,)`` int: +1 where ``det J`` has the sign it has at the home pose (the home
             side of the singular surface), -1 on the other side (0 on it). The raw sign of ``det J``
             is ``det_sign * home_det_sign``.
-        in_box: ``(M,)`` bool: inside the workspace box asked for.
-        residual_mm: ``(M,)`` max leg residual of each mode, mm.
+        in_box: ``(M,)`` bool: inside the workspace box asked for (all True with ``box=None``).
+        residual_mm: ``(M,)`` max leg residual of each mode, mm, below the call's ``tol_mm``.
         complete: the certificate: True where the homotopy found every complex solution of the
             platform (``n_complex`` of them, each finite, nonsingular, polished by Newton and
             distinct from the others), so that no real mode is missing. Always False for the search.
@@ -137,7 +137,7 @@ def _modes_from_candidates(g, legs, x, R, ok, box, dedupe_mm=1e-3, dedupe_rad=1e
     v = leg_vectors(g, x, R)
     det = torch.linalg.det(jacobian_from_vectors(v)) if x.shape[0] else x.new_zeros(0)
     res = (v.lengths_mm - legs).abs().amax(-1) if x.shape[0] else x.new_zeros(0)
-    in_box = box.contains(x, R) if x.shape[0] else torch.zeros(0, dtype=torch.bool)
+    in_box = _in_box(box, x, R) if x.shape[0] else torch.zeros(0, dtype=torch.bool)
     # home side first, then by distance from home: a stable order for printing and tests
     order = sorted(range(x.shape[0]), key=lambda i: (-float(det[i].sign()), float(x[i].norm())))
     o = torch.tensor(order, dtype=torch.long)
@@ -150,7 +150,7 @@ def _modes_batched(g, legs, x, R, owner, B, box) -> list[AssemblyModes]:
         v = leg_vectors(g, x, R)
         det = torch.linalg.det(jacobian_from_vectors(v))
         res = (v.lengths_mm - legs[owner]).abs().amax(-1)
-        in_box = box.contains(x, R)
+        in_box = _in_box(box, x, R)
     sign = det.sign().long()
     # the same order as the search's: by set, home side first, then by distance from home
     o = torch.from_numpy(np.lexsort((x.norm(dim=-1).numpy(), -sign.numpy(), owner.numpy())))
@@ -159,11 +159,32 @@ def _modes_batched(g, legs, x, R, owner, B, box) -> list[AssemblyModes]:
     return [AssemblyModes(*c) for c in zip(*cols, strict=True)]
 
 
+def _in_box(box: WorkspaceBox | None, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+    """``(n,)`` bool: inside ``box``; every pose where there is no box (``None``)."""
+    return torch.ones(x.shape[0], dtype=torch.bool) if box is None else box.contains(x, R)
+
+
+def _within_tol(out: list[AssemblyModes], tol_mm: float) -> list[AssemblyModes]:
+    """Each set without the modes whose legs miss ``tol_mm`` (NaN included), the last guard: a set
+    that loses one is no longer certified (its count is then not all of the platform's)."""
+    for m in out:
+        keep = m.residual_mm < tol_mm
+        if bool(keep.all()):
+            continue
+        for f in ("position_mm", "rotation", "det_sign", "in_box", "residual_mm"):
+            setattr(m, f, getattr(m, f)[keep])
+        m.complete = False
+    return out
+
+
 def _check_types(geom, box, generator, legs) -> None:
     if not isinstance(geom, GSPGeometry):
         raise TypeError(f"geom must be a GSPGeometry or a gspfk.platform.Platform, got {type(geom).__name__}")
-    if not isinstance(box, WorkspaceBox):
-        raise TypeError(f"box must be a WorkspaceBox such as gspfk.TABLE1_BOX, got {type(box).__name__} {box!r:.30}")
+    if box is not None and not isinstance(box, WorkspaceBox):
+        raise TypeError(
+            f"box must be a WorkspaceBox such as gspfk.TABLE1_BOX, or None for no box; got {type(box).__name__} "
+            f"{box!r:.30}"
+        )
     if generator is not None and not isinstance(generator, torch.Generator):
         kind = f"{type(generator).__module__}.{type(generator).__qualname__}"
         raise TypeError(f"generator must be a torch.Generator or None, got {kind}")
@@ -265,7 +286,7 @@ def assembly_modes(
     *,
     method: str = "homotopy",
     n_starts: int = 2000,
-    box: WorkspaceBox = TABLE1_BOX,
+    box: WorkspaceBox | None = TABLE1_BOX,
     position_spread_mm: float = 1500.0,
     tol_mm: float = 1e-10,
     generator: torch.Generator | None = None,
@@ -283,9 +304,11 @@ def assembly_modes(
         n_starts: random starts per set of legs for the search (positions uniform in
             ``+-position_spread_mm``, rotations uniform on SO(3)); the home pose is always added.
             ``B * n_starts`` is bounded by :data:`MAX_STARTS`.
-        box: the workspace box that ``in_box`` refers to.
+        box: the workspace box that ``in_box`` refers to; ``None``: no box (every mode ``in_box``).
         position_spread_mm: half-width of the box the start positions are drawn from, > 0.
-        tol_mm: every returned mode reproduces the legs to this max residual, mm (> 0).
+        tol_mm: every returned mode reproduces the legs to this max residual, mm (> 0; a number
+            or a 0-d tensor). A mode that misses it is never returned (its set is then not
+            ``complete``); a ``tol_mm`` below float64's resolution for the legs is refused.
         generator: random generator of the search's starts (seed it for reproducible searches).
         extra_starts: optional ``(position_mm, rotation)`` search starts added to every set's:
             ``(S, 3), (S, 3, 3)`` for all sets, or ``(B, S, 3), (B, S, 3, 3)`` one group per set.
@@ -296,9 +319,14 @@ def assembly_modes(
         :class:`AssemblyModes` for ``(6,)`` input, a list of ``B`` of them for ``(B, 6)``.
 
     Raises:
+        TypeError: ``geom`` not a geometry or Platform, ``box`` not a ``WorkspaceBox`` or None,
+            ``generator`` not a ``torch.Generator``.
         ValueError: a bad shape, leg length, ``method``, ``n_starts``, ``tol_mm`` or
             ``position_spread_mm``, or more than :data:`MAX_STARTS` search starts a leg set (the
-            search runs leg sets in chunks of at most that many starts).
+            search runs leg sets in chunks of at most that many starts); legs on torch's meta
+            device; legs too long for the platform or for float64 at ``tol_mm``, and an
+            architecturally singular platform, whose solutions are a continuum
+            (:func:`gspfk.modes.homotopy.check_platform`). All before any path is tracked.
 
     Their costs (a set through the homotopy, its first call on a platform, which solves the start
     system and compiles or loads numba's kernel, and the search) are the record of
@@ -316,7 +344,7 @@ def assembly_modes(
     if method == "search":
         x, R, ok, owner = _search(g, legs, n_starts, float(position_spread_mm), tol_mm, gen, extra_starts)
         out = [_modes_from_candidates(g, legs[b], x[owner == b], R[owner == b], ok[owner == b], box) for b in range(B)]
-        out = _home_side_and_limits(out, g, limits)
+        out = _home_side_and_limits(_within_tol(out, tol_mm), g, limits)
         return out[0] if single else out
     x, R, ok, owner, complete, n_complex = _homotopy(g, legs, tol_mm)
     sure = complete[owner]
@@ -334,7 +362,7 @@ def assembly_modes(
             out[b] = _modes_from_candidates(g, legs[b], cx, cR, cok, box)
     for b, m in enumerate(out):
         m.complete, m.n_complex = bool(complete[b]), int(n_complex[b])
-    out = _home_side_and_limits(out, g, limits)
+    out = _home_side_and_limits(_within_tol(out, tol_mm), g, limits)
     return out[0] if single else out
 
 

@@ -1,5 +1,5 @@
 r"""The constant-orientation workspace of a platform: where it reaches, where it is singular, how
-many assembly modes its legs admit there (no plotting here; :mod:`gspfk.viz.workspace_plots` draws it).
+many assembly modes its legs admit there (no plotting here; :mod:`gspfk.viz.workspace_plots` draws it and writes its report).
 
 Fix the orientation :math:`R` (Euler XYZ angles, :mod:`gspfk.rotations`) and lay a grid of
 positions :math:`x` with one step :math:`h` on all three axes, home (:math:`x = 0`) on a node. At
@@ -31,8 +31,9 @@ of an axis-aligned box of nodes is pushed out by one step in turn, as long as ev
 reachable and not singular, until no face can move (the box may be asymmetric). Its bounds and what
 stopped each face (``"singular"``, ``"limits"``, ``"edge"`` of the grid) are reported.
 
-**Mode counts (certified).** On a coarse subgrid of the reachable nodes, :func:`assembly_modes`
-finds every real FK solution of each node's legs by parameter homotopy. Where ``complete`` is True
+**Mode counts (certified).** At home and at the reachable nodes nearest to a coarse subgrid
+(``mode_grid`` per axis) of the reachable set's bounding box, :func:`assembly_modes` finds every real
+FK solution of each node's legs by parameter homotopy. Where ``complete`` is True
 the homotopy found all the platform's complex solutions (a numerical certificate, see
 :mod:`gspfk.modes.homotopy`), so the count of real modes, and of those within the limits, is exact
 there; elsewhere (legs on or next to the singular surface) it is a lower bound from the homotopy
@@ -55,8 +56,8 @@ from .assembly import assembly_modes
 
 __all__ = ["DET_TOL", "WorkspaceMap", "workspace_map"]
 
-#: Nodes whose scaled ``|det J|`` is below this are singular (the paper's platform has 0.35 at home;
-#: the share of the home value is what matters, and the scaled Jacobian makes it size-free).
+#: Nodes whose scaled ``|det J|`` is below this are singular (at home the paper's platform has 1.27 and
+#: small-hexapod.toml 3.73; the scaled Jacobian makes the value size- and unit-free).
 DET_TOL = 1e-3
 _FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
 
@@ -197,22 +198,23 @@ def _grow_box(free: torch.Tensor, reachable: torch.Tensor, home) -> tuple[list[i
     return lo, hi, stopped
 
 
-def _mode_counts(platform, legs, reachable, n_per_axis: int, n_starts: int) -> dict:
-    """Certified real-mode counts at an evenly spread subgrid of the reachable nodes' bounding box
-    (those of its nodes that are reachable)."""
+def _mode_counts(platform, legs, reachable, home, n_per_axis: int, n_starts: int) -> dict:
+    """Certified real-mode counts at home and at up to ``n_per_axis**3 - 1`` reachable nodes spread
+    over the reachable set: for each node of an evenly spaced ``n_per_axis`` subgrid of the reachable
+    nodes' bounding box, the reachable node nearest to it (a subgrid node can fall outside a curved
+    reachable set, where counting would be meaningless)."""
     where = reachable.nonzero()
-    if len(where):
-        lo, hi = where.amin(0).tolist(), where.amax(0).tolist()
-    else:
-        lo, hi = [0, 0, 0], [s - 1 for s in reachable.shape]
-    picks = [
-        torch.linspace(a, b, min(n_per_axis, b - a + 1)).round().long().unique() for a, b in zip(lo, hi, strict=True)
-    ]
-    idx = torch.cartesian_prod(*picks).reshape(-1, 3)
-    idx = idx[reachable[idx[:, 0], idx[:, 1], idx[:, 2]]]
-    if not len(idx):
+    if not len(where):
         none = torch.zeros(0, dtype=torch.long)
-        return {"index": idx, "n_real": none, "n_feasible": none, "complete": torch.zeros(0, dtype=torch.bool)}
+        return {"index": where, "n_real": none, "n_feasible": none, "complete": torch.zeros(0, dtype=torch.bool)}
+    lo, hi = where.amin(0).tolist(), where.amax(0).tolist()
+    picks = [torch.linspace(a, b, n_per_axis).round().long().unique() for a, b in zip(lo, hi, strict=True)]
+    targets = torch.cartesian_prod(*picks).reshape(-1, 3)
+    nearest = torch.cdist(targets.double(), where.double()).argmin(1)
+    idx = where[nearest]
+    if bool(reachable[home]):
+        idx = torch.cat([torch.tensor([home]), idx])
+    idx = torch.unique(idx, dim=0)
     modes = assembly_modes(platform, legs[idx[:, 0], idx[:, 1], idx[:, 2]], n_starts=n_starts)
     return {
         "index": idx,
@@ -297,7 +299,7 @@ def workspace_map(
         margins = limit_margins(limits, g, X, Rb)
     wm = WorkspaceMap(p.name, deg, step, *axes, margins.feasible, det, _singular(det, det_tol), cond,
                       torch.minimum(margins.leg_min_mm, margins.leg_max_mm).amin(-1))  # fmt: skip
-    wm.modes = _mode_counts(p, legs, wm.reachable, m, n_starts) if m else {}
+    wm.modes = _mode_counts(p, legs, wm.reachable, wm.home_index, m, n_starts) if m else {}
     wm.summary = _summary(wm, dom, det_tol)
     return wm
 

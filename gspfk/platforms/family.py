@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import torch
 
-from ..data import sample_poses
+from ..data import check_seed, sample_poses
 from ..geometry import GSPGeometry
 from ..ik import inverse_kinematics, leg_jacobian, top_hinge_points
 from ..rotations import euler_to_matrix
@@ -268,7 +268,7 @@ def make_platform_dataset(
         raise ValueError(f"n_poses_each must be an integer >= 1, got {n_poses_each!r}")
     if any(g.pivot_name != "base" for g in platforms):
         raise ValueError("make_platform_dataset takes platforms that rotate about the base origin (eq. (4))")
-    gen = torch.Generator().manual_seed(int(seed))
+    gen = torch.Generator().manual_seed(check_seed(seed))
     legs, pos, rot = [], [], []
     for geom in platforms:
         s = sample_poses(
