@@ -19,7 +19,8 @@ from gspfk.solver import single as fk_numpy
 
 PKG = Path(gspfk.__file__).resolve().parent
 ROOM = ["solver/fk", "solver/initial", "solver/single", "solver/policy", "solver/nearby", "newton/loop",
-        "newton/kernel", "workspace", "geometry", "ik", "calibration", "data", "settings"]  # fmt: skip
+        "newton/kernel", "workspace", "geometry", "ik", "calibration/fit", "calibration/identify",
+        "calibration/measurements", "calibration/robust", "data", "settings"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", ROOM)
