@@ -6,7 +6,7 @@ environment anew on every call:
 
 * :func:`env_flag` for on/off switches: off where unset, empty, ``0``, ``false``, ``no`` or
   ``off`` (any case, surrounding spaces ignored), on for any other value;
-* :func:`env_path` for folders; :func:`env_int` for integers.
+* :func:`env_path` for folders; :func:`env_int` for integers; :func:`env_float` for numbers.
 
 The switches:
 
@@ -18,6 +18,8 @@ The switches:
   kernel.
 * ``GSPFK_CACHE``: the folder of the dataset cache, ``~/.cache/gspfk`` when unset
   (:func:`cache_dir`).
+* ``GSPFK_CHECK_TIME_LIMIT_S``: the wall-clock limit of one exercise check, seconds (the course's
+  checkers, :mod:`gspfk.course.running`; :func:`env_float`).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ __all__ = [
     "FAST",
     "cache_dir",
     "env_flag",
+    "env_float",
     "env_int",
     "env_path",
     "fast_mode",
@@ -48,6 +51,7 @@ ENVIRONMENT = {
     "GSPFK_FAST": "fast mode (tests, notebooks, book): small data, short runs",
     "GSPFK_NO_NUMBA": "run the torch Newton loop instead of the compiled numba kernel",
     "GSPFK_CACHE": "folder of the dataset cache (default ~/.cache/gspfk)",
+    "GSPFK_CHECK_TIME_LIMIT_S": "wall-clock limit of one exercise check in the course, seconds (default 30)",
     "WORLD_SIZE": "torchrun: number of processes",
     "RANK": "torchrun: this process's rank (only rank 0 writes and locks the output folder)",
     "LOCAL_RANK": "torchrun: this process's GPU",
@@ -93,6 +97,21 @@ def env_int(name: str, default: int) -> int:
         return int(value)
     except ValueError:
         raise ValueError(f"{name}={value!r} must be an integer") from None
+
+
+def env_float(name: str, default: float) -> float:
+    """A number from the environment, ``default`` where unset or empty.
+
+    Raises:
+        ValueError: a value that is not a number.
+    """
+    value = os.environ.get(_known(name), "").strip()
+    if not value:
+        return default
+    try:
+        return float(value)
+    except ValueError:
+        raise ValueError(f"{name}={value!r} must be a number") from None
 
 
 def fast_mode() -> bool:

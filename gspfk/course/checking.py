@@ -33,8 +33,6 @@ failure can be replayed with ``check_<name>(answer, seed=S)``.
 from __future__ import annotations
 
 import inspect
-import math
-import os
 import secrets
 import sys
 import time
@@ -46,7 +44,7 @@ import torch
 
 from ..settings import fast_mode
 from .comparing import allclose, has_nonfinite, relative_gap, same_value
-from .running import TimeUp, copy_inputs, is_stub, one_line, time_limit
+from .running import TIME_LIMIT_S, TimeUp, copy_inputs, is_stub, one_line, resolve_time_limit, time_limit
 
 __all__ = [
     "Case",
@@ -59,27 +57,11 @@ __all__ = [
     "reset_attempts",
     "show_solution",
     "REGISTRY",
+    "TIME_LIMIT_S",
 ]
 
 #: A miss smaller than this, relative to the expected value's size, is a precision failure.
 PRECISION_RTOL = 1e-4
-
-#: The default wall-clock limit of one check, seconds (an answer that runs longer FAILs).
-TIME_LIMIT_S = 30.0
-
-
-def _time_limit(seconds: float | None) -> float:
-    """``seconds``, else ``GSPFK_CHECK_TIME_LIMIT_S`` from the environment, else :data:`TIME_LIMIT_S`."""
-    if seconds is None:
-        text = os.environ.get("GSPFK_CHECK_TIME_LIMIT_S", "").strip()
-        try:
-            seconds = float(text) if text else TIME_LIMIT_S
-        except ValueError:
-            raise ValueError(f"GSPFK_CHECK_TIME_LIMIT_S must be a number of seconds, got {text!r}") from None
-    seconds = float(seconds)
-    if not (math.isfinite(seconds) and seconds > 0):
-        raise ValueError(f"time_limit_s must be a positive number of seconds, got {seconds!r}")
-    return seconds
 
 
 @dataclass(frozen=True)
@@ -194,7 +176,7 @@ class Exercise:
         self.mistakes = tuple(mistakes)
         self.idea, self.recipe = idea or hint, recipe
         self.hint = self.idea  # the old attribute
-        self.forbidden, self.time_limit_s = tuple(forbidden), _time_limit(time_limit_s)
+        self.forbidden, self.time_limit_s = tuple(forbidden), resolve_time_limit(time_limit_s)
         self.compare_case = bool(compare_case)
         self.module: str | None = None  # set by register()
 
@@ -411,8 +393,3 @@ def show_solution(name: str, force: bool = False) -> None:
         )
         return
     print(ex.solution_source)
-
-
-def isclose_deg(a: float, b: float, tol_deg: float) -> bool:
-    """True where two angles in degrees agree to ``tol_deg`` (helper for value exercises)."""
-    return math.isfinite(a) and abs(a - b) <= tol_deg

@@ -8,11 +8,34 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import math
 import signal
 import threading
 import time
 
-__all__ = ["TimeUp", "copy_inputs", "is_stub", "one_line", "time_limit"]
+from ..settings import env_float
+
+__all__ = ["TIME_LIMIT_S", "TimeUp", "copy_inputs", "is_stub", "one_line", "resolve_time_limit", "time_limit"]
+
+#: The default wall-clock limit of one check, seconds (an answer that runs longer FAILs).
+TIME_LIMIT_S = 30.0
+
+
+def resolve_time_limit(seconds: float | None) -> float:
+    """``seconds``, else ``GSPFK_CHECK_TIME_LIMIT_S`` (:func:`gspfk.settings.env_float`), else
+    :data:`TIME_LIMIT_S`; a positive finite number of seconds."""
+    if seconds is None:
+        seconds = env_float("GSPFK_CHECK_TIME_LIMIT_S", TIME_LIMIT_S)
+        name = "GSPFK_CHECK_TIME_LIMIT_S"
+    else:
+        name = "time_limit_s"
+    try:
+        seconds = float(seconds)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number of seconds, got {seconds!r}") from None
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"{name} must be a positive number of seconds, got {seconds!r}")
+    return seconds
 
 
 class TimeUp(BaseException):
