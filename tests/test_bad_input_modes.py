@@ -110,7 +110,7 @@ def test_an_architecturally_singular_platform_is_a_continuum_said_before_any_tra
 def test_general_platforms_are_not_called_singular_at_any_scale(scale):
     rng = np.random.default_rng(3)
     base, top = rng.uniform(-1, 1, (6, 3)) * 1000, rng.uniform(-1, 1, (6, 3)) * 600 + [0, 0, 900]
-    for geom in (PAPER, dietmaier_1998(), gspfk.GSPGeometry(torch.tensor(base), torch.tensor(top)), SMALL.geometry):
+    for geom in (PAPER, dietmaier_1998()[0], gspfk.GSPGeometry(torch.tensor(base), torch.tensor(top)), SMALL.geometry):
         g = _scaled(geom, scale)
         args = (g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy())
         assert not homotopy._architecturally_singular(*args, float(np.abs(args[0]).max()))

@@ -207,12 +207,12 @@ def _first_per_owner(owner: torch.Tensor, key: torch.Tensor, n: int) -> torch.Te
 
 
 def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckResult:
-    """Decide converged answers ``x (n, 3), R (n, 3, 3)`` of legs ``target (n, 6)`` by every real mode.
+    """Decide answers ``x (n, 3), R (n, 3, 3)`` of legs ``target (n, 6)`` by every real mode.
 
     ``g`` float64 on the CPU (as the poses). An answer inside the workspace is ambiguous when
     another mode lies in the workspace; one outside it is replaced by the workspace mode nearest to
     it (ambiguous when there are two or more). Sets whose modes are not certified, or whose answer
-    matches no mode, fall back on :func:`gspfk.solver.nearby.nearby_modes`.
+    matches no mode, fall back on :func:`gspfk.solver.nearby.nearby_modes` (from the answer as replaced).
     """
     n = target.shape[0]
     if n == 0:
@@ -241,9 +241,9 @@ def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckRes
     replaced = ~inside & (n_ws >= 1) & (pick >= 0)
     x_out, R_out = x.clone(), R.clone()
     x_out[replaced], R_out[replaced] = mx[pick[replaced]], mR[pick[replaced]]
-    fall = inside & ~certified
+    fall = (inside & ~certified) | (replaced & ~complete)
     if bool(fall.any()):
-        found, _, _ = nearby_modes(g, target[fall], x[fall], R[fall], box=box)
+        found, _, _ = nearby_modes(g, target[fall], x_out[fall], R_out[fall], box=box)
         ambiguous[fall] = ambiguous[fall] | found
     geo = box.contains(mx, mR)
     n_geo = torch.zeros(n, dtype=torch.long).index_add_(0, owner, geo.long())

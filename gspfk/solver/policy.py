@@ -14,9 +14,17 @@ each answer stands, and how a solve is scored against the truth.
   whose scaled ``|det J|`` is below the platform's threshold (its own scale, surveyed once per
   box) is decided by the certified modes: ``ambiguous`` where another mode lies in the workspace,
   and an answer just outside it replaced by the workspace mode nearest to it, where there is one.
-  Every other converged answer keeps its branch, inside or outside the box: that costs nothing
-  beyond the solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix
-  the pose even locally: ambiguous too.
+  Every other converged answer in the workspace keeps its branch: that costs nothing beyond the
+  solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix the pose
+  even locally: ambiguous too.
+* **Outside the workspace** (:func:`_settle_outside`): a converged answer still outside it after all
+  that (the box or the limits), whose legs pass the cheap tests for a pose in the box,
+  is decided by the certified modes too: replaced by the workspace mode nearest to it where there
+  is one (``ambiguous`` where there are two or more). Newton from a poor start can converge to a
+  mode outside while the true pose lies inside (a few in 3000 from random starts on the held-out
+  platforms, ``python -m benchmarks.bench_heldout``); after this step an answer left outside the
+  workspace means that its legs have no feasible pose in it. Poses that truly lie outside pay a
+  certified call (a few ms) for that promise.
 * **Where it stands**: ``in_workspace`` (the box, and the stroke and joint limits where given) and
   ``second_tries`` (restarted, or decided by the certified modes) for every pose.
 * **Scoring** (:func:`success_mask`): converged *and* near the ground truth (Table 5's "< 1 mm and
@@ -103,15 +111,18 @@ def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=Non
     if fresh.numel():
         det[fresh] = scaled_abs_det(g, x[fresh.to(dev)], R[fresh.to(dev)]).cpu().to(det.dtype)
     ambiguous = torch.zeros(n, dtype=torch.bool)
-    _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries)
+    done = _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries)
+    _settle_outside(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries, done)
+    conv = (err < tol_mm).cpu()
     ambiguous |= conv & (det < SINGULAR_DET)
     inside = in_workspace(g, x, R, box, limits)
     return PolicyResult(x, R, err, iters, ambiguous.to(dev), inside.to(dev), tries.to(dev))
 
 
-def _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries) -> None:
+def _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries) -> torch.Tensor:
     """The certified modes decide the uncertain answers (in place). A batch whose ambiguous answers
-    have modes with ``|det J|`` above the survey's threshold raises it for its other answers."""
+    have modes with ``|det J|`` above the survey's threshold raises it for its other answers.
+    Returns the ``(n,)`` mask of the answers decided."""
     near = grown_box(box).contains(x, R).cpu()
     g64 = g.to(dtype=torch.float64, device="cpu")
     threshold = branch_survey(g64, box).det_threshold
@@ -120,21 +131,50 @@ def _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambig
         idx = (conv & near & (det < threshold) & ~done).nonzero().squeeze(-1)
         if idx.numel() == 0:
             break
-        d = idx.to(x.device)
-        r = certified_check(g64, target[d].double().cpu(), x[d].double().cpu(), R[d].double().cpu(), box, limits)
+        r = _certified(g64, target, x, R, idx, box, limits)
         done[idx], tries[idx], ambiguous[idx] = True, True, r.ambiguous
-        rep = r.replaced.nonzero().squeeze(-1)
-        if rep.numel():
-            i = idx[rep].to(x.device)
-            xn, Rn = r.position_mm[rep].to(x), r.rotation[rep].to(R)
-            en = (leg_vectors(g, xn, Rn).lengths_mm - target[i]).abs().amax(-1)
-            ok = en < tol_mm  # (in float32 a mode may not round to tol_mm: the first answer stays)
-            x[i[ok]], R[i[ok]], err[i[ok]] = xn[ok], Rn[ok], en[ok]
-            det[idx[rep][ok.cpu()]] = scaled_abs_det(g, xn[ok], Rn[ok]).cpu().to(det.dtype)
+        _replace(g, target, x, R, err, det, idx, r, tol_mm)
         raised = AMBIGUITY_MARGIN * r.max_ambiguous_det
         if raised <= threshold:
             break
         threshold = raised
+    return done
+
+
+def _settle_outside(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries, done) -> None:
+    """Converged answers still outside the workspace (not yet decided) whose legs may have a
+    pose in the box: the certified modes replace each by the workspace mode nearest to it, where
+    there is one (ambiguous where there are two or more), in place. An answer outside the workspace
+    is thus one whose legs have no (feasible) pose in it: never a wrong branch beside the true one."""
+    idx = (conv & ~in_workspace(g, x, R, box, limits) & ~done).nonzero().squeeze(-1)
+    if idx.numel():
+        low, high = (t.to(target) for t in box_leg_bounds(g, box))
+        t = target[idx.to(x.device)]
+        idx = idx[(reachable(g, t) & ((t >= low) & (t <= high)).all(-1)).cpu()]
+    if idx.numel() == 0:
+        return
+    r = _certified(g.to(dtype=torch.float64, device="cpu"), target, x, R, idx, box, limits)
+    tries[idx] = True
+    ambiguous[idx] = r.ambiguous
+    _replace(g, target, x, R, err, det, idx, r, tol_mm)
+
+
+def _certified(g64, target, x, R, idx, box, limits):
+    d = idx.to(x.device)
+    return certified_check(g64, target[d].double().cpu(), x[d].double().cpu(), R[d].double().cpu(), box, limits)
+
+
+def _replace(g, target, x, R, err, det, idx, r, tol_mm) -> None:
+    """The workspace modes of a :func:`certified_check` replace the answers it says (in place)."""
+    rep = r.replaced.nonzero().squeeze(-1)
+    if rep.numel() == 0:
+        return
+    i = idx[rep].to(x.device)
+    xn, Rn = r.position_mm[rep].to(x), r.rotation[rep].to(R)
+    en = (leg_vectors(g, xn, Rn).lengths_mm - target[i]).abs().amax(-1)
+    ok = en < tol_mm  # (in float32 a mode may not round to tol_mm: the first answer stays)
+    x[i[ok]], R[i[ok]], err[i[ok]] = xn[ok], Rn[ok], en[ok]
+    det[idx[rep][ok.cpu()]] = scaled_abs_det(g, xn[ok], Rn[ok]).cpu().to(det.dtype)
 
 
 def reachable(g, target: torch.Tensor) -> torch.Tensor:

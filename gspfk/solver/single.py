@@ -230,8 +230,8 @@ class SinglePoseSolver:
         if math.isnan(det):  # no step taken
             det = self.scaled_abs_det(sol.position_mm, sol.rotation)
         near = branch.grown_box(self.box).contains_one(sol.position_mm, sol.rotation)
-        if near and det < branch.branch_survey(self._geometry, self.box).det_threshold:
-            self._decide(L, sol)
+        if not sol.in_workspace or (near and det < branch.branch_survey(self._geometry, self.box).det_threshold):
+            self._decide(L, sol)  # (outside the workspace: the workspace mode, where the legs have one)
         else:
             sol.ambiguous = det < SINGULAR_DET
         return sol
@@ -324,8 +324,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
     Returns:
         :class:`SinglePoseSolution`, or ``None`` where the batched solver must decide: not
         converged, far outside the workspace, or a branch that is not certain
-        (:mod:`gspfk.solver.branch`). A converged answer just outside the box with a certain branch
-        is returned here, ``in_workspace`` False, at the cost of one inside it.
+        (:mod:`gspfk.solver.branch`), or outside the workspace (its legs may have a pose inside).
     """
     legs = _legs_array(leg_lengths_mm)
     x_np = x0.detach().double().numpy() if x0 is not None else None
@@ -358,6 +357,8 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
             return None
         sol.in_box = box.contains_one(sol.position_mm, sol.rotation)
         sol.in_workspace = sol.in_box and sol.in_workspace
+        if not sol.in_workspace:  # (the batched policy asks whether the legs have a pose inside)
+            return None
     return sol
 
 
