@@ -18,7 +18,7 @@ including those inside functions):
 
 from . import graph, platforms, rotations
 from .calibration import Calibration, calibrate, calibrate_from_fk
-from .data import DatasetSpec, FKDataset, PoseSample, load_or_make_dataset, make_dataset, sample_poses
+from .data import DatasetSpec, FKDataset, load_or_make_dataset, make_dataset
 from .geometry import GSPGeometry, convert_pivot
 from .graph import graph_geometric_message
 from .ik import (
@@ -32,6 +32,7 @@ from .ik import (
 from .modes.assembly import AssemblyModes, assembly_modes
 from .platform import LimitMargins, Limits, Platform, as_geometry, limit_margins
 from .platforms.file import PlatformFileError, load_platform
+from .sampling import PoseSample, sample_poses
 from .settings import FAST
 from .solver.fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
 from .solver.policy import (  # (documented in gspfk.learning.metrics; core, so no learning stack)

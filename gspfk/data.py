@@ -1,135 +1,59 @@
-"""Pose sampling and the cached FK dataset (section 4.1).
+"""The FK dataset: poses and their leg lengths, on the paper's platform or yours, cached on disk (section 4.1).
 
-Sampling (Table 1, whose one home is :mod:`gspfk.workspace`): x, y, z uniform in
-``+-TABLE1_POSITION_RANGE_MM`` and rx, ry, rz in ``+-TABLE1_ANGLE_RANGE_DEG``, independently,
-Euler convention ``XYZ`` (``R = Rx Ry Rz``, see :mod:`gspfk.rotations`). Poses act
-on the geometry with its own pivot; the paper's dataset uses ``GSPGeometry.paper()``, the literal
-eq. (4) with the pivot at the base origin O_A.
+Poses come from :mod:`gspfk.sampling` (Table 1, a platform's own box, rejection under its limits;
+``sample_poses``, ``check_seed`` and the size caps are importable from here too). Poses act on the
+geometry with its own pivot; the paper's dataset uses ``GSPGeometry.paper()``, the literal eq. (4)
+with the pivot at the base origin O_A. A :class:`~gspfk.platform.Platform` given instead of a
+geometry brings its workspace box and its stroke and joint limits: :func:`make_dataset` then samples
+only poses the machine can reach, and :class:`DatasetSpec` records box and limits beside the hinge
+points (:func:`gspfk.platform.platform_dict` is the plain-data form a checkpoint keeps).
 
 The graph-geometric message of eq. (6) is :func:`gspfk.graph.graph_geometric_message`.
 """
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
-import math
-import numbers
 import os
-import tempfile
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import NamedTuple
 
 import torch
 
+from .files import atomic_write
 from .geometry import GSPGeometry
 from .graph import graph_geometric_message
 from .ik import leg_vectors
-from .rotations import euler_to_matrix
+from .sampling import (  # (importable from here as before; documented in gspfk.sampling)
+    MAX_POSES,  # noqa: F401
+    MAX_SEED,  # noqa: F401
+    MIN_KEPT_FRACTION,  # noqa: F401
+    PoseSample,  # noqa: F401
+    check_count,
+    check_seed,
+    sample_feasible_poses,
+    sample_poses,
+)
 from .settings import cache_dir
 from .workspace import TABLE1_BOX, WorkspaceBox
 
 __all__ = [
-    "MAX_POSES",
-    "MAX_SEED",
-    "MIN_KEPT_FRACTION",
     "CacheMismatchError",
     "DatasetSpec",
     "FKDataset",
-    "PoseSample",
-    "atomic_write",
     "build_dataset",
-    "check_seed",
     "default_cache_dir",
     "load_or_make_dataset",
     "make_dataset",
-    "sample_poses",
 ]
 
 DATASET_FORMAT_VERSION = 1
-#: The most poses one dataset (or one draw of :func:`sample_poses`) may hold: 168 bytes a pose in
-#: float64 and a few times that while it is made, so about 2 GB at most (the paper's set is 500,000).
-MAX_POSES = 10_000_000
-#: Seeds are integers in ``[0, MAX_SEED]`` (NumPy's range; the trainers derive per-epoch seeds
-#: from them, which must stay inside torch's 64 bits).
-MAX_SEED = 2**32 - 1
-
-
-def check_seed(seed, name: str = "seed") -> int:
-    """``seed`` as an ``int``, or a one-line error naming ``name``.
-
-    Raises:
-        TypeError: not an integer (a float such as 1.7, a string, a bool).
-        ValueError: outside ``[0, MAX_SEED]``.
-    """
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise TypeError(f"{name} must be an integer in [0, {MAX_SEED}], got {type(seed).__name__} {seed!r:.40}")
-    if not 0 <= seed <= MAX_SEED:
-        raise ValueError(f"{name} must be an integer in [0, {MAX_SEED}] (2**32 - 1), got {seed}")
-    return int(seed)
-
-
-def _check_count(n, name: str = "n") -> int:
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not 0 <= n <= MAX_POSES:
-        raise ValueError(f"{name} must be an integer in [0, {MAX_POSES:,}] (gspfk.data.MAX_POSES), got {n!r:.40}")
-    return int(n)
 
 
 class CacheMismatchError(ValueError):
     """A cached dataset does not match the parameters asked for, or fails its checksum."""
-
-
-# ---------------------------------------------------------------------------- sampling
-class PoseSample(NamedTuple):
-    """Poses drawn by :func:`sample_poses`: ``position_mm (n, 3)``, ``euler_rad (n, 3)`` (XYZ) and
-    ``rotation (n, 3, 3)``."""
-
-    position_mm: torch.Tensor
-    euler_rad: torch.Tensor
-    rotation: torch.Tensor
-
-
-def sample_poses(
-    n: int,
-    *,
-    generator: torch.Generator | None = None,
-    position_range_mm: float = TABLE1_BOX.position_range_mm,
-    angle_range_deg: float = TABLE1_BOX.angle_range_deg,
-    dtype=torch.float64,
-    box: WorkspaceBox | None = None,
-) -> PoseSample:
-    """``n`` poses uniform in the Table 1 box (each coordinate independently), or in ``box``.
-
-    Args:
-        n: number of poses, in ``[0, MAX_POSES]``.
-        generator: the ``torch.Generator`` to draw from (seed it for reproducible poses).
-        position_range_mm: x, y, z uniform in ``[-r, r]`` mm (finite, >= 0; Table 1 by default).
-        angle_range_deg: rx, ry, rz uniform in ``[-r, r]`` deg (finite, >= 0; Table 1 by
-            default), convention XYZ.
-        dtype: dtype of the returned tensors (drawn in float64 either way).
-        box: a :class:`gspfk.workspace.WorkspaceBox` (per-axis bounds, a platform's workspace) to draw
-            from instead of the two ranges; Table 1's box draws the same bits as the ranges.
-
-    Returns:
-        :class:`PoseSample` ``(position_mm (n, 3), euler_rad (n, 3), rotation (n, 3, 3))``.
-    """
-    n = _check_count(n)
-    if generator is not None and not isinstance(generator, torch.Generator):
-        kind = f"{type(generator).__module__}.{type(generator).__qualname__}"
-        raise TypeError(f"generator must be a torch.Generator or None, got {kind}")
-    for name, r in (("position_range_mm", position_range_mm), ("angle_range_deg", angle_range_deg)):
-        if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r) and r >= 0):
-            raise ValueError(f"{name} must be a finite number >= 0, got {r!r}")
-    u = torch.rand(n, 6, generator=generator, dtype=torch.float64)
-    if box is not None:
-        pos, eul = box.map_unit(u)
-        return PoseSample(pos.to(dtype), eul.to(dtype), euler_to_matrix(eul).to(dtype))
-    pos = (2 * u[:, :3] - 1) * position_range_mm
-    eul = (2 * u[:, 3:] - 1) * math.radians(angle_range_deg)
-    return PoseSample(pos.to(dtype), eul.to(dtype), euler_to_matrix(eul).to(dtype))
 
 
 @dataclass
@@ -166,51 +90,47 @@ class FKDataset:
         return f"FKDataset(n={len(self)}, dtype={self.position_mm.dtype})"
 
 
-#: :func:`make_dataset` with ``keep`` gives up when fewer than this fraction of the poses it drew are kept.
-MIN_KEPT_FRACTION = 1e-3
-
-
-def make_dataset(geom: GSPGeometry, n: int, seed: int = 0, *, keep=None, **ranges) -> FKDataset:
-    """Sample ``n`` Table 1 poses (or poses of ``box=``, see :func:`sample_poses`) with
+def make_dataset(geom, n: int, seed: int = 0, *, keep=None, **ranges) -> FKDataset:
+    """Sample ``n`` Table 1 poses (or poses of ``box=``, see :func:`gspfk.sampling.sample_poses`) with
     ``torch.Generator().manual_seed(seed)`` and compute their leg lengths by IK in float64. Same
     seed, same bytes (``seed``: :func:`check_seed`).
 
-    ``keep``: a function ``keep(position_mm (m, 3), rotation (m, 3, 3)) -> (m,) bool`` (a platform's
-    stroke and joint limits, :meth:`gspfk.platform.LimitMargins.feasible`); poses it rejects are
-    drawn again, from the same generator, until ``n`` are kept (rejection sampling: the poses are
-    uniform in the part of the box that ``keep`` accepts).
+    ``geom``: a :class:`~gspfk.geometry.GSPGeometry`, or a :class:`~gspfk.platform.Platform`, whose
+    workspace is then the box (unless ``ranges`` say otherwise) and whose limits the ``keep`` test
+    (unless one is given). ``keep``: a function ``keep(position_mm (m, 3), rotation (m, 3, 3)) -> (m,)
+    bool`` (a platform's stroke and joint limits, :meth:`gspfk.platform.LimitMargins.feasible`);
+    poses it rejects are drawn again, from the same generator, until ``n`` are kept (rejection
+    sampling, :func:`gspfk.sampling.sample_feasible_poses`: uniform in the part of the box that
+    ``keep`` accepts).
 
     Raises:
         ValueError: ``keep`` accepts fewer than :data:`MIN_KEPT_FRACTION` of the poses drawn (the box
             lies almost wholly outside the limits).
     """
+    from .platform import Platform
+
     gen = torch.Generator().manual_seed(check_seed(seed))
+    if isinstance(geom, Platform):
+        if not ranges:
+            ranges = {"box": geom.workspace}
+        if keep is None and geom.limits is not None:
+            keep = _feasible(geom)
+        geom = geom.geometry
+    if not isinstance(geom, GSPGeometry):
+        raise TypeError(f"geom must be a GSPGeometry or a gspfk.platform.Platform, got {type(geom).__name__}")
     if keep is None:
         pos, eul, R = sample_poses(n, generator=gen, **ranges)
     else:
-        pos, eul, R = _rejection_sample(n, gen, keep, ranges)
+        pos, eul, R = sample_feasible_poses(n, gen, keep, **ranges)
     g = geom.to(dtype=torch.float64, device="cpu")
     return FKDataset(pos, eul, R, leg_vectors(g, pos, R).lengths_mm)
 
 
-def _rejection_sample(n: int, gen: torch.Generator, keep, ranges: dict) -> PoseSample:
-    n = _check_count(n)
-    parts, kept, drawn = [sample_poses(0, generator=gen, **ranges)], 0, 0
-    while kept < n:
-        chunk = max(4096, 2 * (n - kept))
-        s = sample_poses(chunk, generator=gen, **ranges)
-        mask = torch.as_tensor(keep(s.position_mm, s.rotation), dtype=torch.bool)
-        if mask.shape != (chunk,):
-            raise ValueError(f"keep must return a ({chunk},) bool mask, got shape {tuple(mask.shape)}")
-        drawn += chunk
-        kept += int(mask.sum())
-        parts.append(PoseSample(*(t[mask] for t in s)))
-        if kept < n and kept < MIN_KEPT_FRACTION * drawn:
-            raise ValueError(
-                f"keep accepted {kept:,} of {drawn:,} poses drawn (fewer than {MIN_KEPT_FRACTION:g}): the box lies "
-                "almost wholly outside the limits; shrink the workspace or widen the limits"
-            )
-    return PoseSample(*(torch.cat(ts)[:n] for ts in zip(*parts, strict=True)))
+def _feasible(platform):
+    def keep(position_mm, rotation):
+        return platform.margins(position_mm, rotation).feasible
+
+    return keep
 
 
 # ---------------------------------------------------------------------------- cache
@@ -219,7 +139,10 @@ class DatasetSpec:
     """Everything that determines a dataset's bytes; stored beside it in the cache.
 
     Defaults are the paper's: 500,000 poses, 8:2 train/test split (section 4.1), Table 1 ranges,
-    Table 2 geometry with the erratum and the literal eq. (4) pivot.
+    Table 2 geometry with the erratum and the literal eq. (4) pivot. A platform's dataset
+    (:meth:`for_platform`) sets ``workspace`` (six ``[lo, hi]``, replacing the two ranges) and
+    ``limits`` (the fields of :class:`~gspfk.platform.Limits`, or ``None``): its poses are uniform in
+    the part of the box the limits allow. Both are left out of :meth:`as_dict` (and the key) when unset.
     """
 
     n: int = 500_000
@@ -229,13 +152,38 @@ class DatasetSpec:
     angle_range_deg: float = TABLE1_BOX.angle_range_deg
     geometry: dict = field(default_factory=lambda: GSPGeometry.paper().as_dict())
     version: int = DATASET_FORMAT_VERSION
+    workspace: dict | None = None
+    limits: dict | None = None
 
     def __post_init__(self) -> None:
-        _check_count(self.n, "n")
+        check_count(self.n, "n")
         check_seed(self.seed)
+        if self.limits is not None and self.workspace is None:
+            raise ValueError("limits need a workspace: use DatasetSpec.for_platform(platform, ...)")
+
+    @classmethod
+    def for_platform(cls, platform, n: int, seed: int = 0, train_fraction: float = 0.8) -> DatasetSpec:
+        """The spec of ``n`` poses of a :class:`~gspfk.platform.Platform`: its geometry, its workspace
+        box, its limits."""
+        from .platform import platform_dict
+
+        d = platform_dict(platform)
+        return cls(n=n, seed=seed, train_fraction=train_fraction, geometry=d["geometry"],
+                   workspace=d["workspace"], limits=d["limits"])  # fmt: skip
+
+    def platform(self):
+        """The :class:`~gspfk.platform.Platform` the poses are drawn on (named ``"dataset"``; the
+        Table 1 ranges as its box where ``workspace`` is unset)."""
+        from .platform import platform_from_dict
+
+        r_mm, r_deg = self.position_range_mm, self.angle_range_deg
+        box = self.workspace or WorkspaceBox(r_mm, r_deg).as_dict()
+        return platform_from_dict({"name": "dataset", "geometry": self.geometry, "workspace": box,
+                                   "limits": self.limits})  # fmt: skip
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        return {k: v for k, v in d.items() if v is not None or k not in ("workspace", "limits")}
 
     def key(self) -> str:
         return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()[:16]
@@ -248,100 +196,6 @@ class DatasetSpec:
 def default_cache_dir() -> Path:
     """``$GSPFK_CACHE`` or ``~/.cache/gspfk`` (:func:`gspfk.settings.cache_dir`)."""
     return cache_dir()
-
-
-class _TempFile:
-    """The binary file :func:`atomic_write` hands its writer; ``write_text`` and ``write_bytes`` too,
-    so a writer written for a ``Path`` (``lambda p: p.write_text(s)``) writes through it."""
-
-    def __init__(self, f):
-        self._f = f
-
-    def __getattr__(self, name):
-        return getattr(self._f, name)
-
-    def write(self, data) -> int:
-        return self._f.write(data)
-
-    def write_bytes(self, data: bytes) -> int:
-        return self._f.write(data)
-
-    def write_text(self, text: str, encoding: str = "utf-8") -> int:
-        return self._f.write(text.encode(encoding))
-
-
-def atomic_write(path, content) -> None:
-    """Write ``path`` atomically: ``content`` (a ``str``, written as UTF-8, ``bytes``, or a function
-    ``write(f)`` of a binary file object) goes to a new temporary file beside ``path``, which is
-    flushed to disk and then renamed onto ``path``. Readers never see a half-written file, an
-    interrupt leaves the previous version intact, and the temporary file is made with ``O_EXCL``
-    under an unpredictable name (``tempfile.mkstemp``), so a link planted beside ``path`` is never
-    followed. The one writer of gspfk's caches, checkpoints, weights, reports and records.
-
-    Raises:
-        OSError: the file cannot be written; a full disk reads "No space left on device: PATH".
-    """
-    path = Path(os.fspath(path))
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    tmp = Path(name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            if isinstance(content, str):
-                f.write(content.encode("utf-8"))
-            elif isinstance(content, (bytes, bytearray, memoryview)):
-                f.write(content)
-            else:
-                content(_TempFile(f))
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0o600 would hide a shared cache from its other users
-        os.replace(tmp, path)
-    except BaseException as e:  # a failed or interrupted write leaves no temporary file behind
-        tmp.unlink(missing_ok=True)
-        if _disk_full(e, path):
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path)) from None
-        raise
-    _fsync_folder(path.parent)
-
-
-def _umask() -> int:
-    """The process's umask, read without changing it where Linux says it (``/proc/self/status``)."""
-    try:
-        with open("/proc/self/status") as f:
-            return next(int(ln.split()[1], 8) for ln in f if ln.startswith("Umask:"))
-    except (OSError, StopIteration, ValueError, IndexError):
-        mask = os.umask(0o022)
-        os.umask(mask)
-        return mask
-
-
-def _disk_full(e: BaseException, path: Path) -> bool:
-    """Whether a failed write ran out of space: ENOSPC, or torch's "unexpected pos" (its zip writer's
-    report of a short write) on a disk that is now full."""
-    if isinstance(e, OSError):
-        return e.errno in (errno.ENOSPC, errno.EDQUOT)
-    if isinstance(e, RuntimeError) and "unexpected pos" in str(e):
-        import shutil
-
-        try:
-            return shutil.disk_usage(path.parent).free < 1 << 20
-        except OSError:
-            return False
-    return False
-
-
-def _fsync_folder(folder: Path) -> None:
-    """Flush the rename itself (the folder's entry) to disk, where the platform allows it."""
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def _checksum(tensors) -> str:
@@ -360,11 +214,13 @@ def build_dataset(spec: DatasetSpec | None = None, progress: bool = False) -> tu
     spec = spec or DatasetSpec()
     t0 = time.perf_counter()
     if progress:
-        print(f"generating {spec.n:,} Table 1 poses and their leg lengths ...", end="", file=sys.stderr, flush=True)
-    geom = GSPGeometry.from_dict(spec.geometry)
-    ds = make_dataset(
-        geom, spec.n, spec.seed, position_range_mm=spec.position_range_mm, angle_range_deg=spec.angle_range_deg
-    )
+        where = "Table 1" if spec.workspace is None else "platform"
+        print(f"generating {spec.n:,} {where} poses and their leg lengths ...", end="", file=sys.stderr, flush=True)
+    if spec.workspace is None:
+        ranges = dict(position_range_mm=spec.position_range_mm, angle_range_deg=spec.angle_range_deg)
+        ds = make_dataset(GSPGeometry.from_dict(spec.geometry), spec.n, spec.seed, **ranges)
+    else:  # a platform's: its box, rejection under its limits
+        ds = make_dataset(spec.platform(), spec.n, spec.seed)
     # Poses are i.i.d., but the split is a seeded permutation anyway so that a subset of the
     # training set is never correlated with the test set's sampling order.
     perm = torch.randperm(spec.n, generator=torch.Generator().manual_seed(int(spec.seed) + 1))

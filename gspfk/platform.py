@@ -38,13 +38,13 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import torch
 
-from .data import atomic_write
+from .files import atomic_write
 from .geometry import GSPGeometry
 from .ik import as_rotation_matrix, check_position, leg_vectors
 from .workspace import TABLE1_BOX, WorkspaceBox
@@ -57,6 +57,8 @@ __all__ = [
     "Platform",
     "as_geometry",
     "limit_margins",
+    "platform_dict",
+    "platform_from_dict",
 ]
 
 #: The version of the file format this gspfk reads and writes.
@@ -237,7 +239,8 @@ class Platform:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip() or not self.name.isprintable():
             raise ValueError(
-                f"name: must be a non-empty one-line string (printable: no tab, newline or control character), got {self.name!r}"
+                "name: must be a non-empty one-line string (printable: no tab, newline or control character), "
+                f"got {self.name!r}"
             )
         for f, cls, what in (("geometry", GSPGeometry, "GSPGeometry"), ("workspace", WorkspaceBox, "WorkspaceBox"),
                              ("limits", (Limits, type(None)), "Limits or None")):  # fmt: skip
@@ -327,3 +330,36 @@ def as_geometry(geom_or_platform, box: WorkspaceBox | None = TABLE1_BOX, limits:
         p = geom_or_platform
         return p.geometry, (p.workspace if box is TABLE1_BOX else box), (p.limits if limits is None else limits)
     return geom_or_platform, box, limits
+
+
+# ---------------------------------------------------------------------------- one platform as plain data
+def platform_dict(platform: Platform) -> dict:
+    """A :class:`Platform` as plain data (lists, floats, ``None``): ``name``, ``geometry``
+    (:meth:`GSPGeometry.as_dict`), ``workspace`` (six ``[lo, hi]``) and ``limits`` (``None``, or each
+    field of :class:`Limits` as lists). JSON- and checkpoint-safe (a dataset spec, a training config
+    and a weights file keep it); :func:`platform_from_dict` inverts it exactly."""
+    if not isinstance(platform, Platform):
+        raise TypeError(f"platform must be a gspfk.platform.Platform, got {type(platform).__name__}")
+    lim = platform.limits
+    limits = None if lim is None else {k: _plain(v) for k, v in asdict(lim).items()}
+    workspace = {k: [float(lo), float(hi)] for k, (lo, hi) in platform.workspace.as_dict().items()}
+    return {"name": platform.name, "geometry": platform.geometry.as_dict(), "workspace": workspace, "limits": limits}
+
+
+def _plain(v):
+    return [_plain(x) for x in v] if isinstance(v, (list, tuple)) else v
+
+
+def platform_from_dict(d: dict) -> Platform:
+    """The :class:`Platform` of :func:`platform_dict` (a ``ValueError`` naming the key that is missing
+    or wrong)."""
+    if not isinstance(d, dict) or sorted(d) != ["geometry", "limits", "name", "workspace"]:
+        keys = sorted(d) if isinstance(d, dict) else type(d).__name__
+        raise ValueError(f"platform must be a dict with keys geometry, limits, name, workspace, got {keys}")
+    try:
+        limits = None if d["limits"] is None else Limits(**d["limits"])
+        return Platform(
+            d["name"], GSPGeometry.from_dict(d["geometry"]), WorkspaceBox.from_bounds(d["workspace"]), limits
+        )
+    except (TypeError, KeyError) as e:
+        raise ValueError(f"platform: {e}") from None

@@ -24,6 +24,7 @@ PKG = Path(__file__).resolve().parents[1] / "gspfk"
 
 LAYER = {
     **dict.fromkeys(["geometry", "rotations", "ik", "workspace", "graph", "settings", "data", "version"], 0),
+    **dict.fromkeys(["sampling", "files"], 0),
     **dict.fromkeys(["platform", "platforms", "newton"], 0),
     "modes": 1,
     "solver": 2,

@@ -24,7 +24,8 @@ from typing import NamedTuple
 
 import torch
 
-from ..data import MAX_POSES, atomic_write
+from ..data import MAX_POSES
+from ..files import atomic_write
 from ..rotations import matrix_to_quaternion, quaternion_to_matrix
 
 __all__ = [

@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import torch
 
-from ..data import atomic_write
+from ..files import atomic_write
 from ..geometry import GSPGeometry
 from ..nn.base import PoseRegressor
 from ..nn.models import MODEL_NAMES, build_model

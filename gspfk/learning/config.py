@@ -18,6 +18,7 @@ from ..data import MAX_POSES, DatasetSpec, check_seed
 from ..geometry import GSPGeometry
 from ..nn.losses import DEFAULT_BETA
 from ..nn.models import TINY_KWARGS, model_family, model_spec
+from ..platform import Platform
 from .optim import MuonWithAdamW, muon_parameter_groups
 
 __all__ = [
@@ -112,6 +113,11 @@ class TrainConfig:
 
     ``n_total`` poses are generated (train/test 8:2, section 4.1); ``n_train`` (default: all of the
     training split) are used for training and ``n_eval`` test poses for the per-epoch metrics.
+
+    ``platform``: ``None`` (the paper's platform with ``pivot``, Table 1 poses) or the platform to
+    learn, a :class:`~gspfk.platform.Platform` (stored as :func:`gspfk.platform.platform_dict`,
+    plain data): the model is built on its geometry and its poses are drawn from its own workspace
+    box within its stroke and joint limits (:meth:`gspfk.data.DatasetSpec.for_platform`).
     """
 
     model: str = "gct-fkp"
@@ -139,8 +145,16 @@ class TrainConfig:
     #: ``w_ema <- d w_ema + (1 - d) w``; evaluation, the checkpoint's weights and the returned model
     #: are the average. ``None``: no averaging.
     ema_decay: float | None = None
+    platform: dict | None = None
 
     def __post_init__(self) -> None:
+        if self.platform is not None:
+            from ..platform import platform_dict, platform_from_dict
+
+            p = self.platform if isinstance(self.platform, Platform) else platform_from_dict(self.platform)
+            self.platform = platform_dict(p)  # (plain data: a checkpoint and a weights JSON carry it)
+            if self.pivot != "base":
+                raise ValueError(f"pivot applies to the paper's platform; a platform sets its own, got {self.pivot!r}")
         if model_spec(self.model).conditioned:  # (raises ValueError for an unknown model)
             raise ValueError(
                 f"{self.model!r} is conditioned on the platform and trains on many platforms: "
@@ -187,7 +201,17 @@ class TrainConfig:
             overrides["model_kwargs"] = dict(TINY_KWARGS[model_family(overrides.get("model", cls.model))])
         return cls(**{**PRESETS[name], **overrides})
 
+    def get_platform(self) -> Platform:
+        """The platform learned: ``platform``'s, or the paper's (Table 2 with ``pivot``, Table 1, no limits)."""
+        if self.platform is None:
+            return Platform("paper", GSPGeometry.paper(pivot=self.pivot))
+        from ..platform import platform_from_dict
+
+        return platform_from_dict(self.platform)
+
     def dataset_spec(self) -> DatasetSpec:
+        if self.platform is not None:
+            return DatasetSpec.for_platform(self.get_platform(), self.n_total, self.data_seed)
         return DatasetSpec(n=self.n_total, seed=self.data_seed, geometry=GSPGeometry.paper(pivot=self.pivot).as_dict())
 
     def as_dict(self) -> dict:

@@ -20,8 +20,7 @@ from pathlib import Path
 import torch
 from tqdm.auto import tqdm
 
-from ..data import MAX_POSES, DatasetSpec, check_seed, load_or_make_dataset, make_dataset
-from ..geometry import GSPGeometry
+from ..data import load_or_make_dataset
 from ..nn.base import PoseRegressor
 from ..nn.models import build_model
 from ..settings import flush_denormal, intra_op_threads
@@ -30,13 +29,13 @@ from .checkpoint import (
     CheckpointMismatchError,
     LoadedCheckpoint,  # noqa: F401 (re-exported: importable from gspfk.learning.train as before)
     config_diff,
-    load_checkpoint,
-    load_weights,
+    load_checkpoint,  # noqa: F401 (importable from here as before)
     read_checkpoint,
     write_checkpoint,
     write_metrics_csv,
 )
 from .config import OPTIMIZERS, PRESETS, SCHEDULES, TrainConfig  # noqa: F401 (importable from here)
+from .evaluation import evaluate  # (documented in gspfk.learning.evaluation; importable from here as before)
 from .lock import folder_lock
 from .metrics import pose_metrics
 
@@ -293,7 +292,7 @@ def _save(run: _Run, ckpt_path: Path | None, csv_path: Path | None, geom, epoch:
 def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_dir) -> TrainResult:
     rank, world, device = _distributed(resolve_device(config.device))
     dtype = getattr(torch, config.dtype)
-    geom = GSPGeometry.paper(pivot=config.pivot)
+    geom = config.get_platform().geometry
     torch.manual_seed(config.seed)
     model: PoseRegressor = build_model(config.model, geom, **config.model_kwargs).to(dtype=dtype, device=device)
     opt = config.make_optimizer(model)
@@ -339,45 +338,3 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
     bar.close()
     run.evaluated.eval()
     return TrainResult(run.evaluated, run.history, ckpt_path, rank)
-
-
-def evaluate(checkpoint, n_test: int | None = None, seed: int | None = None, cache_dir=None) -> dict:
-    """Table 3 / Table 4 metrics (:func:`gspfk.learning.metrics.pose_metrics`) of a checkpoint or weights.
-
-    Args:
-        checkpoint: path of a ``checkpoint.pt`` (or a run directory holding one), or of a
-            ``.safetensors`` weights file (shipped or :func:`gspfk.learning.weights.save_pretrained`'s), which
-            has no test split: ``seed`` is then required.
-        n_test: number of test poses (default: the whole test split, or 10,000 fresh poses).
-        seed: if given, evaluate on ``n_test`` fresh Table 1 poses drawn with this seed instead of
-            the checkpoint's own test split.
-        cache_dir: dataset cache directory.
-
-    Returns:
-        The metrics dict plus ``model`` and ``epoch`` (``None`` for weights files).
-    """
-    if n_test is not None and not (isinstance(n_test, int) and 1 <= n_test <= MAX_POSES):
-        raise ValueError(f"n_test must be an integer in [1, {MAX_POSES:,}] (gspfk.data.MAX_POSES), got {n_test!r}")
-    seed = None if seed is None else check_seed(seed)
-    path = Path(os.fspath(checkpoint))
-    if path.is_dir() and (path / "checkpoint.pt").is_file():
-        path = path / "checkpoint.pt"
-    if path.suffix == ".safetensors":
-        if seed is None:
-            raise ValueError(f"{path} holds weights without a test split: give a seed for fresh test poses")
-        model = load_weights(path)
-        geom, name, epoch = model.geometry, model.registry_name, None
-    else:
-        model, ckpt = load_checkpoint(path)
-        geom, name, epoch = GSPGeometry.from_dict(ckpt["geometry"]), ckpt["train_config"]["model"], ckpt["epoch"]
-    if seed is not None:
-        test = make_dataset(geom, n_test or 10_000, seed=seed)
-    else:
-        _, test = load_or_make_dataset(DatasetSpec(**ckpt["dataset_spec"]), cache_dir)
-        if n_test is not None:
-            test = test[:n_test]
-    position_mm, rotation = model.predict(test.leg_lengths_mm, batch_size=4000)
-    m = pose_metrics(position_mm, rotation, test.position_mm, test.rotation)
-    m["model"] = name
-    m["epoch"] = epoch
-    return m

@@ -351,19 +351,26 @@ def assembly_modes(
     out = _modes_batched(g, legs, x[sure], R[sure], owner[sure], B, box)
     bad = (~complete).nonzero().flatten()
     if bad.numel():  # uncertified sets: the search's modes join the homotopy's
-        ex = extra_starts
-        if ex is not None and ex[0].dim() == 3:
-            ex = (ex[0][bad], ex[1][bad])
-        sx, sR, sok, sown = _search(g, legs[bad], n_starts, float(position_spread_mm), tol_mm, gen, ex)
-        for k, b in enumerate(bad.tolist()):
-            mine, theirs = owner == b, sown == k
-            cx, cR = torch.cat([x[mine], sx[theirs]]), torch.cat([R[mine], sR[theirs]])
-            cok = torch.cat([ok[mine], sok[theirs]])
-            out[b] = _modes_from_candidates(g, legs[b], cx, cR, cok, box)
+        search = (n_starts, float(position_spread_mm), tol_mm, gen, extra_starts)
+        _join_search(out, g, legs, bad, (x, R, ok, owner), search, box)
     for b, m in enumerate(out):
         m.complete, m.n_complex = bool(complete[b]), int(n_complex[b])
     out = _home_side_and_limits(_within_tol(out, tol_mm), g, limits)
     return out[0] if single else out
+
+
+def _join_search(out: list, g: GSPGeometry, legs, bad, tracked, search, box) -> None:
+    """The random search's modes join the homotopy's for the uncertified sets ``bad`` (in place)."""
+    x, R, ok, owner = tracked
+    n_starts, spread_mm, tol_mm, gen, ex = search
+    if ex is not None and ex[0].dim() == 3:
+        ex = (ex[0][bad], ex[1][bad])
+    sx, sR, sok, sown = _search(g, legs[bad], n_starts, spread_mm, tol_mm, gen, ex)
+    for k, b in enumerate(bad.tolist()):
+        mine, theirs = owner == b, sown == k
+        cx, cR = torch.cat([x[mine], sx[theirs]]), torch.cat([R[mine], sR[theirs]])
+        cok = torch.cat([ok[mine], sok[theirs]])
+        out[b] = _modes_from_candidates(g, legs[b], cx, cR, cok, box)
 
 
 def _home_side_and_limits(out: list[AssemblyModes], g: GSPGeometry, limits) -> list[AssemblyModes]:

@@ -1,5 +1,6 @@
 r"""The constant-orientation workspace of a platform: where it reaches, where it is singular, how
-many assembly modes its legs admit there (no plotting here; :mod:`gspfk.viz.workspace_plots` draws it and writes its report).
+many assembly modes its legs admit there (no plotting here; :mod:`gspfk.viz.workspace_plots` draws it
+and writes its report).
 
 Fix the orientation :math:`R` (Euler XYZ angles, :mod:`gspfk.rotations`) and lay a grid of
 positions :math:`x` with one step :math:`h` on all three axes, home (:math:`x = 0`) on a node. At

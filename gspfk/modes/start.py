@@ -132,7 +132,7 @@ def write_start_file(path: Path = START_FILE, seed: int = _START_SEED) -> Path:
         "seed": seed,
         **{k: {"shape": list(np.shape(s[k])), "re_im": _to_json(s[k])} for k in ("params", "patch", "solutions")},
     }
-    from ..data import atomic_write
+    from ..files import atomic_write
 
     atomic_write(path, json.dumps(info) + "\n")
     return path

@@ -29,11 +29,20 @@ from typing import NamedTuple
 
 import torch
 
-from ..data import atomic_write, check_seed
+from ..data import check_seed
+from ..files import atomic_write
+from ..platform import platform_dict, platform_from_dict  # noqa: F401 (importable from here too)
 from ..settings import cache_dir as default_cache_dir
 from .family import REGIMES, PlatformDataset, make_platform_dataset, sample_platforms
 
-__all__ = ["PlatformSplitSpec", "PlatformSplits", "load_or_make_platform_splits", "make_platform_splits"]
+__all__ = [
+    "PlatformSplitSpec",
+    "PlatformSplits",
+    "load_or_make_platform_splits",
+    "make_platform_splits",
+    "platform_dict",
+    "platform_from_dict",
+]
 
 _SPLITS = ("train", "val", "test")
 _FIELDS = PlatformDataset._fields

@@ -21,9 +21,8 @@ Resuming: every finished step is saved in ``DIR/steps/*.json`` and every trainin
 each epoch in ``DIR/runs/``; the same command after an interrupt picks up where it stopped. A saved
 step is reused only when its key matches: the preset, the package version, and the sha256 of the
 shipped weights it used (or the run's training configuration); otherwise it runs again, and a
-training run written by another version starts afresh. The
-report (``DIR/report.md``, ``DIR/report.html``, ``DIR/fig6.png``, ``fig7.png``, ``fig8.png``) is
-rewritten from the saved steps at the end of every run.
+training run written by another version starts afresh. The report (``DIR/report.md``, ``report.html``,
+``fig6.png``, ``fig7.png``, ``fig8.png``) is rewritten from the saved steps at the end of every run.
 """
 
 from __future__ import annotations
@@ -33,7 +32,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..data import atomic_write, make_dataset
+from ..data import make_dataset
+from ..files import atomic_write
 from ..geometry import GSPGeometry
 from ..learning.checkpoint import read_checkpoint
 from ..learning.train import TrainConfig, steps_per_epoch, train
