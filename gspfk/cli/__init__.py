@@ -1,7 +1,9 @@
-"""Command line: ``gspfk reproduce``, ``train``, ``evaluate``, ``solve`` (also ``python -m gspfk``).
+"""Command line: ``gspfk reproduce``, ``train``, ``evaluate``, ``solve``, ``modes``, ``platform``,
+``workspace``, ``calibrate`` and ``export`` (also ``python -m gspfk``).
 
 Every failure is one line on stderr, ``gspfk COMMAND: error: ...``, never a traceback: exit status 2
-for a bad argument, file or model, 1 for a solve that found no pose or an unexpected error, 130 after
+for a bad argument, file or model, 1 for a solve that found no pose, a calibration
+that the measurements do not determine, or an unexpected error, 130 after
 Ctrl-C, 141 when the reader of stdout left before the command was done.
 """
 
@@ -11,17 +13,20 @@ import argparse
 import sys
 
 from ..version import __version__
-from . import learning_cmds, platform_cmds, reproduce_cmd, solve_cmd
+from . import calibrate_cmd, export_cmd, learning_cmds, platform_cmds, reproduce_cmd, solve_cmd, workspace_cmd
 from .common import silence_stdout
 
 #: The command modules, in the order ``gspfk --help`` lists them; each has ``add(subparsers)``,
 #: which adds its commands and sets ``func`` to the function that runs one.
-COMMANDS = (reproduce_cmd, learning_cmds, solve_cmd, platform_cmds)
+COMMANDS = (reproduce_cmd, learning_cmds, solve_cmd, platform_cmds, workspace_cmd, calibrate_cmd, export_cmd)
 
 DESCRIPTION = (
     "gspfk: exact and learned forward kinematics of the 6-UCU Gough-Stewart platform, and the "
     "reproduction of GCT-FKP. Commands: reproduce (the paper's tables and figures beside ours), train, "
-    "evaluate (a checkpoint, weights file or shipped name) and solve (FK of six leg lengths). "
+    "evaluate (a checkpoint, weights file or shipped name), solve (FK of six leg lengths), modes (every "
+    "assembly mode), platform (check a platform file), workspace (map it), calibrate (hinge points from "
+    "measurements) and export (URDF or MJCF); each of these takes --platform FILE (a platform file; "
+    "the paper's platform without it). "
     "'gspfk COMMAND --help' describes each."
 )
 

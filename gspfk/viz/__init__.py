@@ -1,5 +1,6 @@
 """Plots (matplotlib, :mod:`gspfk.viz.plots`), meshcat 3D scenes (:mod:`gspfk.viz.scenes`) and
-workspace maps (:mod:`gspfk.viz.workspace_plots`) of the platform, under one name: ``gspfk.viz.plot_platform``, ``gspfk.viz.meshcat_static_html``, ...
+workspace maps (:mod:`gspfk.viz.workspace_plots`) of the platform, under one name:
+``gspfk.viz.plot_platform``, ``gspfk.viz.meshcat_static_html``, ...
 
 matplotlib is imported inside each function and never selects a backend itself: under
 ``MPLBACKEND=Agg`` (set by the test configuration) nothing needs a display. meshcat is optional

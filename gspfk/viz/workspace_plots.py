@@ -16,6 +16,7 @@ from pathlib import Path
 
 import torch
 
+from ..files import atomic_write
 from ..modes.reach import WorkspaceMap, workspace_map
 
 __all__ = ["SECTIONS", "plot_workspace_map", "write_workspace_report"]
@@ -123,5 +124,15 @@ def write_workspace_report(platform, out_dir, orientation=None, **kwargs) -> dic
         files.append(path.name)
     summary = dict(wm.summary)
     summary["files"] = [*files, "summary.json"]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True) + "\n")
+    summary = _plain(summary)
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary
+
+
+def _plain(v):
+    """``v`` with every NaN or infinite float replaced by ``None``: ``summary.json`` is strict JSON."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return None if isinstance(v, float) and not math.isfinite(v) else v
