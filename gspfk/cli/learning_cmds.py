@@ -8,6 +8,7 @@ import os
 from ..data import MAX_POSES
 from ..learning.config import MAX_LR
 from .common import count, folder, number, out, seed, threads_option
+from .platform_cmds import platform_from, platform_option
 
 #: where the size caps live, for the usage errors
 _POSES = " (gspfk.data.MAX_POSES)"
@@ -36,6 +37,8 @@ def _train(args) -> int:
         device=args.device,
         beta=args.beta,
     )
+    if args.platform is not None:  # its own box and limits (the paper's Table 1 without --platform)
+        overrides["platform"] = platform_from(args)
     config = TrainConfig.preset(args.preset, model=args.model, **overrides)
     result = train(
         config, args.out, resume=not args.no_resume, progress=not args.quiet, cache_dir=args.cache_dir,
@@ -66,7 +69,8 @@ def _evaluate(args) -> int:
         target = PRETRAINED_DIR / f"{resolve_pretrained(target)}.safetensors"
     if str(target).endswith(".safetensors") and seed is None:
         seed = TEST_SEED  # weights carry no test split: fresh poses of the paper's test seed
-    m = evaluate(target, n_test=args.n_test, seed=seed, cache_dir=args.cache_dir)
+    platform = None if args.platform is None else platform_from(args)
+    m = evaluate(target, n_test=args.n_test, seed=seed, cache_dir=args.cache_dir, platform=platform)
     if args.json:
         out(json.dumps(m, indent=2))
     else:
@@ -120,6 +124,7 @@ def _add_train(sub) -> None:
     t.add_argument("--cache-dir", type=folder, help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     t.add_argument("--no-resume", action="store_true", help="start afresh even if DIR holds a checkpoint")
     threads_option(t)
+    platform_option(t)
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_train)
 
@@ -143,4 +148,5 @@ def _add_evaluate(sub) -> None:
     e.add_argument("--seed", type=seed, help="evaluate on fresh poses drawn with this seed")
     e.add_argument("--cache-dir", type=folder, help="dataset cache (default $GSPFK_CACHE or ~/.cache/gspfk)")
     e.add_argument("--json", action="store_true", help="print the pose_metrics dict as JSON")
+    platform_option(e)
     e.set_defaults(func=_evaluate)
