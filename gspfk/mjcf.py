@@ -39,7 +39,7 @@ from .platform import Platform, as_geometry
 __all__ = ["MJCF_SERVO", "leg_controls", "make_mjcf", "pose_from_body", "settle"]
 
 #: The servo, mass and solver settings of :func:`make_mjcf`, chosen so that the model settles onto a
-#: commanded pose to well under 0.1 mm within a second of simulated time (tests/test_export.py),
+#: commanded pose to well under 0.1 mm within a second of simulated time (tests/test_mjcf.py),
 #: on the paper's 3 m platform and on one 5x smaller: stiff servos, about critically damped on
 #: these masses (``kv`` must stay below ``2 m / timestep`` of the lightest part, or the explicit
 #: damping goes unstable: 400 N s/m on 50 g parts did), stiff equality constraints (``solref``
