@@ -3,9 +3,11 @@
     python -m benchmarks.bench_heldout [--n 10000] [--n-paper 100000] [--seed 0] [--smoke]
 
 For each held-out platform (the paper's with 0.3x its height, with 3x its radii, with non-planar
-hinges, Dietmaier's 40-real-mode platform, a small hexapod of 0.5 m) and the paper's own, ``--n``
+hinges, Dietmaier's 40-real-mode platform, a small hexapod of 0.5 m, and the shipped
+``small-hexapod.toml``: its own asymmetric box and its stroke and joint limits) and the paper's own, ``--n``
 poses (``--n-paper`` for the paper) are drawn uniformly in a workspace box scaled to the platform's
-size (:func:`platform_box`), their legs computed by IK, and ``forward_kinematics(geom, legs,
+size (:func:`platform_box`; the file's platform: rejection-sampled in its box under its limits),
+their legs computed by IK, and ``forward_kinematics(geom, legs,
 box=box, tol_mm=1e-10 * unit)`` solved from home. Every answer falls in one class:
 
 * ``exact``: converged, unflagged, within 1e-6 mm and 1e-6 deg of the truth;
@@ -24,6 +26,7 @@ and ``heldout.txt``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from pathlib import Path
 
@@ -31,7 +34,8 @@ import torch
 
 import gspfk
 from gspfk.geometry import GSPGeometry
-from gspfk.platforms import dietmaier_1998
+from gspfk.platform import Platform
+from gspfk.platforms import dietmaier_1998, load_platform, shipped_platforms
 from gspfk.rotations import geodesic_angle
 from gspfk.workspace import TABLE1_BOX, WorkspaceBox
 
@@ -81,11 +85,24 @@ def held_out_platforms() -> dict[str, tuple[GSPGeometry, WorkspaceBox]]:
     small = small_hexapod()
     plats = {"paper": _PAPER, "height-0.3x": low, "radius-3x": wide, "non-planar": bumpy,
              "dietmaier-1998": dietmaier, "small-hexapod": small}  # fmt: skip
-    return {k: (g, TABLE1_BOX if k == "paper" else platform_box(g)) for k, g in plats.items()}
+    out = {k: (g, TABLE1_BOX if k == "paper" else platform_box(g)) for k, g in plats.items()}
+    own = load_platform(shipped_platforms()["small-hexapod"])  # (its own box, stroke and joint limits)
+    out["small-hexapod-file"] = (own, own.workspace)
+    return out
 
 
-def in_metres(geom: GSPGeometry, box: WorkspaceBox) -> tuple[GSPGeometry, WorkspaceBox]:
-    """The same platform and box with every length times 1e-3 (angles unchanged)."""
+def in_metres(geom, box: WorkspaceBox):
+    """The same platform and box with every length times 1e-3 (angles unchanged); a Platform's
+    stroke limits too (joint limits are angles)."""
+    if isinstance(geom, Platform):
+        g, _ = in_metres(geom.geometry, box)
+        lim = geom.limits
+        scale = {k: None if getattr(lim, k) is None else tuple(1e-3 * v for v in getattr(lim, k))
+                 for k in ("leg_min_mm", "leg_max_mm")}  # fmt: skip
+        lim = dataclasses.replace(lim, **scale)
+        ws = WorkspaceBox.from_bounds({k: [v * (1e-3 if k.endswith("_mm") else 1.0) for v in lohi]
+                                       for k, lohi in box.as_dict().items()})  # fmt: skip
+        return Platform(geom.name, g, ws, lim), ws
     g = GSPGeometry(geom.base_points_mm * 1e-3, geom.top_points_mm * 1e-3, geom.pivot_mm * 1e-3)
     return g, WorkspaceBox(box.position_range_mm * 1e-3, box.angle_range_deg)
 
@@ -118,14 +135,18 @@ def classify(sol, x_true, R_true, box: WorkspaceBox, unit: float = 1.0) -> dict:
 
 def run_platform(geom: GSPGeometry, box: WorkspaceBox, n: int, seed: int, *, metres: bool = False) -> dict:
     """Sample, IK, solve from home, classify (see the module docstring)."""
-    p = gspfk.sample_poses(n, generator=torch.Generator().manual_seed(seed),
-                           position_range_mm=box.position_range_mm, angle_range_deg=box.angle_range_deg)  # fmt: skip
+    if isinstance(geom, Platform):  # its own box, uniform in the part its limits allow
+        p = gspfk.make_dataset(geom, n, seed)
+    else:
+        gen = torch.Generator().manual_seed(seed)
+        p = gspfk.sample_poses(n, generator=gen, position_range_mm=box.position_range_mm,
+                               angle_range_deg=box.angle_range_deg)  # fmt: skip
     unit = 1.0
     if metres:
         geom, box = in_metres(geom, box)
         unit = 1e-3
     x = p.position_mm * unit
-    legs = gspfk.inverse_kinematics(geom, x, p.rotation)
+    legs = gspfk.inverse_kinematics(geom.geometry if isinstance(geom, Platform) else geom, x, p.rotation)
     sol = gspfk.forward_kinematics(geom, legs, box=box, tol_mm=1e-10 * unit)
     return classify(sol, x, p.rotation, box, unit)
 
