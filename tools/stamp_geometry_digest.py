@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from gspfk.data import atomic_write
+from gspfk.files import atomic_write
 from gspfk.learning.integrity import GEOMETRY_KEY, geometry_sha256
 from gspfk.learning.weights import PRETRAINED_DIR
 

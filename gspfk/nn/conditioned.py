@@ -30,6 +30,7 @@ kept in buffers so that the weights carry them.
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 from torch import nn
@@ -43,10 +44,28 @@ from .gctfkp import GCTFKP
 from .layers import ChebGAC
 from .resmlp import ResidualBlock
 
-__all__ = ["AnyPlatformGCTFKP", "AnyPlatformMLP", "AnyPlatformResMLP", "ConditionedRegressor", "hinge_points_of"]
+__all__ = [
+    "FAMILY_DISTANCE_LIMIT",
+    "AnyPlatformGCTFKP",
+    "AnyPlatformMLP",
+    "AnyPlatformResMLP",
+    "ConditionedRegressor",
+    "OffFamilyWarning",
+    "hinge_points_of",
+]
 
 #: Inputs of the MLPs: 6 leg displacements, 6 home legs, 36 hinge coordinates.
 FLAT_FEATURES = 48
+#: A platform is off a model's family when the root mean square of its standardised features at home
+#: exceeds this many standard deviations (:meth:`ConditionedRegressor.family_distance`). Measured with
+#: the shipped ``any-platform`` on 300 platforms of each regime of :func:`gspfk.platforms.sample_platforms`
+#: (seed 11): at most 0.93 (calibration) and 2.02 (design); on the platforms where it is tens of mm
+#: wrong: 3.4 (0.3x height), 6.7 (non-planar hinges), 19 (3x radius), 71 (Dietmaier's).
+FAMILY_DISTANCE_LIMIT = 2.5
+
+
+class OffFamilyWarning(UserWarning):
+    """A conditioned model was asked about a platform unlike those it was trained on."""
 
 
 def hinge_points_of(geometry, batch: tuple[int, ...]) -> torch.Tensor:
@@ -143,7 +162,39 @@ class ConditionedRegressor(PoseRegressor):
         """
         check_leg_lengths(leg_lengths_mm)
         pts = hinge_points_of(geometry, leg_lengths_mm.shape[:-1]).reshape(-1, 12, 3)
+        if len(pts):
+            self._warn_off_family(pts if not isinstance(geometry, GSPGeometry) else pts[:1])
         return self.predict_with(self, leg_lengths_mm, batch_size, context=pts)
+
+    def family_distance(self, geometry) -> torch.Tensor:
+        """How far platforms lie from the family this model was trained on, in standard deviations:
+        the root mean square of the standardised features of each platform's home pose (its own home
+        legs), 0 at the mean platform of the training set.
+
+        ``geometry``: a :class:`~gspfk.geometry.GSPGeometry` (returns ``()``) or hinge points
+        ``(..., 12, 3)`` (returns ``(...)``). Above :data:`FAMILY_DISTANCE_LIMIT` the predictions
+        cannot be trusted: :meth:`predict` warns (:class:`OffFamilyWarning`), and only the hybrid,
+        ``gspfk.forward_kinematics(geom, legs, init=model)``, which is exact or flagged, can be."""
+        lead = () if isinstance(geometry, GSPGeometry) else tuple(geometry.shape[:-2])
+        pts = hinge_points_of(geometry, lead).reshape(-1, 12, 3)
+        home = torch.linalg.norm(pts[:, 6:] - pts[:, :6], dim=-1)
+        f = self.features(home, pts)
+        z = (f - self.feature_shift.double()) / self.feature_scale.double()
+        return z.pow(2).flatten(1).mean(1).sqrt().reshape(lead)
+
+    def _warn_off_family(self, pts: torch.Tensor) -> None:
+        d = self.family_distance(pts)
+        far = d > FAMILY_DISTANCE_LIMIT
+        if bool(far.any()):
+            name = getattr(self, "registry_name", None) or type(self).__name__
+            which = "its platform lies" if len(d) == 1 else f"{int(far.sum())} of {len(d)} poses' platforms lie"
+            warnings.warn(
+                f"{name}: {which} off the family it was trained on ({float(d.max()):.1f} standard deviations "
+                f"from its mean platform, beyond {FAMILY_DISTANCE_LIMIT:g}): its predictions there cannot be trusted; "
+                "only the hybrid result, gspfk.forward_kinematics(geom, legs, init=model), can",
+                OffFamilyWarning,
+                stacklevel=3,
+            )
 
 
 def _flat_features(leg_lengths_mm: torch.Tensor, hinge_points_mm: torch.Tensor) -> torch.Tensor:

@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Protocol, runtime_checkable
 
 import torch
@@ -108,7 +109,9 @@ def _learned_start(model, leg_lengths_mm: torch.Tensor, geom: GSPGeometry) -> Po
     name, batch = type(model).__name__, leg_lengths_mm.shape[:-1]
     dt, dev = leg_lengths_mm.dtype, leg_lengths_mm.device
     if getattr(model, "needs_geometry", False) is True:
-        out = model.predict(leg_lengths_mm, geometry=geom)
+        with warnings.catch_warnings():  # (the hybrid is exact or flagged: a model off its family only starts it)
+            warnings.filterwarnings("ignore", message=r".*off the family it was trained on")
+            out = model.predict(leg_lengths_mm, geometry=geom)
     else:
         out = model.predict(leg_lengths_mm)
     if not (isinstance(out, (tuple, list)) and len(out) == 2):

@@ -1,0 +1,65 @@
+"""any-platform knows how far a platform lies from its training family, and says so (issue 27): no
+warning inside the family (both regimes), an OffFamilyWarning that points to the hybrid outside it,
+and none from the hybrid itself."""
+
+import warnings
+
+import pytest
+import torch
+
+import gspfk
+from gspfk.geometry import GSPGeometry
+from gspfk.nn.conditioned import FAMILY_DISTANCE_LIMIT, OffFamilyWarning
+from gspfk.platforms import dietmaier_1998, sample_platforms
+
+PAPER = GSPGeometry.paper()
+
+
+@pytest.fixture(scope="module")
+def model():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # (older metadata: no geometry digest)
+        return gspfk.load_model("any-platform")
+
+
+def _off_family():
+    b, t = PAPER.base_points_mm, PAPER.top_points_mm
+    low = GSPGeometry(b, torch.cat([t[:, :2], 0.3 * t[:, 2:]], 1))
+    wide = GSPGeometry(torch.cat([3 * b[:, :2], b[:, 2:]], 1), torch.cat([3 * t[:, :2], t[:, 2:]], 1))
+    bumps = torch.tensor([30.0, -30.0, 20.0, -40.0, 10.0, -20.0], dtype=torch.float64)
+    bumpy = GSPGeometry(b + torch.nn.functional.pad(bumps[:, None], (2, 0)), t)
+    d = dietmaier_1998()[0]
+    return [low, wide, bumpy, GSPGeometry(d.base_points_mm, d.top_points_mm)]
+
+
+@pytest.mark.parametrize("regime", ["calibration", "design"])
+def test_platforms_of_the_family_are_near_and_give_no_warning(model, regime):
+    platforms = sample_platforms(40, regime, generator=torch.Generator().manual_seed(5)).platforms
+    d = torch.stack([model.family_distance(g) for g in platforms])
+    assert d.shape == (len(platforms),) and float(d.max()) < FAMILY_DISTANCE_LIMIT
+    assert float(model.family_distance(PAPER)) < 0.5 * FAMILY_DISTANCE_LIMIT
+    legs = torch.stack([g.home_leg_lengths_mm for g in platforms]).double()
+    pts = torch.stack([torch.cat([g.base_points_mm, g.top_points_mm]) for g in platforms]).double()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", OffFamilyWarning)
+        model.predict(legs, pts)
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_platforms_off_the_family_are_far_and_warned_about(model, k):
+    g = _off_family()[k]
+    assert float(model.family_distance(g)) > FAMILY_DISTANCE_LIMIT
+    with pytest.warns(OffFamilyWarning, match="off the family.*only the hybrid"):
+        model.predict(g.home_leg_lengths_mm[None].double(), g)
+
+
+def test_a_batch_of_platforms_names_how_many_are_off_and_the_hybrid_does_not_warn(model):
+    low = _off_family()[0]
+    pts = torch.stack([torch.cat([g.base_points_mm, g.top_points_mm]) for g in (PAPER, low)]).double()
+    legs = torch.stack([PAPER.home_leg_lengths_mm, low.home_leg_lengths_mm]).double()
+    assert model.family_distance(pts).shape == (2,)
+    with pytest.warns(OffFamilyWarning, match="1 of 2 poses' platforms"):
+        model.predict(legs, pts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", OffFamilyWarning)
+        gspfk.forward_kinematics(low, low.home_leg_lengths_mm[None].double(), init=model, box=None)
