@@ -18,6 +18,7 @@ parts:
       - file: notebooks/09_beyond_the_paper
       - file: notebooks/10_calibration
       - file: notebooks/11_one_network_any_platform
+      - file: notebooks/12_your_platform
   - caption: Results
     chapters:
       - file: results/exact_fk
