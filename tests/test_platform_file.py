@@ -389,9 +389,10 @@ def test_forward_kinematics_and_the_single_pose_solver_take_a_platform():
     small = _small()
     p = _poses(50, 8, small.workspace)
     legs = gspfk.inverse_kinematics(small.geometry, p.position_mm, p.rotation)
-    sol = gspfk.forward_kinematics(small, legs)
+    sol = gspfk.forward_kinematics(small, legs, strict=False)  # (the box holds poses beyond the stroke)
     ok, _ = gspfk.success_mask(sol, p.position_mm, p.rotation, tol_mm=1e-3, tol_deg=1e-3)
     assert bool(sol.converged.all()) and int(ok.sum()) >= 49
+    assert torch.equal(sol.feasible, small.margins(p.position_mm, p.rotation).feasible)
     one = gspfk.forward_kinematics(small, legs[0], tol_mm=1e-9)
     torch.testing.assert_close(one.position_mm, p.position_mm[0], rtol=0, atol=1e-6)
     solver = gspfk.SinglePoseSolver(small)

@@ -20,7 +20,7 @@ from __future__ import annotations
 import functools
 import math
 import numbers
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from typing import NamedTuple
 
 import torch
@@ -28,7 +28,6 @@ import torch
 from ..geometry import GSPGeometry
 from ..ik import (
     SUPPORTED_DTYPES,
-    Pose,
     as_rotation_matrix,
     check_dtype,
     check_leg_lengths,
@@ -37,8 +36,7 @@ from ..ik import (
 )
 from ..newton import kernel as newton_kernel
 from ..newton.loop import METHODS, newton_solve
-from ..platform import as_geometry
-from ..rotations import matrix_to_quaternion
+from ..platform import as_geometry, limit_margins
 from ..settings import intra_op_threads
 from ..workspace import TABLE1_BOX, WorkspaceBox
 from .branch import in_workspace
@@ -49,82 +47,9 @@ from .policy import SuccessMasks as SuccessMasks
 from .policy import apply_policy
 from .policy import success_mask as success_mask  # (documented in gspfk.learning.metrics)
 from .single import _check_settings, solve_one_pose
+from .solution import FKSolution
 
-__all__ = ["Backend", "FKSolution", "forward_kinematics", "initial_pose", "pick_backend", "solve_trajectory"]
-
-
-@dataclass
-class FKSolution:
-    """Result of :func:`forward_kinematics`, batched like the leg lengths ``(...)``.
-
-    Attributes:
-        position_mm: ``(..., 3)``.
-        rotation: ``(..., 3, 3)``.
-        converged: ``(...)`` bool: the max leg residual of the solve fell below ``tol_mm``. A pose
-            with ``converged = False`` is the last iterate, *not* a solution.
-        iterations: ``(...)`` int: Newton steps of the solve that produced the returned pose (for a pose
-            solved again by a second try, that try's), at most ``max_iter``.
-        residual_mm: ``(...)`` ``max_i abs(l_i(pose) - l_i)`` over the six legs of the pose *as returned*
-            (in the dtype of the leg lengths), mm.
-        ambiguous: ``(...)`` bool: the leg lengths do not determine the pose here. Either another
-            solution with the same legs lies inside the workspace (the box, and with a
-            :class:`~gspfk.platform.Platform` its stroke and joint limits: only feasible solutions
-            count), or the pose sits on the singular surface det J = 0 (J numerically singular).
-            Decided by the certified modes wherever the answer's branch is not certain
-            (:mod:`gspfk.solver.branch`). A few poses in 100,000 of the Table 1 box are ambiguous
-            (``python -m benchmarks.bench_fk`` counts them); ``gspfk.assembly_modes`` lists every solution.
-        in_workspace: ``(...)`` bool: the returned pose lies in the workspace: inside the box and,
-            with a Platform that has limits, within them (a geometric test of the pose returned,
-            converged or not; every pose where ``box=None`` and no limits are given).
-        second_tries: ``(...)`` bool: the pose was worked on beyond the first solve: solved again
-            from starts in the box (it did not converge, or converged far outside the workspace),
-            or its branch decided by the certified modes (:mod:`gspfk.solver.policy`).
-
-    The promise, **exact or flagged**: where the true pose lies in the workspace, a converged
-    answer with ``in_workspace`` True and ``ambiguous`` False is that pose (to ``tol_mm``), on any
-    platform and in any units (``python -m benchmarks.bench_heldout``). An answer outside the
-    workspace is a solution of the legs, but no branch is promised there.
-    """
-
-    position_mm: torch.Tensor
-    rotation: torch.Tensor
-    converged: torch.Tensor
-    iterations: torch.Tensor
-    residual_mm: torch.Tensor
-    ambiguous: torch.Tensor | None = None
-    in_workspace: torch.Tensor | None = None
-    second_tries: torch.Tensor | None = None
-
-    def __post_init__(self) -> None:
-        if self.ambiguous is None:
-            self.ambiguous = torch.zeros_like(self.converged)
-        if self.in_workspace is None:
-            self.in_workspace = torch.ones_like(self.converged)
-        if self.second_tries is None:
-            self.second_tries = torch.zeros_like(self.converged)
-
-    @property
-    def quaternion(self) -> torch.Tensor:
-        """``(..., 4)`` wxyz."""
-        return matrix_to_quaternion(self.rotation)
-
-    @property
-    def pose(self) -> Pose:
-        """``(position_mm, rotation)``."""
-        return Pose(self.position_mm, self.rotation)
-
-    def __len__(self) -> int:
-        return self.converged.numel()
-
-    def __repr__(self) -> str:
-        n = self.converged.numel()
-        k = int(self.converged.sum())
-        a = int(self.ambiguous.sum())
-        it = self.iterations.double().mean().item() if n else float("nan")
-        return (
-            f"FKSolution(batch={tuple(self.converged.shape)}, converged={k}/{n}, ambiguous={a}, "
-            f"mean_iterations={it:.2f})"
-        )
+__all__ = ["Backend", "forward_kinematics", "initial_pose", "pick_backend", "solve_trajectory"]
 
 
 # ---------------------------------------------------------------------------- backend
@@ -239,6 +164,7 @@ def forward_kinematics(
     det_min: float = 1e-8,
     damping: float = 1e-3,
     threads: int | None = None,
+    strict: bool = True,
 ) -> FKSolution:
     """Solve the FKP: the pose whose six leg lengths are ``leg_lengths_mm``.
 
@@ -273,6 +199,9 @@ def forward_kinematics(
         threads: torch intra-op threads for the whole call (restored afterwards). ``None``: one
             thread up to ``SMALL_SOLVE_POSES`` poses, torch's setting above; an integer >= 1:
             that many. The result does not depend on it.
+        strict: with a Platform that has a stroke, leg lengths outside it are refused (a
+            ``ValueError`` naming the pose and the leg); ``False`` solves them anyway, and the
+            answer's ``feasible`` says it is out of the limits.
 
     Returns:
         :class:`FKSolution`. Unreachable leg lengths (no pose produces them) give
@@ -288,15 +217,47 @@ def forward_kinematics(
     geom, box, _limits = as_geometry(geom, box)  # a Platform: its workspace is the box (limits: gspfk.platform)
     _check_arguments(leg_lengths_mm, tol_mm=tol_mm, max_iter=max_iter, method=method, dtype=dtype,
                      det_min=det_min, damping=damping)  # fmt: skip
+    if not isinstance(strict, bool):
+        raise TypeError(f"strict must be True or False, got {strict!r}")
+    if strict and _limits is not None:
+        _check_stroke(leg_lengths_mm, _limits)
+    solver = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping)
+    sol = _forward_kinematics(geom, leg_lengths_mm, init, generator=generator, dtype=dtype, box=box, limits=_limits,
+                              **solver)  # fmt: skip
+    if _limits is not None:
+        with torch.no_grad():
+            sol.limit_margins = limit_margins(_limits, geom, sol.position_mm.detach(), sol.rotation.detach())
+        sol.feasible = sol.limit_margins.feasible
+    return sol
+
+
+def _check_stroke(leg_lengths_mm: torch.Tensor, limits) -> None:
+    """Leg lengths outside the platform's stroke: one line naming the first pose and leg."""
+    legs = leg_lengths_mm.detach().reshape(-1, 6).cpu()
+    inf = torch.full((6,), torch.inf, dtype=legs.dtype)
+    lo = torch.tensor(limits.leg_min_mm, dtype=legs.dtype) if limits.leg_min_mm else torch.zeros_like(inf)
+    hi = torch.tensor(limits.leg_max_mm, dtype=legs.dtype) if limits.leg_max_mm else inf
+    out = (legs < lo) | (legs > hi)
+    if bool(out.any()):
+        k, i = (int(v) for v in out.nonzero()[0])
+        raise ValueError(
+            f"leg_lengths_mm: pose {k} leg {i + 1} is {float(legs[k, i]):.6g} mm, outside the platform's stroke "
+            f"[{float(lo[i]):.6g}, {float(hi[i]):.6g}] mm ({int(out.any(-1).sum())} of {len(legs)} poses); pass "
+            "strict=False to solve them anyway (feasible False)"
+        )
+
+
+def _forward_kinematics(geom, leg_lengths_mm, init, *, generator, dtype, box, limits, **solver) -> FKSolution:
+    method, max_iter = solver["method"], solver["max_iter"]
     needs_grad = _needs_grad(geom, leg_lengths_mm)
     backend = pick_backend(leg_lengths_mm, init, method=method, dtype=dtype, max_iter=max_iter, needs_grad=needs_grad)
-    solver = dict(tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping)
+    del solver["method"]
     if backend.one_pose:
-        one = _solve_one_pose(geom, leg_lengths_mm, init, box=box, limits=_limits, **solver)
+        one = _solve_one_pose(geom, leg_lengths_mm, init, box=box, limits=limits, **solver)
         if one is not None:
             return one
     return _solve_batched(geom, leg_lengths_mm, init, backend, generator=generator, dtype=dtype, box=box,
-                          limits=_limits, needs_grad=needs_grad, method=method, **solver)  # fmt: skip
+                          limits=limits, needs_grad=needs_grad, method=method, **solver)  # fmt: skip
 
 
 def _solve_one_pose(geom, leg_lengths_mm, init, *, box, limits, **solver) -> FKSolution | None:
@@ -393,4 +354,9 @@ def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home
         sol = forward_kinematics(geom, leg_lengths_mm[t], prev, **kwargs)
         sols.append(sol)
         prev = (sol.position_mm, sol.rotation)
-    return FKSolution(*(torch.stack([getattr(s, f.name) for s in sols]) for f in fields(FKSolution)))
+    out = {f.name: [getattr(s, f.name) for s in sols] for f in fields(FKSolution)}
+    margins = out.pop("limit_margins")
+    sol = FKSolution(**{k: torch.stack(v) for k, v in out.items()})
+    if margins[0] is not None:
+        sol.limit_margins = type(margins[0])(*(torch.stack(m) for m in zip(*margins, strict=True)))
+    return sol

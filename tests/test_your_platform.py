@@ -132,3 +132,29 @@ def test_cli_export_writes_xml_of_the_platform(tmp_path, capsys, fmt):
     assert root.tag == ("mujoco" if fmt == "mjcf" else "robot")
     text = path.read_text()
     assert text.count("<joint") >= 18  # six legs, at least three joints each
+
+
+# ---------------------------------------------------------------------------- feasibility of FK answers
+def test_fk_answers_carry_feasibility_and_margins_and_the_stroke_is_enforced():
+    p = _small()
+    d = gspfk.make_dataset(p, 40, seed=1)
+    sol = gspfk.forward_kinematics(p, d.leg_lengths_mm)
+    assert bool(sol.feasible.all()) and sol.limit_margins.leg_min_mm.shape == (40, 6)
+    want = p.margins(d.position_mm, d.rotation)
+    for got, ref in zip(sol.limit_margins, want, strict=True):
+        assert torch.allclose(got, ref, atol=1e-6)
+    one = gspfk.forward_kinematics(p, d.leg_lengths_mm[0])  # (the one-pose path)
+    assert one.feasible.shape == () and bool(one.feasible) and one.limit_margins.top_joint_deg.shape == (6,)
+    legs = d.leg_lengths_mm.clone()
+    legs[3, 2] = 500.0  # beyond the 420 mm stroke
+    with pytest.raises(ValueError, match=r"pose 3 leg 3 is 500 mm, outside the platform's stroke \[280, 420\]"):
+        gspfk.forward_kinematics(p, legs)
+    loose = gspfk.forward_kinematics(p, legs, strict=False)
+    assert not bool(loose.feasible[3]) and int(loose.feasible.sum()) == 39
+    assert float(loose.limit_margins.leg_max_mm[3, 2]) < 0 and not bool(loose.in_workspace[3])
+    with pytest.raises(TypeError, match="strict"):
+        gspfk.forward_kinematics(p, legs, strict=0)
+    plain = gspfk.forward_kinematics(p.geometry, legs)  # a geometry has no limits: nothing refused
+    assert plain.limit_margins is None and bool(plain.feasible.all())
+    traj = gspfk.solve_trajectory(p, d.leg_lengths_mm[:4, None])
+    assert traj.feasible.shape == (4, 1) and traj.limit_margins.leg_max_mm.shape == (4, 1, 6)
