@@ -8,58 +8,115 @@ from gspfk.course import lesson02
 from gspfk.course.solutions import lesson02 as sol
 
 
-# ---------------------------------------------------------------------------- the leg Jacobian
-def _leg_jacobian_with(rot_part, normalise=True):
-    def answer(a, b, p, x, R):
-        arm = (b - p) @ R.T
-        leg = arm + p + x - a
-        u = leg / leg.norm(dim=-1, keepdim=True) if normalise else leg
-        return torch.cat([u, rot_part(arm, u, b - p, R)], dim=-1)
+# ---------------------------------------------------------------------------- 2. the Euler-rate Jacobian
+def _autograd_euler_jacobian(a, b, p, x, e):
+    geom = gspfk.GSPGeometry(a, b, p)
 
-    return answer
+    def legs(v):
+        return gspfk.inverse_kinematics(geom, v[:3], gspfk.rotations.euler_to_matrix(v[3:]))
+
+    return torch.autograd.functional.jacobian(legs, torch.cat([x, e]))
 
 
-def test_exercise_analytic_leg_jacobian_accepts_the_solution_and_matches_gspfk():
-    assert lesson02.check_analytic_leg_jacobian(sol.analytic_leg_jacobian, seed=0, verbose=False)
-    assert lesson02.check_analytic_leg_jacobian(sol.analytic_leg_jacobian, seed=99, verbose=False)
-    for pivot in ("base", "platform"):
-        geom = gspfk.GSPGeometry.paper(pivot=pivot)
-        x, _, R = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(1))
-        got = sol.analytic_leg_jacobian(geom.base_points_mm, geom.top_points_mm, geom.pivot_mm, x[0], R[0])
-        torch.testing.assert_close(got, gspfk.leg_jacobian(geom, x[0], R[0]))
+def test_exercise_euler_rate_jacobian_accepts_the_solution_and_it_is_autograds_derivative():
+    assert lesson02.check_euler_rate_jacobian(sol.euler_rate_jacobian, seed=0, verbose=False)
+    assert lesson02.check_euler_rate_jacobian(sol.euler_rate_jacobian, seed=99, verbose=False)
+    for case in lesson02._euler_cases(torch.Generator().manual_seed(5)):
+        torch.testing.assert_close(sol.euler_rate_jacobian(*case.args), _autograd_euler_jacobian(*case.args))
+    # autograd itself is a right answer (another way, not the package's one-line call)
+    assert lesson02.check_euler_rate_jacobian(_autograd_euler_jacobian, seed=3, verbose=False)
 
 
 @pytest.mark.parametrize(
     ("wrong", "mistake"),
     [
-        (lambda *c: sol.analytic_leg_jacobian(*c).T, "transposed_jacobian"),
-        (_leg_jacobian_with(lambda arm, u, bp, R: torch.linalg.cross(bp, u @ R, dim=-1)), "body_rotation_increment"),
-        (_leg_jacobian_with(lambda arm, u, bp, R: torch.linalg.cross(bp, u, dim=-1)), "arm_not_rotated"),
-        (_leg_jacobian_with(lambda arm, u, bp, R: torch.linalg.cross(u, arm, dim=-1)), "cross_product_sign"),
-        (lambda a, b, p, x, R: sol.analytic_leg_jacobian(a, b, 0 * p, x, R), "pivot_ignored"),
+        (lesson02.leg_jacobian_call, "spatial_jacobian"),
         (
-            _leg_jacobian_with(lambda arm, u, bp, R: torch.linalg.cross(arm, u, dim=-1), normalise=False),
-            "not_normalised",
+            lambda *c: lesson02._with_rate_map(*c, lambda Rx, Ry, Rz: [(Ry @ Rz).T @ _EX[0], Rz.T @ _EX[1], _EX[2]]),
+            "body_rate_map",
+        ),
+        (
+            lambda *c: lesson02._with_rate_map(*c, lambda Rx, Ry, Rz: [Rz @ Ry @ _EX[0], Rz @ _EX[1], _EX[2]]),
+            "reversed_order",
+        ),
+        (
+            lambda *c: lesson02._with_rate_map(
+                *c, lambda Rx, Ry, Rz: list(torch.stack([_EX[0], Rx @ _EX[1], Rx @ Ry @ _EX[2]]).unbind(-1))
+            ),
+            "transposed_rate_map",
         ),
     ],
 )
-def test_exercise_analytic_leg_jacobian_names_the_mistake(wrong, mistake):
-    r = lesson02.check_analytic_leg_jacobian(wrong, seed=0, verbose=False)
+def test_exercise_euler_rate_jacobian_names_the_mistake(wrong, mistake):
+    r = lesson02.check_euler_rate_jacobian(wrong, seed=0, verbose=False)
     assert not r and r.attempted and r.mistake == mistake
 
 
-def test_exercise_analytic_leg_jacobian_body_increment_is_a_real_derivative():
-    # the "body" mistake is the exact derivative for R <- R exp([dw]x): the checker's hint is right
+def test_exercise_euler_rate_jacobian_rejects_the_package_call_and_ignores_nothing():
+    assert lesson02.check_euler_rate_jacobian.exercise.audit_forbidden(seed=1) == []
+    # an answer tuned to Table 2 (it ignores the perturbed hinge points) fails
+    paper = gspfk.GSPGeometry.paper()
+    r = lesson02.check_euler_rate_jacobian(
+        lambda a, b, p, x, e: sol.euler_rate_jacobian(paper.base_points_mm, paper.top_points_mm, p, x, e),
+        seed=0,
+        verbose=False,
+    )
+    assert not r and r.attempted
+
+
+_EX = torch.eye(3, dtype=torch.float64)
+
+
+# ---------------------------------------------------------------------------- 3. Gauss-Newton FK, m legs
+def test_exercise_gauss_newton_fk_accepts_the_solution_and_agrees_with_fk_on_six_exact_legs():
+    assert lesson02.check_gauss_newton_fk(sol.gauss_newton_fk, seed=0, verbose=False)
+    assert lesson02.check_gauss_newton_fk(sol.gauss_newton_fk, seed=7, verbose=False)
     geom = gspfk.GSPGeometry.paper(pivot="platform")
-    x, _, R = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(2))
-    x, R = x[0], R[0]
+    x, _, R = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(6))
+    legs = gspfk.inverse_kinematics(geom, x[0], R[0])
+    got_x, got_R = sol.gauss_newton_fk(geom.base_points_mm, geom.top_points_mm, geom.pivot_mm, legs)
+    torch.testing.assert_close(got_x, x[0], atol=1e-8, rtol=0)
+    torch.testing.assert_close(got_R, R[0], atol=1e-10, rtol=0)
 
-    def f(d):
-        return gspfk.inverse_kinematics(geom, x + d[:3], R @ gspfk.rotations.so3_exp(d[3:]))
 
-    J_body = torch.autograd.functional.jacobian(f, torch.zeros(6, dtype=torch.float64))
-    body = _leg_jacobian_with(lambda arm, u, bp, R: torch.linalg.cross(bp, u @ R, dim=-1))
-    torch.testing.assert_close(body(geom.base_points_mm, geom.top_points_mm, geom.pivot_mm, x, R), J_body)
+def test_exercise_gauss_newton_fk_is_a_least_squares_minimum():
+    # at the answer the gradient of the squared residuals, J^T r, vanishes although r does not
+    for case in lesson02._gn_cases(torch.Generator().manual_seed(8)):
+        a, b, p, lengths = case.args
+        x, R = sol.gauss_newton_fk(*case.args)
+        arm = (b - p) @ R.T
+        leg = arm + p + x - a
+        r = leg.norm(dim=-1) - lengths
+        u = leg / leg.norm(dim=-1, keepdim=True)
+        J = torch.cat([u, torch.linalg.cross(arm, u, dim=-1)], dim=-1)
+        assert float(r.abs().max()) > 1e-3  # noisy lengths: no pose fits them all
+        assert float((J.T @ r).abs().max()) < 1e-8 * float(J.abs().max())
+
+
+@pytest.mark.parametrize(
+    ("wrong", "mistake"),
+    [
+        (lesson02._first_six, "first_six_only"),
+        (
+            lambda a, b, p, lengths: sol.gauss_newton_fk(a, b, torch.zeros_like(p), lengths),
+            "pivot_ignored",
+        ),
+        (lambda *c: (lambda x, R: (x, R.T))(*sol.gauss_newton_fk(*c)), "transposed_rotation"),
+    ],
+)
+def test_exercise_gauss_newton_fk_names_the_mistake(wrong, mistake):
+    r = lesson02.check_gauss_newton_fk(wrong, seed=0, verbose=False)
+    assert not r and r.attempted and r.mistake == mistake
+
+
+def test_exercise_gauss_newton_fk_rejects_the_package_call_and_bad_shapes():
+    assert lesson02.check_gauss_newton_fk.exercise.audit_forbidden(seed=0) == []
+    r = lesson02.check_gauss_newton_fk(lambda a, b, p, lengths: torch.zeros(3), seed=0, verbose=False)
+    assert not r and r.attempted and "\n" not in r.message.split("\n")[0]
+    r = lesson02.check_gauss_newton_fk(
+        lambda a, b, p, lengths: (torch.full((3,), torch.nan), torch.eye(3)), seed=0, verbose=False
+    )
+    assert not r and r.attempted
 
 
 # ---------------------------------------------------------------------------- the FK gradient
@@ -96,34 +153,6 @@ def test_exercise_fk_leg_gradient_rejects_an_unbatched_answer():
         lambda J, v: sol.fk_leg_gradient(J.reshape(-1, 6, 6)[0], v.reshape(-1, 6)[0]), seed=0, verbose=False
     )
     assert not r and r.attempted
-
-
-# ---------------------------------------------------------------------------- the condition number
-def test_exercise_scaled_condition_number_accepts_the_solution_and_matches_the_singular_values():
-    assert lesson02.check_scaled_condition_number(sol.scaled_condition_number, seed=0, verbose=False)
-    geom = gspfk.GSPGeometry.paper()
-    p = gspfk.sample_poses(4, generator=torch.Generator().manual_seed(4))
-    J = gspfk.leg_jacobian(geom, p.position_mm, p.rotation)
-    r = float(geom.platform_radius_mm)
-    sv = torch.linalg.svdvals(J @ torch.diag(torch.tensor([1.0, 1, 1, 1 / r, 1 / r, 1 / r], dtype=torch.float64)))
-    torch.testing.assert_close(sol.scaled_condition_number(J, r), sv[:, 0] / sv[:, -1])
-
-
-@pytest.mark.parametrize(
-    ("wrong", "mistake"),
-    [
-        (lambda J, r: torch.linalg.cond(J), "unscaled"),
-        (lambda J, r: sol.scaled_condition_number(J, 1 / r), "scaled_the_wrong_way"),
-        (lambda J, r: sol.scaled_condition_number(J, r) ** 2, "squared"),
-        (
-            lambda J, r: torch.linalg.cond(J / torch.tensor([1.0, 1, 1, r, r, r], dtype=J.dtype), "fro"),
-            "frobenius_norm",
-        ),
-    ],
-)
-def test_exercise_scaled_condition_number_names_the_mistake(wrong, mistake):
-    r = lesson02.check_scaled_condition_number(wrong, seed=2, verbose=False)
-    assert not r and r.mistake == mistake
 
 
 # ---------------------------------------------------------------------------- across det J = 0

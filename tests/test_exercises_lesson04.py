@@ -116,7 +116,10 @@ def _columns_with(build):
     ("wrong", "mistake"),
     [
         (lambda a: sol.six_d_columns_to_matrix(a).transpose(-1, -2), "rows_not_columns"),
-        (_columns_with(lambda a1, a2: (a1, _unit(a2 - (a1 * a2).sum(-1, keepdim=True) * a1))), "first_vector_not_normalised"),
+        (
+            _columns_with(lambda a1, a2: (a1, _unit(a2 - (a1 * a2).sum(-1, keepdim=True) * a1))),
+            "first_vector_not_normalised",
+        ),
         (_columns_with(lambda a1, a2: (_unit(a1), _unit(a2))), "no_projection"),
         (
             lambda a: sol.six_d_columns_to_matrix(a) * torch.tensor([1.0, 1.0, -1.0], dtype=F64),
@@ -195,7 +198,11 @@ def test_lesson04_stubs_are_not_attempted_and_fast_mode_grades_the_reference(mon
         raise NotImplementedError
 
     monkeypatch.setenv("GSPFK_FAST", "0")
-    for checker in (lesson04.check_zyx_from_matrix, lesson04.check_six_d_columns_to_matrix, lesson04.check_chordal_mean):
+    for checker in (
+        lesson04.check_zyx_from_matrix,
+        lesson04.check_six_d_columns_to_matrix,
+        lesson04.check_chordal_mean,
+    ):
         r = checker(stub, seed=0, verbose=False)
         assert not r and not r.attempted and not r.used_reference
     monkeypatch.setenv("GSPFK_FAST", "1")

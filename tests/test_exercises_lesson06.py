@@ -199,4 +199,4 @@ def test_exercise_lesson06_stubs_are_not_attempted_and_fast_mode_grades_the_refe
     monkeypatch.setenv("GSPFK_FAST", "1")
     for check in checkers:
         r = check(stub, seed=0, verbose=False)
-        assert r and r.used_reference
+        assert not r and not r.attempted and r.used_reference and r.reference_passed

@@ -1,14 +1,20 @@
-"""Lesson 07's checkers accept the reference solutions and reject the typical wrong answers."""
+"""Lesson 07's checkers accept the reference solutions, reject the typical wrong answers and the
+one-line package call, and report stubs as not attempted."""
 
 import math
 from statistics import NormalDist
 
 import pytest
 
-from gspfk.course import lesson07
+from gspfk.course import lesson07, reset_attempts
 from gspfk.course.solutions import lesson07 as sol
 from gspfk.learning.train import steps_per_epoch
 from gspfk.report.ablations import mean_interval, t_quantile, welch_interval
+
+
+@pytest.fixture(autouse=True)
+def _fresh_attempts():
+    reset_attempts()
 
 
 def _mean_sd(xs, ddof=1):
@@ -16,114 +22,62 @@ def _mean_sd(xs, ddof=1):
     return m, math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - ddof))
 
 
-# ---------------------------------------------------------------------------- exercise 1
+# ---------------------------------------------------------------------------- exercise 1 (warm-up)
 @pytest.mark.parametrize("seed", [0, 7, 2024])
-def test_exercise_seed_mean_interval_accepts_the_solution(seed):
-    assert lesson07.check_seed_mean_interval(sol.seed_mean_interval, seed=seed, verbose=False)
+def test_exercise_log_mean_interval_accepts_the_solution(seed):
+    assert lesson07.check_log_mean_interval(sol.log_mean_interval, seed=seed, verbose=False)
 
 
-def test_exercise_seed_mean_interval_solution_agrees_with_gspfk():
-    iv = mean_interval([2.1, 2.5, 1.9, 2.2])
-    assert sol.seed_mean_interval([2.1, 2.5, 1.9, 2.2]) == pytest.approx((iv["lo"], iv["hi"]))
+def test_exercise_log_mean_interval_solution_is_the_package_interval_of_the_logs():
+    values = [2.1, 2.5, 1.9, 2.2]
+    iv = mean_interval([math.log(v) for v in values], 0.9)
+    lo, hi = sol.log_mean_interval(values, level=0.9)
+    assert (lo, hi) == pytest.approx((math.exp(iv["lo"]), math.exp(iv["hi"])))
+    geometric = math.exp(sum(math.log(v) for v in values) / len(values))
+    assert lo < geometric < hi
 
 
-def test_exercise_seed_mean_interval_rejects_std_instead_of_standard_error():
-    def wrong(values, level=0.95):
-        m, s = _mean_sd(values)
-        q = t_quantile((1 + level) / 2, len(values) - 1)
-        return m - q * s, m + q * s
+def test_exercise_log_mean_interval_rejects_the_package_call_on_the_raw_values():
+    ex = lesson07.check_log_mean_interval.exercise
+    assert ex.audit_forbidden(seed=0) == []
 
-    r = lesson07.check_seed_mean_interval(wrong, seed=0, verbose=False)
-    assert not r and r.mistake == "std_not_standard_error"
+    def raw(values, level=0.95):
+        iv = mean_interval(values, level)
+        return iv["lo"], iv["hi"]
 
-
-def test_exercise_seed_mean_interval_rejects_z_instead_of_t():
-    def wrong(values, level=0.95):
-        m, s = _mean_sd(values)
-        q = NormalDist().inv_cdf((1 + level) / 2)
-        return m - q * s / math.sqrt(len(values)), m + q * s / math.sqrt(len(values))
-
-    r = lesson07.check_seed_mean_interval(wrong, seed=0, verbose=False)
-    assert not r and r.mistake == "z_not_t"
+    r = lesson07.check_log_mean_interval(raw, seed=0, verbose=False)
+    assert not r and r.mistake == "raw_scale"
 
 
-def test_exercise_seed_mean_interval_rejects_the_population_std_and_a_one_sided_quantile():
-    def population(values, level=0.95):
-        m, s = _mean_sd(values, ddof=0)
-        q = t_quantile((1 + level) / 2, len(values) - 1) * s / math.sqrt(len(values))
-        return m - q, m + q
+def test_exercise_log_mean_interval_rejects_std_z_and_a_one_sided_quantile():
+    def interval(values, level, q, sem=True, ddof=1):
+        m, s = _mean_sd([math.log(v) for v in values], ddof)
+        half = q * s / (math.sqrt(len(values)) if sem else 1.0)
+        return math.exp(m - half), math.exp(m + half)
 
-    def one_sided(values, level=0.95):
-        m, s = _mean_sd(values)
-        q = t_quantile(level, len(values) - 1) * s / math.sqrt(len(values))
-        return m - q, m + q
+    answers = {
+        "std_not_standard_error": lambda v, level=0.95: interval(v, level, t_quantile((1 + level) / 2, len(v) - 1),
+                                                                 sem=False),
+        "z_not_t": lambda v, level=0.95: interval(v, level, NormalDist().inv_cdf((1 + level) / 2)),
+        "one_sided_quantile": lambda v, level=0.95: interval(v, level, t_quantile(level, len(v) - 1)),
+        "population_std": lambda v, level=0.95: interval(v, level, t_quantile((1 + level) / 2, len(v) - 1), ddof=0),
+    }  # fmt: skip
+    for name, answer in answers.items():
+        r = lesson07.check_log_mean_interval(answer, seed=1, verbose=False)
+        assert not r and r.mistake == name, (name, r)
 
-    r = lesson07.check_seed_mean_interval(population, seed=1, verbose=False)
-    assert not r and r.mistake == "population_std"
-    r = lesson07.check_seed_mean_interval(one_sided, seed=1, verbose=False)
-    assert not r and r.mistake == "one_sided_quantile"
 
-
-def test_exercise_seed_mean_interval_ignoring_level_fails():
+def test_exercise_log_mean_interval_second_failure_gives_the_recipe():
     def fixed_level(values, level=0.95):
-        return sol.seed_mean_interval(values)
+        return sol.log_mean_interval(values)  # ignores level
 
-    r = lesson07.check_seed_mean_interval(fixed_level, seed=3, verbose=False)
-    assert not r and r.attempted
+    first = lesson07.check_log_mean_interval(fixed_level, seed=3, verbose=False)
+    second = lesson07.check_log_mean_interval(fixed_level, seed=3, verbose=False)
+    assert not first and first.stage == 1 and "t_quantile((1 + level) / 2" not in first.hint
+    assert not second and second.stage == 2 and "t_quantile((1 + level) / 2" in second.hint
 
 
 # ---------------------------------------------------------------------------- exercise 2
-@pytest.mark.parametrize("seed", [0, 11])
-def test_exercise_welch_difference_interval_accepts_the_solution(seed):
-    assert lesson07.check_welch_difference_interval(sol.welch_difference_interval, seed=seed, verbose=False)
-
-
-def test_exercise_welch_difference_interval_solution_agrees_with_gspfk():
-    a, b = [1.0, 1.3, 0.9], [2.0, 2.4, 1.7, 2.2]
-    w = welch_interval(a, b)
-    assert sol.welch_difference_interval(a, b) == pytest.approx((w["lo"], w["hi"]))
-
-
-def test_exercise_welch_difference_interval_rejects_the_pooled_test():
-    def pooled(a, b, level=0.95):
-        (ma, sa), (mb, sb) = _mean_sd(a), _mean_sd(b)
-        df = len(a) + len(b) - 2
-        sp2 = ((len(a) - 1) * sa**2 + (len(b) - 1) * sb**2) / df
-        se = math.sqrt(sp2 * (1 / len(a) + 1 / len(b)))
-        q = t_quantile((1 + level) / 2, df) * se
-        return ma - mb - q, ma - mb + q
-
-    r = lesson07.check_welch_difference_interval(pooled, seed=0, verbose=False)
-    assert not r and r.mistake == "pooled_variance"
-
-
-def test_exercise_welch_difference_interval_rejects_added_standard_errors_and_a_reversed_difference():
-    def added(a, b, level=0.95):
-        (ma, sa), (mb, sb) = _mean_sd(a), _mean_sd(b)
-        qa, qb = sa**2 / len(a), sb**2 / len(b)
-        df = (qa + qb) ** 2 / (qa**2 / (len(a) - 1) + qb**2 / (len(b) - 1))
-        half = t_quantile((1 + level) / 2, df) * (math.sqrt(qa) + math.sqrt(qb))
-        return ma - mb - half, ma - mb + half
-
-    r = lesson07.check_welch_difference_interval(added, seed=0, verbose=False)
-    assert not r and r.mistake == "added_standard_errors"
-    r = lesson07.check_welch_difference_interval(
-        lambda a, b, level=0.95: sol.welch_difference_interval(b, a, level), seed=0, verbose=False
-    )
-    assert not r and r.mistake == "reversed_difference"
-
-
-def test_exercise_welch_difference_interval_rejects_z():
-    def z(a, b, level=0.95):
-        (ma, sa), (mb, sb) = _mean_sd(a), _mean_sd(b)
-        half = NormalDist().inv_cdf((1 + level) / 2) * math.sqrt(sa**2 / len(a) + sb**2 / len(b))
-        return ma - mb - half, ma - mb + half
-
-    r = lesson07.check_welch_difference_interval(z, seed=5, verbose=False)
-    assert not r and r.mistake == "z_not_t"
-
-
-# ---------------------------------------------------------------------------- exercise 3
 @pytest.mark.parametrize("seed", [0, 99])
 def test_exercise_equal_step_budget_accepts_the_solution(seed):
     assert lesson07.check_equal_step_budget(sol.equal_step_budget, seed=seed, verbose=False)
@@ -161,15 +115,58 @@ def test_exercise_equal_step_budget_rejects_a_missing_merge_and_epochs_rounded_d
     assert not r and r.mistake == "rounded_epochs_down"
 
 
+# ---------------------------------------------------------------------------- exercise 3
+@pytest.mark.parametrize("seed", [0, 11, 123])
+def test_exercise_seeds_needed_accepts_the_solution(seed):
+    assert lesson07.check_seeds_needed(sol.seeds_needed, seed=seed, verbose=False)
+
+
+def test_exercise_seeds_needed_solution_is_the_first_n_whose_welch_interval_excludes_zero():
+    # a property: build the study the exercise imagines (n seeds each, the pilots' means and spreads)
+    a, b = [1.0, 1.3, 0.8], [1.25, 1.45, 1.15, 1.5]
+    n = sol.seeds_needed(a, b)
+    (ma, sa), (mb, sb) = _mean_sd(a), _mean_sd(b)
+
+    def study(k):  # k values with exactly mean m and sample standard deviation s
+        z = [i - (k - 1) / 2 for i in range(k)]
+        zs = _mean_sd(z)[1]
+        return [ma + sa * v / zs for v in z], [mb + sb * v / zs for v in z]
+
+    for k, excludes in ((n - 1, False), (n, True)):
+        w = welch_interval(*study(k))
+        assert (w["hi"] < 0 or w["lo"] > 0) is excludes, (k, w)
+
+
+def test_exercise_seeds_needed_rejects_z_the_overlap_rule_and_one_variance():
+    def planner(a, b, level=0.95, q=None, half=None):
+        (ma, sa), (mb, sb) = _mean_sd(a), _mean_sd(b)
+        for n in range(2, 5000):
+            if half(n, sa, sb, level) < abs(ma - mb):
+                return n
+
+    z = NormalDist().inv_cdf
+    answers = {
+        "z_not_t": lambda n, sa, sb, lv: z((1 + lv) / 2) * math.sqrt((sa**2 + sb**2) / n),
+        "overlap_rule": lambda n, sa, sb, lv: t_quantile((1 + lv) / 2, n - 1) * (sa + sb) / math.sqrt(n),
+        "pooled_degrees_of_freedom": lambda n, sa, sb, lv: (
+            t_quantile((1 + lv) / 2, 2 * n - 2) * math.sqrt((sa**2 + sb**2) / n)
+        ),
+    }
+    for name, half in answers.items():
+        r = lesson07.check_seeds_needed(lambda a, b, level=0.95, h=half: planner(a, b, level, half=h), seed=0,
+                                        verbose=False)  # fmt: skip
+        assert not r and r.mistake == name, (name, r)
+
+
+# ---------------------------------------------------------------------------- all
 def test_exercise_stubs_are_not_attempted_and_fast_mode_grades_the_reference(monkeypatch):
     def stub(*args, **kwargs):
         raise NotImplementedError
 
-    for checker in (lesson07.check_seed_mean_interval, lesson07.check_welch_difference_interval,
-                    lesson07.check_equal_step_budget):  # fmt: skip
+    for checker in (lesson07.check_log_mean_interval, lesson07.check_equal_step_budget, lesson07.check_seeds_needed):
         monkeypatch.setenv("GSPFK_FAST", "0")
         r = checker(stub, seed=0, verbose=False)
-        assert not r and not r.attempted
+        assert not r and not r.attempted and not r.used_reference
         monkeypatch.setenv("GSPFK_FAST", "1")
         r = checker(stub, seed=0, verbose=False)
-        assert r and r.used_reference
+        assert not r and not r.attempted and r.used_reference and r.reference_passed

@@ -144,11 +144,12 @@ check_euler_rate_jacobian = register(
                 recipe="spatial: w = r_x' e_x + r_y' Rx e_y + r_z' Rx Ry e_z; the body version is R^T times that.",
             ),
             Mistake(
-                "rotated_too_far",
-                "each axis is moved only by the rotations to its LEFT in Rx Ry Rz, not by its own: differentiate "
-                "R(t) = Rx(t) Ry(t) Rz(t) by the product rule.",
-                lambda *c: _with_rate_map(*c, lambda Rx, Ry, Rz: [_EX[0], Rx @ Ry @ _EX[1], Rx @ Ry @ Rz @ _EX[2]]),
-                recipe="E = [e_x, Rx e_y, Rx Ry e_z] (columns).",
+                "reversed_order",
+                "your rate map belongs to R = Rz Ry Rx, the product in the other order: Table 1's angles compose "
+                "as R = Rx Ry Rz (reread the Euler convention of lesson 01), and each axis is moved only by the "
+                "rotations to its left.",
+                lambda *c: _with_rate_map(*c, lambda Rx, Ry, Rz: [Rz @ Ry @ _EX[0], Rz @ _EX[1], _EX[2]]),
+                recipe="differentiate R(t) = Rx(t) Ry(t) Rz(t) by the product rule: E = [e_x, Rx e_y, Rx Ry e_z].",
             ),
             Mistake(
                 "transposed_rate_map",
@@ -222,9 +223,7 @@ check_gauss_newton_fk = register(
                 "pivot_ignored",
                 "your pose is right for a platform turning about the base origin: the cases use other pivots "
                 "(reread the pivot in the Jacobian section).",
-                lambda a, b, p, lengths: (lambda x, R: (x + (R - torch.eye(3, dtype=R.dtype)) @ p, R))(
-                    *solutions.gauss_newton_fk(a, b, torch.zeros_like(p), lengths)
-                ),
+                lambda a, b, p, lengths: solutions.gauss_newton_fk(a, b, torch.zeros_like(p), lengths),
                 recipe="use r_i = R (b_i - p) in the Jacobian and c_i = R (b_i - p) + p + x in the residual.",
             ),
             Mistake(

@@ -1,4 +1,5 @@
-"""Exercises of lesson 07: ablations and representations (seed means, t-intervals, equal budgets)."""
+"""Exercises of lesson 07: ablations and representations (a seed mean on the log scale, an equal
+step budget, how many seeds a comparison needs)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,11 @@ from statistics import NormalDist
 
 import torch
 
-from ..report.ablations import t_quantile
+from ..report.ablations import mean_interval, t_quantile
 from .checking import Case, Exercise, Mistake, allclose, register
 from .solutions import lesson07 as solutions
 
-__all__ = ["check_equal_step_budget", "check_seed_mean_interval", "check_welch_difference_interval"]
+__all__ = ["check_equal_step_budget", "check_log_mean_interval", "check_seeds_needed"]
 
 
 def _mean_var(xs, ddof: int = 1):
@@ -23,143 +24,88 @@ def _values(g: torch.Generator, n: int) -> list[float]:
     """``n`` per-seed medians of a metric: a positive centre, a spread of a few to 30 percent."""
     centre = 0.3 + 3 * float(torch.rand((), generator=g))
     spread = centre * (0.03 + 0.3 * float(torch.rand((), generator=g)))
-    return [centre + spread * float(v) for v in torch.randn(n, generator=g, dtype=torch.float64)]
+    return [abs(centre + spread * float(v)) for v in torch.randn(n, generator=g, dtype=torch.float64)]
 
 
-# ---------------------------------------------------------------------------- exercise 1
-def _interval_cases(g: torch.Generator) -> list[Case]:
+def _z(level: float) -> float:
+    return NormalDist().inv_cdf((1 + level) / 2)
+
+
+# ---------------------------------------------------------------------------- exercise 1 (warm-up)
+def _log_cases(g: torch.Generator) -> list[Case]:
     cases = [Case((_values(g, n),)) for n in (3, 5, 2, 4)]
     return cases + [Case((_values(g, 3),), {"level": 0.9}), Case((_values(g, 8),), {"level": 0.99})]
 
 
-def _interval_with(values, level=0.95, *, quantile=None, ddof=1, sem=True):
-    n = len(values)
-    m, v = _mean_var(values, ddof)
+def _log_with(values, level=0.95, *, quantile=None, ddof=1, sem=True, log=math.log, exp=math.exp):
+    logs = [log(v) for v in values]
+    n = len(logs)
+    m, v = _mean_var(logs, ddof)
     q = quantile(level, n) if quantile else t_quantile((1 + level) / 2, n - 1)
     half = q * math.sqrt(v) / (math.sqrt(n) if sem else 1.0)
-    return m - half, m + half
+    return exp(m - half), exp(m + half)
 
 
-check_seed_mean_interval = register(
+def _raw_scale(values, level=0.95):
+    """The package's interval of the plain mean (a one-line call of ``mean_interval``)."""
+    iv = mean_interval(values, level)
+    return iv["lo"], iv["hi"]
+
+
+check_log_mean_interval = register(
     Exercise(
-        "seed_mean_interval",
-        "the 95% t-interval of a mean over seeds",
-        solutions.seed_mean_interval,
-        _interval_cases,
+        "log_mean_interval",
+        "the t-interval of a seed mean on the log scale",
+        solutions.log_mean_interval,
+        _log_cases,
         compare=allclose(atol=1e-6, rtol=1e-6),
         mistakes=[
             Mistake(
+                "raw_scale",
+                "that is the interval of the plain mean of the values: the exercise asks for the mean of "
+                "their logarithms, mapped back with exp at the end.",
+                _raw_scale,
+            ),
+            Mistake(
                 "std_not_standard_error",
-                "the interval is for the mean: divide the sample standard deviation by sqrt(n) (the standard "
-                "error), or the interval describes one seed, not their mean.",
-                lambda values, level=0.95: _interval_with(values, level, sem=False),
+                "your interval describes one seed, not the mean of n seeds: reread 'A training run is a "
+                "random variable' (s against SE).",
+                lambda values, level=0.95: _log_with(values, level, sem=False),
+                recipe="divide the standard deviation of the logs by sqrt(n) before multiplying by t.",
             ),
             Mistake(
                 "z_not_t",
-                "with s estimated from n seeds the quantile is Student's t with n - 1 degrees of freedom "
-                "(4.30 at n = 3), not the normal's 1.96.",
-                lambda values, level=0.95: _interval_with(
-                    values, level, quantile=lambda lv, n: NormalDist().inv_cdf((1 + lv) / 2)
-                ),
+                "the spread is estimated from the same few seeds: "
+                "reread section 3, 'The t-interval, and why not 1.96'.",
+                lambda values, level=0.95: _log_with(values, level, quantile=lambda lv, n: _z(lv)),
+                recipe="take the quantile t_quantile((1 + level) / 2, n - 1), not the normal one.",
             ),
             Mistake(
                 "population_std",
-                "use the sample standard deviation, with n - 1 in the denominator (numpy: ddof=1).",
-                lambda values, level=0.95: _interval_with(values, level, ddof=0),
+                "the deviations are measured from a mean fitted to the same data: reread the n - 1 of section 2.",
+                lambda values, level=0.95: _log_with(values, level, ddof=0),
             ),
             Mistake(
                 "one_sided_quantile",
-                "a two-sided 95% interval leaves 2.5% in each tail: take the t quantile at (1 + level) / 2.",
-                lambda values, level=0.95: _interval_with(values, level, quantile=lambda lv, n: t_quantile(lv, n - 1)),
+                "a two-sided interval leaves (1 - level) / 2 in each tail.",
+                lambda values, level=0.95: _log_with(values, level, quantile=lambda lv, n: t_quantile(lv, n - 1)),
             ),
             Mistake(
-                "df_n_not_n_minus_1",
-                "the degrees of freedom are n - 1 (one is spent on the mean), not n.",
-                lambda values, level=0.95: _interval_with(
-                    values, level, quantile=lambda lv, n: t_quantile((1 + lv) / 2, n)
-                ),
+                "mixed_bases",
+                "log and exp must be inverses: log10 on the way in needs 10 ** x on the way out.",
+                lambda values, level=0.95: _log_with(values, level, log=math.log10),
             ),
         ],
-        hint="mean +- t_{(1+level)/2, n-1} * s / sqrt(n), s with n - 1 in the denominator; return (lo, hi).",
+        idea="the interval of exercise 1 is section 3's t-interval, built on log(values) instead of the "
+        "values, and mapped back at the end.",
+        recipe="logs = [log v]; m, s = their mean and sample standard deviation (n - 1); "
+        "half = t_quantile((1 + level) / 2, n - 1) * s / sqrt(n); return (exp(m - half), exp(m + half)).",
+        forbidden=(_raw_scale,),
     )
 )
 
 
 # ---------------------------------------------------------------------------- exercise 2
-def _welch_cases(g: torch.Generator) -> list[Case]:
-    cases = []
-    for na, nb in ((3, 3), (3, 5), (4, 2), (6, 3)):
-        a, b = _values(g, na), _values(g, nb)
-        b = [x * (1 + float(torch.rand((), generator=g))) for x in b]  # unequal spreads
-        cases.append(Case((a, b)))
-    a, b = _values(g, 3), _values(g, 4)
-    return cases + [Case((a, b), {"level": 0.9})]
-
-
-def _welch_with(a, b, level=0.95, *, se_rule="welch", df_rule="welch", quantile="t"):
-    (ma, va), (mb, vb) = _mean_var(a), _mean_var(b)
-    qa, qb = va / len(a), vb / len(b)
-    if se_rule == "welch":
-        se = math.sqrt(qa + qb)
-    elif se_rule == "sum":
-        se = math.sqrt(qa) + math.sqrt(qb)
-    elif se_rule == "std":
-        se = math.sqrt(va + vb)
-    else:  # pooled variance, Student's two-sample test
-        sp2 = ((len(a) - 1) * va + (len(b) - 1) * vb) / (len(a) + len(b) - 2)
-        se = math.sqrt(sp2 * (1 / len(a) + 1 / len(b)))
-    df = (qa + qb) ** 2 / (qa**2 / (len(a) - 1) + qb**2 / (len(b) - 1)) if df_rule == "welch" else len(a) + len(b) - 2
-    q = t_quantile((1 + level) / 2, df) if quantile == "t" else NormalDist().inv_cdf((1 + level) / 2)
-    return ma - mb - q * se, ma - mb + q * se
-
-
-check_welch_difference_interval = register(
-    Exercise(
-        "welch_difference_interval",
-        "the Welch 95% interval of a difference of two seed means",
-        solutions.welch_difference_interval,
-        _welch_cases,
-        compare=allclose(atol=1e-6, rtol=1e-6),
-        mistakes=[
-            Mistake(
-                "reversed_difference",
-                "the interval is of mean(a) - mean(b), in that order: a negative interval says a is lower.",
-                lambda a, b, level=0.95: tuple(-x for x in reversed(solutions.welch_difference_interval(a, b, level))),
-            ),
-            Mistake(
-                "pooled_variance",
-                "that is Student's pooled test, which assumes both variants have the same seed spread; Welch "
-                "adds the squared standard errors, s_a^2/n_a + s_b^2/n_b, and needs no such assumption.",
-                lambda a, b, level=0.95: _welch_with(a, b, level, se_rule="pooled", df_rule="pooled"),
-            ),
-            Mistake(
-                "pooled_degrees_of_freedom",
-                "the standard error is right; the degrees of freedom are Welch-Satterthwaite's, not n_a + n_b - 2.",
-                lambda a, b, level=0.95: _welch_with(a, b, level, df_rule="pooled"),
-            ),
-            Mistake(
-                "added_standard_errors",
-                "variances add, standard errors do not: se = sqrt(s_a^2/n_a + s_b^2/n_b).",
-                lambda a, b, level=0.95: _welch_with(a, b, level, se_rule="sum"),
-            ),
-            Mistake(
-                "std_not_standard_error",
-                "divide each variance by its number of seeds: se = sqrt(s_a^2/n_a + s_b^2/n_b).",
-                lambda a, b, level=0.95: _welch_with(a, b, level, se_rule="std"),
-            ),
-            Mistake(
-                "z_not_t",
-                "with a handful of seeds the quantile is Student's t at the Welch degrees of freedom, not 1.96.",
-                lambda a, b, level=0.95: _welch_with(a, b, level, quantile="z"),
-            ),
-        ],
-        hint="diff = mean(a) - mean(b); se^2 = s_a^2/n_a + s_b^2/n_b; df = se^4 / sum((s^2/n)^2 / (n - 1)); "
-        "diff +- t_{(1+level)/2, df} * se.",
-    )
-)
-
-
-# ---------------------------------------------------------------------------- exercise 3
 def _budget_cases(g: torch.Generator) -> list[Case]:
     cases = [
         Case((252, 40_000, 512)),  # the record's budget: 63 steps an epoch, 4 epochs
@@ -193,27 +139,116 @@ check_equal_step_budget = register(
         mistakes=[
             Mistake(
                 "whole_dataset_not_training_split",
-                "only the training split (train_fraction of n_total, rounded) is cut into batches.",
+                "which poses does the trainer cut into batches? Reread the line below the formula for S.",
                 lambda s, n, b, train_fraction=0.8: _budget_with(s, n, b, train_fraction, split=False),
+                recipe="only the training split, round(n_total * train_fraction) poses, is cut into batches.",
             ),
             Mistake(
                 "dropped_last_batch",
-                "the trainer keeps the last, smaller batch: an epoch has ceil(n_train / batch_size) steps.",
+                "what happens to the last, smaller batch of an epoch? Reread the formula for k in section 4.",
                 lambda s, n, b, train_fraction=0.8: _budget_with(s, n, b, train_fraction, rule="floor"),
+                recipe="the last batch is kept: an epoch has ceil(n_train / batch_size) steps.",
             ),
             Mistake(
                 "no_single_pose_merge",
-                "a last batch of exactly one pose joins the batch before it (BatchNorm cannot normalise one "
-                "sample), so such an epoch has one step fewer.",
+                "one case of section 4's formula for k has a batch of a single pose: reread its parenthesis.",
                 lambda s, n, b, train_fraction=0.8: _budget_with(s, n, b, train_fraction, merge=False),
+                recipe="when n_train % batch_size == 1 the single pose joins the batch before: one step fewer.",
             ),
             Mistake(
                 "rounded_epochs_down",
-                "round the epochs up: the run must reach the budget, and a partial epoch does not exist.",
+                "the run must take at least `steps` steps, and there is no partial epoch.",
                 lambda s, n, b, train_fraction=0.8: _budget_with(s, n, b, train_fraction, up=False),
             ),
         ],
-        hint="n_train = round(n_total * train_fraction); steps per epoch = ceil(n_train / batch_size), one "
-        "fewer when the last batch would hold a single pose; epochs = ceil(steps / steps per epoch).",
+        idea="invert section 4's S = E k: find k, the steps of one epoch of the training split, then the "
+        "smallest whole E with E k >= steps.",
+        recipe="n_train = round(n_total * train_fraction); k = ceil(n_train / batch_size), minus one when "
+        "n_train % batch_size == 1 and k > 1; return ceil(steps / k).",
+    )
+)
+
+
+# ---------------------------------------------------------------------------- exercise 3
+def _seed_cases(g: torch.Generator) -> list[Case]:
+    pilot = [1.0, 1.3, 0.8]
+    cases = [
+        Case((pilot, [1.25, 1.45, 1.15, 1.5])),  # like spreads: the degrees of freedom grow like 2 n - 2
+        Case((pilot, [1.3, 1.32, 1.29, 1.31])),  # b barely varies: Welch's nu falls to about n - 1
+    ]
+    for na, nb, level in ((3, 3, 0.95), (3, 5, 0.95), (4, 2, 0.95), (5, 3, 0.9), (3, 4, 0.99)):
+        a, b = _values(g, na), _values(g, nb)
+        sa, sb = math.sqrt(_mean_var(a)[1]), math.sqrt(_mean_var(b)[1])
+        scale = float(torch.rand((), generator=g)) * 1.5 + 0.3  # b's spread: 0.3 to 1.8 times its own
+        mb = _mean_var(b)[0]
+        b = [mb + scale * (x - mb) for x in b]
+        gap = (0.2 + 1.0 * float(torch.rand((), generator=g))) * (sa + sb * scale)  # 0.2-1.2 spreads
+        shift = _mean_var(a)[0] - mb + gap * (1 if float(torch.rand((), generator=g)) < 0.5 else -1)
+        b = [x + shift for x in b]
+        cases.append(Case((a, b), {"level": level}))
+    return cases
+
+
+def _seeds_with(a, b, level=0.95, *, quantile="t", se_rule="welch", df_rule="welch", max_seeds=3000):
+    (ma, va), (mb, vb) = _mean_var(a), _mean_var(b)
+    gap = abs(ma - mb)
+    for n in range(2, max_seeds + 1):
+        if df_rule == "welch":
+            nu = (n - 1) * (va + vb) ** 2 / (va**2 + vb**2)
+        else:
+            nu = {"pooled": 2 * n - 2, "one": n - 1}[df_rule]
+        q = t_quantile((1 + level) / 2, nu) if quantile == "t" else _z(level)
+        if se_rule == "welch":
+            half = q * math.sqrt((va + vb) / n)
+        elif se_rule == "overlap":  # the two variants' own intervals side by side
+            half = t_quantile((1 + level) / 2, n - 1) * (math.sqrt(va) + math.sqrt(vb)) / math.sqrt(n)
+        else:  # one variant's spread only
+            half = q * math.sqrt(va / n)
+        if half < gap:
+            return n
+    return None
+
+
+check_seeds_needed = register(
+    Exercise(
+        "seeds_needed",
+        "how many seeds a comparison needs",
+        solutions.seeds_needed,
+        _seed_cases,
+        compare=allclose(atol=0, rtol=0),
+        mistakes=[
+            Mistake(
+                "z_not_t",
+                "with n seeds the spread is still estimated: the quantile depends on n too. Reread section 3.",
+                lambda a, b, level=0.95: _seeds_with(a, b, level, quantile="z"),
+                recipe="use t_quantile((1 + level) / 2, nu(n)) with Welch's nu at n seeds each.",
+            ),
+            Mistake(
+                "overlap_rule",
+                "that is the n at which the two variants' own intervals stop overlapping, a stricter test "
+                "than the interval of the difference: reread the end of section 5.",
+                lambda a, b, level=0.95: _seeds_with(a, b, level, se_rule="overlap"),
+            ),
+            Mistake(
+                "one_variance",
+                "the difference of two means carries the seed noise of both variants.",
+                lambda a, b, level=0.95: _seeds_with(a, b, level, se_rule="one"),
+            ),
+            Mistake(
+                "pooled_degrees_of_freedom",
+                "the degrees of freedom are Welch-Satterthwaite's (section 5) evaluated at n seeds each, "
+                "not n_a + n_b - 2.",
+                lambda a, b, level=0.95: _seeds_with(a, b, level, df_rule="pooled"),
+            ),
+            Mistake(
+                "one_variant_degrees_of_freedom",
+                "two variants of n seeds give more than n - 1 degrees of freedom: evaluate Welch-Satterthwaite at n.",
+                lambda a, b, level=0.95: _seeds_with(a, b, level, df_rule="one"),
+            ),
+        ],
+        idea="write section 5's Welch interval as a function of n, with the pilots' s_a, s_b held fixed "
+        "(both groups of n seeds); the answer is the first n whose half-width is below the gap.",
+        recipe="for n = 2, 3, ...: se = sqrt((s_a^2 + s_b^2) / n); nu = (n - 1)(s_a^2 + s_b^2)^2 / "
+        "(s_a^4 + s_b^4); return n as soon as t_quantile((1 + level) / 2, nu) * se < |mean(a) - mean(b)|.",
     )
 )
