@@ -4,6 +4,7 @@ parts:
   - caption: Getting started
     chapters:
       - file: usage
+      - file: your_platform
   - caption: The course
     chapters:
       - file: notebooks/01_geometry_and_inverse_kinematics
