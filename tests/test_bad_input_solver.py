@@ -253,3 +253,56 @@ def test_the_box_bounds_hold_every_table1_pose():
         legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
         lo, hi = fk_policy.box_leg_bounds(geom, gspfk.TABLE1_BOX)
         assert (legs >= lo).all() and (legs <= hi).all() and fk_policy.reachable(geom, legs).all()
+
+
+# ---------------------------------------------------------------------------- round 3 (issue 31)
+def test_tol_mm_may_be_a_0d_tensor_again():
+    g = gspfk.GSPGeometry.paper()
+    legs = g.home_leg_lengths_mm.double() + 3.0
+    a = gspfk.forward_kinematics(g, legs[None], tol_mm=torch.tensor(1e-6))
+    b = gspfk.forward_kinematics(g, legs[None], tol_mm=1e-6)
+    assert bool(a.converged) and torch.equal(a.position_mm, b.position_mm)
+    s = gspfk.SinglePoseSolver(g).solve(legs.numpy(), tol_mm=torch.tensor(1e-6))
+    assert s.converged and s.residual_mm < 1e-6
+    with pytest.raises(ValueError, match="tol_mm"):
+        gspfk.forward_kinematics(g, legs[None], tol_mm=torch.tensor([1e-6, 1e-6]))
+
+
+def test_single_pose_solver_solve_refuses_what_its_constructor_refuses_and_says_it_has_no_gradient():
+    g = gspfk.GSPGeometry.paper()
+    solver = gspfk.SinglePoseSolver(g)
+    legs = g.home_leg_lengths_mm.double()
+    with pytest.raises(ValueError, match="max_iter must be an integer >= 1"):
+        gspfk.SinglePoseSolver(g, max_iter=0)
+    with pytest.raises(ValueError, match="max_iter must be an integer >= 1"):
+        solver.solve(legs.numpy(), max_iter=0)
+    with pytest.raises(ValueError, match="requires grad.*forward_kinematics"):
+        solver.solve(legs.clone().requires_grad_(True))
+    with torch.no_grad():  # (no gradient asked for: nothing is lost)
+        assert solver.solve(legs.clone().requires_grad_(True)).converged
+
+
+def test_a_trajectory_of_no_steps_is_one_clear_error():
+    g = gspfk.GSPGeometry.paper()
+    with pytest.raises(ValueError, match="no time steps"):
+        gspfk.solve_trajectory(g, torch.zeros(0, 6, dtype=torch.float64))
+
+
+def test_gradients_are_warned_about_at_ambiguous_poses_and_zero_not_nan_where_j_is_singular():
+    g = gspfk.GSPGeometry.paper()
+    p = gspfk.sample_poses(100_000, generator=torch.Generator().manual_seed(0))
+    legs = gspfk.inverse_kinematics(g, p.position_mm[15620:15621], p.rotation[15620:15621])
+    legs = legs.clone().requires_grad_(True)  # pose 15620 of seed 0: two modes in the box
+    with pytest.warns(RuntimeWarning, match="1 of 1 poses are ambiguous.*branch returned"):
+        sol = gspfk.forward_kinematics(g, legs)
+    assert bool(sol.ambiguous.all())
+    sol.position_mm.sum().backward()
+    assert bool(torch.isfinite(legs.grad).all()) and float(legs.grad.abs().max()) > 0
+    base = g.base_points_mm.double()
+    vertical = gspfk.GSPGeometry(base, base + torch.tensor([0.0, 0.0, 800.0], dtype=torch.float64))
+    home = vertical.home_leg_lengths_mm.double()[None].clone().requires_grad_(True)  # J singular at home
+    with pytest.warns(RuntimeWarning, match="singular surface"):
+        s = gspfk.forward_kinematics(vertical, home, box=None)
+    assert bool(s.converged.all())
+    (s.position_mm.sum() + s.rotation.sum()).backward()
+    assert torch.equal(home.grad, torch.zeros_like(home))

@@ -46,7 +46,7 @@ from .policy import SINGULAR_DET as SINGULAR_DET
 from .policy import SuccessMasks as SuccessMasks
 from .policy import apply_policy
 from .policy import success_mask as success_mask  # (documented in gspfk.learning.metrics)
-from .single import _check_settings, solve_one_pose
+from .single import _check_settings, scalar_tol, solve_one_pose
 from .solution import FKSolution
 
 __all__ = ["Backend", "forward_kinematics", "initial_pose", "pick_backend", "solve_trajectory"]
@@ -178,7 +178,8 @@ def forward_kinematics(
             float64 (add the home lengths to displacements first,
             :func:`gspfk.ik.leg_lengths_from_displacements`).
         init: initial values, see the module docstring (``"home"`` by default).
-        tol_mm: precision level on the max leg residual, mm, finite and > 0 (the paper's 1e-1 ... 1e-4).
+        tol_mm: precision level on the max leg residual, mm, finite and > 0 (the paper's 1e-1 ... 1e-4;
+            a number or a 0-d tensor).
         max_iter: iteration cap (the paper's 50), an integer >= 0.
         method: ``"newton"``: the plain Newton step, replaced by a Levenberg-Marquardt step
             ``(J^T J + damping diag(J^T J)) d = -J^T r`` only where ``abs(det)`` of the column-scaled
@@ -215,24 +216,30 @@ def forward_kinematics(
     as without gradients, with a zero gradient and a warning: the derivative holds only at a solution.
     """
     geom, box, _limits = as_geometry(geom, box)  # a Platform: its workspace is the box (limits: gspfk.platform)
+    tol_mm = scalar_tol(tol_mm)
     _check_arguments(leg_lengths_mm, tol_mm=tol_mm, max_iter=max_iter, method=method, dtype=dtype,
                      det_min=det_min, damping=damping)  # fmt: skip
-    if not isinstance(strict, bool):
-        raise TypeError(f"strict must be True or False, got {strict!r}")
-    if strict and _limits is not None:
-        _check_stroke(leg_lengths_mm, _limits)
+    _check_stroke(leg_lengths_mm, _limits, strict)
     solver = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping)
     sol = _forward_kinematics(geom, leg_lengths_mm, init, generator=generator, dtype=dtype, box=box, limits=_limits,
                               **solver)  # fmt: skip
-    if _limits is not None:
+    return _with_margins(sol, geom, _limits)
+
+
+def _with_margins(sol: FKSolution, geom, limits) -> FKSolution:
+    if limits is not None:
         with torch.no_grad():
-            sol.limit_margins = limit_margins(_limits, geom, sol.position_mm.detach(), sol.rotation.detach())
+            sol.limit_margins = limit_margins(limits, geom, sol.position_mm.detach(), sol.rotation.detach())
         sol.feasible = sol.limit_margins.feasible
     return sol
 
 
-def _check_stroke(leg_lengths_mm: torch.Tensor, limits) -> None:
-    """Leg lengths outside the platform's stroke: one line naming the first pose and leg."""
+def _check_stroke(leg_lengths_mm: torch.Tensor, limits, strict) -> None:
+    """Leg lengths outside the platform's stroke (where ``strict``): one line naming the first pose and leg."""
+    if not isinstance(strict, bool):
+        raise TypeError(f"strict must be True or False, got {strict!r}")
+    if not strict or limits is None:
+        return
     legs = leg_lengths_mm.detach().reshape(-1, 6).cpu()
     inf = torch.full((6,), torch.inf, dtype=legs.dtype)
     lo = torch.tensor(limits.leg_min_mm, dtype=legs.dtype) if limits.leg_min_mm else torch.zeros_like(inf)
@@ -299,7 +306,7 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
     x_out, R_out = x, R
     if needs_grad:
         tgt = leg_lengths_mm.to(cdtype).expand(batch + (6,)).reshape(-1, 6)
-        x_out, R_out = implicit_function_steps(g, tgt, x, R, converged)
+        x_out, R_out = implicit_function_steps(g, tgt, x, R, converged, ambiguous)
     x_out, R_out = x_out.to(out_dtype), R_out.to(out_dtype)
     if out_dtype != cdtype:
         # The residual of the pose handed back, not of the float64 iterate it was rounded from.
@@ -348,6 +355,8 @@ def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home
     check_leg_lengths(leg_lengths_mm)
     if leg_lengths_mm.dim() < 2:
         raise ValueError(f"leg_lengths_mm must have shape (T, ..., 6), got {tuple(leg_lengths_mm.shape)}")
+    if leg_lengths_mm.shape[0] == 0:
+        raise ValueError("leg_lengths_mm has no time steps (shape (0, ..., 6)): give at least one set of legs")
     sols = []
     prev = init
     for t in range(leg_lengths_mm.shape[0]):

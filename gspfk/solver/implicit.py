@@ -17,7 +17,7 @@ from ..rotations import so3_exp
 __all__ = ["implicit_function_steps"]
 
 
-def implicit_function_steps(g, tgt, x, R, converged):
+def implicit_function_steps(g, tgt, x, R, converged, ambiguous=None):
     """The converged poses again, now carrying implicit-function derivatives to second order.
 
     Step 1 is a Newton step with J held constant: its value is the solution and its derivative
@@ -25,14 +25,38 @@ def implicit_function_steps(g, tgt, x, R, converged):
     Newton's map has zero derivative at a root, so step 2 keeps the first derivative and makes the
     second exact too (``create_graph=True`` gives true Hessians, not the zeros a constant J would).
     A pose that did not converge keeps the plain solve's value, without derivative: there the
-    steps would move it (arbitrarily far) and J^{-1} means nothing.
+    steps would move it (arbitrarily far) and J^{-1} means nothing. So does a pose where J is
+    singular (on the singular surface d pose / d l* does not exist: a zero gradient and a warning,
+    never NaN). ``ambiguous (n,)``: poses flagged ambiguous get their derivative, of the branch
+    returned, with a warning that another pose has the same legs.
     """
+    n = converged.numel()
     idx = converged.nonzero().squeeze(-1)
-    n_bad = converged.numel() - idx.numel()
+    with torch.no_grad():
+        J0 = jacobian_from_vectors(leg_vectors(g, x[idx], R[idx]))
+        cond = torch.linalg.cond(J0) if idx.numel() else J0.new_zeros(0)
+    singular = ~torch.isfinite(cond) | (cond > 1.0 / torch.finfo(J0.dtype).eps)
+    n_bad, n_singular = n - idx.numel(), int(singular.sum())
+    idx = idx[~singular]
     if n_bad:
         warnings.warn(
-            f"forward_kinematics: {n_bad} of {converged.numel()} poses did not converge; they are returned "
+            f"forward_kinematics: {n_bad} of {n} poses did not converge; they are returned "
             "as without gradients, and their gradient is zero (it exists only at a solution)",
+            RuntimeWarning,
+            stacklevel=5,
+        )
+    if n_singular:
+        warnings.warn(
+            f"forward_kinematics: {n_singular} of {n} poses lie on the singular surface (J singular to working "
+            "precision): d pose / d legs does not exist there; they are returned without gradients (zero)",
+            RuntimeWarning,
+            stacklevel=5,
+        )
+    n_amb = 0 if ambiguous is None else int((ambiguous.to(converged.device) & converged).sum())
+    if n_amb:
+        warnings.warn(
+            f"forward_kinematics: {n_amb} of {n} poses are ambiguous (another pose has the same legs in the "
+            "workspace): their gradients are those of the branch returned",
             RuntimeWarning,
             stacklevel=5,
         )

@@ -100,7 +100,15 @@ except (ImportError, AttributeError):  # pragma: no cover - a NumPy without it
     _det = np.linalg.det
 
 
+def scalar_tol(tol_mm):
+    """``tol_mm`` as a float where it is a 0-d floating tensor (``torch.tensor(1e-4)``); else as given."""
+    if isinstance(tol_mm, torch.Tensor) and tol_mm.dim() == 0 and tol_mm.is_floating_point():
+        return float(tol_mm.detach())
+    return tol_mm
+
+
 def _check_settings(tol_mm, max_iter, minimum: int = 0) -> None:
+    tol_mm = scalar_tol(tol_mm)
     if isinstance(tol_mm, bool) or not (isinstance(tol_mm, numbers.Real) and 0 < tol_mm < math.inf):
         raise ValueError(f"tol_mm must be a finite number > 0, got {tol_mm!r}")
     if isinstance(max_iter, bool) or not (isinstance(max_iter, numbers.Integral) and max_iter >= minimum):
@@ -204,20 +212,27 @@ class SinglePoseSolver:
                 array must be float32 or float64).
             position_mm: ``(3,)`` initial position; home (0) if omitted.
             rotation: ``(3, 3)`` initial rotation; I if omitted.
-            tol_mm, max_iter: override the solver's for this call (``max_iter >= 0``).
+            tol_mm, max_iter: override the solver's for this call (``max_iter >= 1``, as the
+                constructor; ``tol_mm`` a number or a 0-d tensor).
 
         Returns:
             :class:`SinglePoseSolution`, with ``ambiguous`` and ``in_box`` for the solver's box.
 
         Raises:
             ValueError: a wrong shape or dtype, a non-finite or non-positive leg length, bad
-                settings, or a start rotation that is not a rotation.
+                settings, a start rotation that is not a rotation, or legs that require grad (no
+                gradient flows through NumPy: use :func:`gspfk.forward_kinematics`).
         """
+        if isinstance(leg_lengths_mm, torch.Tensor) and leg_lengths_mm.requires_grad and torch.is_grad_enabled():
+            raise ValueError(
+                "leg_lengths_mm requires grad, but SinglePoseSolver solves in float64 NumPy and carries no "
+                "gradient: use gspfk.forward_kinematics for derivatives, or pass leg_lengths_mm.detach()"
+            )
         L = _legs_array(leg_lengths_mm)
         x, R = self._check_start(position_mm, rotation)
-        tol = self.tol_mm if tol_mm is None else tol_mm
+        tol = self.tol_mm if tol_mm is None else scalar_tol(tol_mm)
         cap = self.max_iter if max_iter is None else max_iter
-        _check_settings(tol, cap)
+        _check_settings(tol, cap, minimum=1)  # (as the constructor: a solve takes at least one step)
         home = position_mm is None and rotation is None
         sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
         sol.in_workspace = _feasible(self._geometry, self.limits, sol.position_mm, sol.rotation)
