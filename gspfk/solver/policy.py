@@ -146,7 +146,8 @@ def _settle_outside(g, target, x, R, err, det, conv, box, limits, tol_mm, ambigu
     pose in the box: the certified modes replace each by the workspace mode nearest to it, where
     there is one (ambiguous where there are two or more), in place. An answer outside the workspace
     is thus one whose legs have no (feasible) pose in it: never a wrong branch beside the true one."""
-    idx = (conv & ~in_workspace(g, x, R, box, limits) & ~done).nonzero().squeeze(-1)
+    near = grown_box(box).contains(x, R).cpu()  # (near and certain: no other mode within reach, keep it)
+    idx = (conv & ~near & ~in_workspace(g, x, R, box, limits) & ~done).nonzero().squeeze(-1)
     if idx.numel():
         low, high = (t.to(target) for t in box_leg_bounds(g, box))
         t = target[idx.to(x.device)]
