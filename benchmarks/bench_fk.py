@@ -13,6 +13,9 @@ batched solve beside a busy process.
   (the one-pose shortcut, no gradient) from home and from a warm start 0.5 mm off the truth, the
   same through torch (``requires_grad``, the gradient path), and ``SinglePoseSolver.solve`` from
   home and from the warm start; 1e-4 mm, the default tolerance.
+* outside: the cost of a pose just outside the Table 1 box (a box 20% larger, its poses outside
+  Table 1's) against one inside it, and where each answer stands (exact, ambiguous, marked outside
+  the workspace, silent); ``--only-outside`` runs this part alone.
 * busy: the 4000-pose solve with 1 and 2 intra-op threads, through the compiled kernel
   (:mod:`gspfk.newton.kernel`) and through torch's tensor operations (``GSPFK_NO_NUMBA=1``), and
   the hybrid end to end, on a quiet machine and beside a process that keeps one core busy (the
@@ -36,7 +39,7 @@ import gspfk
 from gspfk.settings import intra_op_threads
 from gspfk.solver.fk import SMALL_SOLVE_POSES
 
-from ._common import add_output_argument, emit, environment, machine, machine_condition, timeit
+from ._common import RESULTS, add_output_argument, emit, environment, machine, machine_condition, timeit
 
 #: the learned starts measured by default: the fastest shipped network, and the most accurate one
 DEFAULT_MODELS = ("resmlp-fast", "best")
@@ -46,6 +49,41 @@ def _model(name: str):
     if name in gspfk.PRETRAINED or name == "best":
         return gspfk.load_pretrained(name)
     return gspfk.load_model(name)
+
+
+def _outside(geom, a, res: dict, rows: list) -> None:
+    """The cost of a pose just outside the box against one inside it (issue 30), and where each
+    answer stands: ``--n-outside`` poses of a box 20% larger than Table 1's (60 mm, 36 deg), those
+    outside Table 1 kept (seed 11), beside as many Table 1 poses (seed 12); default FK, 1e-9 mm."""
+    big = gspfk.WorkspaceBox(1.2 * gspfk.TABLE1_BOX.position_range_mm, 1.2 * gspfk.TABLE1_BOX.angle_range_deg)
+    wide = gspfk.sample_poses(4 * a.n_outside, generator=torch.Generator().manual_seed(11), box=big)
+    out = ~gspfk.TABLE1_BOX.contains(wide.position_mm, wide.rotation)
+    sets = {
+        "inside": gspfk.sample_poses(a.n_outside, generator=torch.Generator().manual_seed(12)),
+        "just_outside": type(wide)(*(t[out][: a.n_outside] for t in wide)),
+    }
+    cost = {}
+    for name, p in sets.items():
+        legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
+        gspfk.forward_kinematics(geom, legs[:64], tol_mm=1e-9)  # (warm: the branch survey, the kernel)
+        t = timeit(lambda legs=legs: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
+        sol = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)
+        exact = gspfk.success_mask(sol, p.position_mm, p.rotation, tol_mm=1e-6, tol_deg=1e-6).success
+        stands = {
+            "exact": int((exact & ~sol.ambiguous).sum()),
+            "ambiguous": int(sol.ambiguous.sum()),
+            "marked_outside_not_exact": int((~exact & ~sol.ambiguous & ~sol.in_workspace).sum()),
+            "silent": int((~exact & ~sol.ambiguous & sol.in_workspace & sol.converged).sum()),
+            "not_converged": int((~sol.converged).sum()),
+            "second_tries": int(sol.second_tries.sum()),
+        }
+        cost[name] = t["median_s"] / len(legs) * 1e6
+        res[f"outside_{name}"] = {"n": len(legs), "us_per_pose": cost[name], "ms": t["median_s"] * 1e3, **stands}
+        rows.append([f"{name.replace('_', ' ')} the Table 1 box: {len(legs)} poses, 1e-9 mm",
+                     f"{t['median_s'] * 1e3:.1f} ms ({cost[name]:.1f} us/pose)",
+                     ", ".join(f"{k} {v}" for k, v in stands.items())])  # fmt: skip
+    res["outside_cost_ratio"] = cost["just_outside"] / cost["inside"]
+    rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x", "target <= 2x (issue 30)"])
 
 
 def main(argv=None) -> None:
@@ -60,6 +98,8 @@ def main(argv=None) -> None:
     ap.add_argument("--n-check", type=int, default=100_000)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--no-busy", action="store_true", help="skip the busy-process measurement")
+    ap.add_argument("--n-outside", type=int, default=4000, help="poses just outside the box (0: skip)")
+    ap.add_argument("--only-outside", action="store_true", help="only the in-box / just-outside comparison")
     add_output_argument(ap, "fk")
     a = ap.parse_args(argv)
     geom = gspfk.GSPGeometry.paper()
@@ -67,6 +107,13 @@ def main(argv=None) -> None:
     rows = []
     poses = gspfk.sample_poses(a.n, generator=torch.Generator().manual_seed(0))
     legs = gspfk.inverse_kinematics(geom, poses.position_mm, poses.rotation)
+
+    if a.only_outside:  # (its own record: the full one stays benchmarks/results/fk.json)
+        if a.out_json == str(RESULTS / "fk.json"):
+            a.out_json = str(RESULTS / "fk_outside.json")
+        _outside(geom, a, res, rows)
+        emit(res, rows, ["what", "time", "note"], a.out_json)
+        return
 
     # ---------------------------------------------------------------- single pose (first: before any
     # multi-threaded torch work, whose idle OpenMP threads keep spinning for a while)
@@ -160,6 +207,9 @@ def main(argv=None) -> None:
             }
             rows.append([f"{name}: {a.n_check} fresh poses", f"{int(bad.sum())} unflagged beyond 1e-6 mm/deg",
                          f"ambiguous {int(amb.sum())}, true branch there {int(true_branch.sum())}"])  # fmt: skip
+
+    if a.n_outside:
+        _outside(geom, a, res, rows)
 
     # ---------------------------------------------------------------- threads, quiet and busy
     def solve_with(threads, torch_loop):

@@ -17,14 +17,14 @@ each answer stands, and how a solve is scored against the truth.
   Every other converged answer in the workspace keeps its branch: that costs nothing beyond the
   solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix the pose
   even locally: ambiguous too.
-* **Outside the workspace** (:func:`_settle_outside`): a converged answer still outside it after all
-  that (the box or the limits), whose legs pass the cheap tests for a pose in the box,
-  is decided by the certified modes too: replaced by the workspace mode nearest to it where there
-  is one (``ambiguous`` where there are two or more). Newton from a poor start can converge to a
-  mode outside while the true pose lies inside (a few in 3000 from random starts on the held-out
-  platforms, ``python -m benchmarks.bench_heldout``); after this step an answer left outside the
-  workspace means that its legs have no feasible pose in it. Poses that truly lie outside pay a
-  certified call (a few ms) for that promise.
+* **Outside the workspace** (:func:`_settle_outside`): a converged answer still outside the grown
+  box after all that (it converged far outside, and the restarts from the box did not bring it in),
+  whose legs pass the cheap tests for a pose in the box, is decided by the certified modes too:
+  replaced by the workspace mode nearest to it where there is one (``ambiguous`` where there are
+  two or more). An answer just outside (inside the grown box) whose branch is certain keeps its
+  answer, marked ``in_workspace`` False: the survey's threshold says no other mode lies within
+  reach, so that poses just outside the box cost about what poses inside it cost (a few times, for
+  the uncertain ones among them; ``python -m benchmarks.bench_fk``).
 * **Where it stands**: ``in_workspace`` (the box, and the stroke and joint limits where given) and
   ``second_tries`` (restarted, or decided by the certified modes) for every pose.
 * **Scoring** (:func:`success_mask`): converged *and* near the ground truth (Table 5's "< 1 mm and
