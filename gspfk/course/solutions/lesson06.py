@@ -1,10 +1,13 @@
 """Reference solutions for lesson 06 (GCT-FKP, the network: eqs. (7)-(15)).
 
 Every function here is written from the paper's equations with plain tensor operations; the tests
-check each one against gspfk's layer (:mod:`gspfk.nn.layers`) with the same weights.
+check each one against gspfk's layer (:mod:`gspfk.nn.layers`) with the same weights where gspfk
+has one, and against the property the exercise asks for where it has none.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 
@@ -31,39 +34,54 @@ def cheb_gconv(x: torch.Tensor, adjacency: torch.Tensor, weight: torch.Tensor, b
     return out + bias
 
 
-def chebgac_fuse(
-    y1: torch.Tensor, y2: torch.Tensor, y3: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor
+def semgconv_softmax(logits: torch.Tensor, mask: torch.Tensor, temperature: float) -> torch.Tensor:
+    """The masked softmax rho(M (x) A) of SemGConv, eq. (13), with a temperature, for batches.
+
+    ``logits (..., N, N)`` and ``mask (..., N, N)`` bool (True on the edges and the diagonal), their
+    batch axes broadcast against each other (one set of logits for many graphs, or many for one),
+    ``temperature > 0`` -> the broadcast shape: row i is a softmax of ``m_ij / temperature`` over
+    the j with ``mask[..., i, j]``, zero elsewhere.
+    """
+    scaled = logits / temperature
+    masked = torch.where(mask, scaled, torch.full_like(scaled, float("-inf")))  # broadcasts both ways
+    return torch.softmax(masked, dim=-1)  # over j, the last axis, whatever the batch axes
+
+
+def masked_attention(
+    x: torch.Tensor,
+    qkv_weight: torch.Tensor,
+    qkv_bias: torch.Tensor,
+    out_weight: torch.Tensor,
+    out_bias: torch.Tensor,
+    heads: int,
+    mask: torch.Tensor,
 ) -> torch.Tensor:
-    """ChebGAC's multiscale fusion, eqs. (10)-(12).
+    """Multi-head self-attention, eq. (14), restricted to a graph: vertex i attends only to the j
+    with ``mask[i, j]``.
 
-    ``y1, y2, y3 (B, N, C)`` the 1-, 2- and 3-hop branch outputs; ``weight (C, 3 C)`` and
-    ``bias (C,)`` as a ``torch.nn.Linear(3 C, C)`` stores them -> ``(B, N, C)``:
-    ``ReLU(Y W^T + b + Y_1 * Y_2 + Y_2 * Y_3)`` with ``Y = [Y_1 | Y_2 | Y_3]`` per vertex.
+    ``x (B, N, C)``; ``qkv_weight (3C, C)``, ``qkv_bias (3C,)``, ``out_weight (C, C)``,
+    ``out_bias (C,)`` as ``torch.nn.Linear`` stores them (Q, K, V are the consecutive thirds of the
+    3C outputs, each split into ``heads`` blocks of ``C // heads`` consecutive channels); ``mask (N, N)``
+    bool, the diagonal True -> ``(B, N, C)``.
     """
-    y = torch.cat([y1, y2, y3], dim=-1)  # eq. (10): concatenation along the channels
-    z0 = y @ weight.T + bias  # eq. (11): Z0 = Y W, the same W at every vertex
-    z1 = y1 * y2  # eq. (11): neighbouring scales multiplied elementwise
-    z2 = y2 * y3
-    return torch.relu(z0 + z1 + z2)  # eq. (12): sigma after the sum
+    B, N, C = x.shape
+    d = C // heads
+    q, k, v = (x @ qkv_weight.T + qkv_bias).split(C, dim=-1)
+    q, k, v = (t.reshape(B, N, heads, d).transpose(1, 2) for t in (q, k, v))  # (B, heads, N, d)
+    scores = q @ k.transpose(-1, -2) / math.sqrt(d)  # (B, heads, N, N): row i = query i
+    scores = scores.masked_fill(~mask, float("-inf"))  # before the softmax, as in eq. (13)
+    H = (torch.softmax(scores, dim=-1) @ v).transpose(1, 2).reshape(B, N, C)  # heads concatenated
+    return H @ out_weight.T + out_bias
 
 
-def semgconv_softmax(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """The masked softmax rho(M (x) A) of SemGConv, eq. (13).
+def renorm_fixed_vector(adjacency: torch.Tensor) -> torch.Tensor:
+    """The positive unit vector v with ``D^-1/2 (A + I) D^-1/2 v = v`` (eq. (15)'s operator, ``D^``
+    the row sums of ``A + I``) for a weighted directed graph ``adjacency (N, N)`` (non-negative, no
+    self loops, strongly connected) -> ``(N,)``.
 
-    ``logits (N, N)`` the learnable M (any values outside the mask), ``mask (N, N)`` bool, True on
-    the edges and the diagonal -> ``(N, N)``: row i is a softmax over the j with ``mask[i, j]``,
-    zero elsewhere, so every row sums to 1 over the neighbours of i (and i itself).
+    Closed form: ``v = sqrt(d) / |sqrt(d)|`` with ``d`` the row sums of ``A + I``, since
+    ``D^-1/2 A^ D^-1/2 D^1/2 1 = D^-1/2 A^ 1 = D^-1/2 d = sqrt(d)``; symmetry is never used.
     """
-    masked = logits.masked_fill(~mask, float("-inf"))  # exp(-inf) = 0: non-edges get no weight
-    return torch.softmax(masked, dim=-1)  # over j, the neighbours a vertex i listens to
-
-
-def lam_normalized_adjacency(adjacency: torch.Tensor) -> torch.Tensor:
-    """LAM-GConv's renormalised adjacency, eq. (15).
-
-    ``adjacency (N, N)`` the learnable A (non-negative, no self loops, not necessarily symmetric)
-    -> ``D^-1/2 (A + I) D^-1/2`` with ``D^ = D + I`` the diagonal of the row sums of ``A + I``.
-    """
-    A_hat = adjacency + torch.eye(adjacency.shape[-1], dtype=adjacency.dtype, device=adjacency.device)
-    d = A_hat.sum(-1).rsqrt()  # row sums of A + I: the degree D plus the self loop
-    return d[:, None] * A_hat * d[None, :]
+    eye = torch.eye(adjacency.shape[-1], dtype=adjacency.dtype, device=adjacency.device)
+    v = (adjacency + eye).sum(-1).sqrt()
+    return v / v.norm()
