@@ -58,8 +58,7 @@ def _laplacian(A: torch.Tensor) -> torch.Tensor:
 def _cheb_with(x, A, w, b, operator: torch.Tensor, first_order: int = 0, terms: int | None = None):
     """sum_k T_{k + first_order}(operator) X W_k + b over ``terms`` terms (default: all K)."""
     eye = torch.eye(A.shape[0], dtype=x.dtype)
-    T = [eye, operator]
-    K = w.shape[0]
+    T, K = [eye, operator], w.shape[0]
     while len(T) < K + first_order + 1:
         T.append(2 * operator @ T[-1] - T[-2])
     n = K if terms is None else terms
@@ -81,8 +80,9 @@ check_cheb_gconv = register(
         mistakes=[
             Mistake(
                 "transposed_weight",
-                "X W_k multiplies the features (B, N, C_in) by W_k (C_in, C_out): x @ weight[k], not x @ weight[k].T.",
+                "check the shapes of eq. (8)'s product X W_k: features (B, N, C_in), weight[k] (C_in, C_out).",
                 lambda x, A, w, b: _cheb_with(x, A, w.transpose(1, 2), b, _scaled(A)),
+                recipe="x @ weight[k], not x @ weight[k].T.",
             ),
             Mistake(
                 "unscaled_laplacian",
@@ -92,9 +92,10 @@ check_cheb_gconv = register(
             ),
             Mistake(
                 "lambda_max_assumed_2",
-                "lambda_max is 2 only for a bipartite graph (the physical GSP graph is one); with self "
-                "loops it is smaller: compute it with torch.linalg.eigvalsh(L).max().",
+                "lambda_max is 2 only for a bipartite graph (the end of section 2): the self-loop and "
+                "weighted graphs have another one.",
                 lambda x, A, w, b: _cheb_with(x, A, w, b, _scaled(A, 2.0)),
+                recipe="compute it from the graph you are given: torch.linalg.eigvalsh(L).max().",
             ),
             Mistake(
                 "k_off_by_one_shifted",
@@ -273,9 +274,10 @@ check_masked_attention = register(
             ),
             Mistake(
                 "scale_full_width",
-                "eq. (14) divides by sqrt(d_k) with d_k the width of one head, C // heads, not the full C: "
-                "reread why the scaling is there (section 5).",
+                "reread why eq. (14) scales the scores (section 5): whose dot products are they, and how "
+                "many channels does each of those vectors have?",
                 _slip(scale="full"),
+                recipe="d_k is the width of one head, C // heads: divide by sqrt(C // heads).",
             ),
             Mistake(
                 "no_scale",
@@ -318,14 +320,10 @@ def _renorm_operator(A: torch.Tensor) -> torch.Tensor:
     return d[:, None] * A_hat * d[None, :]
 
 
-def _unit(v):
-    return v / v.norm()
-
-
 def _left_vector(A):
     """The positive unit vector u with u^T N = u^T: the left eigenvector, not the one asked for."""
     vals, vecs = torch.linalg.eig(_renorm_operator(A).T)
-    return _unit(vecs[:, int((vals - 1).abs().argmin())].real.abs())
+    return torch.nn.functional.normalize(vecs[:, int((vals - 1).abs().argmin())].real.abs(), dim=0)
 
 
 def _fixed_vector_compare(got, want, case: Case) -> str | None:
@@ -349,7 +347,7 @@ def _fixed_vector_compare(got, want, case: Case) -> str | None:
 
 def _from_degrees(A, *, loop=True, axis=-1, power=0.5):
     A_hat = A + torch.eye(A.shape[0], dtype=A.dtype) if loop else A
-    return _unit(A_hat.sum(axis) ** power)
+    return torch.nn.functional.normalize(A_hat.sum(axis) ** power, dim=0)
 
 
 check_renorm_fixed_vector = register(
