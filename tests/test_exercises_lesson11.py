@@ -1,4 +1,5 @@
-"""Lesson 11's checkers accept the reference solutions and reject the typical wrong answers."""
+"""Lesson 11's checkers accept the reference solutions, reject the typical wrong answers and the
+package's one-line calls, and tell a stub from an attempt."""
 
 import pytest
 import torch
@@ -6,54 +7,9 @@ import torch
 import gspfk
 from gspfk.course import lesson11
 from gspfk.course.solutions import lesson11 as sol
-from gspfk.nn.conditioned import AnyPlatformResMLP, _flat_features
+from gspfk.nn.conditioned import AnyPlatformResMLP, OffFamilyWarning
 from gspfk.platforms import perturb_platform
-
-
-@pytest.mark.parametrize("seed", [0, 17])
-def test_exercise_platform_features_accepts_the_solution(seed):
-    assert lesson11.check_platform_features(sol.platform_features, seed=seed, verbose=False)
-
-
-def test_exercise_platform_features_solution_is_the_models_features():
-    g = torch.Generator().manual_seed(3)
-    platforms = [perturb_platform(gspfk.GSPGeometry.paper(), "design", g) for _ in range(4)]
-    hinges = torch.stack([torch.cat([p.base_points_mm, p.top_points_mm]) for p in platforms])
-    legs = hinges.new_full((4, 6), 850.0) + torch.randn(4, 6, generator=g, dtype=torch.float64)
-    torch.testing.assert_close(sol.platform_features(legs, hinges), _flat_features(legs, hinges))
-    torch.testing.assert_close(sol.platform_features(legs, hinges), AnyPlatformResMLP.features(legs, hinges))
-
-
-def test_exercise_platform_features_rejects_the_nominal_home_and_raw_legs():
-    def nominal_home(legs, hinges):
-        home = gspfk.GSPGeometry.paper().home_leg_lengths_mm.expand(len(legs), 6)
-        return torch.cat([legs - home, home, hinges.reshape(-1, 36)], dim=1)
-
-    r = lesson11.check_platform_features(nominal_home, seed=0, verbose=False)
-    assert not r and r.mistake == "nominal_home"
-
-    def raw(legs, hinges):
-        home = torch.linalg.norm(hinges[:, 6:] - hinges[:, :6], dim=-1)
-        return torch.cat([legs, home, hinges.reshape(-1, 36)], dim=1)
-
-    r = lesson11.check_platform_features(raw, seed=0, verbose=False)
-    assert not r and r.mistake == "raw_legs"
-
-
-def test_exercise_platform_features_rejects_top_first_and_the_sign():
-    def top_first(legs, hinges):
-        home = torch.linalg.norm(hinges[:, 6:] - hinges[:, :6], dim=-1)
-        return torch.cat([legs - home, home, hinges[:, 6:].reshape(-1, 18), hinges[:, :6].reshape(-1, 18)], 1)
-
-    r = lesson11.check_platform_features(top_first, seed=1, verbose=False)
-    assert not r and r.mistake == "top_first"
-
-    def flipped(legs, hinges):
-        home = torch.linalg.norm(hinges[:, 6:] - hinges[:, :6], dim=-1)
-        return torch.cat([home - legs, home, hinges.reshape(-1, 36)], dim=1)
-
-    r = lesson11.check_platform_features(flipped, seed=1, verbose=False)
-    assert not r and r.mistake == "displacement_sign"
+from gspfk.rotations import so3_exp
 
 
 @pytest.mark.parametrize("seed", [0, 5])
@@ -122,6 +78,7 @@ def test_exercise_predict_on_platforms_accepts_the_solution(seed):
     assert lesson11.check_predict_on_platforms(sol.predict_on_platforms, seed=seed, verbose=False)
 
 
+@pytest.mark.filterwarnings("ignore::gspfk.nn.conditioned.OffFamilyWarning")
 def test_exercise_predict_on_platforms_rejects_the_wrong_platforms():
     wrong = {
         "top_first": lambda m, legs, a, b, i: m.predict(legs, torch.cat([b, a], dim=1)[i]),
@@ -135,16 +92,146 @@ def test_exercise_predict_on_platforms_rejects_the_wrong_platforms():
     assert not r and r.attempted  # no geometry: the model refuses, and the learner sees why
 
 
-def test_exercise_lesson11_stubs_are_not_attempted(monkeypatch):
-    def stub(*args, **kwargs):
-        raise NotImplementedError
+# ---------------------------------------------------------------------------- the first-order correction
+@pytest.mark.parametrize("seed", [0, 13])
+def test_exercise_first_order_correction_accepts_the_solution(seed):
+    assert lesson11.check_first_order_correction(sol.first_order_correction, seed=seed, verbose=False)
 
+
+def test_exercise_first_order_correction_leaves_a_second_order_error():
+    # against exact FK on the true platform, the corrected pose is off by O(|dP|^2): 4x per doubling,
+    # far below the blind prediction's O(|dP|) error
+    nominal = gspfk.GSPGeometry.paper()
+    g = torch.Generator().manual_seed(6)
+    dP = perturb_platform(nominal, "calibration", g, hinge_sigma_mm=1.0).points_mm - nominal.points_mm
+    s = gspfk.sample_poses(20, generator=g)
+    left, blind = [], []
+    for k in (0.25, 0.5, 1.0, 2.0):
+        true = gspfk.GSPGeometry(nominal.base_points_mm + k * dP[:6], nominal.top_points_mm + k * dP[6:])
+        x_true, R_true = lesson11.exact_on_true(nominal, true, s.position_mm, s.rotation)
+        x, R = sol.first_order_correction(nominal, true, s.position_mm, s.rotation)
+        torch.testing.assert_close(R @ R.mT, torch.eye(3, dtype=torch.float64).expand(20, 3, 3))
+        assert float(gspfk.rotations.geodesic_angle(R, R_true).max()) < 1e-3 * k**2
+        left.append(float((x - x_true).norm(dim=-1).median()))
+        blind.append(float((s.position_mm - x_true).norm(dim=-1).median()))
+    for i in range(3):
+        assert 3.5 < left[i + 1] / left[i] < 4.5
+        assert 1.8 < blind[i + 1] / blind[i] < 2.2
+    assert left[-1] < 0.02 * blind[-1]
+
+
+def test_exercise_first_order_correction_rejects_the_slips_and_exact_fk():
+    def by(nominal, true, x, R, *, sign=1.0, base=True, body=False, linear=False, on=None):
+        dP = (true.points_mm - nominal.points_mm).clone()
+        if not base:
+            dP[:6] = 0.0
+        dq = sign * sol.fk_hinge_sensitivity(on or nominal, x, R) @ dP.flatten()
+        w = dq[:, 3:]
+        if linear:
+            K = torch.zeros(len(x), 3, 3, dtype=torch.float64)
+            K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+            return x + dq[:, :3], R + (K - K.mT) @ R
+        return x + dq[:, :3], R @ so3_exp(w) if body else so3_exp(w) @ R
+
+    assert lesson11.check_first_order_correction(by, seed=2, verbose=False)
+    answers = {
+        "bias_sign": lambda n, t, x, R: by(n, t, x, R, sign=-1.0),
+        "no_base_term": lambda n, t, x, R: by(n, t, x, R, base=False),
+        "body_frame": lambda n, t, x, R: by(n, t, x, R, body=True),
+        "not_a_rotation": lambda n, t, x, R: by(n, t, x, R, linear=True),
+        "true_platform": lambda n, t, x, R: by(n, t, x, R, on=t),
+    }
+    for name, answer in answers.items():
+        r = lesson11.check_first_order_correction(answer, seed=2, verbose=False)
+        assert not r and r.attempted and r.mistake == name, (name, r)
+
+    def exact(nominal, true, x, R):  # the package's exact FK on the true platform, in one line
+        sol_ = gspfk.forward_kinematics(true, gspfk.inverse_kinematics(nominal, x, R), init=(x, R), box=None)
+        return sol_.position_mm, sol_.rotation
+
+    r = lesson11.check_first_order_correction(exact, seed=2, verbose=False)
+    assert not r and r.attempted and r.mistake == "exact_fk"
+    assert lesson11.check_first_order_correction.exercise.audit_forbidden(seed=0) == []
+
+
+# ---------------------------------------------------------------------------- the moved description
+@pytest.mark.parametrize("seed", [0, 21])
+def test_exercise_moved_description_accepts_the_solution(seed):
+    assert lesson11.check_moved_description(sol.moved_description, seed=seed, verbose=False)
+
+
+def test_exercise_moved_description_keeps_the_legs_and_the_lengths():
+    # the moved platform with the moved pose has the same legs; the 12 length features do not move
+    g = torch.Generator().manual_seed(8)
+    geom = perturb_platform(gspfk.GSPGeometry.paper(), "design", g)
+    s = gspfk.sample_poses(6, generator=g)
+    legs = gspfk.inverse_kinematics(geom, s.position_mm, s.rotation)
+    hinges = torch.cat([geom.base_points_mm, geom.top_points_mm]).expand(6, 12, 3)
+    f = AnyPlatformResMLP.features(legs, hinges)
+    Q = so3_exp(torch.tensor([0.4, 2.0, -0.9], dtype=torch.float64))
+    t = torch.tensor([50.0, -300.0, 120.0], dtype=torch.float64)
+    f2, x2, R2 = sol.moved_description(f, s.position_mm, s.rotation, Q, t)
+    moved = gspfk.GSPGeometry(geom.base_points_mm @ Q.T + t, geom.top_points_mm @ Q.T + t)
+    torch.testing.assert_close(f2, AnyPlatformResMLP.features(legs, moved.points_mm.expand(6, 12, 3)))
+    torch.testing.assert_close(gspfk.inverse_kinematics(moved, x2, R2), legs)
+    torch.testing.assert_close(f2[:, :12], f[:, :12])
+
+
+def test_exercise_moved_description_rejects_the_slips():
+    def by(f, x, R, Q, t, *, rows=False, conj=True, pivot=True, inverse=False):
+        if inverse:
+            Q, t = Q.mT, -(Q.mT @ t)
+        pts = torch.einsum("ij,bkj->bki", Q.mT if rows else Q, f[:, 12:].view(-1, 12, 3)) + t
+        R2 = Q @ R @ Q.mT if conj else Q @ R
+        x2 = torch.einsum("ij,bj->bi", Q, x) + t - (torch.einsum("bij,j->bi", R2, t) if pivot else 0.0)
+        return torch.cat([f[:, :12], pts.flatten(1)], 1), x2, R2
+
+    assert lesson11.check_moved_description(by, seed=4, verbose=False)
+    answers = {
+        "row_vectors": lambda *a: by(*a, rows=True),
+        "inverse_motion": lambda *a: by(*a, inverse=True),
+        "no_conjugation": lambda *a: by(*a, conj=False),
+        "no_pivot_term": lambda *a: by(*a, pivot=False),
+    }
+    for name, answer in answers.items():
+        r = lesson11.check_moved_description(answer, seed=4, verbose=False)
+        assert not r and r.attempted and r.mistake == name, (name, r)
+    r = lesson11.check_moved_description(lambda f, x, R, Q, t: (f, x, R), seed=4, verbose=False)
+    assert not r and r.attempted  # nothing moved
+
+
+# ---------------------------------------------------------------------------- stubs
+def _stub(*args, **kwargs):
+    raise NotImplementedError
+
+
+CHECKS = (
+    lesson11.check_fk_hinge_sensitivity,
+    lesson11.check_first_order_correction,
+    lesson11.check_moved_description,
+    lesson11.check_predict_on_platforms,
+)
+
+
+def test_exercise_lesson11_stubs_are_not_attempted(monkeypatch):
     monkeypatch.setenv("GSPFK_FAST", "0")
-    checks = (
-        lesson11.check_fk_hinge_sensitivity,
-        lesson11.check_platform_features,
-        lesson11.check_predict_on_platforms,
-    )
-    for check in checks:
-        r = check(stub, seed=0, verbose=False)
-        assert not r and not r.attempted
+    for check in CHECKS:
+        r = check(_stub, seed=0, verbose=False)
+        assert not r and not r.attempted and not r.used_reference
+
+
+def test_exercise_lesson11_stubs_grade_the_reference_in_fast_mode(monkeypatch):
+    monkeypatch.setenv("GSPFK_FAST", "1")
+    for check in CHECKS:
+        r = check(_stub, seed=0, verbose=False)
+        assert not r and not r.attempted and r.used_reference and r.reference_passed, check.__name__
+
+
+def test_exercise_predict_on_platforms_mistakes_do_not_warn(recwarn):
+    # a failing answer runs every mistake, some on platforms far off the model's family: quietly
+    def shifted(m, legs, a, b, i):
+        return m.predict(legs, torch.cat([a, b], dim=1)[i] + 1.0)
+
+    r = lesson11.check_predict_on_platforms(shifted, seed=1, verbose=False)
+    assert not r and r.attempted and r.mistake is None
+    assert not [w for w in recwarn if issubclass(w.category, OffFamilyWarning)]

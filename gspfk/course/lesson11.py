@@ -1,19 +1,29 @@
 """Exercises of lesson 11: one network, any platform (the derivative of FK in the hinge points, the
-48 conditioning features, a conditioned prediction with a platform per pose)."""
+first-order correction of a blind prediction, the same machine in a moved base frame, a conditioned
+prediction with a platform per pose)."""
 
 from __future__ import annotations
+
+import warnings
 
 import torch
 
 from ..data import sample_poses
 from ..geometry import GSPGeometry
 from ..ik import inverse_kinematics, leg_jacobian
-from ..nn.conditioned import AnyPlatformResMLP
+from ..nn.conditioned import AnyPlatformResMLP, OffFamilyWarning
 from ..platforms.family import perturb_platform
+from ..rotations import so3_exp
+from ..solver.fk import forward_kinematics
 from .checking import Case, Exercise, Mistake, allclose, register
 from .solutions import lesson11 as solutions
 
-__all__ = ["check_fk_hinge_sensitivity", "check_platform_features", "check_predict_on_platforms"]
+__all__ = [
+    "check_first_order_correction",
+    "check_fk_hinge_sensitivity",
+    "check_moved_description",
+    "check_predict_on_platforms",
+]
 
 
 def _platforms(g: torch.Generator, n: int) -> list[GSPGeometry]:
@@ -98,73 +108,198 @@ check_fk_hinge_sensitivity = register(
             ),
             Mistake("degrees", "return the rotation rows in radians, like leg_jacobian's columns.", _degrees),
         ],
-        hint="u_i = unit vector from a_i to x + R b_i; dl/dP is (6, 36) with -u_i in a_i's columns and "
+        idea="reread 'Why the error is a bias' (cell 6): differentiate l(F(l; P); P) = l in P at fixed legs, "
+        "and write dl/dP leg by leg from c_i = x + R b_i and the leg c_i - a_i.",
+        recipe="u_i = unit vector from a_i to x + R b_i; dl/dP is (6, 36) with -u_i in a_i's columns and "
         "u_i^T R in b_i's; return -torch.linalg.solve(gspfk.leg_jacobian(geom, x, R), dl_dP).",
     )
 )
 
 
 # ---------------------------------------------------------------------------- exercise 2
-def _feature_cases(g: torch.Generator) -> list[Case]:
+def _correction_cases(g: torch.Generator) -> list[Case]:
+    """Blind predictions (Table 1 poses of the drawing) and built copies of it whose hinge errors
+    are one direction dP scaled by 0.5, 1 and 2 (sigma 1 mm): the first-order remainder grows like
+    the square of the scale."""
+    nominal = GSPGeometry.paper()
+    dP = perturb_platform(nominal, "calibration", g, hinge_sigma_mm=1.0).points_mm - nominal.points_mm
     cases = []
-    for n_poses in (1, 5, 9):
-        platforms = _platforms(g, n_poses)
-        index = torch.arange(n_poses)
-        cases.append(Case((_legs_on(platforms, index, g), _hinges(platforms))))
+    for k, n_poses in ((0.5, 5), (1.0, 8), (2.0, 8)):
+        true = GSPGeometry(nominal.base_points_mm + k * dP[:6], nominal.top_points_mm + k * dP[6:])
+        s = sample_poses(n_poses, generator=g)
+        cases.append(Case((nominal, true, s.position_mm, s.rotation)))
     return cases
 
 
-def _nominal_home(legs, hinges):
-    home = GSPGeometry.paper().home_leg_lengths_mm.expand(len(legs), 6)
-    return torch.cat([legs - home, home, hinges.reshape(-1, 36)], dim=1)
+def exact_on_true(nominal, true, position_mm, rotation):
+    """The pose the legs of the blind prediction give on the true platform, by exact FK from the
+    prediction (what the first-order correction approximates; not its answer)."""
+    legs = inverse_kinematics(nominal, position_mm, rotation)
+    sol = forward_kinematics(true, legs, init=(position_mm, rotation), box=None, tol_mm=1e-12)
+    return sol.position_mm, sol.rotation
 
 
-def _raw_legs(legs, hinges):
-    f = solutions.platform_features(legs, hinges)
-    return torch.cat([legs, f[:, 6:]], dim=1)
+def _correction_compare(got, want, case: Case) -> str | None:
+    """Equal to ``want`` to a hundredth of the case's first-order remainder (the reference against
+    exact FK on the true platform), so that exact FK at any tolerance is told from the correction;
+    a failure says how far the answer and the blind prediction lie from exact FK."""
+    if not isinstance(got, (tuple, list)) or len(got) != 2:
+        return f"expected (position_mm, rotation), got {type(got).__name__}"
+    ref, exact = solutions.first_order_correction(*case.args), exact_on_true(*case.args)
+    for i, what in enumerate(("position", "rotation")):
+        tol = (1e-9, 1e-12)[i] + 1e-2 * float((ref[i] - exact[i]).abs().max())
+        why = allclose(atol=tol, rtol=0.0)(got[i], want[i])
+        if why:
+            x_hat = case.args[2]
+            yours, blind = (torch.as_tensor(got[0]) - exact[0]).norm(dim=-1), (x_hat - exact[0]).norm(dim=-1)
+            return (
+                f"{what}: {why}; against exact FK on the true platform your position is off by up to "
+                f"{float(yours.max()):.3g} mm, the blind prediction by {float(blind.max()):.3g} mm"
+            )
+    return None
 
 
-def _top_first(legs, hinges):
-    f = solutions.platform_features(legs, hinges)
-    return torch.cat([f[:, :12], hinges[:, 6:].reshape(-1, 18), hinges[:, :6].reshape(-1, 18)], dim=1)
+def _correct_with(nominal, true, x, R, *, on=None, sign=1.0, base=True, body=False, linear=False):
+    dP = true.points_mm - nominal.points_mm
+    if not base:
+        dP = torch.cat([torch.zeros_like(dP[:6]), dP[6:]])
+    dq = sign * solutions.fk_hinge_sensitivity(on or nominal, x, R) @ dP.reshape(36)
+    if linear:
+        w = dq[:, 3:]
+        zero = torch.zeros_like(w[:, 0])
+        W = torch.stack([zero, -w[:, 2], w[:, 1], w[:, 2], zero, -w[:, 0], -w[:, 1], w[:, 0], zero], -1)
+        return x + dq[:, :3], R + W.reshape(-1, 3, 3) @ R
+    E = so3_exp(dq[:, 3:])
+    return x + dq[:, :3], R @ E if body else E @ R
 
 
-def _displacement_sign(legs, hinges):
-    f = solutions.platform_features(legs, hinges)
-    return torch.cat([-f[:, :6], f[:, 6:]], dim=1)
-
-
-check_platform_features = register(
+check_first_order_correction = register(
     Exercise(
-        "platform_features",
-        "the 48 inputs of a network conditioned on the platform",
-        solutions.platform_features,
-        _feature_cases,
-        compare=allclose(atol=1e-9, rtol=1e-9),
+        "first_order_correction",
+        "a blind prediction corrected to first order in the hinge errors",
+        solutions.first_order_correction,
+        _correction_cases,
+        compare=_correction_compare,
+        compare_case=True,
         mistakes=[
             Mistake(
-                "nominal_home",
-                "the home legs are each platform's own, ||B_i - A_i|| from its hinge points, not the "
-                "paper's: that is the point of conditioning.",
-                _nominal_home,
-            ),
-            Mistake("raw_legs", "the first six features are displacements l_i - l_home,i, not the legs.", _raw_legs),
-            Mistake(
-                "top_first",
-                "the 36 coordinates keep the order of the hinge tensor: A_1..A_6 first, then B_1..B_6.",
-                _top_first,
+                "bias_sign",
+                "you moved the prediction by the blind error itself, away from the truth: the blind model "
+                "makes q_hat - q = -(dF/dP) dP (cell 6), so the correction is its opposite.",
+                lambda n, t, x, R: _correct_with(n, t, x, R, sign=-1.0),
+                recipe="dq = (dF/dP)(q_hat; P) dP with dF/dP = -J^{-1} dl/dP of exercise 1; q = q_hat + dq.",
             ),
             Mistake(
-                "displacement_sign", "a displacement is l_i - l_home,i (positive when extended).", _displacement_sign
+                "no_base_term",
+                "the base hinge points are off too: dP holds all 36 coordinates, a_1..a_6 first.",
+                lambda n, t, x, R: _correct_with(n, t, x, R, base=False),
+            ),
+            Mistake(
+                "body_frame",
+                "the rotation rows of dF/dP are a spatial increment (leg_jacobian's convention): it acts on "
+                "the left of R_hat, not on the right.",
+                lambda n, t, x, R: _correct_with(n, t, x, R, body=True),
+            ),
+            Mistake(
+                "not_a_rotation",
+                "R_hat + [dw]x R_hat is right to first order but not a rotation matrix: apply the increment "
+                "with gspfk.rotations.so3_exp.",
+                lambda n, t, x, R: _correct_with(n, t, x, R, linear=True),
+            ),
+            Mistake(
+                "true_platform",
+                "evaluating J and dl/dP on the true platform is right to first order as well, but the "
+                "exercise expands about (q_hat, P), where l(q_hat; P) = l' holds exactly: use the drawing.",
+                lambda n, t, x, R: _correct_with(n, t, x, R, on=t),
+            ),
+            Mistake(
+                "exact_fk",
+                "that is exact FK on the true platform, not a first-order correction: the exercise asks for "
+                "the linear term of the expansion only (the cell after the checker measures what it leaves).",
+                exact_on_true,
             ),
         ],
-        hint="home = ||hinges[:, 6:] - hinges[:, :6]|| over the last axis; cat [legs - home, home, "
-        "hinges.reshape(B, 36)] along dim 1.",
+        idea="reread 'Why the error is a bias' (cell 6), this time from the other side: you know q_hat, not q. "
+        "Write the true pose as q_hat + dq and expand l(q_hat + dq; P + dP) = l(q_hat; P) to first order.",
+        recipe="dP = (true.points_mm - nominal.points_mm).reshape(36); dq = (dF/dP)(q_hat; nominal) @ dP "
+        "(exercise 1's matrix at the prediction); return (x_hat + dq[:, :3], so3_exp(dq[:, 3:]) @ R_hat).",
+        forbidden=(exact_on_true,),
     )
 )
 
 
 # ---------------------------------------------------------------------------- exercise 3
+def _moved_cases(g: torch.Generator) -> list[Case]:
+    """Poses on platforms of both regimes (one a pose), their 48 features, and a random rigid
+    motion of the frame: a turn of any angle and a shift of about 200 mm."""
+    cases = []
+    for n_poses in (1, 4, 9):
+        platforms = _platforms(g, n_poses)
+        s = sample_poses(n_poses, generator=g)
+        legs = torch.stack([inverse_kinematics(p, s.position_mm[n], s.rotation[n]) for n, p in enumerate(platforms)])
+        features = _features(legs, _hinges(platforms))
+        Q = so3_exp(2.0 * torch.randn(3, generator=g, dtype=torch.float64))
+        t = 200.0 * torch.randn(3, generator=g, dtype=torch.float64)
+        cases.append(Case((features, s.position_mm, s.rotation, Q, t)))
+    return cases
+
+
+def _features(legs: torch.Tensor, hinges: torch.Tensor) -> torch.Tensor:
+    """The 48 features of the conditioned MLPs: displacements, home legs, coordinates."""
+    return AnyPlatformResMLP.features(legs, hinges)
+
+
+def _moved_with(f, x, R, Q, t, *, rows=False, conjugate=True, pivot=True):
+    coords = f[:, 12:].reshape(-1, 12, 3) @ (Q if rows else Q.T) + t
+    R2 = Q @ R @ Q.T if conjugate else Q @ R
+    x2 = x @ Q.T + t - (R2 @ t if pivot else 0.0)
+    return torch.cat([f[:, :12], coords.reshape(-1, 36)], dim=1), x2, R2
+
+
+check_moved_description = register(
+    Exercise(
+        "moved_description",
+        "the features and the pose of the same machine in a moved base frame",
+        solutions.moved_description,
+        _moved_cases,
+        compare=allclose(atol=1e-9, rtol=1e-9),
+        mistakes=[
+            Mistake(
+                "row_vectors",
+                "the points are rows of the feature vector: p -> Q p + t on a row is p @ Q.T + t.",
+                lambda f, x, R, Q, t: _moved_with(f, x, R, Q, t, rows=True),
+            ),
+            Mistake(
+                "inverse_motion",
+                "that is the features in the old frame of a machine described in the new one: the motion "
+                "p -> Q p + t takes the old coordinates to the new.",
+                lambda f, x, R, Q, t: solutions.moved_description(f, x, R, Q.T, -(Q.T @ t)),
+            ),
+            Mistake(
+                "no_conjugation",
+                "the top points b_i move too: R must map the new b_i' = Q b_i + t as the old R mapped b_i; "
+                "write x' + R' b_i' - a_i' = Q (x + R b_i - a_i) and read off R'.",
+                lambda f, x, R, Q, t: _moved_with(f, x, R, Q, t, conjugate=False),
+                recipe="R' = Q R Q^T; then x' = Q x + t - R' t.",
+            ),
+            Mistake(
+                "no_pivot_term",
+                "the top frame's origin moved by t as well, so R' turns t too: collect the terms of "
+                "x' + R' b_i' - a_i' = Q (x + R b_i - a_i) that hold no b_i.",
+                lambda f, x, R, Q, t: _moved_with(f, x, R, Q, t, pivot=False),
+                recipe="x' = Q x + t - R' t with R' = Q R Q^T.",
+            ),
+        ],
+        idea="a rigid motion of the description changes no length: decide which of the 48 features are lengths "
+        "('What the network must be told'), move the rest, and find the pose (x', R') for which every leg "
+        "vector is Q times the old one.",
+        recipe="features: the first 12 unchanged, the 36 coordinates as 12 rows p -> p @ Q.T + t; pose: "
+        "R' = Q R Q^T, x' = Q x + t - R' t.",
+    )
+)
+
+
+# ---------------------------------------------------------------------------- exercise 4
 def _toy_model(legs: torch.Tensor, hinges: torch.Tensor, seed: int) -> AnyPlatformResMLP:
     """A small untrained conditioned model (seeded), standardised on the case's own inputs so that
     every hinge coordinate moves its output."""
@@ -189,6 +324,13 @@ def _predict_cases(g: torch.Generator) -> list[Case]:
     return cases
 
 
+def _quiet_predict(model, legs, hinges) -> tuple:
+    """``model.predict`` without its off-family warning (a wrong platform is off the family)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OffFamilyWarning)
+        return tuple(model.predict(legs, hinges))
+
+
 def _predict_compare(got, want):
     try:
         position_mm, rotation = got
@@ -208,21 +350,23 @@ check_predict_on_platforms = register(
             Mistake(
                 "top_first",
                 "the hinge tensor is A_1..A_6 then B_1..B_6: base first (torch.cat([base, top], dim=1)).",
-                lambda m, legs, a, b, i: tuple(m.predict(legs, torch.cat([b, a], dim=1)[i])),
+                lambda m, legs, a, b, i: _quiet_predict(m, legs, torch.cat([b, a], dim=1)[i]),
             ),
             Mistake(
                 "first_platform",
                 "each pose needs its own platform: index the (P, 12, 3) hinge tensor with platform_index.",
-                lambda m, legs, a, b, i: tuple(m.predict(legs, torch.cat([a[0], b[0]]))),
+                lambda m, legs, a, b, i: _quiet_predict(m, legs, torch.cat([a[0], b[0]])),
             ),
             Mistake(
                 "nominal_platform",
                 "model.geometry is the paper's platform, recorded with the weights; pass the platforms "
                 "the legs were measured on.",
-                lambda m, legs, a, b, i: tuple(m.predict(legs, m.geometry)),
+                lambda m, legs, a, b, i: _quiet_predict(m, legs, m.geometry),
             ),
         ],
-        hint="hinges = torch.cat([base_points_mm, top_points_mm], dim=1)[platform_index] (N, 12, 3); "
+        idea="reread the exercise's statement and 'A toy conditioned network': predict takes one platform per "
+        "pose as hinge points (N, 12, 3), base points first.",
+        recipe="hinges = torch.cat([base_points_mm, top_points_mm], dim=1)[platform_index] (N, 12, 3); "
         "return model.predict(leg_lengths_mm, hinges).",
     )
 )

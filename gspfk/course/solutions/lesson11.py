@@ -1,5 +1,6 @@
-"""Reference solutions for lesson 11 (one network, any platform: the conditioning features, the
-derivative of FK in the hinge points, prediction on a platform per pose)."""
+"""Reference solutions for lesson 11 (one network, any platform: the derivative of FK in the hinge
+points, the first-order correction of a blind prediction, the same machine in a moved frame,
+prediction on a platform per pose)."""
 
 from __future__ import annotations
 
@@ -7,14 +8,7 @@ import torch
 
 from ...geometry import GSPGeometry
 from ...ik import leg_jacobian, top_hinge_points
-
-
-def platform_features(leg_lengths_mm: torch.Tensor, hinge_points_mm: torch.Tensor) -> torch.Tensor:
-    """The 48 inputs of ``mlp-any`` / ``resmlp-any``: ``(B, 6)`` legs and ``(B, 12, 3)`` hinge points
-    (A_1..A_6 then B_1..B_6, top points at home, mm) -> ``(B, 48)``: the six displacements
-    ``l_i - ||B_i - A_i||`` from the platform's own home legs, those six home legs, the 36 coordinates."""
-    home = torch.linalg.norm(hinge_points_mm[:, 6:] - hinge_points_mm[:, :6], dim=-1)  # (B, 6)
-    return torch.cat([leg_lengths_mm - home, home, hinge_points_mm.reshape(-1, 36)], dim=1)
+from ...rotations import so3_exp
 
 
 def fk_hinge_sensitivity(geom: GSPGeometry, position_mm: torch.Tensor, rotation: torch.Tensor) -> torch.Tensor:
@@ -33,6 +27,33 @@ def fk_hinge_sensitivity(geom: GSPGeometry, position_mm: torch.Tensor, rotation:
     dl_dP[:, legs, legs + 6] = torch.einsum("nki,nij->nkj", u, rotation)  # u_i^T R, for b_i
     J = leg_jacobian(geom, position_mm, rotation)  # (N, 6, 6)
     return -torch.linalg.solve(J, dl_dP.reshape(n, 6, 36))
+
+
+def first_order_correction(
+    nominal: GSPGeometry, true: GSPGeometry, position_mm: torch.Tensor, rotation: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A blind prediction ``(position_mm (N, 3), rotation (N, 3, 3))``, the pose on ``nominal``
+    whose legs were measured on ``true``, corrected to first order in ``dP = true - nominal``: the
+    legs ``l' = l(q_hat; P)`` are those of the true pose ``q`` on ``P + dP``; expanding
+    ``l(q_hat + dq; P + dP) = l(q_hat; P)`` about ``(q_hat, P)`` gives ``J dq = -(dl/dP) dP``, that
+    is ``dq = (dF/dP)(q_hat; P) dP``, applied as ``x_hat + dx`` and ``exp([dw]x) R_hat``."""
+    dP = (true.points_mm - nominal.points_mm).reshape(36).to(position_mm.dtype)
+    dq = fk_hinge_sensitivity(nominal, position_mm, rotation) @ dP  # (N, 6)
+    return position_mm + dq[:, :3], so3_exp(dq[:, 3:]) @ rotation
+
+
+def moved_description(
+    features: torch.Tensor, position_mm: torch.Tensor, rotation: torch.Tensor, Q: torch.Tensor, t: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The same machine described in a base frame moved rigidly, ``p -> Q p + t`` for every hinge
+    point (base and top): its 48 features ``(B, 48)`` and the pose ``(B, 3), (B, 3, 3)`` that puts
+    its top where ``(position_mm, rotation)`` put the old one. The legs and the home legs are
+    lengths, unchanged; the 36 coordinates move; ``R' = Q R Q^T`` and ``x' = Q x + t - R' t``."""
+    coords = features[:, 12:].reshape(-1, 12, 3) @ Q.T + t
+    moved = torch.cat([features[:, :12], coords.reshape(-1, 36)], dim=1)
+    R2 = Q @ rotation @ Q.T
+    x2 = position_mm @ Q.T + t - R2 @ t
+    return moved, x2, R2
 
 
 def predict_on_platforms(
