@@ -14,6 +14,9 @@ import os
 
 os.environ.setdefault("GSPFK_FAST", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The long jobs' default thread count follows the machine's load (gspfk.settings.default_threads), and
+# float results depend on the thread count: pinned, so that two runs in a test agree bit for bit.
+os.environ.setdefault("GSPFK_THREADS", str(os.cpu_count() or 1))
 
 
 def pytest_configure(config):

@@ -93,7 +93,7 @@ class FKDataset:
 def make_dataset(geom, n: int, seed: int = 0, *, keep=None, **ranges) -> FKDataset:
     """Sample ``n`` Table 1 poses (or poses of ``box=``, see :func:`gspfk.sampling.sample_poses`) with
     ``torch.Generator().manual_seed(seed)`` and compute their leg lengths by IK in float64. Same
-    seed, same bytes (``seed``: :func:`check_seed`).
+    seed, same bytes (``seed``: :func:`~gspfk.sampling.check_seed`).
 
     ``geom``: a :class:`~gspfk.geometry.GSPGeometry`, or a :class:`~gspfk.platform.Platform`, whose
     workspace is then the box (unless ``ranges`` say otherwise) and whose limits the ``keep`` test
@@ -104,7 +104,7 @@ def make_dataset(geom, n: int, seed: int = 0, *, keep=None, **ranges) -> FKDatas
     ``keep`` accepts).
 
     Raises:
-        ValueError: ``keep`` accepts fewer than :data:`MIN_KEPT_FRACTION` of the poses drawn (the box
+        ValueError: ``keep`` accepts fewer than :data:`~gspfk.sampling.MIN_KEPT_FRACTION` of the poses drawn (the box
             lies almost wholly outside the limits).
     """
     from .platform import Platform
@@ -140,9 +140,10 @@ class DatasetSpec:
 
     Defaults are the paper's: 500,000 poses, 8:2 train/test split (section 4.1), Table 1 ranges,
     Table 2 geometry with the erratum and the literal eq. (4) pivot. A platform's dataset
-    (:meth:`for_platform`) sets ``workspace`` (six ``[lo, hi]``, replacing the two ranges) and
+    (:meth:`~gspfk.data.DatasetSpec.for_platform`) sets ``workspace`` (six ``[lo, hi]``, replacing the two ranges) and
     ``limits`` (the fields of :class:`~gspfk.platform.Limits`, or ``None``): its poses are uniform in
-    the part of the box the limits allow. Both are left out of :meth:`as_dict` (and the key) when unset.
+    the part of the box the limits allow. Both are left out of :meth:`~gspfk.data.DatasetSpec.as_dict`
+    (and the key) when unset.
     """
 
     n: int = 500_000

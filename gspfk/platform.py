@@ -335,7 +335,7 @@ def as_geometry(geom_or_platform, box: WorkspaceBox | None = TABLE1_BOX, limits:
 # ---------------------------------------------------------------------------- one platform as plain data
 def platform_dict(platform: Platform) -> dict:
     """A :class:`Platform` as plain data (lists, floats, ``None``): ``name``, ``geometry``
-    (:meth:`GSPGeometry.as_dict`), ``workspace`` (six ``[lo, hi]``) and ``limits`` (``None``, or each
+    (:meth:`~gspfk.geometry.GSPGeometry.as_dict`), ``workspace`` (six ``[lo, hi]``) and ``limits`` (``None``, or each
     field of :class:`Limits` as lists). JSON- and checkpoint-safe (a dataset spec, a training config
     and a weights file keep it); :func:`platform_from_dict` inverts it exactly."""
     if not isinstance(platform, Platform):

@@ -52,6 +52,8 @@ ENVIRONMENT = {
     "GSPFK_NO_NUMBA": "run the torch Newton loop instead of the compiled numba kernel",
     "GSPFK_CACHE": "folder of the dataset cache (default ~/.cache/gspfk)",
     "GSPFK_CHECK_TIME_LIMIT_S": "wall-clock limit of one exercise check in the course, seconds (default 30)",
+    "GSPFK_THREADS": "torch threads of gspfk train and reproduce where --threads is not given (default: the "
+    "cores free at start, settings.default_threads); the test suite pins it, as thread counts change float bits",
     "WORLD_SIZE": "torchrun: number of processes",
     "RANK": "torchrun: this process's rank (only rank 0 writes and locks the output folder)",
     "LOCAL_RANK": "torchrun: this process's GPU",
@@ -163,6 +165,67 @@ def max_threads() -> int:
     return THREADS_PER_CORE * (os.cpu_count() or 1)
 
 
+#: :func:`free_cores` counts a core busy when other processes used this share of it over the sample.
+BUSY_CORE_SHARE = 0.5
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _cpu_times() -> tuple[float, float] | None:
+    """(busy, total) jiffies of all CPUs from ``/proc/stat``, or ``None`` where it cannot be read."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [float(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = fields[3] + (fields[4] if len(fields) > 4 else 0.0)  # idle + iowait
+    return sum(fields) - idle, sum(fields)
+
+
+def free_cores(sample_s: float = 0.25) -> int:
+    """How many of the cores this process may use the other processes leave free right now (>= 1):
+    the cores less the busy share of all CPUs over a ``sample_s`` sample of ``/proc/stat`` (this
+    process sleeps meanwhile, so the load is others'), rounded so that a core
+    :data:`BUSY_CORE_SHARE` busy counts as busy; the 1-minute load average where ``/proc/stat`` is
+    missing; all cores where neither is."""
+    import time
+
+    cores = _cores()
+    first = _cpu_times()
+    if first is not None:
+        time.sleep(sample_s)
+        second = _cpu_times()
+        total = second[1] - first[1] if second else 0.0
+        if total > 0:
+            busy_cores = (second[0] - first[0]) / total * (os.cpu_count() or cores)
+            return max(1, min(cores, cores - int(busy_cores + (1 - BUSY_CORE_SHARE))))
+    try:
+        return max(1, min(cores, cores - int(os.getloadavg()[0] + (1 - BUSY_CORE_SHARE))))
+    except (AttributeError, OSError):
+        return cores
+
+
+def default_threads() -> int:
+    """The intra-op threads a long job (``gspfk train``, ``gspfk reproduce``) takes when none are
+    asked for: ``$GSPFK_THREADS`` where set, else torch's default (one per core) on a quiet machine
+    and the free cores (:func:`free_cores`) where other processes keep some busy. Small-batch steps
+    beside a busy core spend more time in OpenMP's spin-waiting than computing
+    (``python -m benchmarks.bench_threads``)."""
+    import torch
+
+    pinned = env_int("GSPFK_THREADS", 0)
+    if pinned < 0:
+        raise ValueError(f"GSPFK_THREADS={pinned} must be an integer >= 1 (or unset: the free cores)")
+    if pinned:
+        return min(pinned, max_threads())
+    return max(1, min(torch.get_num_threads(), free_cores()))
+
+
 class intra_op_threads:
     """``with intra_op_threads(n):`` torch's intra-op thread count is ``n`` inside (a process-wide
     setting, restored on exit; ``None`` leaves it alone). On a machine whose cores are busy, fewer
@@ -268,3 +331,15 @@ class flush_denormal:
         import torch
 
         _on_every_thread(lambda: torch.set_flush_denormal(self.old))
+
+
+def pick_threads(threads: int | None) -> tuple[int | None, str | None]:
+    """``(threads, note)``: ``threads`` as asked, or where it is ``None`` :func:`default_threads`,
+    with a one-line note to show when that is fewer than torch's default (else ``None``)."""
+    if threads is not None:
+        return threads, None
+    import torch
+
+    n, full = default_threads(), torch.get_num_threads()
+    busy = f"other processes keep {full - n} of {full} cores busy: {n} thread(s) (--threads overrides)"
+    return n, busy if n < full else None

@@ -6,7 +6,7 @@ A :class:`WorkspaceBox` bounds each of the six pose coordinates about the home p
 the angles within +-90 deg (Euler XYZ is unique there). ``WorkspaceBox(r_mm, r_deg)`` is the
 symmetric box ``|x|, |y|, |z| <= r_mm``, ``|rx|, |ry|, |rz| <= r_deg``; the keywords ``x_mm=(lo,
 hi)`` ... ``rz_deg=(lo, hi)`` set single axes. :data:`TABLE1_BOX` is the paper's (+-50 mm, +-30 deg);
-:func:`gspfk.data.sample_poses` draws from a box, and :func:`gspfk.modes.assembly.assembly_modes` and
+:func:`gspfk.sampling.sample_poses` draws from a box, and :func:`gspfk.modes.assembly.assembly_modes` and
 ``FKSolution.ambiguous`` ask whether another solution lies in one.
 """
 
@@ -55,9 +55,8 @@ class WorkspaceBox:
         x_mm, y_mm, z_mm: ``(lo, hi)`` mm, replacing the symmetric range on that axis.
         rx_deg, ry_deg, rz_deg: ``(lo, hi)`` deg, likewise.
 
-    Attributes:
-        x_mm, y_mm, z_mm, rx_deg, ry_deg, rz_deg: ``(lo, hi)`` of each axis, floats; two boxes are
-        equal when all six are.
+    Each axis's ``(lo, hi)`` is an attribute of that name (``x_mm``, ``y_mm``, ``z_mm``, ``rx_deg``,
+    ``ry_deg``, ``rz_deg``; floats); two boxes are equal when all six are.
 
     Raises:
         ValueError: a range <= 0 or not finite, an angle range outside (0, 90), a bound with
@@ -142,7 +141,7 @@ class WorkspaceBox:
         """``u (..., 6)`` in [0, 1] mapped linearly onto the box: ``(position_mm (..., 3), euler_rad (..., 3))``.
 
         Computed as ``centre + (2 u - 1) half_width``; on a symmetric box ``(2 u - 1) r``, the bits of
-        :func:`gspfk.data.sample_poses` for Table 1."""
+        :func:`gspfk.sampling.sample_poses` for Table 1."""
         centre = torch.tensor([(lo + hi) / 2 for lo, hi in zip(self.low, self.high, strict=True)], dtype=u.dtype)
         half = torch.tensor([(hi - lo) / 2 for lo, hi in zip(self.low, self.high, strict=True)], dtype=u.dtype)
         deg = torch.tensor([1.0, 1, 1, math.pi / 180, math.pi / 180, math.pi / 180], dtype=u.dtype)

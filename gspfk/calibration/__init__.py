@@ -9,10 +9,10 @@ zero may be off. Both bias forward kinematics by mm. Calibration estimates the 3
 
 from measurements, by Levenberg-Marquardt (damped Gauss-Newton) on one of two residuals:
 
-* ``residual="legs"`` (:func:`calibrate`): measured poses ``(x_k, R_k)`` and leg lengths ``l_k``;
+* ``residual="legs"`` (:func:`~gspfk.calibration.fit.calibrate`): measured poses ``(x_k, R_k)`` and leg lengths ``l_k``;
   the residual is ``IK_theta(x_k, R_k) + o - l_k`` (mm). Its Jacobian comes from autograd through
   :func:`gspfk.ik.leg_vectors` (``torch.func.jacrev``, vmapped over the poses).
-* ``residual="pose"`` (:func:`calibrate_from_fk`): leg lengths and a few measured poses, perhaps
+* ``residual="pose"`` (:func:`~gspfk.calibration.fit.calibrate_from_fk`): leg lengths and a few measured poses, perhaps
   positions only (a laser tracker on one point). The residual is the pose error of
   ``FK_theta(l_k)`` against the measurement: position (mm) and, where rotations are measured, the
   rotation error ``log(R_meas^T R)`` times ``rotation_scale_mm``. Its Jacobian comes from autograd
@@ -22,7 +22,7 @@ from measurements, by Levenberg-Marquardt (damped Gauss-Newton) on one of two re
 Identifiability: the base frame is the frame the poses are measured in, so all 36 coordinates
 (and the offsets) are observable from poses that vary in all six directions. From positions only,
 a common turn of the top points about the pivot is not (a *gauge*: 3 directions, fixed by
-:func:`align_top_points`). Too few poses, repeated poses or pure translations leave more
+:func:`~gspfk.calibration.identify.align_top_points`). Too few poses, repeated poses or pure translations leave more
 directions undetermined: a zero residual then proves nothing. Each calibration therefore compares
 the numerical rank of its Jacobian at the solution with the number of unknowns less the gauge; a
 shortfall is reported (``Calibration.rank``, ``unidentifiable``), warned about, and the result is

@@ -289,7 +289,7 @@ def calibrate_from_fk(
         position_mm: ``(N, 3)`` measured positions, mm.
         rotation: ``(N, 3, 3)`` measured rotations, or ``None`` when only positions are measured
             (then a common rotation of the top hinge points about the pivot is unobservable and
-            fixed by :func:`align_top_points` to the nominal platform's).
+            fixed by :func:`~gspfk.calibration.identify.align_top_points` to the nominal platform's).
         leg_offsets: also estimate six leg-length offsets.
         rotation_scale_mm: weight of a rotation error of 1 rad against a position error of 1 mm
             (about the platform's radius: the displacement of a hinge point).

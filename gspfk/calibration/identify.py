@@ -18,14 +18,14 @@ __all__ = [
     "perturbed_geometry",
 ]
 
-#: The unknowns, in order: base hinge points, top hinge points (mm), leg offsets (mm).
+#: The unknowns in order, base hinge points, top hinge points (mm), leg offsets (mm).
 PARAMETER_NAMES = tuple(f"{p}{i}.{c}" for p in "AB" for i in range(1, 7) for c in "xyz") + tuple(
     f"o{i}" for i in range(1, 7)
 )
-#: A singular value of the Jacobian below this fraction of the largest counts as zero: good
-#: calibrations sit above 1e-4, undetermined directions near 1e-16.
+#: A singular value of the Jacobian below this fraction of the largest counts as zero (good
+#: calibrations sit above 1e-4, undetermined directions near 1e-16).
 RANK_RTOL = 1e-8
-#: Below this many residuals beyond the rank per determined unknown, a calibration warns: the fit
+#: Below this many residuals beyond the rank per determined unknown a calibration warns, as the fit
 #: then absorbs a large share of the measurement noise into the hinge points (least squares leaves
 #: ``redundancy / n_residuals`` of the noise's variance in the residuals, the rest moves the
 #: unknowns), and a small residual proves little. At zero redundancy every residual is zero whatever

@@ -25,6 +25,7 @@ __all__ = [
     "Outlier",
     "find_outliers",
     "levenberg_marquardt",
+    "robust_scale",
     "robust_fit",
 ]
 
@@ -33,7 +34,7 @@ __all__ = [
 LOSSES = {"l2": None, "huber": 1.345, "cauchy": 2.385}
 #: A measurement is an outlier when one of its residuals exceeds this many robust scales.
 OUTLIER_SIGMAS = 5.0
-#: The robust scale is never below this (mm): exact synthetic measurements have residuals at
+#: The robust scale is never below this many mm, as exact synthetic measurements have residuals at
 #: rounding level, and a residual under a micrometre is not worth naming.
 SCALE_FLOOR_MM = 1e-6
 #: IRLS rounds at most; it stops earlier when no unknown moves by more than ``1e-10`` mm.
@@ -143,7 +144,7 @@ def find_outliers(residual: torch.Tensor, n_measurements: int, components, scale
         residual: ``(n_measurements * len(components),)`` the residuals, measurement by measurement.
         n_measurements: N.
         components: the names of one measurement's residuals.
-        scale_mm: the robust scale (:func:`robust_scale` of the inliers' residuals).
+        scale_mm: the robust scale (:func:`~gspfk.calibration.robust.robust_scale` of the inliers' residuals).
     """
     u = (residual.detach().reshape(n_measurements, len(components)) / scale_mm).abs()
     worst, j = u.max(dim=1)

@@ -1,8 +1,8 @@
 """``gspfk calibrate``: a platform file's hinge points from a CSV file of measured poses.
 
 With a rotation in the file (``qw, qx, qy, qz``), the leg residual of
-:func:`gspfk.calibration.calibrate` is fitted (inverse kinematics of the measured poses against the
-measured legs); with positions only, the pose residual of :func:`gspfk.calibration.calibrate_from_fk`
+:func:`~gspfk.calibration.fit.calibrate` is fitted (inverse kinematics of the measured poses against the
+measured legs); with positions only, the pose residual of :func:`~gspfk.calibration.fit.calibrate_from_fk`
 (forward kinematics of the measured legs against the measured positions). The fit is robust by
 default (``--loss huber``), so that one measurement off by 100 mm does not move the hinge points.
 The report (JSON on stdout, and ``--report FILE``) gives the redundancy, the implied noise, the

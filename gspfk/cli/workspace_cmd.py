@@ -1,4 +1,4 @@
-"""``gspfk workspace``: a platform's constant-orientation workspace (:func:`gspfk.workspace_map`):
+"""``gspfk workspace``: a platform's constant-orientation workspace (:func:`gspfk.modes.reach.workspace_map`):
 its figures and ``summary.json`` (reachable volume, the largest singularity-free box about home,
 the worst condition number, certified mode counts) in a folder."""
 

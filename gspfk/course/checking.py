@@ -145,8 +145,9 @@ class Exercise:
         kind: ``"function"`` (the answer is called on each case) or ``"value"`` (the answer is
             compared with ``reference()``).
         time_limit_s: wall-clock limit for all the answer's runs in one check (default
-            :data:`TIME_LIMIT_S`, or the environment's ``GSPFK_CHECK_TIME_LIMIT_S``).
-        compare_case: pass the :class:`Case` to ``compare`` as a third argument (see ``compare``).
+            :data:`gspfk.course.running.TIME_LIMIT_S`, or the environment's ``GSPFK_CHECK_TIME_LIMIT_S``).
+        compare_case: pass the :class:`~gspfk.course.checking.Case` to ``compare`` as a third argument
+            (see ``compare``).
     """
 
     def __init__(
@@ -343,7 +344,7 @@ REGISTRY: dict[str, Exercise] = {}
 
 
 def register(exercise: Exercise) -> Callable[..., CheckResult]:
-    """Add ``exercise`` to :data:`REGISTRY` and return its checker (``check_<name> = register(...)``).
+    """Add ``exercise`` to ``REGISTRY`` and return its checker (``check_<name> = register(...)``).
 
     Registering a name again from the module that registered it first replaces it (so that
     ``importlib.reload`` of a lesson module works); from another module it is an error."""
@@ -374,7 +375,7 @@ def _lookup(name: str) -> Exercise:
 
 
 def check(name: str, answer, *, seed: int | None = None, verbose: bool = True) -> CheckResult:
-    """Check ``answer`` against the exercise called ``name`` (see :data:`REGISTRY`)."""
+    """Check ``answer`` against the exercise called ``name`` (see ``REGISTRY``)."""
     return _lookup(name).check(answer, seed=seed, verbose=verbose)
 
 

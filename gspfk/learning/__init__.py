@@ -3,7 +3,7 @@
 * :mod:`~gspfk.learning.train` (``gspfk train``) and :mod:`~gspfk.learning.config` (its recipes
   and presets); :mod:`~gspfk.learning.train_platforms` (networks conditioned on the platform);
 * :mod:`~gspfk.learning.checkpoint`: checkpoints and weight files (safetensors + JSON, no pickle);
-* :mod:`~gspfk.learning.weights`: the shipped weights by name (:func:`load_pretrained`);
+* :mod:`~gspfk.learning.weights`: the shipped weights by name (:func:`~gspfk.learning.weights.load_pretrained`);
 * :mod:`~gspfk.learning.optim`: Muon with AdamW; :mod:`~gspfk.learning.metrics`: the paper's metrics.
 
 (The trainer is ``gspfk.learning.train.train``: the module keeps its name here.)

@@ -36,18 +36,19 @@ OPTIMIZERS = ("adam", "adamw", "muon", "muon-stacked")
 SCHEDULES = ("constant", "onecycle")
 
 
-#: The largest learning rate a trainer takes: every model here diverges far below it, and a float32
-#: optimiser state cannot even hold a rate such as 1e300.
+#: The largest learning rate a trainer takes (every model here diverges far below it, and a float32
+#: optimiser state cannot even hold a rate such as 1e300).
 MAX_LR = 10.0
 
 
 def check_recipe(config, extra_numbers: tuple[str, ...] = ()) -> None:
     """The checks every trainer's configuration shares: ``lr`` (in ``(0, MAX_LR]``), ``weight_decay``
     and ``extra_numbers`` (finite, >= 0), ``optimizer``, ``grad_clip``, ``warmup_fraction`` and the
-    seeds (``seed``, ``data_seed`` where the configuration has one: :func:`gspfk.data.check_seed`).
+    seeds (``seed``, ``data_seed`` where the configuration has one: :func:`gspfk.sampling.check_seed`).
 
     Raises:
-        ValueError (TypeError for a seed that is not an integer): naming the first bad field and its value.
+        ValueError: naming the first bad field and its value.
+        TypeError: a seed that is not an integer.
     """
     for name in ("seed", "data_seed"):
         if hasattr(config, name):

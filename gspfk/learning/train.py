@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from ..data import load_or_make_dataset
 from ..nn.base import PoseRegressor
 from ..nn.models import build_model
-from ..settings import flush_denormal, intra_op_threads
+from ..settings import flush_denormal, intra_op_threads, pick_threads
 from ..version import __version__
 from .checkpoint import (
     CheckpointMismatchError,
@@ -145,9 +145,10 @@ def train(
 ) -> TrainResult:
     """Train ``config.model``; with ``out_dir``, checkpoint every epoch and resume from it.
 
-    ``threads``: torch intra-op threads for the run (default: torch's, one per core). On a machine
-    whose cores are busy, 1 avoids OpenMP's spin-waiting (see :class:`gspfk.settings.intra_op_threads`);
-    the results do not depend on it.
+    ``threads``: torch intra-op threads for the run. ``None``: :func:`gspfk.settings.default_threads`,
+    one per core on a quiet machine and only the free cores where other processes keep some busy
+    (small-batch steps beside a busy core lose more to OpenMP's spin-waiting than they gain); the
+    results do not depend on it.
 
     Resuming continues exactly where the run stopped (same weights, optimiser state and per-epoch
     shuffles as an uninterrupted run). A checkpoint in ``out_dir`` from a run with other settings
@@ -162,6 +163,9 @@ def train(
     every rank records the world size. One run at a time writes into ``out_dir``: a second is
     refused with :class:`gspfk.learning.lock.FolderLockedError`.
     """
+    threads, note = pick_threads(threads)
+    if note and progress:
+        tqdm.write(f"gspfk: {note}")
     with intra_op_threads(threads), folder_lock(out_dir, "training run"), flush_denormal():
         return _train(config or TrainConfig(), out_dir, resume=resume, progress=progress, cache_dir=cache_dir)
 

@@ -1,12 +1,13 @@
 """The assembly-modes wing: every real FK solution of a set of legs, certified.
 
-* :mod:`~gspfk.modes.assembly`: :func:`assembly_modes` (certified homotopy, or a many-start search);
+* :mod:`~gspfk.modes.assembly`: :func:`~gspfk.modes.assembly.assembly_modes` (certified homotopy, or a
+  many-start search);
 * :mod:`~gspfk.modes.homotopy`: parameter homotopy in Study coordinates, and its certificate;
 * :mod:`~gspfk.modes.start`: the stored generic start system (``start.json``);
 * :mod:`~gspfk.modes.track`: the compiled path tracker;
 * :mod:`~gspfk.modes.map`: real-mode counts over a slice of the workspace;
-* :mod:`~gspfk.modes.reach`: :func:`workspace_map`, the constant-orientation reachable workspace under
-  a platform's limits, its singular surface and certified mode counts.
+* :mod:`~gspfk.modes.reach`: :func:`~gspfk.modes.reach.workspace_map`, the constant-orientation reachable
+  workspace under a platform's limits, its singular surface and certified mode counts.
 
 It sits above the solver wing (it polishes with :func:`gspfk.newton.loop.newton_solve`).
 """

@@ -33,12 +33,13 @@ reachable and not singular, until no face can move (the box may be asymmetric). 
 stopped each face (``"singular"``, ``"limits"``, ``"edge"`` of the grid) are reported.
 
 **Mode counts (certified).** At home and at the reachable nodes nearest to a coarse subgrid
-(``mode_grid`` per axis) of the reachable set's bounding box, :func:`assembly_modes` finds every real
-FK solution of each node's legs by parameter homotopy. Where ``complete`` is True
-the homotopy found all the platform's complex solutions (a numerical certificate, see
-:mod:`gspfk.modes.homotopy`), so the count of real modes, and of those within the limits, is exact
-there; elsewhere (legs on or next to the singular surface) it is a lower bound from the homotopy
-and a random search. What is certified is the count at those nodes, not between them.
+(``mode_grid`` per axis) of the reachable set's bounding box,
+:func:`~gspfk.modes.assembly.assembly_modes` finds every real FK solution of each node's legs by
+parameter homotopy. Where ``complete`` is True the homotopy found all the platform's complex
+solutions (a numerical certificate, see :mod:`gspfk.modes.homotopy`), so the count of real modes,
+and of those within the limits, is exact there; elsewhere (legs on or next to the singular surface)
+it is a lower bound from the homotopy and a random search. What is certified is the count at those
+nodes, not between them.
 """
 
 from __future__ import annotations
@@ -70,7 +71,9 @@ class WorkspaceMap:
     Attributes:
         name: the platform's name.
         orientation_deg: ``(rx, ry, rz)`` Euler XYZ, deg.
-        x_mm, y_mm, z_mm: ``(nx,)``, ``(ny,)``, ``(nz,)`` grid values, one step ``step_mm`` apart.
+        x_mm: ``(nx,)`` grid values, one step ``step_mm`` apart.
+        y_mm: ``(ny,)`` grid values.
+        z_mm: ``(nz,)`` grid values.
         reachable: ``(nx, ny, nz)`` bool, within the stroke and joint limits.
         det: ``(nx, ny, nz)`` scaled ``det J``, +1 side = home's.
         singular: ``(nx, ny, nz)`` bool (``|det| < det_tol`` or a sign change to a neighbour).

@@ -58,7 +58,7 @@ __all__ = [
 FLAT_FEATURES = 48
 #: A platform is off a model's family when the root mean square of its standardised features at home
 #: exceeds this many standard deviations (:meth:`ConditionedRegressor.family_distance`). Measured with
-#: the shipped ``any-platform`` on 300 platforms of each regime of :func:`gspfk.platforms.sample_platforms`
+#: the shipped ``any-platform`` on 300 platforms of each regime of :func:`gspfk.platforms.family.sample_platforms`
 #: (seed 11): at most 0.93 (calibration) and 2.02 (design); on the platforms where it is tens of mm
 #: wrong: 3.4 (0.3x height), 6.7 (non-planar hinges), 19 (3x radius), 71 (Dietmaier's).
 FAMILY_DISTANCE_LIMIT = 2.5

@@ -3,7 +3,7 @@
 * :mod:`~gspfk.platforms.family`: seeded families of platforms (the calibration and design
   regimes), Dietmaier's 40-real-mode platform, reachability, pose sets per platform;
 * :mod:`~gspfk.platforms.data`: train/validation/test splits over many platforms, cached on disk;
-* :mod:`~gspfk.platforms.file`: reading platform files (:func:`load_platform`); the shipped ones
+* :mod:`~gspfk.platforms.file`: reading platform files (:func:`~gspfk.platforms.file.load_platform`); the shipped ones
   are in ``platforms/files/`` (``paper.toml``, ``small-hexapod.toml``).
 
 A core wing: it imports the core primitives only, so the solver can take its platforms.

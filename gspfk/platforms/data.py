@@ -40,8 +40,6 @@ __all__ = [
     "PlatformSplits",
     "load_or_make_platform_splits",
     "make_platform_splits",
-    "platform_dict",
-    "platform_from_dict",
 ]
 
 _SPLITS = ("train", "val", "test")

@@ -13,9 +13,8 @@ What each part uses (and every row of the report names it):
   default ``cpu`` preset these are short runs (each one's minutes are in the report): they rank, they
   do not reach the paper's accuracy.
 
-Presets: ``cpu`` (default, minutes on a 2-core CPU), ``fast`` (tiny models, for tests and fast mode),
-``paper`` (the paper's scale, section 4.3 (:data:`gspfk.paper.SECTION_4_3`) for every ablation; a GPU
-job). The report's header gives the time its steps took; the usage page of the book quotes the ``cpu`` preset's.
+Presets: ``cpu`` (default, minutes on 2 CPU cores), ``fast`` (tiny models, tests), ``paper`` (section 4.3,
+:data:`gspfk.paper.SECTION_4_3`, for every ablation: a GPU job). The report's header gives its steps' time.
 
 Resuming: every finished step is saved in ``DIR/steps/*.json`` and every training run checkpoints
 each epoch in ``DIR/runs/``; the same command after an interrupt picks up where it stopped. A saved
@@ -54,7 +53,7 @@ from ..paper import (
     table4_markdown,
     table5_markdown,
 )
-from ..settings import intra_op_threads, machine
+from ..settings import intra_op_threads, machine, pick_threads
 from ..version import __version__
 from .render import (
     ROTATION_KEYS,
@@ -90,8 +89,7 @@ class ReproducePreset:
 
 #: The presets of ``gspfk reproduce``: ``cpu`` (default), ``fast`` (tests) and ``paper`` (a GPU job).
 REPRODUCE_PRESETS = {
-    # short, equal-step runs under the laptop recipe: 32k training poses x 3 epochs at batch 512
-    # (189 steps), under a minute each on 2 cores; 9 runs
+    # short, equal-step runs, laptop recipe: 32k poses x 3 epochs at batch 512 (189 steps), < 1 min each; 9 runs
     "cpu": ReproducePreset(
         n_test=100_000,
         n_newton=4000,
@@ -344,13 +342,15 @@ def reproduce(out_dir, preset: str = "cpu", *, progress: bool = True, threads: i
         out_dir: output directory (created; holds the steps, runs, figures and report).
         preset: ``"cpu"`` (default), ``"fast"`` or ``"paper"`` (see :data:`REPRODUCE_PRESETS`).
         progress: progress bars.
-        threads: torch intra-op threads (default: torch's; 1 on a machine whose cores are busy).
+        threads: torch intra-op threads (default: :func:`gspfk.settings.default_threads`, the free cores).
         log: where one-line status messages go.
 
     Returns:
         The path of ``report.md``.
     """
+    threads, note = pick_threads(threads)
     with intra_op_threads(threads):
+        log(note) if note else None
         return _reproduce(out_dir, preset, progress=progress, log=log)
 
 

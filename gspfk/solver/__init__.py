@@ -1,12 +1,14 @@
 """The FK solver wing: leg lengths -> pose, exact to ``tol_mm``, with every answer's standing.
 
-* :mod:`~gspfk.solver.fk`: :func:`forward_kinematics` (the one entry point), :class:`FKSolution`,
-  :func:`solve_trajectory`, the backend choice;
+* :mod:`~gspfk.solver.fk`: :func:`~gspfk.solver.fk.forward_kinematics` (the one entry point),
+  :func:`~gspfk.solver.fk.solve_trajectory`, the backend choice;
+* :mod:`~gspfk.solver.solution`: :class:`~gspfk.solver.solution.FKSolution`, the result;
 * :mod:`~gspfk.solver.initial`: initial values (``init="home"``, a pose, or any ``predict`` model);
 * :mod:`~gspfk.solver.policy`: the second tries and the ambiguity flag;
 * :mod:`~gspfk.solver.nearby`: the local search for a second solution the flag needs;
-* :mod:`~gspfk.solver.single`: :class:`SinglePoseSolver`, the float64 NumPy twin for one pose;
-It runs the batched Newton / Levenberg-Marquardt loop of :mod:`gspfk.newton` (a core wing, which
+* :mod:`~gspfk.solver.single`: :class:`~gspfk.solver.single.SinglePoseSolver`, the float64 NumPy twin for one pose;
+
+It runs the batched Newton / Levenberg-Marquardt loop of :mod:`gspfk.newton.loop` (a core wing, which
 the modes wing polishes with too), and may ask the certified homotopy of :mod:`gspfk.modes`.
 """
 

@@ -58,14 +58,14 @@ __all__ = [
     "scaled_abs_det",
 ]
 
-#: Leg sets a survey solves for all their modes (seeded poses of the box): ~1 s once per platform and box.
+#: Leg sets (seeded poses of the box) a survey solves for all their modes, ~1 s once per platform and box.
 SURVEY_POSES = 256
-#: The floor of the threshold: a quarter of the box's median scaled ``|det J|`` (0.23 on the paper's
+#: The threshold's floor as a fraction of the box's median scaled ``|det J|`` (0.23 on the paper's
 #: platform and Table 1 box, three times the largest ``|det J|`` of an ambiguous pose in 10^6).
 AMBIGUITY_FRACTION = 0.25
 #: The threshold is at least this times the largest ``|det J|`` at an in-box mode of an ambiguous survey set.
 AMBIGUITY_MARGIN = 3.0
-#: "Just outside the workspace": within the box grown by this fraction of its half-width on every side.
+#: An answer within the box grown by this fraction of its half-width on every side is "just outside the workspace".
 NEAR_MARGIN = 0.25
 #: Relative leg residual to which the homotopy's modes are polished (of the longest leg).
 _POLISH_REL = 1e-11
@@ -182,7 +182,8 @@ class CheckResult(NamedTuple):
     Attributes:
         ambiguous: another solution lies in the workspace (or, uncertified, the local search found one).
         replaced: the answer lay outside the workspace and a workspace mode replaces it.
-        position_mm, rotation: ``(n, 3)``, ``(n, 3, 3)``: the answers after replacement.
+        position_mm: ``(n, 3)``, the answers after replacement.
+        rotation: ``(n, 3, 3)``, the answers after replacement.
         certified: the set's modes were certified complete and the answer matched one of them.
         max_ambiguous_det: the largest ``|det J|`` at an in-box mode of a set with two or more
             modes in the box (a float; 0 where none): what the threshold must exceed.

@@ -205,7 +205,7 @@ def forward_kinematics(
             answer's ``feasible`` says it is out of the limits.
 
     Returns:
-        :class:`FKSolution`. Unreachable leg lengths (no pose produces them) give
+        :class:`~gspfk.solver.solution.FKSolution`. Unreachable leg lengths (no pose produces them) give
         ``converged = False`` with finite values, never an exception or NaN.
 
     Gradients: the solve runs without autograd; the returned pose carries the implicit-function
@@ -350,7 +350,7 @@ def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home
         kwargs: passed to :func:`forward_kinematics` (``tol_mm``, ``max_iter``, ``method``, ...).
 
     Returns:
-        :class:`FKSolution` of shape ``(T, ...)``.
+        :class:`~gspfk.solver.solution.FKSolution` of shape ``(T, ...)``.
     """
     check_leg_lengths(leg_lengths_mm)
     if leg_lengths_mm.dim() < 2:

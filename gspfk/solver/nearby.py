@@ -2,7 +2,7 @@
 
 Near the singular surface det J = 0 a second solution with the same legs can hide a few mm away,
 along the direction in which the Jacobian is nearly singular. :func:`nearby_modes` searches only
-there, which is what :func:`gspfk.forward_kinematics` needs to decide whether an answer is
+there, which is what :func:`~gspfk.solver.fk.forward_kinematics` needs to decide whether an answer is
 *ambiguous*; every assembly mode of a set of legs is :func:`gspfk.modes.assembly.assembly_modes`.
 """
 

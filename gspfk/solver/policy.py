@@ -17,7 +17,7 @@ each answer stands, and how a solve is scored against the truth.
   Every other converged answer in the workspace keeps its branch: that costs nothing beyond the
   solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix the pose
   even locally: ambiguous too.
-* **Outside the workspace** (:func:`_settle_outside`): a converged answer still outside the grown
+* **Outside the workspace** (``_settle_outside``): a converged answer still outside the grown
   box after all that (it converged far outside, and the restarts from the box did not bring it in),
   whose legs pass the cheap tests for a pose in the box, is decided by the certified modes too:
   replaced by the workspace mode nearest to it where there is one (``ambiguous`` where there are
@@ -273,7 +273,7 @@ def success_mask(sol, gt_position_mm: torch.Tensor, gt_rotation: torch.Tensor, *
 
     Args:
         sol: a solution batched like the ground truth (anything with ``position_mm``, ``rotation``
-            and ``converged``, e.g. :class:`gspfk.solver.fk.FKSolution`).
+            and ``converged``, e.g. :class:`gspfk.solver.solution.FKSolution`).
         gt_position_mm: ``(..., 3)``; gt_rotation: ``(..., 3, 3)``.
         tol_mm, tol_deg: Table 5's "<1 mm and <1 deg" by default.
 

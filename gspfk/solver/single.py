@@ -39,7 +39,7 @@ __all__ = ["SinglePoseSolution", "SinglePoseSolver", "so3_exp_entries", "solve_o
 
 @dataclass
 class SinglePoseSolution:
-    """One solved pose, with the fields of :class:`gspfk.solver.fk.FKSolution` as NumPy values.
+    """One solved pose, with the fields of :class:`gspfk.solver.solution.FKSolution` as NumPy values.
 
     Attributes:
         position_mm: ``(3,)`` float64.
@@ -221,7 +221,7 @@ class SinglePoseSolver:
         Raises:
             ValueError: a wrong shape or dtype, a non-finite or non-positive leg length, bad
                 settings, a start rotation that is not a rotation, or legs that require grad (no
-                gradient flows through NumPy: use :func:`gspfk.forward_kinematics`).
+                gradient flows through NumPy: use :func:`~gspfk.solver.fk.forward_kinematics`).
         """
         if isinstance(leg_lengths_mm, torch.Tensor) and leg_lengths_mm.requires_grad and torch.is_grad_enabled():
             raise ValueError(

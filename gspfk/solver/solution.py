@@ -1,4 +1,4 @@
-"""The result of :func:`gspfk.solver.fk.forward_kinematics`: the pose, and where each answer stands."""
+"""The result of :func:`~gspfk.solver.fk.forward_kinematics`: the pose, and where each answer stands."""
 
 from __future__ import annotations
 

@@ -21,7 +21,7 @@ from ..modes.reach import WorkspaceMap, workspace_map
 
 __all__ = ["SECTIONS", "plot_workspace_map", "write_workspace_report"]
 
-#: The sections drawn: name -> (horizontal axis, vertical axis, axis held at home).
+#: The sections drawn, name -> (horizontal axis, vertical axis, axis held at home).
 SECTIONS = {"xy": (0, 1, 2), "xz": (0, 2, 1)}
 _AXES = ("x_mm", "y_mm", "z_mm")
 
