@@ -152,6 +152,10 @@ def test_exercise_first_order_correction_rejects_the_slips_and_exact_fk():
     r = lesson11.check_first_order_correction(exact, seed=2, verbose=False)
     assert not r and r.attempted and r.mistake == "exact_fk"
     assert lesson11.check_first_order_correction.exercise.audit_forbidden(seed=0) == []
+    r = lesson11.check_first_order_correction(lambda n, t, x, R: (x[:2], R), seed=2, verbose=False)
+    assert not r and r.attempted and "shape" in r.message  # a shape message, not an error of the checker
+    r = lesson11.check_first_order_correction(lambda n, t, x, R: (x, R), seed=2, verbose=False)
+    assert not r and r.mistake is None and "the blind one by" in r.message  # the uncorrected prediction
 
 
 # ---------------------------------------------------------------------------- the moved description

@@ -150,13 +150,21 @@ def _correction_compare(got, want, case: Case) -> str | None:
         tol = (1e-9, 1e-12)[i] + 1e-2 * float((ref[i] - exact[i]).abs().max())
         why = allclose(atol=tol, rtol=0.0)(got[i], want[i])
         if why:
-            x_hat = case.args[2]
-            yours, blind = (torch.as_tensor(got[0]) - exact[0]).norm(dim=-1), (x_hat - exact[0]).norm(dim=-1)
-            return (
-                f"{what}: {why}; against exact FK on the true platform your position is off by up to "
-                f"{float(yours.max()):.3g} mm, the blind prediction by {float(blind.max()):.3g} mm"
-            )
+            return f"{what}: {why}" + _distances(got[0], case.args[2], exact[0])
     return None
+
+
+def _distances(x, x_hat, x_exact) -> str:
+    """What an answer's position and the blind prediction's miss exact FK on the true platform by."""
+    try:
+        yours = float((torch.as_tensor(x, dtype=torch.float64) - x_exact).norm(dim=-1).max())
+    except (TypeError, ValueError, RuntimeError):
+        return ""
+    blind = float((x_hat - x_exact).norm(dim=-1).max())
+    return (
+        f"; against exact FK on the true platform your position is off by up to {yours:.3g} mm, "
+        f"the blind one by {blind:.3g} mm"
+    )
 
 
 def _correct_with(nominal, true, x, R, *, on=None, sign=1.0, base=True, body=False, linear=False):
