@@ -142,7 +142,7 @@ class DatasetSpec:
     Table 2 geometry with the erratum and the literal eq. (4) pivot. A platform's dataset
     (:meth:`~gspfk.data.DatasetSpec.for_platform`) sets ``workspace`` (six ``[lo, hi]``, replacing the two ranges) and
     ``limits`` (the fields of :class:`~gspfk.platform.Limits`, or ``None``): its poses are uniform in
-    the part of the box the limits allow. Both are left out of :meth:`~gspfk.data.DatasetSpec.as_dict`
+    the part of the box the limits allow. Both are left out of ``as_dict()``
     (and the key) when unset.
     """
 

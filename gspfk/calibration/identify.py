@@ -73,7 +73,7 @@ def align_top_points(geom: GSPGeometry, reference: GSPGeometry) -> GSPGeometry:
 
     Turning every top point about the pivot by one rotation Q changes the platform frame, not the
     platform: the same legs give the same positions (and rotations R Q^T). Positions alone cannot
-    see Q, so :func:`~gspfk.calibration.calibrate_from_fk` without rotations returns the
+    see Q, so :func:`~gspfk.calibration.fit.calibrate_from_fk` without rotations returns the
     representative nearest the nominal platform."""
     p = geom.pivot_mm
     P = geom.top_points_mm - p

@@ -8,7 +8,7 @@ any order::
 ``l1_mm`` .. ``l6_mm`` are the measured leg lengths, ``x_mm, y_mm, z_mm`` the measured position
 (eq. (4), the platform's pivot in the base frame) and ``qw, qx, qy, qz`` the measured rotation as a
 unit quaternion (optional: all four or none; without them the positions alone calibrate, through
-:func:`~gspfk.calibration.calibrate_from_fk`). Every problem is one line naming the file, the line
+:func:`~gspfk.calibration.fit.calibrate_from_fk`). Every problem is one line naming the file, the line
 and the column: ``meas.csv:7: column x_mm: 'abc' is not a number``.
 """
 

@@ -15,7 +15,7 @@ __all__ = ["FKSolution"]
 
 @dataclass
 class FKSolution:
-    """Result of :func:`forward_kinematics`, batched like the leg lengths ``(...)``.
+    """Result of :func:`~gspfk.solver.fk.forward_kinematics`, batched like the leg lengths ``(...)``.
 
     Attributes:
         position_mm: ``(..., 3)``.
