@@ -10,6 +10,10 @@ keeps one core busy (:func:`benchmarks._common.machine_condition`). Each run's w
 from its own per-epoch log (training only, data generation excluded; the dataset is cached by a
 first run). The target: in either condition the default takes at most 1.25x the best explicit
 count. Writes ``benchmarks/results/threads.json`` and ``threads.txt``.
+
+``--reproduce``: instead, the README's main job, ``gspfk reproduce --out DIR`` (default threads,
+``cpu`` preset, a fresh folder) beside one busy process, timed end to end
+(``benchmarks/results/reproduce_busy.log``).
 """
 
 from __future__ import annotations
@@ -38,14 +42,28 @@ def _train_s(out: Path, threads: int | None, args, cache: Path) -> float:
     return sum(float(r["epoch_s"]) for r in rows)
 
 
+def _reproduce_busy() -> None:
+    import time
+
+    env = {k: v for k, v in os.environ.items() if k not in ("GSPFK_THREADS", "GSPFK_FAST")}
+    with tempfile.TemporaryDirectory() as tmp, machine_condition("busy"):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "gspfk", "reproduce", "--out", tmp, "--quiet"], check=True, env=env)
+        print(f"gspfk reproduce --out DIR beside one busy process (default threads): {time.perf_counter() - t:.1f} s")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--n-total", type=int, default=40_000)
     ap.add_argument("--batch-size", type=int, default=512)
     ap.add_argument("--out-txt", default=str(RESULTS / "threads.txt"), help="the table as text ('-': none)")
+    ap.add_argument("--reproduce", action="store_true", help="time gspfk reproduce beside a busy process instead")
     add_output_argument(ap, "threads")
     args = ap.parse_args(argv)
+    if args.reproduce:
+        _reproduce_busy()
+        return
     res = {"benchmark": "threads", "machine": machine(), "epochs": args.epochs, "n_total": args.n_total,
            "batch_size": args.batch_size, "records": {}}  # fmt: skip
     rows = []

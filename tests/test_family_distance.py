@@ -63,3 +63,20 @@ def test_a_batch_of_platforms_names_how_many_are_off_and_the_hybrid_does_not_war
     with warnings.catch_warnings():
         warnings.simplefilter("error", OffFamilyWarning)
         gspfk.forward_kinematics(low, low.home_leg_lengths_mm[None].double(), init=model, box=None)
+
+
+def test_a_conditioned_model_takes_a_platform_and_any_pivot(model):
+    """The pose comes back in the geometry's own pivot convention (the model learned the base origin's)."""
+    top_pivot = GSPGeometry(PAPER.base_points_mm, PAPER.top_points_mm, pivot_mm=[0.0, 0.0, 800.0])
+    p = gspfk.sample_poses(20, generator=torch.Generator().manual_seed(3))
+    legs = gspfk.inverse_kinematics(PAPER, p.position_mm, p.rotation)
+    base = model.predict(legs, PAPER)
+    moved = model.predict(legs, top_pivot)
+    want = gspfk.convert_pivot(base.position_mm, base.rotation, PAPER, top_pivot)
+    assert torch.allclose(moved.position_mm, want, atol=1e-9) and torch.equal(moved.rotation, base.rotation)
+    platform = gspfk.Platform("paper-top-pivot", top_pivot)
+    on_platform = model.predict(legs, platform)
+    assert torch.equal(on_platform.position_mm, moved.position_mm)
+    sol = gspfk.forward_kinematics(platform, legs, init=model)  # the hybrid, in the platform's convention
+    truth = gspfk.convert_pivot(p.position_mm, p.rotation, PAPER, top_pivot)
+    assert bool(sol.converged.all()) and torch.allclose(sol.position_mm, truth, atol=1e-3)

@@ -35,9 +35,10 @@ import warnings
 import torch
 from torch import nn
 
-from ..geometry import GSPGeometry
+from ..geometry import GSPGeometry, convert_pivot
 from ..graph import hinge_message
 from ..ik import Pose, check_leg_lengths
+from ..platform import Platform
 from ..rotations import representation_to_matrix
 from .base import PoseRegressor
 from .gctfkp import GCTFKP
@@ -69,20 +70,20 @@ class OffFamilyWarning(UserWarning):
 
 
 def hinge_points_of(geometry, batch: tuple[int, ...]) -> torch.Tensor:
-    """``(*batch, 12, 3)`` float64 hinge points from a :class:`~gspfk.geometry.GSPGeometry` (one platform for the
-    batch) or a tensor broadcastable to ``(*batch, 12, 3)`` (a platform per pose).
+    """``(*batch, 12, 3)`` float64 hinge points from a :class:`~gspfk.geometry.GSPGeometry` or
+    :class:`~gspfk.platform.Platform` (one platform for the batch) or a tensor broadcastable to
+    ``(*batch, 12, 3)`` (a platform per pose).
 
     Raises:
-        ValueError: no geometry, a pivot other than the base origin, or a tensor of the wrong shape.
+        ValueError: no geometry, or a tensor of the wrong shape.
     """
     if geometry is None:
         raise ValueError(
             "this model is conditioned on the platform: call predict(leg_lengths_mm, geometry) with a "
             "GSPGeometry or (..., 12, 3) hinge points (forward_kinematics passes its geom)"
         )
-    if isinstance(geometry, GSPGeometry):
-        if geometry.pivot_name != "base":
-            raise ValueError("conditioned models take platforms that rotate about the base origin (eq. (4))")
+    geometry = _geometry_of(geometry)
+    if isinstance(geometry, GSPGeometry):  # (its pivot only changes the pose's convention: predict converts)
         pts = torch.cat([geometry.base_points_mm, geometry.top_points_mm]).to(torch.float64)
     elif isinstance(geometry, torch.Tensor) and geometry.dim() >= 2 and tuple(geometry.shape[-2:]) == (12, 3):
         pts = geometry.to(torch.float64)
@@ -94,6 +95,11 @@ def hinge_points_of(geometry, batch: tuple[int, ...]) -> torch.Tensor:
     except RuntimeError:
         legs = tuple(batch) + (6,)
         raise ValueError(f"hinge points of shape {tuple(pts.shape)} do not broadcast to legs {legs}") from None
+
+
+def _geometry_of(geometry):
+    """A :class:`~gspfk.platform.Platform`'s geometry; anything else as given."""
+    return geometry.geometry if isinstance(geometry, Platform) else geometry
 
 
 class ConditionedRegressor(PoseRegressor):
@@ -152,8 +158,10 @@ class ConditionedRegressor(PoseRegressor):
 
         Args:
             leg_lengths_mm: ``(..., 6)`` leg lengths, mm, any floating dtype and device.
-            geometry: the platform, required: a :class:`~gspfk.geometry.GSPGeometry` (rotating
-                about the base origin) or hinge points broadcastable to ``(..., 12, 3)``.
+            geometry: the platform, required: a :class:`~gspfk.geometry.GSPGeometry` or a
+                :class:`~gspfk.platform.Platform` (any pivot: the pose is returned in its convention,
+                :func:`gspfk.geometry.convert_pivot` of the one learned about the base origin), or
+                hinge points broadcastable to ``(..., 12, 3)`` (poses about the base origin).
             batch_size: poses per chunk (default :attr:`inference_chunk`).
 
         Returns:
@@ -161,10 +169,15 @@ class ConditionedRegressor(PoseRegressor):
             the device of ``leg_lengths_mm``.
         """
         check_leg_lengths(leg_lengths_mm)
+        geometry = _geometry_of(geometry)
         pts = hinge_points_of(geometry, leg_lengths_mm.shape[:-1]).reshape(-1, 12, 3)
         if len(pts):
             self._warn_off_family(pts if not isinstance(geometry, GSPGeometry) else pts[:1])
-        return self.predict_with(self, leg_lengths_mm, batch_size, context=pts)
+        pose = self.predict_with(self, leg_lengths_mm, batch_size, context=pts)
+        if isinstance(geometry, GSPGeometry) and geometry.pivot_name != "base":  # (learned about the base origin)
+            pivot = geometry.pivot_mm.to(pose.rotation)
+            pose = Pose(convert_pivot(pose.position_mm, pose.rotation, torch.zeros_like(pivot), pivot), pose.rotation)
+        return pose
 
     def family_distance(self, geometry) -> torch.Tensor:
         """How far platforms lie from the family this model was trained on, in standard deviations:
