@@ -79,10 +79,13 @@ def test_predict_needs_the_geometry_and_takes_it_as_a_platform_or_as_hinge_point
         model.predict(legs, _hinges(geom).expand(4, 12, 3))
 
 
-def test_hinge_points_of_rejects_a_platform_that_does_not_rotate_about_the_base_origin():
-    g = gspfk.GSPGeometry.paper(pivot="platform")
-    with pytest.raises(ValueError, match="base origin"):
-        hinge_points_of(g, (3,))
+def test_hinge_points_of_any_pivot_are_the_same_points_and_a_platform_gives_its_own():
+    # (the pivot only changes the pose's convention: predict converts, tests/test_family_distance.py)
+    g, top = gspfk.GSPGeometry.paper(), gspfk.GSPGeometry.paper(pivot="platform")
+    assert torch.equal(hinge_points_of(top, (3,)), hinge_points_of(g, (3,)))
+    assert torch.equal(hinge_points_of(gspfk.Platform("p", top), (2,)), hinge_points_of(g, (2,)))
+    with pytest.raises(ValueError, match="GSPGeometry or hinge points"):
+        hinge_points_of("paper", (3,))
 
 
 class _TruthPlusNoise:
