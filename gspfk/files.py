@@ -1,14 +1,16 @@
 """Files written whole or not at all: :func:`atomic_write`, the one writer of gspfk's caches,
-checkpoints, weights, reports, records and platform files (importable from :mod:`gspfk.data` too)."""
+checkpoints, weights, reports, records and platform files (importable from :mod:`gspfk.data` too);
+and :func:`read_json`, which names the file it cannot read."""
 
 from __future__ import annotations
 
 import errno
+import json
 import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "read_json"]
 
 
 class _TempFile:
@@ -103,3 +105,21 @@ def _fsync_folder(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def read_json(path, what: str = "file") -> dict:
+    """The JSON object in ``path``, or one line naming the file, ``what`` it is, and the problem.
+
+    Raises:
+        ValueError: the file is missing or unreadable, not JSON, or not a JSON object.
+    """
+    path = Path(os.fspath(path))
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{path} ({what}) cannot be read: {e}; delete it, or use another folder") from None
+    if not isinstance(data, dict):
+        raise ValueError(
+            f"{path} ({what}) holds {type(data).__name__}, not a JSON object; delete it, or use another folder"
+        )
+    return data

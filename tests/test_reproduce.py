@@ -103,3 +103,17 @@ def test_a_step_is_reused_only_for_the_same_version_and_weights(report_dir, monk
     rp.reproduce(report_dir, "fast", progress=False, threads=1, log=lambda *a: None)
     assert ran[:2] == ["table3", "newton"] and len(ran) == 2 + sum(rp.TABLE6_RUNS.values()) + len(rp.TABLE7_RUNS)
     assert not rp._written_by_this_version(report_dir / "runs" / "gct-fkp-s0")
+
+
+@pytest.mark.parametrize("text", ["{not json", "[1, 2]", "\xff\xfe"])
+def test_a_damaged_preset_marker_is_one_line_naming_the_file(tmp_path, text, capsys):
+    from gspfk import cli
+
+    steps = tmp_path / "out" / "steps"
+    steps.mkdir(parents=True)
+    (steps / "preset.json").write_bytes(text.encode("latin-1"))
+    with pytest.raises(ValueError, match=r"preset\.json \(the run's preset\)"):
+        rp.reproduce(tmp_path / "out", "fast", progress=False, threads=1, log=lambda *a: None)
+    assert cli.main(["reproduce", "--out", str(tmp_path / "out"), "--preset", "fast", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "preset.json" in err and "Traceback" not in err

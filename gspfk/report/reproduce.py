@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..data import make_dataset
-from ..files import atomic_write
+from ..files import atomic_write, read_json
 from ..geometry import GSPGeometry
 from ..learning.checkpoint import read_checkpoint
 from ..learning.train import TrainConfig, steps_per_epoch, train
@@ -192,7 +192,7 @@ def ablation_record(out_dir) -> dict:
     """The Table 6-7 runs saved in a report directory: ``{"preset", "gspfk_version", "runs": {step:
     run}}``, each run as its step saved it (model, seed, metrics, steps, wall time, configuration)."""
     steps = Path(out_dir) / "steps"
-    preset = json.loads((steps / "preset.json").read_text())["preset"]
+    preset = read_json(steps / "preset.json", "the run's preset").get("preset")
     runs = {p.stem: json.loads(p.read_text()) for p in sorted(steps.glob("run_*.json"))}
     versions = {r.get("key", {}).get("gspfk_version") for r in runs.values()}
     return {"preset": preset, "gspfk_version": versions.pop() if len(versions) == 1 else None, "runs": runs}
@@ -365,7 +365,7 @@ def _reproduce(out_dir, preset: str, *, progress: bool, log) -> Path:
     out = Path(out_dir)
     (out / "steps").mkdir(parents=True, exist_ok=True)
     marker = out / "steps" / "preset.json"
-    if marker.exists() and json.loads(marker.read_text())["preset"] != preset:
+    if marker.exists() and read_json(marker, "the run's preset").get("preset") != preset:
         raise ValueError(f"{out} holds a run of another preset; use a new --out or the same --preset")
     atomic_write(marker, json.dumps({"preset": preset}))
 
