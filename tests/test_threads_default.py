@@ -72,3 +72,20 @@ def test_gspfk_threads_pins_the_default_and_is_capped(monkeypatch):
         settings.default_threads()
     monkeypatch.delenv("GSPFK_THREADS")
     assert settings.default_threads() == 1
+
+
+def test_a_resumed_run_keeps_the_thread_count_it_started_with(monkeypatch, tmp_path):
+    from gspfk.learning import train as train_mod
+
+    cfg = train_mod.TrainConfig.preset("fast", epochs=1, n_total=300, n_eval=0)
+    train_mod.train(cfg, tmp_path / "run", progress=False, cache_dir=tmp_path / "cache", threads=1)
+    assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["threads"] == 1
+    seen = []
+    monkeypatch.setattr(train_mod, "pick_threads", lambda t: (seen.append(t), (t or 2, None))[1])
+    longer = train_mod.TrainConfig.preset("fast", epochs=2, n_total=300, n_eval=0)
+    train_mod.train(longer, tmp_path / "run", progress=False, cache_dir=tmp_path / "cache")
+    train_mod.train(longer, tmp_path / "new", progress=False, cache_dir=tmp_path / "cache")
+    assert seen == [1, None]  # (the resume asked for its saved count; a fresh run for the default)
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "checkpoint.pt").write_text("not a checkpoint")
+    assert train_mod._saved_threads(tmp_path / "bad") is None

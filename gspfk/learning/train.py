@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from ..data import load_or_make_dataset
 from ..nn.base import PoseRegressor
 from ..nn.models import build_model
-from ..settings import flush_denormal, intra_op_threads, pick_threads
+from ..settings import flush_denormal, intra_op_threads, max_threads, pick_threads
 from ..version import __version__
 from .checkpoint import (
     CheckpointMismatchError,
@@ -145,7 +145,9 @@ def train(
 ) -> TrainResult:
     """Train ``config.model``; with ``out_dir``, checkpoint every epoch and resume from it.
 
-    ``threads``: torch intra-op threads for the run. ``None``: :func:`gspfk.settings.default_threads`,
+    ``threads``: torch intra-op threads for the run. ``None``: a resumed run's own count (saved in its
+    checkpoint, so that the resume is bit-identical to an uninterrupted run), else
+    :func:`gspfk.settings.default_threads`,
     one per core on a quiet machine and only the free cores where other processes keep some busy
     (small-batch steps beside a busy core lose more to OpenMP's spin-waiting than they gain); the
     results do not depend on it.
@@ -163,11 +165,26 @@ def train(
     every rank records the world size. One run at a time writes into ``out_dir``: a second is
     refused with :class:`gspfk.learning.lock.FolderLockedError`.
     """
+    if threads is None and resume:  # (a resumed run keeps its first part's count: float bits depend on it)
+        threads = _saved_threads(out_dir)
     threads, note = pick_threads(threads)
     if note and progress:
         tqdm.write(f"gspfk: {note}")
     with intra_op_threads(threads), folder_lock(out_dir, "training run"), flush_denormal():
         return _train(config or TrainConfig(), out_dir, resume=resume, progress=progress, cache_dir=cache_dir)
+
+
+def _saved_threads(out_dir) -> int | None:
+    """The thread count the run in ``out_dir`` checkpointed with, or ``None`` (no or an unreadable checkpoint:
+    :func:`_resume` then says what is wrong)."""
+    path = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
+    if path is None or not path.is_file():
+        return None
+    try:
+        n = read_checkpoint(path).get("threads")
+    except (CheckpointMismatchError, OSError):
+        return None
+    return n if isinstance(n, int) and 1 <= n <= max_threads() else None
 
 
 def _resume(ckpt_path: Path | None, config: TrainConfig, model, opt) -> dict | None:
@@ -285,6 +302,7 @@ def _save(run: _Run, ckpt_path: Path | None, csv_path: Path | None, geom, epoch:
         "schedule": run.sched.state_dict() if run.sched is not None else None,
         "history": run.history,
         "world_size": run.world,
+        "threads": torch.get_num_threads(),
     }
     if run.ema is not None:
         blob["train_state_dict"] = {k: v.detach().cpu() for k, v in run.model.state_dict().items()}
