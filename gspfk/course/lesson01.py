@@ -120,7 +120,8 @@ check_pose_from_hinge_points = register(
         mistakes=[
             Mistake(
                 "pivot_ignored",
-                "your x is right only when the pivot is the base origin: reread eq. (4) with a pivot, cell 14.",
+                "your x is right only when the pivot is the base origin: reread eq. (4) with a pivot, in the "
+                "section 'The homogeneous transform of eq. (4)'.",
                 lambda b, c, p: _with_rotation(b, c, torch.zeros_like(p), solutions.pose_from_hinge_points(b, c, p)[1]),
                 recipe="from c_i = R(b_i - p) + p + x, average over i: x = mean(c) - p - R (mean(b) - p).",
             ),
@@ -150,7 +151,8 @@ check_pose_from_hinge_points = register(
                 lambda b, c, p: (c.mean(0), solutions.pose_from_hinge_points(b, c, p)[1]),
             ),
         ],
-        idea="reread eq. (4) with a pivot (cell 14): differences c_i - c_j do not contain x, so they fix R; "
+        idea="reread eq. (4) with a pivot (section 'The homogeneous transform of eq. (4)'): differences "
+        "c_i - c_j do not contain x, so they fix R; "
         "then the points fix x.",
         recipe="build an orthonormal frame F (columns) from two difference vectors of the b_i (Gram-Schmidt, "
         "then a cross product), the same from the c_i; R = F_c F_b^T; x = mean(c) - p - R (mean(b) - p).",
@@ -184,8 +186,8 @@ check_ypr_deg_to_xyz_deg = register(
         mistakes=[
             Mistake(
                 "reversed_order",
-                "(roll, pitch, yaw) names the rotation Rx Ry Rz only when the rotations commute: the figure of "
-                "cell 13 shows how far apart the two orders are at these angles.",
+                "(roll, pitch, yaw) names the rotation Rx Ry Rz only when the rotations commute: the figures of the "
+                "section on XYZ Euler angles show how far apart the two orders are at these angles.",
                 lambda e: e.flip(-1),
                 recipe="build R = Rz(yaw) Ry(pitch) Rx(roll), then read r_y, r_x, r_z off R = Rx Ry Rz.",
             ),
@@ -203,8 +205,8 @@ check_ypr_deg_to_xyz_deg = register(
             ),
         ],
         forbidden=(xyz_angles_call,),
-        idea="the angles name a matrix only with their order (cell 11): build the rotation the yaw-pitch-roll "
-        "angles mean, then find the XYZ angles of that same matrix.",
+        idea="the angles name a matrix only with their order (section on XYZ Euler angles): build the rotation "
+        "the yaw-pitch-roll angles mean, then find the XYZ angles of that same matrix.",
         recipe="R = Rz(yaw) Ry(pitch) Rx(roll) with angles in radians; r_y = asin R[0, 2], "
         "r_x = atan2(-R[1, 2], R[2, 2]), r_z = atan2(-R[0, 1], R[0, 0]); back to degrees.",
     )
