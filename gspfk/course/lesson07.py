@@ -236,14 +236,18 @@ check_seeds_needed = register(
             ),
             Mistake(
                 "pooled_degrees_of_freedom",
-                "the degrees of freedom are Welch-Satterthwaite's (section 5) evaluated at n seeds each, "
-                "not n_a + n_b - 2.",
+                "section 5's interval does not pool the two variants' spreads: reread where its degrees of "
+                "freedom come from.",
                 lambda a, b, level=0.95: _seeds_with(a, b, level, df_rule="pooled"),
+                recipe="the degrees of freedom are Welch-Satterthwaite's nu of section 5, evaluated with n seeds "
+                "of each variant, not n_a + n_b - 2.",
             ),
             Mistake(
                 "one_variant_degrees_of_freedom",
-                "two variants of n seeds give more than n - 1 degrees of freedom: evaluate Welch-Satterthwaite at n.",
+                "two variants of n seeds each give more than n - 1 degrees of freedom: reread the range of "
+                "nu in section 5.",
                 lambda a, b, level=0.95: _seeds_with(a, b, level, df_rule="one"),
+                recipe="evaluate Welch-Satterthwaite's nu of section 5 with n seeds of each variant.",
             ),
         ],
         idea="write section 5's Welch interval as a function of n, with the pilots' s_a, s_b held fixed "
