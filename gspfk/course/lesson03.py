@@ -46,15 +46,19 @@ check_two_hop_pairs = register(
         mistakes=[
             Mistake(
                 "missing_top_ring_pairs",
-                "the six top-ring pairs B1-B3, B1-B5, B2-B4, B2-B6, B3-B5, B4-B6 are missing (the authors' "
-                "hand-typed list has the same gap): the top hexagon has 2-hop pairs like the base one.",
+                "one hexagon's 2-hop pairs are missing (the authors' hand-typed list has the same gap): "
+                "compare the pairs you found inside the base ring with those inside the top ring.",
                 lambda: solutions.two_hop_pairs() - _TOP_RING_PAIRS,
+                recipe="the top hexagon has 2-hop pairs like the base one: B1-B3, B1-B5, B2-B4, B2-B6, B3-B5, "
+                "B4-B6, that is (6, 8), (6, 10), (7, 9), (7, 11), (8, 10), (9, 11).",
             ),
             Mistake(
                 "ring_pairs_only",
-                "you found the 2-hop pairs inside each hexagon but not those through a leg: A_i and "
-                "B_{i+1} are two hops apart (A_i - A_{i+1} - B_{i+1}, or A_i - B_i - B_{i+1}).",
+                "you found the 2-hop pairs inside each hexagon but none with one end on the base and the "
+                "other on the top: a path of two hops may use a leg.",
                 lambda: {(i, j) for i, j in solutions.two_hop_pairs() if i // 6 == j // 6},
+                recipe="A_i and B_{i+1}, and A_i and B_{i-1}, are two hops apart (A_i - A_{i+1} - B_{i+1}, or "
+                "A_i - B_i - B_{i+1}): 12 such pairs.",
             ),
             Mistake(
                 "including_one_hop",
