@@ -82,13 +82,14 @@ check_fk_hinge_sensitivity = register(
         mistakes=[
             Mistake(
                 "bias_sign",
-                "at fixed legs l(F(l; P); P) = l, so J dF/dP + dl/dP = 0: dF/dP = -J^{-1} dl/dP. The plus "
-                "sign is the blind model's error, which moves the other way.",
+                "at fixed legs l(F(l; P); P) = l, so J dF/dP + dl/dP = 0: solve that for dF/dP and keep its "
+                "sign. Your sign is that of the blind model's error, which moves the other way.",
                 lambda geom, x, R: _sensitivity_with(geom, x, R, sign=1.0),
             ),
             Mistake(
                 "transposed_rotation",
-                "a top hinge point sits at x + R b_i, so dl_i/db_i = u_i^T R (R^T u_i as a column), not u_i^T R^T.",
+                "a top hinge point sits at x + R b_i: differentiate the leg length |x + R b_i - a_i| in b_i once "
+                "more and check which of R and its transpose appears.",
                 lambda geom, x, R: _sensitivity_with(geom, x, R, rotate=R.transpose(-1, -2)),
             ),
             Mistake(
@@ -108,7 +109,7 @@ check_fk_hinge_sensitivity = register(
             ),
             Mistake("degrees", "return the rotation rows in radians, like leg_jacobian's columns.", _degrees),
         ],
-        idea="reread 'Why the error is a bias' (cell 6): differentiate l(F(l; P); P) = l in P at fixed legs, "
+        idea="reread 'Why the error is a bias': differentiate l(F(l; P); P) = l in P at fixed legs, "
         "and write dl/dP leg by leg from c_i = x + R b_i and the leg c_i - a_i.",
         recipe="u_i = unit vector from a_i to x + R b_i; dl/dP is (6, 36) with -u_i in a_i's columns and "
         "u_i^T R in b_i's; return -torch.linalg.solve(gspfk.leg_jacobian(geom, x, R), dl_dP).",
@@ -193,7 +194,7 @@ check_first_order_correction = register(
             Mistake(
                 "bias_sign",
                 "you moved the prediction by the blind error itself, away from the truth: the blind model "
-                "makes q_hat - q = -(dF/dP) dP (cell 6), so the correction is its opposite.",
+                "makes q_hat - q = -(dF/dP) dP ('Why the error is a bias'), so the correction is its opposite.",
                 lambda n, t, x, R: _correct_with(n, t, x, R, sign=-1.0),
                 recipe="dq = (dF/dP)(q_hat; P) dP with dF/dP = -J^{-1} dl/dP of exercise 1; q = q_hat + dq.",
             ),
@@ -227,7 +228,7 @@ check_first_order_correction = register(
                 exact_on_true,
             ),
         ],
-        idea="reread 'Why the error is a bias' (cell 6), this time from the other side: you know q_hat, not q. "
+        idea="reread 'Why the error is a bias', this time from the other side: you know q_hat, not q. "
         "Write the true pose as q_hat + dq and expand l(q_hat + dq; P + dP) = l(q_hat; P) to first order.",
         recipe="dP = (true.points_mm - nominal.points_mm).reshape(36); dq = (dF/dP)(q_hat; nominal) @ dP "
         "(exercise 1's matrix at the prediction); return (x_hat + dq[:, :3], so3_exp(dq[:, 3:]) @ R_hat).",
@@ -274,7 +275,8 @@ check_moved_description = register(
         mistakes=[
             Mistake(
                 "row_vectors",
-                "the points are rows of the feature vector: p -> Q p + t on a row is p @ Q.T + t.",
+                "the points are rows of the feature vector: write p -> Q p + t for a row vector p and check "
+                "whether Q or its transpose multiplies it on the right.",
                 lambda f, x, R, Q, t: _moved_with(f, x, R, Q, t, rows=True),
             ),
             Mistake(
@@ -357,12 +359,13 @@ check_predict_on_platforms = register(
         mistakes=[
             Mistake(
                 "top_first",
-                "the hinge tensor is A_1..A_6 then B_1..B_6: base first (torch.cat([base, top], dim=1)).",
+                "the hinge tensor (N, 12, 3) holds the base points A_1..A_6 first, then the top points B_1..B_6.",
                 lambda m, legs, a, b, i: _quiet_predict(m, legs, torch.cat([b, a], dim=1)[i]),
             ),
             Mistake(
                 "first_platform",
-                "each pose needs its own platform: index the (P, 12, 3) hinge tensor with platform_index.",
+                "each pose needs its own platform: pose n was measured on platform platform_index[n], not on "
+                "the first one.",
                 lambda m, legs, a, b, i: _quiet_predict(m, legs, torch.cat([a[0], b[0]])),
             ),
             Mistake(

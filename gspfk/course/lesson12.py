@@ -321,7 +321,7 @@ check_mirror_mode = register(
             Mistake(
                 "through_origin",
                 "your reflection goes through a plane through the origin: the base plane is raised, so the "
-                "reflection S(y) = S_b y + 2 n_b (n_b . a0) has a constant part.",
+                "reflection through it has a constant part (it must leave every point of the base plane in place).",
                 _through_origin,
             ),
         ],
