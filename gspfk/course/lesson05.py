@@ -90,9 +90,11 @@ check_huber_pose_loss_grad = register(
             ),
             Mistake(
                 "squared_frobenius",
-                "eq. (18) is ||R - R_gt||_F, not its square: the derivative of a norm is a unit-size "
-                "direction, D / ||D||_F.",
+                "eq. (18) is ||R - R_gt||_F, not its square: differentiate the norm itself (section 4: the "
+                "gradient of a norm has constant size, whatever the size of the error).",
                 lambda p, R, gt, R_gt, b, d: _grad(p, R, gt, R_gt, b, d, rot=lambda D, nD, b: 2 * b * D),
+                recipe="with D = R - R_gt, d||D||_F / dD = D / ||D||_F (a unit-size direction), so dL/dR_b = "
+                "beta D_b / ||D_b||_F / B.",
             ),
             Mistake(
                 "sum_not_mean",
