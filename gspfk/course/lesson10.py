@@ -54,7 +54,7 @@ check_weighted_lm_step = register(
             Mistake(
                 "unweighted",
                 "the weights change the cost, so they change the normal equations: redo the derivation "
-                "of cell 7 for the cost 1/2 sum_j w_j r_j^2.",
+                "of 'Least squares, Gauss-Newton and Levenberg-Marquardt' for the cost 1/2 sum_j w_j r_j^2.",
                 lambda J, r, w, lam: _with_weights(J, r, w, lam, power=0.0),
                 recipe="W = diag(w): the linearised cost is 1/2 (r + J d)^T W (r + J d); its gradient is "
                 "J^T W (r + J d).",
@@ -74,7 +74,8 @@ check_weighted_lm_step = register(
             Mistake(
                 "identity_damping",
                 "that is Levenberg's lam I; reread why Marquardt damps with the diagonal of the matrix "
-                "itself (cell 7, after the damped equations).",
+                "itself (the paragraph after the damped equations of 'Least squares, Gauss-Newton and "
+                "Levenberg-Marquardt').",
                 lambda J, r, w, lam: _with_weights(J, r, w, lam, identity=True),
             ),
             Mistake(
@@ -88,7 +89,7 @@ check_weighted_lm_step = register(
                 lambda J, r, w, lam: _with_weights(J, r, w, 0.0),
             ),
         ],
-        idea="reread 'Least squares, Gauss-Newton and Levenberg-Marquardt' (cell 7): linearise the "
+        idea="reread 'Least squares, Gauss-Newton and Levenberg-Marquardt': linearise the "
         "residual, minimise the weighted quadratic model exactly, then damp the matrix you get as "
         "Marquardt does.",
         recipe="W = diag(w); A = J^T W J (n x n); solve (A + lam diag(A)) d = -J^T W r.",
@@ -214,11 +215,11 @@ check_height_gauge = register(
             Mistake(
                 "turn_about_origin",
                 "the platform frame turns about the pivot p, geom.pivot_mm, which is not always the origin: "
-                "reread cell 12's b_i -> Q(b_i - p) + p.",
+                "reread 'Identifiability and gauge freedom': b_i -> Q(b_i - p) + p.",
                 _about_origin,
             ),
         ],
-        idea="reread 'Identifiability and gauge freedom' (cell 12): a gauge is a motion of theta that some "
+        idea="reread 'Identifiability and gauge freedom': a gauge is a motion of theta that some "
         "change of the unmeasured pose undoes. With heights only, x and y are unmeasured as well as R: "
         "look for motions of the base that a change of the pose can follow.",
         recipe="three columns turn the top points about the pivot (omega x (b_i - p)); then motions of "
@@ -275,7 +276,7 @@ check_offsets_from_positions = register(
                 _on_the_drawing,
             ),
         ],
-        idea="reread 'Positions only, through the differentiable FK' (cell 20): the same FK residual, "
+        idea="reread 'Positions only, through the differentiable FK': the same FK residual, "
         "FK(readings - o) - positions, but now with 6 unknowns; its Jacobian is the derivative of the FK "
         "solution in the legs.",
         recipe="start at o = 0 and repeat: solve FK of readings - o on geom (box=None); r = positions - "
