@@ -246,6 +246,9 @@ def _package_attention(x, w_qkv, b_qkv, w_out, b_out, heads, mask):
         return layer(x.transpose(0, 1)).transpose(0, 1)
 
 
+# the name the forbidden-call hint shows: the learner knows the public layer, not this helper
+_package_attention.__qualname__ = "nn.MultiHeadAttention (dense: every vertex attends to all)"
+
 check_masked_attention = register(
     Exercise(
         "masked_attention",
