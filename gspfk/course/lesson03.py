@@ -1,6 +1,5 @@
-"""Exercises of lesson 03: the 2-hop pairs of the prism (a warm-up), then problems the lesson does
-not write out: eq. (9) on a prism of n legs, the message of eq. (6) for hinge points listed leg by
-leg, lambda_max of eq. (7) for the n-leg prism, and the spectrum of the Chebyshev terms of eq. (8)."""
+"""Exercises of lesson 03: the prism's 2-hop pairs (warm-up); eq. (9) on an n-leg prism, eq. (6) for
+hinge points listed leg by leg, eq. (7)'s lambda_max for n legs, the spectrum of eq. (8)'s T_k."""
 
 from __future__ import annotations
 
