@@ -26,6 +26,7 @@ from .files import atomic_write
 from .geometry import GSPGeometry
 from .graph import graph_geometric_message
 from .ik import leg_vectors
+from .platform import Platform, platform_dict, platform_from_dict
 from .sampling import (  # (importable from here as before; documented in gspfk.sampling)
     MAX_POSES,  # noqa: F401
     MAX_SEED,  # noqa: F401
@@ -107,8 +108,6 @@ def make_dataset(geom, n: int, seed: int = 0, *, keep=None, **ranges) -> FKDatas
         ValueError: ``keep`` accepts fewer than :data:`~gspfk.sampling.MIN_KEPT_FRACTION` of the poses drawn (the box
             lies almost wholly outside the limits).
     """
-    from .platform import Platform
-
     gen = torch.Generator().manual_seed(check_seed(seed))
     if isinstance(geom, Platform):
         if not ranges:
@@ -166,8 +165,6 @@ class DatasetSpec:
     def for_platform(cls, platform, n: int, seed: int = 0, train_fraction: float = 0.8) -> DatasetSpec:
         """The spec of ``n`` poses of a :class:`~gspfk.platform.Platform`: its geometry, its workspace
         box, its limits."""
-        from .platform import platform_dict
-
         d = platform_dict(platform)
         return cls(n=n, seed=seed, train_fraction=train_fraction, geometry=d["geometry"],
                    workspace=d["workspace"], limits=d["limits"])  # fmt: skip
@@ -175,8 +172,6 @@ class DatasetSpec:
     def platform(self):
         """The :class:`~gspfk.platform.Platform` the poses are drawn on (named ``"dataset"``; the
         Table 1 ranges as its box where ``workspace`` is unset)."""
-        from .platform import platform_from_dict
-
         r_mm, r_deg = self.position_range_mm, self.angle_range_deg
         box = self.workspace or WorkspaceBox(r_mm, r_deg).as_dict()
         return platform_from_dict({"name": "dataset", "geometry": self.geometry, "workspace": box,

@@ -31,7 +31,6 @@ import torch
 
 from ..data import check_seed
 from ..files import atomic_write
-from ..platform import platform_dict, platform_from_dict  # noqa: F401 (importable from here too)
 from ..settings import cache_dir as default_cache_dir
 from .family import REGIMES, PlatformDataset, make_platform_dataset, sample_platforms
 

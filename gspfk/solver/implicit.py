@@ -60,10 +60,8 @@ def implicit_function_steps(g, tgt, x, R, converged, ambiguous=None):
             RuntimeWarning,
             stacklevel=5,
         )
-    xs, Rs, t = x[idx], R[idx], tgt[idx]
+    xs, Rs, t, J = x[idx], R[idx], tgt[idx], J0[~singular]
     r = leg_vectors(g, xs, Rs).lengths_mm - t  # g came from geom.to(): it carries geom's graph
-    with torch.no_grad():
-        J = jacobian_from_vectors(leg_vectors(g, xs, Rs))
     step = torch.linalg.solve_ex(J, -r.unsqueeze(-1))[0].squeeze(-1)
     x1, R1 = xs + step[:, :3], so3_exp(step[:, 3:]) @ Rs
     v1 = leg_vectors(g, x1, R1)
