@@ -114,6 +114,40 @@ def test_the_counters_can_fail():
     assert cited_equations("Eqs. (17), (18) and (19)") == {17, 18, 19}
 
 
+def questions(markdown: str) -> list[tuple[int, bool]]:
+    """The numbered open questions of a "## Questions" section, each with whether a discussion follows.
+
+    A question is a line ``N. **...`` at the left margin or a ``### Question N`` heading; its discussion is a
+    ``<details><summary>Discussion</summary>`` block before the next question or the section's end.
+    """
+    m = re.search(r"^## Questions\b(.*?)(?=^## |\Z)", markdown, re.S | re.M)
+    if not m:
+        return []
+    parts = re.split(r"^(?:(\d+)\. \*\*|### Question (\d+)\b)", m.group(1), flags=re.M)
+    parts = [p for p in parts if p is not None]
+    return [(int(n), "<summary>Discussion</summary>" in body) for n, body in zip(parts[1::2], parts[2::2], strict=True)]
+
+
+@pytest.mark.parametrize("nb", LESSONS, ids=lambda p: p.stem)
+def test_lesson_ends_with_three_open_questions_each_with_a_folded_discussion(nb):
+    found = questions("\n".join(_cells(nb, "markdown")))
+    assert len(found) >= 3, f"{nb.name}: {len(found)} open questions in its '## Questions' section (< 3)"
+    assert [n for n, _ in found] == list(range(1, len(found) + 1)), f"{nb.name}: questions numbered {found}"
+    bare = [n for n, has in found if not has]
+    assert not bare, f"{nb.name}: question(s) {bare} have no folded <details> discussion"
+
+
+def test_the_question_counter_can_fail():
+    md = "## Questions\n\n1. **A.** a?\n\n<details><summary>Discussion</summary>\nx\n</details>\n\n2. **B.** b?\n"
+    assert questions(md) == [(1, True), (2, False)]
+    assert questions(md + "\n## Summary\n\n3. **C.** <summary>Discussion</summary>") == [(1, True), (2, False)]
+    assert questions("## Exercises\n\n1. **A.**") == []
+    assert questions("## Questions\n### Question 1 · a\n<summary>Discussion</summary>\n### Question 2\n") == [
+        (1, True),
+        (2, False),
+    ]
+
+
 # ---------------------------------------------------------------------------- the checker (issue 28)
 NO_SPOILERS = ("course.solutions", "show_solution(")
 

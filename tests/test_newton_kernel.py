@@ -106,3 +106,36 @@ def test_the_stop_comparison_can_fail():
         assert_same_stops(torch.tensor([3]), torch.tensor([6]), torch.tensor([0.99999e-9]), torch.zeros(1), 1e-9)
     with pytest.raises(AssertionError, match="converge in one run only"):
         assert_same_converged(torch.tensor([0.5e-9]), torch.tensor([2e-9]), 1e-9)
+
+
+def test_a_slow_first_call_is_announced_once_and_a_fast_one_is_not(capsys):
+    import time as _time
+
+    from gspfk.newton.first_call import announced
+
+    calls = []
+
+    def slow(a, b):
+        calls.append((a, b))
+        _time.sleep(0.3 if len(calls) == 1 else 0.0)
+        return a + b
+
+    kernel = announced(slow, "a toy kernel", after_s=0.05)
+    assert kernel(1, 2) == 3 and kernel(3, 4) == 7 and calls == [(1, 2), (3, 4)]
+    err = capsys.readouterr().err
+    assert err.count("gspfk: compiling a toy kernel with numba, once") == 1, err
+
+    quick = announced(lambda: 5, "a cached kernel", after_s=0.5)
+    assert quick() == 5
+    _time.sleep(0.6)  # the timer would have fired by now had it not been cancelled
+    assert capsys.readouterr().err == ""
+
+
+def test_the_real_kernels_are_wrapped_with_the_notice():
+    from gspfk.modes import track
+    from gspfk.newton import kernel
+
+    if not kernel.enabled():
+        pytest.skip("numba is not installed or disabled")
+    assert kernel._compiled().__wrapped__ is not None
+    assert track._compiled().__wrapped__ is not None

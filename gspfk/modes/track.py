@@ -43,6 +43,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ..newton.first_call import announced
 from ..settings import numba_disabled
 
 __all__ = ["AVAILABLE", "STATUS", "track"]
@@ -286,7 +287,7 @@ def _compiled():
     opts = dict(cache=cache, nogil=True, error_model="numpy")
     for name in ("_eval", "_w_and_dw", "_solve8", "_params", "_velocity", "_norm", "_newton", "_rk4", "_track_one"):
         g[name] = numba.njit(**opts)(g[name])
-    return numba.njit(**opts)(_kernel)
+    return announced(numba.njit(**opts)(_kernel), "the path tracker of assembly_modes")
 
 
 def _enabled() -> bool:

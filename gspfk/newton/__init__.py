@@ -3,7 +3,8 @@ solver of the package shares.
 
 * :mod:`~gspfk.newton.loop`: :func:`newton_solve`, in torch (any dtype and device, autograd-free);
 * :mod:`~gspfk.newton.kernel`: the same loop as one compiled numba kernel over poses (float64 CPU),
-  and the one-pose step the NumPy twin uses.
+  and the one-pose step the NumPy twin uses;
+* :mod:`~gspfk.newton.first_call`: the one-line notice while a kernel compiles on first use.
 
 It sits in the core, below the ``modes/`` wing (which polishes its homotopy's solutions with it) and
 the ``solver/`` wing (exact FK, which may ask the certified modes whether an answer is ambiguous).

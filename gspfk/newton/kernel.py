@@ -13,7 +13,8 @@ Conventions: float64, CPU, column vectors, rotations as ``(3, 3)`` matrices acti
 points relative to the pivot. Only ``method="newton"`` is compiled; ``"lm"`` (used for rare second
 tries) stays in torch.
 
-numba compiles the kernel on first use (seconds) and caches the machine code next to this file
+numba compiles the kernel on first use (seconds; a one-line notice on stderr says so when it takes
+longer than a second, :mod:`~gspfk.newton.first_call`) and caches the machine code next to this file
 (or in the user's cache directory when that is read-only), so later processes load it in
 milliseconds. Without numba (``AVAILABLE`` False), or with ``GSPFK_NO_NUMBA=1`` in the environment,
 :func:`gspfk.newton.loop.newton_solve` runs the torch loop.
@@ -29,6 +30,7 @@ import numpy as np
 import torch
 
 from ..settings import numba_disabled
+from .first_call import announced
 
 __all__ = ["AVAILABLE", "KernelGeometry", "enabled", "newton_solve_kernel", "so3_exp_entries", "solve_one"]
 
@@ -233,7 +235,7 @@ def _compiled():
     opts = dict(cache=cache, nogil=True, error_model="numpy")
     for name in ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_step", "_moved", "_max_abs_residual"):
         g[name] = numba.njit(**opts)(g[name])
-    return numba.njit(**opts)(_kernel)
+    return announced(numba.njit(**opts)(_kernel), "the Newton kernel of exact FK")
 
 
 class KernelGeometry:
