@@ -240,7 +240,8 @@ class intra_op_threads:
 
     def __init__(self, n: int | None):
         # (at most max_threads(): a million threads exhausts memory or aborts the interpreter)
-        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= max_threads()):
+        # (n == 1 first: the one-pose FK path enters this on every call, and os.cpu_count() is a syscall)
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or not (n == 1 or 1 <= n <= max_threads())):
             raise ValueError(
                 f"threads must be None or an integer in [1, {max_threads()}] ({THREADS_PER_CORE} per core of the "
                 f"{os.cpu_count()} here, gspfk.settings.THREADS_PER_CORE), got {n!r}"

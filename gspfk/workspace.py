@@ -12,6 +12,7 @@ hi)`` ... ``rz_deg=(lo, hi)`` set single axes. :data:`TABLE1_BOX` is the paper's
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -109,30 +110,30 @@ class WorkspaceBox:
         """``{"x_mm": (lo, hi), ..., "rz_deg": (lo, hi)}``."""
         return {k: getattr(self, k) for k in AXES}
 
-    @property
+    @functools.cached_property  # (the box is frozen: computed once; the one-pose FK path reads it)
     def low(self) -> tuple[float, ...]:
         """The six lower bounds (x, y, z mm; rx, ry, rz deg)."""
         return tuple(getattr(self, k)[0] for k in AXES)
 
-    @property
+    @functools.cached_property
     def high(self) -> tuple[float, ...]:
         """The six upper bounds (x, y, z mm; rx, ry, rz deg)."""
         return tuple(getattr(self, k)[1] for k in AXES)
 
-    @property
+    @functools.cached_property
     def symmetric(self) -> bool:
         """Every axis is ``(-r, r)`` (and all positions share one r, all angles another)."""
         return all(lo == -hi for lo, hi in zip(self.low, self.high, strict=True)) and (
             len(set(self.high[:3])) == 1 and len(set(self.high[3:])) == 1
         )
 
-    @property
+    @functools.cached_property
     def position_range_mm(self) -> float:
         """The largest ``|bound|`` of x, y, z, mm: the half-width of the smallest symmetric box holding
         this one (this box's half-width when it is symmetric)."""
         return max(abs(v) for k in AXES[:3] for v in getattr(self, k))
 
-    @property
+    @functools.cached_property
     def angle_range_deg(self) -> float:
         """The largest ``|bound|`` of rx, ry, rz, deg (as :attr:`position_range_mm`)."""
         return max(abs(v) for k in AXES[3:] for v in getattr(self, k))
@@ -194,15 +195,24 @@ class WorkspaceBox:
     def contains_one(self, position_mm, rotation, *, slack: float = 1e-9) -> bool:
         """:meth:`contains` for one pose given as NumPy arrays or sequences (``(3,)``, ``(3, 3)``),
         in plain Python: the single-pose FK path cannot afford tensor dispatch."""
-        R = rotation
-        angles = (math.atan2(-R[1][2], R[2][2]), math.asin(max(-1.0, min(1.0, R[0][2]))), math.atan2(-R[0][1], R[0][0]))
-        if self.symmetric:
-            lim = math.radians(self.angle_range_deg) * (1 + slack)
-            inside = max(abs(float(v)) for v in position_mm) <= self.position_range_mm * (1 + slack)
-            return inside and max(map(abs, angles)) <= lim
-        lo, hi = self._edges(slack)
-        values = [float(v) for v in position_mm] + list(angles)
-        return all(a <= v <= b for v, a, b in zip(values, lo, hi, strict=True))
+        R = rotation.tolist() if hasattr(rotation, "tolist") else rotation
+        x, y, z = (float(v) for v in (position_mm.tolist() if hasattr(position_mm, "tolist") else position_mm))
+        (r00, r01, r02), r1, r2 = R
+        rx, ry, rz = math.atan2(-r1[2], r2[2]), math.asin(max(-1.0, min(1.0, r02))), math.atan2(-r01, r00)
+        lo, hi = self._edges_cached(slack)
+        return all(a <= v <= b for v, a, b in zip((x, y, z, rx, ry, rz), lo, hi, strict=True))
+
+    def _edges_cached(self, slack: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        # the symmetric box's edges as contains() tests them, r (1 + slack); others as _edges
+        cache = self.__dict__.setdefault("_edge_cache", {})
+        if slack not in cache:
+            if self.symmetric:
+                p, a = self.position_range_mm * (1 + slack), math.radians(self.angle_range_deg) * (1 + slack)
+                cache[slack] = ((-p, -p, -p, -a, -a, -a), (p, p, p, a, a, a))
+            else:
+                lo, hi = self._edges(slack)
+                cache[slack] = (tuple(lo), tuple(hi))
+        return cache[slack]
 
 
 #: The box of the paper's Table 1 (:data:`TABLE1_POSITION_RANGE_MM`, :data:`TABLE1_ANGLE_RANGE_DEG`).

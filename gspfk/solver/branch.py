@@ -30,6 +30,7 @@ answers pay it. Orchestration (which answers are checked, second tries) is :mod:
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -79,6 +80,7 @@ def scaled_abs_det(g, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     return torch.linalg.det(jacobian_from_vectors(leg_vectors(g, x, R)) / scale).abs()
 
 
+@functools.lru_cache(maxsize=64)  # (a box is frozen and hashable; the one-pose path asks on every call)
 def grown_box(box: WorkspaceBox, margin: float = NEAR_MARGIN) -> WorkspaceBox:
     """``box`` with every axis widened by ``margin`` times its half-width on each side (angles
     kept within +-89 deg, where Euler XYZ is unique)."""
