@@ -106,6 +106,23 @@ def test_generic_planar_platforms_keep_40_solutions_in_20_mirror_pairs():
     assert res.complete.all() and (res.real.sum(-1) % 2 == 0).all()
 
 
+def test_a_solution_near_the_null_cone_is_not_counted_at_infinity():
+    # the shipped small hexapod: one of its 40 generic solutions ends a failing path close to the
+    # null cone, which looked like a path to infinity (n_generic was 39, no mirror pairing); its
+    # mirror partner gives it back, and the count is 40 in 20 pairs
+    geom = gspfk.load_platform("small-hexapod").geometry
+    base = geom.base_points_mm.double().numpy()
+    top = (geom.top_points_mm - geom.pivot_mm).double().numpy()
+    modes_solve._PLATFORMS.clear()
+    ps = modes_solve.platform_start(base, top)
+    assert ps.n_generic == 40 and ps.tracked.size == 20 and ps.partner.size == 20
+    home = gspfk.inverse_kinematics(
+        geom, torch.zeros(1, 3, dtype=torch.float64), torch.eye(3, dtype=torch.float64)[None]
+    )
+    m = assembly_modes(geom, home[0])
+    assert bool(m.complete) and int(m.n_complex) == 40
+
+
 def test_mirror_map_sends_solutions_to_solutions():
     rng = np.random.default_rng(0)
     base, top = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))

@@ -163,7 +163,8 @@ _PLATFORMS: dict[bytes, PlatformStart] = {}
 
 
 def _generic_count(S, P, rng, tries: int = 4):
-    """Track the 40 generic start solutions to parameters ``P``; returns ``(finite solutions, verified)``."""
+    """Track the 40 generic start solutions to parameters ``P``; returns ``(finite solutions, paths
+    that ran off to infinity, every path ended)``."""
     Z, todo = S["solutions"], np.arange(N_SOLUTIONS)
     keep, at_inf = np.zeros((0, 8), np.complex128), np.zeros(N_SOLUTIONS, bool)
     for _ in range(tries):
@@ -185,7 +186,28 @@ def _generic_count(S, P, rng, tries: int = 4):
         todo = todo[~done]
         if todo.size == 0:
             break
-    return keep, todo.size == 0 and keep.shape[0] + int(at_inf.sum()) == N_SOLUTIONS
+    return keep, int(at_inf.sum()), todo.size == 0
+
+
+def _mirror_completion(S, P, sols, mirror, rng):
+    """The mirror images of ``sols`` that are missing from it, polished on ``P`` and kept where they
+    are solutions. A finite solution close to the null cone can end a failing path that looks as if
+    it ran off to infinity (the small hexapod's 40th); its mirror partner, tracked fine, gives it back."""
+    M = _mirror(sols, mirror, S["patch"])
+    d = np.abs(M[:, None] - sols[None]).max(-1).min(-1)
+    miss = M[d > 1e-6 * (1 + np.abs(M).max(-1))]
+    if not miss.shape[0]:
+        return np.zeros((0, 8), np.complex128)
+    n = miss.shape[0]
+    # a constant homotopy (P to P): the tracker's endpoint Newton polishes the candidate
+    Z1, st, _, res, ratio = track(miss, P[None], P[None], np.zeros(n, np.int64), np.zeros(n, np.int64),
+                                  np.full(n, _gammas(rng, 1)[0]), S["patch"])  # fmt: skip
+    ok = (st == 0) & (res < 1e-9) & (ratio > 1e-12)
+    out = np.zeros((0, 8), np.complex128)
+    for z in Z1[ok]:
+        if np.abs(np.concatenate([sols, out]) - z).max(-1).min() > 1e-6 * (1 + np.abs(z).max()):
+            out = np.concatenate([out, z[None]])
+    return out
 
 
 def _pairs(Z, mirror, patch):
@@ -211,13 +233,18 @@ def platform_start(base_mm: np.ndarray, top_rel_mm: np.ndarray) -> PlatformStart
     base, top = base_mm / scale, top_rel_mm / scale
     home_sq = ((top - base) ** 2).sum(-1)
     P = leg_params(base, top, home_sq.mean() * (1 + 0.5 * _crand(rng, 6)))
-    sols, verified = _generic_count(S, P, rng)
+    sols, n_inf, ended = _generic_count(S, P, rng)
     pb, pt = _plane(base), _plane(top)
     mirror = None
     if pb is not None and pt is not None:
         q = [np.concatenate([[0.0], v[0]]).astype(np.complex128) for v in (pb, pt)]
         m = [np.concatenate([[0.0], 2 * v[1] * v[0]]).astype(np.complex128) for v in (pb, pt)]
         mirror = _mirror_matrix(q[0], q[1], m[0], m[1])
+        if len(sols):
+            found = _mirror_completion(S, P, sols, mirror, rng)
+            # each one found was a path wrongly counted at infinity (the total stays 40)
+            sols, n_inf = np.concatenate([sols, found]), n_inf - len(found)
+    verified = ended and n_inf >= 0 and len(sols) + n_inf == N_SOLUTIONS
     tracked, partner = (np.arange(len(sols)), np.zeros(0, np.int64))
     if mirror is not None and len(sols):
         tracked, partner = _pairs(sols, mirror, S["patch"])
