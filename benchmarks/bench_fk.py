@@ -16,6 +16,8 @@ batched solve beside a busy process.
 * outside: the cost of a pose just outside the Table 1 box (a box 20% larger, its poses outside
   Table 1's) against one inside it, and where each answer stands (exact, ambiguous, marked outside
   the workspace, silent); ``--only-outside`` runs this part alone.
+* yardstick: the default exact path against a plain Newton loop (``benchmarks/plain_newton.py``,
+  numba ``prange``, no checks) on the same 4000 legs, quiet and busy: the cost of the checks.
 * busy: the 4000-pose solve with 1 and 2 intra-op threads, through the compiled kernel
   (:mod:`gspfk.newton.kernel`) and through torch's tensor operations (``GSPFK_NO_NUMBA=1``), and
   the hybrid end to end, on a quiet machine and beside a process that keeps one core busy (the
@@ -84,6 +86,25 @@ def _outside(geom, a, res: dict, rows: list) -> None:
                      ", ".join(f"{k} {v}" for k, v in stands.items())])  # fmt: skip
     res["outside_cost_ratio"] = cost["just_outside"] / cost["inside"]
     rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x", "target <= 2x (issue 30)"])
+
+
+def _yardstick(geom, legs, a, cond: str, res: dict, rows: list) -> None:
+    """The default exact path against the plain Newton loop (``benchmarks.plain_newton``: numba
+    ``prange`` over the cores, from home, no checks) on the same legs, 1e-9 mm (issue 30)."""
+    from . import plain_newton
+
+    legs_np = legs.numpy()
+    plain_newton.solve(geom, legs_np[:8])  # (compile or load outside the timing)
+    plain = timeit(lambda: plain_newton.solve(geom, legs_np), repeats=a.repeats)
+    default = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
+    ratio = default["median_s"] / plain["median_s"]
+    res[f"plain_loop_{cond}_ms"] = plain["median_s"] * 1e3
+    res[f"default_path_{cond}_ms"] = default["median_s"] * 1e3
+    res[f"default_over_plain_{cond}"] = ratio
+    rows.append([f"plain Newton loop (numba prange), {a.n} poses, {cond}", f"{plain['median_s'] * 1e3:.1f} ms",
+                 "benchmarks/plain_newton.py, 1e-9 mm, no checks"])  # fmt: skip
+    rows.append([f"default exact path, {a.n} poses, {cond}", f"{default['median_s'] * 1e3:.1f} ms",
+                 f"{ratio:.2f}x the plain loop (target <= 1.5x and <= 2 ms quiet, issue 30)"])  # fmt: skip
 
 
 def main(argv=None) -> None:
@@ -229,6 +250,7 @@ def main(argv=None) -> None:
                     res[key] = t["median_s"] * 1e3
                     rows.append([f"home Newton ({how}), {a.n} poses, {cond}, {threads} thread(s)",
                                  f"{t['median_s'] * 1e3:.1f} ms", "box=None, tol 1e-4 mm"])  # fmt: skip
+            _yardstick(geom, legs, a, cond, res, rows)
             if learned is not None:
                 m = inits[learned]
                 t = timeit(lambda m=m: gspfk.forward_kinematics(geom, legs, m, tol_mm=1e-9), repeats=a.repeats)
