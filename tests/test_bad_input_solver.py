@@ -306,3 +306,29 @@ def test_gradients_are_warned_about_at_ambiguous_poses_and_zero_not_nan_where_j_
     assert bool(s.converged.all())
     (s.position_mm.sum() + s.rotation.sum()).backward()
     assert torch.equal(home.grad, torch.zeros_like(home))
+
+
+def test_the_one_pose_path_checks_a_start_rotation_as_the_batched_path_does():
+    geom = gspfk.GSPGeometry.paper()
+    legs = gspfk.inverse_kinematics(
+        geom, torch.zeros(1, 3, dtype=torch.float64), torch.eye(3, dtype=torch.float64)[None]
+    )
+    x0 = torch.zeros(3, dtype=torch.float64)
+    for shape in ((6,), (1, 6)):  # the one-pose shortcut and the batched path
+        batch = len(shape) == 2
+        legs_s = legs.reshape(shape)
+        start = lambda R, batch=batch: (x0[None], R[None]) if batch else (x0, R)  # noqa: E731
+        skew = torch.eye(3, dtype=torch.float64)
+        skew[0, 1] = 1e-4
+        with pytest.raises(ValueError, match="orthonormal"):
+            gspfk.forward_kinematics(geom, legs_s, start(skew))
+        with pytest.raises(ValueError, match="det"):
+            gspfk.forward_kinematics(
+                geom, legs_s, start(torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)))
+            )
+        # a float32 start 1e-6 from orthonormal: within 100 eps of float32, accepted by both
+        near = torch.eye(3)
+        near[0, 1] = 2e-6
+        assert bool(gspfk.forward_kinematics(geom, legs_s, (start(near)[0].float(), start(near)[1])).converged.all())
+        q = torch.tensor([1.0, 0, 0, 0], dtype=torch.float64)  # a quaternion start
+        assert bool(gspfk.forward_kinematics(geom, legs_s, start(q)).converged.all())

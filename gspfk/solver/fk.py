@@ -268,7 +268,11 @@ def _forward_kinematics(geom, leg_lengths_mm, init, *, generator, dtype, box, li
 
 
 def _solve_one_pose(geom, leg_lengths_mm, init, *, box, limits, **solver) -> FKSolution | None:
-    x0, R0 = (None, None) if isinstance(init, str) else (init[0], as_rotation_matrix(init[1]))
+    x0, R0 = (None, None) if isinstance(init, str) else init
+    if R0 is not None and tuple(R0.shape) != (3, 3):
+        R0 = as_rotation_matrix(R0)  # a quaternion, normalised and checked in torch
+    elif R0 is not None:
+        check_dtype(R0, "rotation")  # (its values: solve_one_pose checks them in NumPy, cheaper)
     s = solve_one_pose(geom, leg_lengths_mm, x0, R0, box=box, limits=limits, **solver)
     if s is None:
         return None

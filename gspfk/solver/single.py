@@ -100,6 +100,12 @@ except (ImportError, AttributeError):  # pragma: no cover - a NumPy without it
     _det = np.linalg.det
 
 
+def _det3(R: np.ndarray) -> float:
+    """The determinant of a ``(3, 3)`` array, written out (``np.linalg.det`` costs microseconds)."""
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
 def scalar_tol(tol_mm):
     """``tol_mm`` as a float where it is a 0-d floating tensor (``torch.tensor(1e-4)``); else as given."""
     if isinstance(tol_mm, torch.Tensor) and tol_mm.dim() == 0 and tol_mm.is_floating_point():
@@ -180,7 +186,7 @@ class SinglePoseSolver:
         self.last_jacobian: np.ndarray | None = None
 
     @staticmethod
-    def _check_start(position_mm, rotation) -> tuple[np.ndarray, np.ndarray]:
+    def _check_start(position_mm, rotation, rot_tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
         x = np.zeros(3) if position_mm is None else np.array(position_mm, dtype=np.float64)
         if x.shape != (3,) or not np.isfinite(x).all():
             raise ValueError(f"position_mm must be 3 finite values, got shape {x.shape}")
@@ -190,9 +196,9 @@ class SinglePoseSolver:
         if R.shape != (3, 3) or not np.isfinite(R).all():
             raise ValueError(f"rotation must be a finite (3, 3) matrix, got shape {R.shape}")
         err = np.abs(R.T @ R - np.eye(3)).max()
-        if err > 1e-6:
-            raise ValueError(f"rotation must be orthonormal (max |R^T R - I| <= 1e-6), found {err:.3g}")
-        if np.linalg.det(R) <= 0:
+        if err > rot_tol:
+            raise ValueError(f"rotation must be orthonormal (max |R^T R - I| <= {rot_tol:.1e}), found {err:.3g}")
+        if _det3(R) <= 0:
             raise ValueError("rotation must have det +1; a reflection would give a mirrored pose")
         return x, R
 
@@ -344,8 +350,10 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
     legs = _legs_array(leg_lengths_mm)
     x_np = x0.detach().double().numpy() if x0 is not None else None
     R_np = R0.detach().double().numpy() if R0 is not None else None
+    # (as gspfk.ik.as_rotation_matrix: 1e-6, or 100 eps of a float32 start)
+    rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else max(1e-6, 100 * float(np.finfo(np.float32).eps))
     if newton_kernel.enabled():
-        x_np, R_np = SinglePoseSolver._check_start(x_np, R_np)  # (copies: the kernel writes into them)
+        x_np, R_np = SinglePoseSolver._check_start(x_np, R_np, rot_tol)  # (copies: the kernel writes into them)
         kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
         err, iterations, det = newton_kernel.solve_one(
             kg, legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping
@@ -353,7 +361,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
         sol = SinglePoseSolution(x_np, R_np, err < tol_mm, iterations, err)
     else:
         solver = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None))
-        x_np, R_np = solver._check_start(x_np, R_np)
+        x_np, R_np = solver._check_start(x_np, R_np, rot_tol)
         sol, det = solver._iterate(legs, x_np, R_np, tol_mm, max_iter, x0 is None and R0 is None, det_min, damping)
     if not sol.converged:
         return None
