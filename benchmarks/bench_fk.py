@@ -88,13 +88,15 @@ def _outside(geom, a, res: dict, rows: list) -> None:
     rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x", "target <= 2x (issue 30)"])
 
 
-def _yardstick(geom, legs, a, cond: str, res: dict, rows: list) -> None:
+def _yardstick(geom, legs, a, cond: str, res: dict, rows: list, truth) -> None:
     """The default exact path against the plain Newton loop (``benchmarks.plain_newton``: numba
     ``prange`` over the cores, from home, no checks) on the same legs, 1e-9 mm (issue 30)."""
     from . import plain_newton
 
     legs_np = legs.numpy()
-    plain_newton.solve(geom, legs_np[:8])  # (compile or load outside the timing)
+    x, R, _ = plain_newton.solve(geom, legs_np)  # (compile or load outside the timing; checked below)
+    res["plain_loop_max_error_mm"] = float(abs(x - truth.position_mm.numpy()).max())
+    res["plain_loop_max_error_rot"] = float(abs(R - truth.rotation.numpy()).max())
     plain = timeit(lambda: plain_newton.solve(geom, legs_np), repeats=a.repeats)
     default = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
     ratio = default["median_s"] / plain["median_s"]
@@ -250,7 +252,7 @@ def main(argv=None) -> None:
                     res[key] = t["median_s"] * 1e3
                     rows.append([f"home Newton ({how}), {a.n} poses, {cond}, {threads} thread(s)",
                                  f"{t['median_s'] * 1e3:.1f} ms", "box=None, tol 1e-4 mm"])  # fmt: skip
-            _yardstick(geom, legs, a, cond, res, rows)
+            _yardstick(geom, legs, a, cond, res, rows, poses)
             if learned is not None:
                 m = inits[learned]
                 t = timeit(lambda m=m: gspfk.forward_kinematics(geom, legs, m, tol_mm=1e-9), repeats=a.repeats)

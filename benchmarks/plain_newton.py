@@ -15,6 +15,10 @@ import math
 import numba
 import numpy as np
 
+# numba's own thread pool, not an OpenMP runtime: a second OpenMP beside torch's would spin against
+# it, and torch's flush-to-zero reaches its pool through the OpenMP entry point it finds first
+numba.config.THREADING_LAYER = "workqueue"
+
 
 @numba.njit(cache=True, nogil=True)
 def _solve6(A, b):

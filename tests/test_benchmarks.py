@@ -67,20 +67,9 @@ def test_bench_fk(tmp_path):
     assert res["single_pose_warm_us"] > 0 and res["single_pose_numpy_warm_us"] > 0  # single pose: bench_fk only
     assert res["solve_quiet_2thread_ms"] > 0
     assert res["plain_loop_quiet_ms"] > 0 and res["default_over_plain_quiet"] > 0 and "plain Newton loop" in text
-
-
-def test_the_plain_loop_yardstick_solves_what_it_times():
-    pytest.importorskip("numba")
-    import torch
-
-    import gspfk
-    from benchmarks import plain_newton
-
-    geom = gspfk.GSPGeometry.paper()
-    p = gspfk.sample_poses(200, generator=torch.Generator().manual_seed(3))
-    x, R, iters = plain_newton.solve(geom, gspfk.inverse_kinematics(geom, p.position_mm, p.rotation))
-    assert abs(x - p.position_mm.numpy()).max() < 1e-6 and abs(R - p.rotation.numpy()).max() < 1e-9
-    assert 1 <= iters.min() and iters.max() < 50
+    # the yardstick solves what it times (checked in the benchmark's own process: its numba prange
+    # loads a second OpenMP runtime, which a test process must not share with torch's)
+    assert res["plain_loop_max_error_mm"] < 1e-6 and res["plain_loop_max_error_rot"] < 1e-9
 
 
 def test_bench_recipe(tmp_path):
