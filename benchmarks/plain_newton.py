@@ -15,9 +15,9 @@ import math
 import numba
 import numpy as np
 
-# numba's own thread pool, not an OpenMP runtime: a second OpenMP beside torch's would spin against
-# it, and torch's flush-to-zero reaches its pool through the OpenMP entry point it finds first
-numba.config.THREADING_LAYER = "workqueue"
+# numba picks its fastest threading layer (OpenMP or TBB where installed; ``workqueue`` measured 12 ms
+# against 7 here). An OpenMP layer is a second OpenMP runtime beside torch's, so import this module
+# only in a benchmark's own process: in a test process, torch's flush-to-zero then missed its pool.
 
 
 @numba.njit(cache=True, nogil=True)

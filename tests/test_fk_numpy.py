@@ -6,8 +6,10 @@ import gspfk
 from gspfk.geometry import GSPGeometry
 
 
+@pytest.mark.parametrize("no_numba", ["0", "1"])  # the compiled kernel, or the NumPy loop
 @pytest.mark.parametrize("pivot", ["base", "platform"])
-def test_single_pose_solver_is_the_float64_twin_of_the_batched_solver(pivot):
+def test_single_pose_solver_is_the_float64_twin_of_the_batched_solver(pivot, no_numba, monkeypatch):
+    monkeypatch.setenv("GSPFK_NO_NUMBA", no_numba)
     geom = GSPGeometry.paper(pivot=pivot)
     x, _, R = gspfk.sample_poses(30, generator=torch.Generator().manual_seed(10))
     legs = gspfk.inverse_kinematics(geom, x, R)

@@ -4,10 +4,10 @@ the one-pose path of ``forward_kinematics``.
 The batched torch solver pays a few microseconds of dispatch per tensor operation, which adds up
 for a single pose; :class:`SinglePoseSolver` runs the same algorithm (analytic Jacobian, SO(3)
 update ``R <- exp([dw]x) R``, the same damped step where the column-scaled ``|det J|`` is below
-``det_min``, the same stopping test on the max leg residual) on 3- and 6-vectors, for control loops
-(its cost: ``python -m benchmarks.bench_fk``). Its result carries the ambiguity flag and the box
-test of :mod:`gspfk.solver.policy`, like ``FKSolution``. The tests check it against
-:func:`gspfk.solver.fk.forward_kinematics`. No autograd: use the torch solver when gradients are needed.
+``det_min``, the same stopping test on the max leg residual) on 3- and 6-vectors, for control loops:
+through the compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, its NumPy loop elsewhere
+(costs: ``python -m benchmarks.bench_fk``). Its result carries the ambiguity flag and the box test
+of :mod:`gspfk.solver.policy`, like ``FKSolution``; no autograd (the torch solver has gradients).
 
 :func:`solve_one_pose` is ``forward_kinematics``' shortcut for one pose without gradient: the
 compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, this twin elsewhere; it hands
@@ -183,7 +183,8 @@ class SinglePoseSolver:
         self.home_det = abs(float(_det(self.home_jacobian))) / self.radius_mm**3
         # a geometry singular at home has no inverse there: its first step is the damped one
         self.home_jacobian_inv = np.linalg.inv(self.home_jacobian) if self.home_det > self.det_min else None
-        self.last_jacobian: np.ndarray | None = None
+        self.last_jacobian: np.ndarray | None = None  # (the NumPy loop's last J; None after a kernel solve)
+        self._kernel_geometry = None  # the geometry as the compiled kernel reads it, made on first use
 
     @staticmethod
     def _check_start(position_mm, rotation, rot_tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -240,7 +241,14 @@ class SinglePoseSolver:
         cap = self.max_iter if max_iter is None else max_iter
         _check_settings(tol, cap, minimum=1)  # (as the constructor: a solve takes at least one step)
         home = position_mm is None and rotation is None
-        sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
+        if newton_kernel.enabled():  # the compiled loop: the same iterates, without NumPy's per-call cost
+            if self._kernel_geometry is None:
+                self._kernel_geometry = newton_kernel.KernelGeometry(self._geometry)
+            kw = dict(tol_mm=float(tol), max_iter=int(cap), det_min=self.det_min, damping=self.damping)
+            err, iterations, det = newton_kernel.solve_one(self._kernel_geometry, L, x, R, **kw)
+            sol = SinglePoseSolution(x, R, err < tol, iterations, err)
+        else:
+            sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
         sol.in_workspace = _feasible(self._geometry, self.limits, sol.position_mm, sol.rotation)
         if self.box is None:
             return sol
@@ -350,8 +358,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
     legs = _legs_array(leg_lengths_mm)
     x_np = x0.detach().double().numpy() if x0 is not None else None
     R_np = R0.detach().double().numpy() if R0 is not None else None
-    # (as gspfk.ik.as_rotation_matrix: 1e-6, or 100 eps of a float32 start)
-    rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else max(1e-6, 100 * float(np.finfo(np.float32).eps))
+    rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else 100 * 2.0**-23  # (as_rotation_matrix: 100 eps)
     if newton_kernel.enabled():
         x_np, R_np = SinglePoseSolver._check_start(x_np, R_np, rot_tol)  # (copies: the kernel writes into them)
         kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
