@@ -97,16 +97,20 @@ def _yardstick(geom, legs, a, cond: str, res: dict, rows: list, truth) -> None:
     x, R, _ = plain_newton.solve(geom, legs_np)  # (compile or load outside the timing; checked below)
     res["plain_loop_max_error_mm"] = float(abs(x - truth.position_mm.numpy()).max())
     res["plain_loop_max_error_rot"] = float(abs(R - truth.rotation.numpy()).max())
-    plain = timeit(lambda: plain_newton.solve(geom, legs_np), repeats=a.repeats)
-    default = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
+    plain = timeit(lambda: plain_newton.solve(geom, legs_np), repeats=max(a.repeats, 15))
+    default = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=max(a.repeats, 15))
     ratio = default["median_s"] / plain["median_s"]
-    res[f"plain_loop_{cond}_ms"] = plain["median_s"] * 1e3
-    res[f"default_path_{cond}_ms"] = default["median_s"] * 1e3
-    res[f"default_over_plain_{cond}"] = ratio
-    rows.append([f"plain Newton loop (numba prange), {a.n} poses, {cond}", f"{plain['median_s'] * 1e3:.1f} ms",
-                 "benchmarks/plain_newton.py, 1e-9 mm, no checks"])  # fmt: skip
-    rows.append([f"default exact path, {a.n} poses, {cond}", f"{default['median_s'] * 1e3:.1f} ms",
-                 f"{ratio:.2f}x the plain loop (target <= 1.5x and <= 2 ms quiet, issue 30)"])  # fmt: skip
+    # (the fastest of the repeats too: the plain loop's thread start-up makes its median noisy)
+    ratio_min = default["min_s"] / plain["min_s"]
+    for name, t in (("plain_loop", plain), ("default_path", default)):
+        res[f"{name}_{cond}_ms"], res[f"{name}_{cond}_min_ms"] = t["median_s"] * 1e3, t["min_s"] * 1e3
+    res[f"default_over_plain_{cond}"], res[f"default_over_plain_min_{cond}"] = ratio, ratio_min
+    rows.append([f"plain Newton loop (numba prange), {a.n} poses, {cond}",
+                 f"{plain['median_s'] * 1e3:.1f} / {plain['min_s'] * 1e3:.1f} ms",
+                 "benchmarks/plain_newton.py, 1e-9 mm, no checks (median / min)"])  # fmt: skip
+    rows.append([f"default exact path, {a.n} poses, {cond}",
+                 f"{default['median_s'] * 1e3:.1f} / {default['min_s'] * 1e3:.1f} ms",
+                 f"{ratio:.2f}x / {ratio_min:.2f}x the plain loop (target <= 1.5x, issue 30)"])  # fmt: skip
 
 
 def main(argv=None) -> None:

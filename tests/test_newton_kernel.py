@@ -139,3 +139,38 @@ def test_the_real_kernels_are_wrapped_with_the_notice():
         pytest.skip("numba is not installed or disabled")
     assert kernel._compiled().__wrapped__ is not None
     assert track._compiled().__wrapped__ is not None
+
+
+def test_the_kernel_split_over_threads_gives_the_same_bits_as_one_thread():
+    if not newton_kernel.enabled():
+        pytest.skip("numba is not installed or disabled")
+    geom = gspfk.GSPGeometry.paper()
+    p = gspfk.sample_poses(2 * newton_kernel.MIN_POSES_PER_WORKER + 7, generator=torch.Generator().manual_seed(5))
+    legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
+    x0 = torch.zeros(len(legs), 3, dtype=torch.float64)
+    R0 = torch.eye(3, dtype=torch.float64).expand(len(legs), 3, 3)
+    with newton_kernel.workers_for(2):
+        assert newton_kernel.kernel_workers(len(legs)) == 2 and newton_kernel.kernel_workers(100) == 1
+        split = newton_kernel.newton_solve_kernel(geom, legs, x0, R0, tol_mm=1e-9, max_iter=50)
+    with newton_kernel.workers_for(1):
+        assert newton_kernel.kernel_workers(len(legs)) == 1
+        one = newton_kernel.newton_solve_kernel(geom, legs, x0, R0, tol_mm=1e-9, max_iter=50)
+    for a, b in zip(split, one, strict=True):
+        assert torch.equal(a, b)
+    assert newton_kernel._WORKERS.get() is None  # restored
+    # forward_kinematics(threads=1) keeps the kernels on one thread too
+    seen = []
+    real = newton_kernel.kernel_workers
+
+    def spy(n, *args):
+        seen.append(real(n, *args))
+        return seen[-1]
+
+    import gspfk.newton.kernel as k
+
+    k.kernel_workers, old = spy, k.kernel_workers
+    try:
+        gspfk.forward_kinematics(geom, legs, threads=1)
+    finally:
+        k.kernel_workers = old
+    assert seen and max(seen) == 1

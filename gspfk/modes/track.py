@@ -39,11 +39,11 @@ from __future__ import annotations
 
 import functools
 import importlib.util
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from ..newton.first_call import announced
+from ..newton.kernel import kernel_workers, worker_pool
 from ..settings import numba_disabled
 
 __all__ = ["AVAILABLE", "STATUS", "track"]
@@ -290,6 +290,10 @@ def _compiled():
     return announced(numba.njit(**opts)(_kernel), "the path tracker of assembly_modes")
 
 
+#: paths a worker thread gets at least (a path costs ~50-80 us; waking a pool thread, a few)
+PATHS_PER_WORKER = 16
+
+
 def _enabled() -> bool:
     return AVAILABLE and not numba_disabled()
 
@@ -327,20 +331,12 @@ def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.1, h_min=1e-9, max_steps=2
         kernel(Z1[lo:hi], P0s, P1s, i0[lo:hi], i1[lo:hi], gammas[lo:hi], patch, opts, status[lo:hi], steps[lo:hi],
                resid[lo:hi], ratio[lo:hi])  # fmt: skip
 
-    # the compiled loop releases the GIL: large batches run in chunks on threads (one thread for a
-    # few paths, where waking a pool costs more than it saves on a busy machine)
-    workers = min(_n_threads(), n // 256) if _enabled() else 1
+    # the compiled loop releases the GIL: batches run in chunks on the Newton kernel's worker threads
+    # (gspfk.newton.kernel.kernel_workers; one thread for a few paths)
+    workers = kernel_workers(n, PATHS_PER_WORKER) if _enabled() else 1
     if workers <= 1:
         run(0, n)
     else:
         bounds = np.linspace(0, n, 4 * workers + 1).astype(int)
-        with ThreadPoolExecutor(workers) as ex:
-            list(ex.map(run, bounds[:-1], bounds[1:]))
+        list(worker_pool(workers).map(run, bounds[:-1], bounds[1:]))
     return Z1, status, steps, resid, ratio
-
-
-def _n_threads() -> int:
-    """Threads for large batches: torch's intra-op setting (the project's one thread knob)."""
-    import torch
-
-    return max(1, torch.get_num_threads())

@@ -22,9 +22,12 @@ milliseconds. Without numba (``AVAILABLE`` False), or with ``GSPFK_NO_NUMBA=1`` 
 
 from __future__ import annotations
 
+import contextvars
 import functools
 import importlib.util
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
@@ -32,7 +35,17 @@ import torch
 from ..settings import numba_disabled
 from .first_call import announced
 
-__all__ = ["AVAILABLE", "KernelGeometry", "enabled", "newton_solve_kernel", "so3_exp_entries", "solve_one"]
+__all__ = [
+    "AVAILABLE",
+    "KernelGeometry",
+    "enabled",
+    "kernel_workers",
+    "newton_solve_kernel",
+    "so3_exp_entries",
+    "solve_one",
+    "worker_pool",
+    "workers_for",
+]
 
 #: True where numba is installed and the compiled kernel can run (numba is imported on first use,
 #: not with gspfk: ``import numba`` alone is slow).
@@ -238,6 +251,56 @@ def _compiled():
     return announced(numba.njit(**opts)(_kernel), "the Newton kernel of exact FK")
 
 
+#: poses a worker thread gets at least: below ``2 x`` this a batch runs on the calling thread alone
+#: (waking a pool costs tens of microseconds; ``python -m benchmarks.bench_fk``)
+MIN_POSES_PER_WORKER = 1024
+#: the worker threads of a batched kernel call: ``None``, one per core this process may use; set
+#: by ``forward_kinematics(threads=n)`` for its call (:func:`workers_for`)
+_WORKERS: contextvars.ContextVar[int | None] = contextvars.ContextVar("gspfk_kernel_workers", default=None)
+
+
+def kernel_workers(n: int, per_worker: int = MIN_POSES_PER_WORKER) -> int:
+    """Threads for a batch of ``n`` items: at most one per core (or the count a caller set with
+    :func:`workers_for`), and at least ``per_worker`` items each (poses here; the homotopy's paths,
+    ~20x dearer, pass their own). Python threads over a GIL-free kernel do not spin-wait, so a core
+    held by another process slows only its share."""
+    want = _WORKERS.get()
+    if want is None:
+        want = _cores()
+    return max(1, min(want, n // per_worker))
+
+
+class workers_for:
+    """``with workers_for(n):`` batched kernel calls inside use at most ``n`` threads (``None``: one
+    per core). A class, not a generator context manager: the one-pose path enters it on every call."""
+
+    __slots__ = ("n", "token")
+
+    def __init__(self, n: int | None):
+        self.n = n
+
+    def __enter__(self):
+        self.token = _WORKERS.set(self.n)
+
+    def __exit__(self, *exc):
+        _WORKERS.reset(self.token)
+
+
+@functools.cache
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+@functools.cache
+def worker_pool(workers: int) -> ThreadPoolExecutor:
+    """The process's pool of ``workers`` threads for GIL-free kernels (made once per size: starting
+    threads on every call would cost more than a small batch's solve)."""
+    return ThreadPoolExecutor(workers, thread_name_prefix="gspfk-newton")
+
+
 class KernelGeometry:
     """The platform as the kernel reads it: float64 NumPy arrays, made once per geometry."""
 
@@ -294,8 +357,20 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
     err = np.empty(n)
     iters = np.empty(n, dtype=np.int64)
     det = np.empty(n)
-    _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x_np, R_np, float(tol_mm), int(max_iter),
-                float(det_min), float(damping), diverged, err, iters, det)  # fmt: skip
+    kernel = _compiled()
+
+    settings = (float(tol_mm), int(max_iter), float(det_min), float(damping), diverged)
+
+    def run(lo, hi):
+        kernel(kg.arm0, kg.base, kg.pivot, kg.radius, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], *settings,
+               err[lo:hi], iters[lo:hi], det[lo:hi])  # fmt: skip
+
+    workers = kernel_workers(n)
+    if workers <= 1:
+        run(0, n)
+    else:  # the kernel releases the GIL; small chunks, so that a core another process holds takes fewer
+        bounds = np.linspace(0, n, 4 * workers + 1).astype(int)
+        list(worker_pool(workers).map(run, bounds[:-1], bounds[1:]))
     return (
         torch.from_numpy(x_np),
         torch.from_numpy(R_np),

@@ -61,17 +61,20 @@ SMALL_SOLVE_POSES = 16384
 
 def _thread_policy(fn):
     """Run ``fn`` on the intra-op threads its ``threads`` keyword asks for: ``None``, one thread up
-    to ``SMALL_SOLVE_POSES`` poses and torch's setting above; an integer >= 1, that many. The
-    whole call (checks, solve, box and ambiguity tests) runs inside; ``fn`` never sees ``threads``."""
+    to ``SMALL_SOLVE_POSES`` poses and torch's setting above (and the compiled kernels' own worker
+    threads, which do not spin-wait, one per core: :func:`gspfk.newton.kernel.kernel_workers`); an
+    integer >= 1, that many for both. The whole call (checks, solve, box and ambiguity tests) runs
+    inside; ``fn`` never sees ``threads``."""
 
     @functools.wraps(fn)
     def wrapper(geom, leg_lengths_mm, *args, threads=None, **kwargs):
+        workers = threads  # the compiled kernels' threads: one per core unless threads= says
         if threads is None:
             n = leg_lengths_mm.numel() // 6 if isinstance(leg_lengths_mm, torch.Tensor) else 0
             threads = 1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()
         elif isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
             raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
-        with intra_op_threads(int(threads)):
+        with intra_op_threads(int(threads)), newton_kernel.workers_for(workers):
             return fn(geom, leg_lengths_mm, *args, **kwargs)
 
     return wrapper
@@ -198,8 +201,9 @@ def forward_kinematics(
         det_min: singularity threshold of ``method="newton"`` (see above).
         damping: Levenberg-Marquardt damping where a step is damped.
         threads: torch intra-op threads for the whole call (restored afterwards). ``None``: one
-            thread up to ``SMALL_SOLVE_POSES`` poses, torch's setting above; an integer >= 1:
-            that many. The result does not depend on it.
+            thread up to ``SMALL_SOLVE_POSES`` poses, torch's setting above, and one per core for
+            the compiled kernels (whose threads do not spin-wait); an integer >= 1: that many for
+            both. The result does not depend on it.
         strict: with a Platform that has a stroke, leg lengths outside it are refused (a
             ``ValueError`` naming the pose and the leg); ``False`` solves them anyway, and the
             answer's ``feasible`` says it is out of the limits.
