@@ -300,10 +300,14 @@ def _on_every_thread(fn) -> None:
             maps = f.read()
     except OSError:
         return
-    match = re.search(r"(/\S*/lib(?:gomp|iomp5|omp)[^/\s]*\.so[^/\s]*)", maps)
-    if match is None:
+    found = re.findall(r"(/\S*/lib(?:gomp|iomp5|omp)[^/\s]*\.so[^/\s]*)", maps)
+    if not found:
         return
-    parallel = getattr(ctypes.CDLL(match.group(1)), "GOMP_parallel", None)
+    # torch's own runtime first (in torch/lib or torch.libs): another library may have loaded a
+    # second one (numba's OpenMP threading layer does), whose pool is not torch's
+    home = os.path.dirname(torch.__file__)
+    path = min(dict.fromkeys(found), key=lambda p: not p.startswith(home))
+    parallel = getattr(ctypes.CDLL(path), "GOMP_parallel", None)
     if parallel is None:
         return
     callback = ctypes.CFUNCTYPE(None, ctypes.c_void_p)(lambda _: fn())

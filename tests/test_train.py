@@ -269,6 +269,41 @@ def test_flush_denormal_reaches_torchs_worker_threads():
             _set_flush_everywhere(False)
 
 
+_SECOND_OPENMP = """
+import numba, numpy as np, torch
+numba.config.THREADING_LAYER = "omp"
+@numba.njit(parallel=True)
+def f(a):
+    for i in numba.prange(a.size):
+        a[i] += 1.0
+f(np.zeros(1000))
+assert numba.threading_layer() == "omp"
+from gspfk.settings import flush_denormal, intra_op_threads
+sub = torch.from_numpy(np.ones(1 << 20, dtype=np.uint32).view(np.float32))
+with intra_op_threads(2):
+    (sub * 1.0).sum()
+    with flush_denormal():
+        out = (sub * 1.0).view(torch.int32)
+    print(int(out.ne(0).sum()))
+"""
+
+
+def test_flush_denormal_finds_torchs_pool_beside_a_second_openmp_runtime():
+    # numba's OpenMP threading layer loads another libgomp; the parallel region that sets the flag
+    # on every thread must run in torch's runtime, not in the first one /proc/self/maps lists
+    import subprocess
+    import sys
+
+    pytest.importorskip("numba")
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush subnormal floats")
+    r = subprocess.run([sys.executable, "-c", _SECOND_OPENMP], capture_output=True, text=True, timeout=300)
+    if r.returncode != 0 and "threading layer" in r.stderr.lower():
+        pytest.skip("numba has no OpenMP threading layer here")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip() == "0", f"{r.stdout.strip()} subnormals survived on torch's threads"
+
+
 @pytest.mark.parametrize("trainer", ["train", "train_platforms"])
 def test_trainers_run_with_subnormals_flushed(trainer, monkeypatch):
     # late in a run the optimiser state fills with subnormals, which made epochs 2.2x slower
