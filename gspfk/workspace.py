@@ -18,7 +18,14 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["AXES", "TABLE1_ANGLE_RANGE_DEG", "TABLE1_BOX", "TABLE1_POSITION_RANGE_MM", "WorkspaceBox"]
+__all__ = [
+    "AXES",
+    "TABLE1_ANGLE_RANGE_DEG",
+    "TABLE1_BOX",
+    "TABLE1_POSITION_RANGE_MM",
+    "WorkspaceBox",
+    "pose_coordinates",
+]
 
 #: Half-width of the Table 1 box in x, y and z, mm (each uniform in +-50 mm in the paper).
 TABLE1_POSITION_RANGE_MM = 50.0
@@ -195,12 +202,13 @@ class WorkspaceBox:
     def contains_one(self, position_mm, rotation, *, slack: float = 1e-9) -> bool:
         """:meth:`contains` for one pose given as NumPy arrays or sequences (``(3,)``, ``(3, 3)``),
         in plain Python: the single-pose FK path cannot afford tensor dispatch."""
-        R = rotation.tolist() if hasattr(rotation, "tolist") else rotation
-        x, y, z = (float(v) for v in (position_mm.tolist() if hasattr(position_mm, "tolist") else position_mm))
-        (r00, r01, r02), r1, r2 = R
-        rx, ry, rz = math.atan2(-r1[2], r2[2]), math.asin(max(-1.0, min(1.0, r02))), math.atan2(-r01, r00)
+        return self.contains_coordinates(pose_coordinates(position_mm, rotation), slack=slack)
+
+    def contains_coordinates(self, coordinates, *, slack: float = 1e-9) -> bool:
+        """:meth:`contains_one` on a pose's six coordinates from :func:`pose_coordinates` (one pose
+        tested against several boxes converts once)."""
         lo, hi = self._edges_cached(slack)
-        return all(a <= v <= b for v, a, b in zip((x, y, z, rx, ry, rz), lo, hi, strict=True))
+        return all(a <= v <= b for v, a, b in zip(coordinates, lo, hi, strict=True))
 
     def _edges_cached(self, slack: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
         # the symmetric box's edges as contains() tests them, r (1 + slack); others as _edges
@@ -213,6 +221,14 @@ class WorkspaceBox:
                 lo, hi = self._edges(slack)
                 cache[slack] = (tuple(lo), tuple(hi))
         return cache[slack]
+
+
+def pose_coordinates(position_mm, rotation) -> tuple[float, ...]:
+    """``(x, y, z mm, rx, ry, rz rad)`` of one pose (NumPy arrays or sequences ``(3,)``, ``(3, 3)``),
+    the XYZ Euler angles as :meth:`WorkspaceBox.contains` reads them, in plain Python."""
+    (r00, r01, r02), r1, r2 = rotation.tolist() if hasattr(rotation, "tolist") else rotation
+    x, y, z = (float(v) for v in (position_mm.tolist() if hasattr(position_mm, "tolist") else position_mm))
+    return x, y, z, math.atan2(-r1[2], r2[2]), math.asin(max(-1.0, min(1.0, r02))), math.atan2(-r01, r00)
 
 
 #: The box of the paper's Table 1 (:data:`TABLE1_POSITION_RANGE_MM`, :data:`TABLE1_ANGLE_RANGE_DEG`).

@@ -14,8 +14,8 @@ from gspfk import settings, workspace
 from gspfk.data import DatasetSpec
 from gspfk.newton import kernel as newton_kernel
 from gspfk.solver import fk
+from gspfk.solver import one_pose as fk_numpy
 from gspfk.solver import policy as fk_policy
-from gspfk.solver import single as fk_numpy
 
 PKG = Path(gspfk.__file__).resolve().parent
 ROOM = ["solver/fk", "solver/initial", "solver/single", "solver/policy", "solver/nearby", "newton/loop",

@@ -6,7 +6,9 @@
 * :mod:`~gspfk.solver.initial`: initial values (``init="home"``, a pose, or any ``predict`` model);
 * :mod:`~gspfk.solver.policy`: the second tries and the ambiguity flag;
 * :mod:`~gspfk.solver.nearby`: the local search for a second solution the flag needs;
-* :mod:`~gspfk.solver.single`: :class:`~gspfk.solver.single.SinglePoseSolver`, the float64 NumPy twin for one pose;
+* :mod:`~gspfk.solver.single`: :class:`~gspfk.solver.single.SinglePoseSolver`, the float64 twin for one pose
+  (a controller's loop: the compiled kernel, or NumPy);
+* :mod:`~gspfk.solver.one_pose`: ``forward_kinematics``' shortcut for one pose without gradient;
 
 It runs the batched Newton / Levenberg-Marquardt loop of :mod:`gspfk.newton.loop` (a core wing, which
 the modes wing polishes with too), and may ask the certified homotopy of :mod:`gspfk.modes`.

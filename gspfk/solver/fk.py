@@ -42,11 +42,12 @@ from ..workspace import TABLE1_BOX, WorkspaceBox
 from .branch import in_workspace
 from .implicit import implicit_function_steps
 from .initial import initial_pose
+from .one_pose import solve_one_pose
 from .policy import SINGULAR_DET as SINGULAR_DET
 from .policy import SuccessMasks as SuccessMasks
 from .policy import apply_policy
 from .policy import success_mask as success_mask  # (documented in gspfk.learning.metrics)
-from .single import _check_settings, scalar_tol, solve_one_pose
+from .single import _check_settings, scalar_tol
 from .solution import FKSolution
 
 __all__ = ["Backend", "forward_kinematics", "initial_pose", "pick_backend", "solve_trajectory"]
@@ -101,7 +102,7 @@ def pick_backend(
 
     * One pose ``(6,)``, no gradient, ``method="newton"`` in float64 on the CPU, from home or a
       one-pose ``(position (3,), rotation)`` pair: the one-pose shortcut of
-      :func:`gspfk.solver.single.solve_one_pose`, through the compiled kernel (``"kernel"``) or, with numba
+      :func:`gspfk.solver.one_pose.solve_one_pose`, through the compiled kernel (``"kernel"``) or, with numba
       absent or off, the NumPy twin (``"numpy"``). A pose it hands back takes the batched path.
     * Everything else is batched: the compiled kernel for ``method="newton"`` on float64 CPU
       tensors with numba on, the torch loop (``"torch"``) otherwise. Second tries (Levenberg-

@@ -1,5 +1,4 @@
-"""The float64 NumPy twin of the batched solver of :mod:`gspfk.solver.fk`, for one pose at a time, and
-the one-pose path of ``forward_kinematics``.
+"""The float64 NumPy twin of the batched solver of :mod:`gspfk.solver.fk`, for one pose at a time.
 
 The batched torch solver pays a few microseconds of dispatch per tensor operation, which adds up
 for a single pose; :class:`SinglePoseSolver` runs the same algorithm (analytic Jacobian, SO(3)
@@ -9,18 +8,13 @@ through the compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, its
 (costs: ``python -m benchmarks.bench_fk``). Its result carries the ambiguity flag and the box test
 of :mod:`gspfk.solver.policy`, like ``FKSolution``; no autograd (the torch solver has gradients).
 
-:func:`solve_one_pose` is ``forward_kinematics``' shortcut for one pose without gradient: the
-compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, this twin elsewhere; it hands
-every pose that needs the batched policy (not converged, outside the box, near the singular
-surface) back to the batched solver. The NumPy copies of a geometry are cached per geometry object,
-in this module (never on the object), and rebuilt when its tensors change in place.
+:mod:`gspfk.solver.one_pose` is ``forward_kinematics``' shortcut for one pose, on the same loops.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,11 +24,11 @@ from ..geometry import GSPGeometry
 from ..newton import kernel as newton_kernel
 from ..newton.kernel import so3_exp_entries
 from ..platform import as_geometry, limit_margins
-from ..workspace import TABLE1_BOX, WorkspaceBox
+from ..workspace import TABLE1_BOX, WorkspaceBox, pose_coordinates
 from . import branch
 from .policy import SINGULAR_DET
 
-__all__ = ["SinglePoseSolution", "SinglePoseSolver", "so3_exp_entries", "solve_one_pose"]
+__all__ = ["SinglePoseSolution", "SinglePoseSolver", "so3_exp_entries"]
 
 
 @dataclass
@@ -184,7 +178,7 @@ class SinglePoseSolver:
         # a geometry singular at home has no inverse there: its first step is the damped one
         self.home_jacobian_inv = np.linalg.inv(self.home_jacobian) if self.home_det > self.det_min else None
         self.last_jacobian: np.ndarray | None = None  # (the NumPy loop's last J; None after a kernel solve)
-        self._kernel_geometry = None  # the geometry as the compiled kernel reads it, made on first use
+        self._kernel_geometry = self._branch = None  # the kernel's geometry, (grown box, det threshold): on first use
 
     @staticmethod
     def _check_start(position_mm, rotation, rot_tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -237,29 +231,33 @@ class SinglePoseSolver:
             )
         L = _legs_array(leg_lengths_mm)
         x, R = self._check_start(position_mm, rotation)
-        tol = self.tol_mm if tol_mm is None else scalar_tol(tol_mm)
-        cap = self.max_iter if max_iter is None else max_iter
+        tol, cap = (
+            self.tol_mm if tol_mm is None else scalar_tol(tol_mm),
+            self.max_iter if max_iter is None else max_iter,
+        )
         _check_settings(tol, cap, minimum=1)  # (as the constructor: a solve takes at least one step)
         home = position_mm is None and rotation is None
         if newton_kernel.enabled():  # the compiled loop: the same iterates, without NumPy's per-call cost
-            if self._kernel_geometry is None:
-                self._kernel_geometry = newton_kernel.KernelGeometry(self._geometry)
+            kg = self._kernel_geometry = self._kernel_geometry or newton_kernel.KernelGeometry(self._geometry)
             kw = dict(tol_mm=float(tol), max_iter=int(cap), det_min=self.det_min, damping=self.damping)
-            err, iterations, det = newton_kernel.solve_one(self._kernel_geometry, L, x, R, **kw)
+            err, iterations, det = newton_kernel.solve_one(kg, L, x, R, **kw)
             sol = SinglePoseSolution(x, R, err < tol, iterations, err)
         else:
             sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
         sol.in_workspace = _feasible(self._geometry, self.limits, sol.position_mm, sol.rotation)
         if self.box is None:
             return sol
-        sol.in_box = self.box.contains_one(sol.position_mm, sol.rotation)
+        coordinates = pose_coordinates(sol.position_mm, sol.rotation)
+        sol.in_box = self.box.contains_coordinates(coordinates)
         sol.in_workspace = sol.in_box and sol.in_workspace
         if not sol.converged:
             return sol
         if math.isnan(det):  # no step taken
             det = self.scaled_abs_det(sol.position_mm, sol.rotation)
-        near = branch.grown_box(self.box).contains_one(sol.position_mm, sol.rotation)
-        if not sol.in_workspace or (near and det < branch.branch_survey(self._geometry, self.box).det_threshold):
+        if self._branch is None:  # (the geometry is this solver's own copy: its survey never changes)
+            self._branch = (branch.grown_box(self.box), branch.branch_survey(self._geometry, self.box).det_threshold)
+        near = self._branch[0].contains_coordinates(coordinates)
+        if not sol.in_workspace or (near and det < self._branch[1]):
             self._decide(L, sol)  # (outside the workspace: the workspace mode, where the legs have one)
         else:
             sol.ambiguous = det < SINGULAR_DET
@@ -319,77 +317,6 @@ class SinglePoseSolver:
                 x = x + step[:3]
                 R = _so3_exp(step[3:]) @ R
         return SinglePoseSolution(x, R, False, cap, err), det  # pragma: no cover - the loop returns
-
-
-# ---------------------------------------------------------------------------- forward_kinematics' one-pose path
-_CACHE: dict = {}
-
-
-def _per_geometry(geom: GSPGeometry, kind: str, make):
-    """``make()`` once per geometry object and ``kind``, kept in this module (never written onto the
-    user's object) while the object lives, and remade when its tensors change (storage or version)."""
-    key = tuple((t.data_ptr(), t._version) for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
-    slot = (id(geom), kind)
-    entry = _CACHE.get(slot)
-    if entry is not None and entry[0]() is geom and entry[1] == key:
-        return entry[2]
-    value = make()
-    # the weak reference drops the entry with the geometry (ids are reused after that)
-    ref = weakref.ref(geom, lambda _, slot=slot, cache=_CACHE: cache.pop(slot, None))
-    _CACHE[slot] = (ref, key, value)
-    return value
-
-
-def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, tol_mm: float, max_iter: int,
-                   box: WorkspaceBox | None, limits=None, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
-    """One pose without autograd through the compiled kernel (or this twin without numba).
-
-    Args:
-        geom: the platform; leg_lengths_mm: ``(6,)`` tensor (float32 or float64, CPU).
-        x0, R0: ``(3,)`` and ``(3, 3)`` start tensors, or ``None`` for home.
-        tol_mm, max_iter, box, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics` (``max_iter >= 1``).
-        limits: :class:`gspfk.platform.Limits` or ``None``.
-
-    Returns:
-        :class:`SinglePoseSolution`, or ``None`` where the batched solver must decide: not
-        converged, far outside the workspace, or a branch that is not certain
-        (:mod:`gspfk.solver.branch`), or outside the workspace (its legs may have a pose inside).
-    """
-    legs = _legs_array(leg_lengths_mm)
-    x_np = x0.detach().double().numpy() if x0 is not None else None
-    R_np = R0.detach().double().numpy() if R0 is not None else None
-    rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else 100 * 2.0**-23  # (as_rotation_matrix: 100 eps)
-    if newton_kernel.enabled():
-        x_np, R_np = SinglePoseSolver._check_start(x_np, R_np, rot_tol)  # (copies: the kernel writes into them)
-        kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
-        err, iterations, det = newton_kernel.solve_one(
-            kg, legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping
-        )
-        sol = SinglePoseSolution(x_np, R_np, err < tol_mm, iterations, err)
-    else:
-        solver = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None))
-        x_np, R_np = solver._check_start(x_np, R_np, rot_tol)
-        sol, det = solver._iterate(legs, x_np, R_np, tol_mm, max_iter, x0 is None and R0 is None, det_min, damping)
-    if not sol.converged:
-        return None
-    sol.in_workspace = _feasible(geom, limits, sol.position_mm, sol.rotation)
-    if box is not None:
-        if not branch.grown_box(box).contains_one(sol.position_mm, sol.rotation):
-            return None
-        if math.isnan(det):  # no step taken
-            det = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None)).scaled_abs_det(
-                sol.position_mm, sol.rotation
-            )
-        # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path
-        # decides every pose whose branch is not certain
-        threshold = _per_geometry(geom, ("branch", box), lambda: branch.branch_survey(geom, box).det_threshold)
-        if not det >= threshold:
-            return None
-        sol.in_box = box.contains_one(sol.position_mm, sol.rotation)
-        sol.in_workspace = sol.in_box and sol.in_workspace
-        if not sol.in_workspace:  # (the batched policy asks whether the legs have a pose inside)
-            return None
-    return sol
 
 
 def _feasible(geom, limits, position_mm, rotation) -> bool:

@@ -1,0 +1,93 @@
+"""``forward_kinematics``' shortcut for one pose without gradient (:func:`solve_one_pose`).
+
+The compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, the NumPy twin of
+:mod:`gspfk.solver.single` elsewhere; it hands every pose that needs the batched policy (not
+converged, outside the box, near the singular surface) back to the batched solver. The NumPy
+copies of a geometry are cached per geometry object, in this module (never on the object), and
+rebuilt when its tensors change in place.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+
+import torch
+
+from ..geometry import GSPGeometry
+from ..newton import kernel as newton_kernel
+from ..workspace import WorkspaceBox
+from . import branch
+from .single import SinglePoseSolution, SinglePoseSolver, _feasible, _legs_array
+
+__all__ = ["solve_one_pose"]
+
+
+_CACHE: dict = {}
+
+
+def _per_geometry(geom: GSPGeometry, kind: str, make):
+    """``make()`` once per geometry object and ``kind``, kept in this module (never written onto the
+    user's object) while the object lives, and remade when its tensors change (storage or version)."""
+    key = tuple((t.data_ptr(), t._version) for t in (geom.base_points_mm, geom.top_points_mm, geom.pivot_mm))
+    slot = (id(geom), kind)
+    entry = _CACHE.get(slot)
+    if entry is not None and entry[0]() is geom and entry[1] == key:
+        return entry[2]
+    value = make()
+    # the weak reference drops the entry with the geometry (ids are reused after that)
+    ref = weakref.ref(geom, lambda _, slot=slot, cache=_CACHE: cache.pop(slot, None))
+    _CACHE[slot] = (ref, key, value)
+    return value
+
+
+def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, tol_mm: float, max_iter: int,
+                   box: WorkspaceBox | None, limits=None, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+    """One pose without autograd through the compiled kernel (or this twin without numba).
+
+    Args:
+        geom: the platform; leg_lengths_mm: ``(6,)`` tensor (float32 or float64, CPU).
+        x0, R0: ``(3,)`` and ``(3, 3)`` start tensors, or ``None`` for home.
+        tol_mm, max_iter, box, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics` (``max_iter >= 1``).
+        limits: :class:`gspfk.platform.Limits` or ``None``.
+
+    Returns:
+        :class:`SinglePoseSolution`, or ``None`` where the batched solver must decide: not
+        converged, far outside the workspace, or a branch that is not certain
+        (:mod:`gspfk.solver.branch`), or outside the workspace (its legs may have a pose inside).
+    """
+    legs = _legs_array(leg_lengths_mm)
+    x_np = x0.detach().double().numpy() if x0 is not None else None
+    R_np = R0.detach().double().numpy() if R0 is not None else None
+    rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else 100 * 2.0**-23  # (as_rotation_matrix: 100 eps)
+    if newton_kernel.enabled():
+        x_np, R_np = SinglePoseSolver._check_start(x_np, R_np, rot_tol)  # (copies: the kernel writes into them)
+        kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
+        err, iterations, det = newton_kernel.solve_one(
+            kg, legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping
+        )
+        sol = SinglePoseSolution(x_np, R_np, err < tol_mm, iterations, err)
+    else:
+        solver = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None))
+        x_np, R_np = solver._check_start(x_np, R_np, rot_tol)
+        sol, det = solver._iterate(legs, x_np, R_np, tol_mm, max_iter, x0 is None and R0 is None, det_min, damping)
+    if not sol.converged:
+        return None
+    sol.in_workspace = _feasible(geom, limits, sol.position_mm, sol.rotation)
+    if box is not None:
+        if not branch.grown_box(box).contains_one(sol.position_mm, sol.rotation):
+            return None
+        if math.isnan(det):  # no step taken
+            det = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None)).scaled_abs_det(
+                sol.position_mm, sol.rotation
+            )
+        # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path
+        # decides every pose whose branch is not certain
+        threshold = _per_geometry(geom, ("branch", box), lambda: branch.branch_survey(geom, box).det_threshold)
+        if not det >= threshold:
+            return None
+        sol.in_box = box.contains_one(sol.position_mm, sol.rotation)
+        sol.in_workspace = sol.in_box and sol.in_workspace
+        if not sol.in_workspace:  # (the batched policy asks whether the legs have a pose inside)
+            return None
+    return sol
