@@ -9,7 +9,7 @@ import torch
 
 import gspfk
 from gspfk.geometry import GSPGeometry
-from gspfk.nn.conditioned import FAMILY_DISTANCE_LIMIT, OffFamilyWarning
+from gspfk.nn.conditioned import FAMILY_DISTANCE_LIMIT, FAMILY_SHAPE_LIMIT, OffFamilyWarning
 from gspfk.platforms import dietmaier_1998, sample_platforms
 
 PAPER = GSPGeometry.paper()
@@ -38,6 +38,8 @@ def test_platforms_of_the_family_are_near_and_give_no_warning(model, regime):
     d = torch.stack([model.family_distance(g) for g in platforms])
     assert d.shape == (len(platforms),) and float(d.max()) < FAMILY_DISTANCE_LIMIT
     assert float(model.family_distance(PAPER)) < 0.5 * FAMILY_DISTANCE_LIMIT
+    shape = torch.stack([model.family_shape_distance(g) for g in platforms])
+    assert float(shape.max()) < FAMILY_SHAPE_LIMIT and float(model.family_shape_distance(PAPER)) < 0.5
     legs = torch.stack([g.home_leg_lengths_mm for g in platforms]).double()
     pts = torch.stack([torch.cat([g.base_points_mm, g.top_points_mm]) for g in platforms]).double()
     with warnings.catch_warnings():
@@ -80,3 +82,24 @@ def test_a_conditioned_model_takes_a_platform_and_any_pivot(model):
     sol = gspfk.forward_kinematics(platform, legs, init=model)  # the hybrid, in the platform's convention
     truth = gspfk.convert_pivot(p.position_mm, p.rotation, PAPER, top_pivot)
     assert bool(sol.converged.all()) and torch.allclose(sol.position_mm, truth, atol=1e-3)
+
+
+def test_a_shape_the_family_never_takes_is_warned_about_though_each_coordinate_is_near(model):
+    # alternate top hinges 50 mm up and down: every coordinate within the family's spread (the RMS
+    # distance is small), but the network is about 12 mm wrong there; the shape distance sees it
+    top = PAPER.top_points_mm.clone()
+    top[::2, 2] += 50.0
+    top[1::2, 2] -= 50.0
+    alternating = GSPGeometry(PAPER.base_points_mm, top)
+    assert float(model.family_distance(alternating)) < FAMILY_DISTANCE_LIMIT
+    assert float(model.family_shape_distance(alternating)) > FAMILY_SHAPE_LIMIT
+    with pytest.warns(OffFamilyWarning, match="shape distance"):
+        model.predict(alternating.home_leg_lengths_mm[None].double(), alternating)
+
+
+def test_a_model_that_does_not_name_its_regimes_has_no_shape_distance(model, monkeypatch):
+    monkeypatch.setattr(model, "pretrained_info", {}, raising=False)
+    assert torch.isnan(model.family_shape_distance(PAPER))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", OffFamilyWarning)
+        model.predict(PAPER.home_leg_lengths_mm[None].double(), PAPER)

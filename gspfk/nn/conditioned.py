@@ -47,6 +47,7 @@ from .resmlp import ResidualBlock
 
 __all__ = [
     "FAMILY_DISTANCE_LIMIT",
+    "FAMILY_SHAPE_LIMIT",
     "AnyPlatformGCTFKP",
     "AnyPlatformMLP",
     "AnyPlatformResMLP",
@@ -63,6 +64,18 @@ FLAT_FEATURES = 48
 #: (seed 11): at most 0.93 (calibration) and 2.02 (design); on the platforms where it is tens of mm
 #: wrong: 3.4 (0.3x height), 6.7 (non-planar hinges), 19 (3x radius), 71 (Dietmaier's).
 FAMILY_DISTANCE_LIMIT = 2.5
+#: A platform is also off the family when its *shape* is one the family never takes, however close
+#: each coordinate stays: the Mahalanobis distance of its standardised home features from the
+#: family's, per feature (:meth:`ConditionedRegressor.family_shape_distance`). Measured with the
+#: shipped ``any-platform`` on 300 fresh platforms of each regime (seed 12): at most 0.92 (calibration)
+#: and 1.67 (design); a top whose hinges alternate +-50 mm in height, where the network is 12 mm
+#: wrong (Euclidean median, 300 poses, seed 63) and ``family_distance`` says 0.35: 7.5 (3.8 at +-25 mm).
+FAMILY_SHAPE_LIMIT = 3.0
+#: The family's reference sample for the shape distance: platforms per training regime, their seed,
+#: and the ridge added to the covariance (in standardised units; directions the family never moves
+#: in then count 1/sqrt(ridge) a unit).
+SHAPE_SAMPLE, SHAPE_SEED, SHAPE_RIDGE = 300, 11, 1e-3
+_SHAPE_REFERENCES: dict = {}
 
 
 class OffFamilyWarning(UserWarning):
@@ -188,22 +201,64 @@ class ConditionedRegressor(PoseRegressor):
         ``(..., 12, 3)`` (returns ``(...)``). Above :data:`FAMILY_DISTANCE_LIMIT` the predictions
         cannot be trusted: :meth:`predict` warns (:class:`OffFamilyWarning`), and only the hybrid,
         ``gspfk.forward_kinematics(geom, legs, init=model)``, which is exact or flagged, can be."""
+        z, lead = self._home_z(geometry)
+        return z.pow(2).mean(1).sqrt().reshape(lead)
+
+    def family_shape_distance(self, geometry) -> torch.Tensor:
+        """How unlike the family's shapes platforms are: the Mahalanobis distance of their
+        standardised home features from those of the family's reference sample (``SHAPE_SAMPLE``
+        platforms of each regime the model was trained on, ``model.pretrained_info``), per feature.
+        It sees what :meth:`family_distance` misses: coordinates each within the family's spread but
+        moved together in a way it never moves them (alternate top hinges raised and lowered).
+
+        ``geometry`` as :meth:`family_distance`. NaN where the model does not name its regimes (a
+        model that was not trained on :func:`gspfk.platforms.family.sample_platforms` around the
+        paper's platform). Above :data:`FAMILY_SHAPE_LIMIT`, :meth:`predict` warns."""
+        z, lead = self._home_z(geometry)
+        regimes = ((getattr(self, "pretrained_info", None) or {}).get("platform_splits") or {}).get("regimes")
+        if not regimes:
+            return torch.full(lead, math.nan, dtype=torch.float64)
+        mu, precision = self._shape_reference(tuple(regimes))
+        d = z - mu
+        return ((d @ precision) * d).mean(1).sqrt().reshape(lead)
+
+    def _home_z(self, geometry) -> tuple[torch.Tensor, tuple]:
+        """``(P, F)`` standardised features of each platform's home pose, and the leading shape."""
         lead = () if isinstance(geometry, GSPGeometry) else tuple(geometry.shape[:-2])
-        pts = hinge_points_of(geometry, lead).reshape(-1, 12, 3)
+        pts = hinge_points_of(geometry, lead).reshape(-1, 12, 3).double()
         home = torch.linalg.norm(pts[:, 6:] - pts[:, :6], dim=-1)
-        f = self.features(home, pts)
-        z = (f - self.feature_shift.double()) / self.feature_scale.double()
-        return z.pow(2).flatten(1).mean(1).sqrt().reshape(lead)
+        z = (self.features(home, pts).double() - self.feature_shift.double()) / self.feature_scale.double()
+        return z.flatten(1), lead
+
+    def _shape_reference(self, regimes: tuple) -> tuple[torch.Tensor, torch.Tensor]:
+        # (made once per regimes and scaling, for the process: the sample takes about a second)
+        from ..platforms.family import sample_platforms
+
+        key = (regimes, self.feature_shift.double().numpy().tobytes(), self.feature_scale.double().numpy().tobytes())
+        if key not in _SHAPE_REFERENCES:
+            gen = torch.Generator().manual_seed(SHAPE_SEED)
+            geoms = [g for r in regimes for g in sample_platforms(SHAPE_SAMPLE, r, generator=gen).platforms]
+            pts = torch.stack([torch.cat([g.base_points_mm, g.top_points_mm]) for g in geoms])
+            z, _ = self._home_z(pts)
+            cov = torch.cov(z.T)
+            _SHAPE_REFERENCES[key] = (
+                z.mean(0),
+                torch.linalg.inv(cov + SHAPE_RIDGE * torch.eye(len(cov), dtype=cov.dtype)),
+            )
+        return _SHAPE_REFERENCES[key]
 
     def _warn_off_family(self, pts: torch.Tensor) -> None:
-        d = self.family_distance(pts)
-        far = d > FAMILY_DISTANCE_LIMIT
+        d, shape = self.family_distance(pts), self.family_shape_distance(pts)
+        far = (d > FAMILY_DISTANCE_LIMIT) | (shape > FAMILY_SHAPE_LIMIT)
         if bool(far.any()):
             name = getattr(self, "registry_name", None) or type(self).__name__
             which = "its platform lies" if len(d) == 1 else f"{int(far.sum())} of {len(d)} poses' platforms lie"
+            known = shape[~shape.isnan()]
+            shape_txt = f"; shape distance {float(known.max()):.1f}, limit {FAMILY_SHAPE_LIMIT:g}" if len(known) else ""
             warnings.warn(
                 f"{name}: {which} off the family it was trained on ({float(d.max()):.1f} standard deviations "
-                f"from its mean platform, beyond {FAMILY_DISTANCE_LIMIT:g}): its predictions there cannot be trusted; "
+                f"from its mean platform, limit {FAMILY_DISTANCE_LIMIT:g}{shape_txt}): its predictions there "
+                "cannot be trusted; "
                 "only the hybrid result, gspfk.forward_kinematics(geom, legs, init=model), can",
                 OffFamilyWarning,
                 stacklevel=3,
