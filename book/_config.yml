@@ -26,6 +26,6 @@ sphinx:
     napoleon_use_ivar: true
     # No network at build time, so no intersphinx: external types are left unlinked.
     nitpick_ignore_regex:
-      - [py:class, "(torch|numpy|np|pathlib|os|collections|typing|nn)\\..*"]
+      - [py:class, "(torch|numpy|np|pathlib|os|collections|typing|nn|concurrent)\\..*"]
       - [py:class, "(Module|Path|Tensor|Generator|NamedTuple)"]
       - [py:obj, "(torch|numpy|np)\\..*"]

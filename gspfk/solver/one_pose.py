@@ -52,7 +52,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
         limits: :class:`gspfk.platform.Limits` or ``None``.
 
     Returns:
-        :class:`SinglePoseSolution`, or ``None`` where the batched solver must decide: not
+        :class:`~gspfk.solver.single.SinglePoseSolution`, or ``None`` where the batched solver must decide: not
         converged, far outside the workspace, or a branch that is not certain
         (:mod:`gspfk.solver.branch`), or outside the workspace (its legs may have a pose inside).
     """
