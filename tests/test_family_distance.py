@@ -51,6 +51,8 @@ def test_platforms_of_the_family_are_near_and_give_no_warning(model, regime):
 def test_platforms_off_the_family_are_far_and_warned_about(model, k):
     g = _off_family()[k]
     assert float(model.family_distance(g)) > FAMILY_DISTANCE_LIMIT
+    if k:  # 3x radius, non-planar base, Dietmaier's: unlike the family's shapes too (0.3x height: 2.7)
+        assert float(model.family_shape_distance(g)) > FAMILY_SHAPE_LIMIT
     with pytest.warns(OffFamilyWarning, match="off the family.*only the hybrid"):
         model.predict(g.home_leg_lengths_mm[None].double(), g)
 
