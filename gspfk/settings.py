@@ -47,6 +47,7 @@ __all__ = [
     "pick_threads",
     "machine",
     "max_threads",
+    "usable_cores",
     "numba_disabled",
 ]
 
@@ -173,7 +174,8 @@ def max_threads() -> int:
 BUSY_CORE_SHARE = 0.5
 
 
-def _cores() -> int:
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity; ``os.cpu_count()`` where that is unknown)."""
     try:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -199,7 +201,7 @@ def free_cores(sample_s: float = 0.25) -> int:
     missing; all cores where neither is."""
     import time
 
-    cores = _cores()
+    cores = usable_cores()
     first = _cpu_times()
     if first is not None:
         time.sleep(sample_s)

@@ -11,7 +11,7 @@ def _fake_proc_stat(monkeypatch, busy_cores: float, cores: int = 2):
     """/proc/stat as if other processes kept ``busy_cores`` of ``cores`` busy during the sample."""
     ticks = iter([(0.0, 0.0), (busy_cores * 100.0, cores * 100.0)])
     monkeypatch.setattr(settings, "_cpu_times", lambda: next(ticks))
-    monkeypatch.setattr(settings, "_cores", lambda: cores)
+    monkeypatch.setattr(settings, "usable_cores", lambda: cores)
     monkeypatch.setattr(settings.os, "cpu_count", lambda: cores)
 
 
@@ -26,7 +26,7 @@ def test_free_cores_counts_a_core_busy_from_half_its_time(monkeypatch, busy, cor
 
 def test_without_proc_stat_the_load_average_decides_and_without_both_all_cores(monkeypatch):
     monkeypatch.setattr(settings, "_cpu_times", lambda: None)
-    monkeypatch.setattr(settings, "_cores", lambda: 4)
+    monkeypatch.setattr(settings, "usable_cores", lambda: 4)
     monkeypatch.setattr(settings.os, "getloadavg", lambda: (1.7, 0.0, 0.0))
     assert settings.free_cores(sample_s=0.0) == 2
 

@@ -26,13 +26,12 @@ import contextvars
 import functools
 import importlib.util
 import math
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
 
-from ..settings import numba_disabled
+from ..settings import numba_disabled, usable_cores
 from .first_call import announced
 
 __all__ = [
@@ -286,12 +285,8 @@ class workers_for:
         _WORKERS.reset(self.token)
 
 
-@functools.cache
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
+#: (cached: kernel_workers runs on every batched call, and the affinity is a system call)
+_cores = functools.cache(usable_cores)
 
 
 @functools.cache

@@ -202,7 +202,7 @@ class ConditionedRegressor(PoseRegressor):
         cannot be trusted: :meth:`predict` warns (:class:`OffFamilyWarning`), and only the hybrid,
         ``gspfk.forward_kinematics(geom, legs, init=model)``, which is exact or flagged, can be."""
         z, lead = self._home_z(geometry)
-        return z.pow(2).mean(1).sqrt().reshape(lead)
+        return self._rms(z).reshape(lead)
 
     def family_shape_distance(self, geometry) -> torch.Tensor:
         """How unlike the family's shapes platforms are: the Mahalanobis distance of their
@@ -215,12 +215,19 @@ class ConditionedRegressor(PoseRegressor):
         model that was not trained on :func:`gspfk.platforms.family.sample_platforms` around the
         paper's platform). Above :data:`FAMILY_SHAPE_LIMIT`, :meth:`predict` warns."""
         z, lead = self._home_z(geometry)
+        return self._mahalanobis(z).reshape(lead)
+
+    @staticmethod
+    def _rms(z: torch.Tensor) -> torch.Tensor:
+        return z.pow(2).mean(1).sqrt()
+
+    def _mahalanobis(self, z: torch.Tensor) -> torch.Tensor:
         regimes = ((getattr(self, "pretrained_info", None) or {}).get("platform_splits") or {}).get("regimes")
         if not regimes:
-            return torch.full(lead, math.nan, dtype=torch.float64)
+            return torch.full(z.shape[:1], math.nan, dtype=torch.float64)
         mu, precision = self._shape_reference(tuple(regimes))
         d = z - mu
-        return ((d @ precision) * d).mean(1).sqrt().reshape(lead)
+        return ((d @ precision) * d).mean(1).sqrt()
 
     def _home_z(self, geometry) -> tuple[torch.Tensor, tuple]:
         """``(P, F)`` standardised features of each platform's home pose, and the leading shape."""
@@ -248,7 +255,8 @@ class ConditionedRegressor(PoseRegressor):
         return _SHAPE_REFERENCES[key]
 
     def _warn_off_family(self, pts: torch.Tensor) -> None:
-        d, shape = self.family_distance(pts), self.family_shape_distance(pts)
+        z, _ = self._home_z(pts)  # (once for both distances: this runs on every predict)
+        d, shape = self._rms(z), self._mahalanobis(z)
         far = (d > FAMILY_DISTANCE_LIMIT) | (shape > FAMILY_SHAPE_LIMIT)
         if bool(far.any()):
             name = getattr(self, "registry_name", None) or type(self).__name__

@@ -16,7 +16,7 @@ import torch
 
 from ..geometry import GSPGeometry
 from ..newton import kernel as newton_kernel
-from ..workspace import WorkspaceBox
+from ..workspace import WorkspaceBox, pose_coordinates
 from . import branch
 from .single import SinglePoseSolution, SinglePoseSolver, _feasible, _legs_array
 
@@ -75,7 +75,8 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
         return None
     sol.in_workspace = _feasible(geom, limits, sol.position_mm, sol.rotation)
     if box is not None:
-        if not branch.grown_box(box).contains_one(sol.position_mm, sol.rotation):
+        coordinates = pose_coordinates(sol.position_mm, sol.rotation)  # (once, for both boxes)
+        if not branch.grown_box(box).contains_coordinates(coordinates):
             return None
         if math.isnan(det):  # no step taken
             det = _per_geometry(geom, "numpy", lambda: SinglePoseSolver(geom, box=None)).scaled_abs_det(
@@ -86,7 +87,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
         threshold = _per_geometry(geom, ("branch", box), lambda: branch.branch_survey(geom, box).det_threshold)
         if not det >= threshold:
             return None
-        sol.in_box = box.contains_one(sol.position_mm, sol.rotation)
+        sol.in_box = box.contains_coordinates(coordinates)
         sol.in_workspace = sol.in_box and sol.in_workspace
         if not sol.in_workspace:  # (the batched policy asks whether the legs have a pose inside)
             return None

@@ -94,12 +94,6 @@ except (ImportError, AttributeError):  # pragma: no cover - a NumPy without it
     _det = np.linalg.det
 
 
-def _det3(R: np.ndarray) -> float:
-    """The determinant of a ``(3, 3)`` array, written out (``np.linalg.det`` costs microseconds)."""
-    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
-    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-
-
 def scalar_tol(tol_mm):
     """``tol_mm`` as a float where it is a 0-d floating tensor (``torch.tensor(1e-4)``); else as given."""
     if isinstance(tol_mm, torch.Tensor) and tol_mm.dim() == 0 and tol_mm.is_floating_point():
@@ -193,7 +187,7 @@ class SinglePoseSolver:
         err = np.abs(R.T @ R - np.eye(3)).max()
         if err > rot_tol:
             raise ValueError(f"rotation must be orthonormal (max |R^T R - I| <= {rot_tol:.1e}), found {err:.3g}")
-        if _det3(R) <= 0:
+        if _det(R) <= 0:
             raise ValueError("rotation must have det +1; a reflection would give a mirrored pose")
         return x, R
 
@@ -231,16 +225,15 @@ class SinglePoseSolver:
             )
         L = _legs_array(leg_lengths_mm)
         x, R = self._check_start(position_mm, rotation)
-        tol, cap = (
-            self.tol_mm if tol_mm is None else scalar_tol(tol_mm),
-            self.max_iter if max_iter is None else max_iter,
-        )
+        tol = self.tol_mm if tol_mm is None else scalar_tol(tol_mm)
+        cap = self.max_iter if max_iter is None else max_iter
         _check_settings(tol, cap, minimum=1)  # (as the constructor: a solve takes at least one step)
         home = position_mm is None and rotation is None
         if newton_kernel.enabled():  # the compiled loop: the same iterates, without NumPy's per-call cost
-            kg = self._kernel_geometry = self._kernel_geometry or newton_kernel.KernelGeometry(self._geometry)
+            if self._kernel_geometry is None:
+                self._kernel_geometry = newton_kernel.KernelGeometry(self._geometry)
             kw = dict(tol_mm=float(tol), max_iter=int(cap), det_min=self.det_min, damping=self.damping)
-            err, iterations, det = newton_kernel.solve_one(kg, L, x, R, **kw)
+            err, iterations, det = newton_kernel.solve_one(self._kernel_geometry, L, x, R, **kw)
             sol = SinglePoseSolution(x, R, err < tol, iterations, err)
         else:
             sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
