@@ -14,6 +14,14 @@ poses (seed 2024). The variants, each one change from the one before:
 * ``+muon``: Muon on the hidden matrices (:class:`gspfk.learning.optim.MuonWithAdamW`);
 * ``+rotation-weight-3``: the rotation term of the loss weighted 3x (the shipped recipe).
 
+Then three alternatives to the last, each one change from ``+rotation-weight-3``, that buy more
+poses a second: on a 2-core CPU Muon's Newton-Schulz iterations on the six hidden matrices cost
+about what a 1024-pose forward and backward pass costs, once a step whatever the batch:
+
+* ``+batch-2048``: batch 2048, the peak rate scaled by sqrt(2) (2.8e-3);
+* ``+batch-4096``: batch 4096, peak rate 4e-3;
+* ``+width-128x4``: 128 wide, 4 blocks (0.27M parameters, about half the cost of a pose).
+
 Writes ``benchmarks/results/strong.json``. A short budget says which change helps at that budget;
 ``python -m tools.make_pretrained resmlp`` is the full 15-minute run.
 """
@@ -34,6 +42,15 @@ VARIANTS = {
     "+raw-loss": dict(optimizer="adamw", model_kwargs={"rotation_loss": "raw"}),
     "+muon": dict(optimizer="muon", model_kwargs={"rotation_loss": "raw"}),
     "+rotation-weight-3": dict(optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0}),
+    "+batch-2048": dict(
+        optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0}, batch_size=2048, lr=2.8e-3
+    ),
+    "+batch-4096": dict(
+        optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0}, batch_size=4096, lr=4e-3
+    ),
+    "+width-128x4": dict(
+        optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0, "width": 128, "blocks": 4}
+    ),
 }
 
 
@@ -45,17 +62,19 @@ def main(argv=None) -> None:
     ap.add_argument("--n-total", type=int, default=500_000, help="poses generated (80% train)")
     ap.add_argument("--width", type=int, default=192)
     ap.add_argument("--blocks", type=int, default=3)
+    ap.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="a subset to run")
     add_output_argument(ap, "strong")
     a = ap.parse_args(argv)
     if not a.minutes > 0:
         ap.error("--minutes must be positive")
     runs = {}
     with tempfile.TemporaryDirectory() as cache:  # (the 500k poses are made once, then cached)
-        for name, parts in VARIANTS.items():
+        for name in a.variants:
+            parts = VARIANTS[name]
             size = {"width": a.width, "blocks": a.blocks}
             base = TrainConfig.preset(
                 "laptop", model="resmlp", seed=a.seed, n_eval=0, n_total=a.n_total, optimizer=parts["optimizer"],
-                model_kwargs={**size, **parts["model_kwargs"]},
+                model_kwargs={**size, **parts["model_kwargs"]}, batch_size=parts.get("batch_size"), lr=parts.get("lr"),
             )  # fmt: skip
             # two epochs, the second timed: a first epoch pays one-off costs (the first variant's
             # took 12 s where its later epochs took 7.5, and got 1.9 of its 3 minutes)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks import bench_strong
 from gspfk.paper import TABLE4
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,7 +33,7 @@ def test_bench_strong(tmp_path):
         "bench_strong", tmp_path, "--minutes", "0.01", "--n-total", "3000", "--width", "16", "--blocks", "1",
         "--n-test", "200",
     )  # fmt: skip
-    assert set(res["runs"]) == {"adamw", "+raw-loss", "+muon", "+rotation-weight-3"}
+    assert list(res["runs"]) == list(bench_strong.VARIANTS) and "+batch-4096" in res["runs"]
     for run in res["runs"].values():
         assert run["epochs"] >= 1 and run["metrics"]["n"] == 200
     assert "+muon" in text
