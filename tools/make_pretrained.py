@@ -76,6 +76,19 @@ RECIPES = {
 #: recipes measured but not shipped: the same command trains and evaluates them and writes
 #: ``benchmarks/results/trial_NAME.json`` and the log, never package weights.
 TRIALS = {
+    # issue 32: the strong model in <= 15 minutes on the 2-core AMD EPYC VM, where the shipped
+    # recipe's epoch takes 15.3 s (9.2 s on the Intel VM that trained it: 92 epochs no longer fit).
+    # bench_strong's winner at 3 minutes there: 128 wide, 4 blocks (0.055 mm against 0.087 for 192 x 3).
+    # 74 epochs of ~11.5 s.
+    "resmlp-15min": (
+        "laptop",
+        dict(
+            model="resmlp",
+            model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0, "width": 128, "blocks": 4},
+            optimizer="muon",
+            epochs=74,
+        ),
+    ),
     # gct-fkp's recipe with 4 epochs of 125k poses: run 2 of the three full runs (README, "Shipped
     # weights"), which missed the Table 3 row (0.505 mm, 81.0% < 1 mm) in 16.2 minutes.
     "gct-fkp-15min": (
