@@ -197,13 +197,21 @@ def test_a_saved_conditioned_model_reloads_and_best_stays_a_one_platform_model(t
     assert not getattr(gspfk.load_pretrained("best"), "needs_geometry", False)
 
 
-@pytest.mark.skipif("any-platform" not in gspfk.learning.weights.PRETRAINED, reason="any-platform weights not shipped")
-def test_the_shipped_any_platform_model_reloads_and_keeps_its_recorded_accuracy_on_fresh_platforms():
-    info = gspfk.learning.weights.PRETRAINED["any-platform"]
-    model = gspfk.load_pretrained("any-platform")
+CONDITIONED_SHIPPED = sorted(k for k, v in gspfk.learning.weights.PRETRAINED.items() if v.get("conditioned"))
+
+
+@pytest.mark.skipif(not CONDITIONED_SHIPPED, reason="no conditioned weights shipped")
+@pytest.mark.parametrize("name", CONDITIONED_SHIPPED)
+def test_the_shipped_any_platform_models_reload_and_keep_their_recorded_accuracy_on_fresh_platforms(name):
+    info = gspfk.learning.weights.PRETRAINED[name]
+    model = gspfk.load_pretrained(name)
     assert info["conditioned"] is True and model.needs_geometry and model.registry_name == info["model"]
     assert info["history"][-1]["step"] == info["steps"] and info["train_wall_s"] > 0
+    regimes = info["platform_splits"]["regimes"]
+    assert set(info["platform_metrics"]) == set(regimes)
     for regime, seed in (("calibration", 91), ("design", 92)):
+        if regime not in regimes:  # (a specialist: its own regime only)
+            continue
         # fresh platforms and poses (seeds the splits never use), 8 platforms x 100 poses
         plats = sample_platforms(8, regime, generator=torch.Generator().manual_seed(seed)).platforms
         ds = gspfk.platforms.make_platform_dataset(plats, 100, seed=seed)

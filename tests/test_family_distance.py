@@ -8,6 +8,7 @@ import pytest
 import torch
 
 import gspfk
+import gspfk.learning.weights
 from gspfk.geometry import GSPGeometry
 from gspfk.nn.conditioned import FAMILY_DISTANCE_LIMIT, FAMILY_SHAPE_LIMIT, OffFamilyWarning
 from gspfk.platforms import dietmaier_1998, sample_platforms
@@ -105,3 +106,22 @@ def test_a_model_that_does_not_name_its_regimes_has_no_shape_distance(model, mon
     with warnings.catch_warnings():
         warnings.simplefilter("error", OffFamilyWarning)
         model.predict(PAPER.home_leg_lengths_mm[None].double(), PAPER)
+
+
+@pytest.mark.skipif("any-platform-calibration" not in gspfk.learning.weights.PRETRAINED, reason="not shipped")
+def test_the_calibration_specialist_knows_its_family_is_built_copies_of_the_paper_s_platform():
+    # its inputs are standardised by the calibration spread (2 mm): a design platform (tens of mm
+    # away) lies far off its family, where the general model takes it in
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        spec = gspfk.load_model("any-platform-calibration")
+    gen = torch.Generator().manual_seed(7)
+    built = sample_platforms(20, "calibration", generator=gen).platforms
+    designed = sample_platforms(20, "design", generator=gen).platforms
+    near = torch.stack([spec.family_distance(g) for g in built])
+    far = torch.stack([spec.family_distance(g) for g in designed])
+    assert float(near.max()) < FAMILY_DISTANCE_LIMIT < float(far.min())
+    assert float(torch.stack([spec.family_shape_distance(g) for g in built]).max()) < FAMILY_SHAPE_LIMIT
+    g = designed[0]
+    with pytest.warns(OffFamilyWarning, match="off the family"):
+        spec.predict(g.home_leg_lengths_mm[None].double(), g)

@@ -48,7 +48,8 @@ def test_the_shipped_weights_carry_their_training_curves():
         h = info["history"]
         if info.get("conditioned"):  # trained by steps (gspfk.learning.train_platforms): a row per eval_every steps
             assert h[-1]["step"] == info["steps"], name
-            keys = {"wall_s", "calibration_trans_median_mm", "design_rot_median_deg"}  # per regime, unseen platforms
+            regimes = info["platform_splits"]["regimes"]  # (a specialist has one)
+            keys = {"wall_s"} | {f"{r}_{k}" for r in regimes for k in ("trans_median_mm", "rot_median_deg")}
         else:
             assert len(h) == info["epochs"], name
             keys = {"wall_s", "trans_median_mm", "rot_median_deg"}

@@ -2,6 +2,7 @@
 
     python -m tools.make_any_platform [--steps 12000] [--threads 1] [--runs runs]
     python -m tools.make_any_platform --from-study mlp-any-s0   # ship a finished run of the study
+    python -m tools.make_any_platform --specialist calibration --steps 20000 --platforms 8000 --threads 2
 
 The run is ``resmlp-any`` (:mod:`gspfk.nn.conditioned`) on the default platform splits
 (:class:`gspfk.platforms.data.PlatformSplitSpec`: 2,000 calibration and 2,000 design platforms, 64 Table
@@ -14,7 +15,11 @@ nominal platform with the Table 3 protocol (100,000 fresh poses, seed 2024), and
 command, wall time, machine, metrics and the validation curve). The log goes to
 ``benchmarks/results/train_any-platform_metrics.csv``. ``--from-study MODEL-sSEED`` ships a finished
 run of ``benchmarks/bench_platforms.py`` instead (its checkpoint in ``runs/platforms``), with the
-same evaluation.
+same evaluation. ``--specialist REGIME`` trains the same network on that regime's platforms alone
+(issue 32: in the mixed set the hinge coordinates are standardised by the design spread, tens of mm,
+which leaves a built copy's 2 mm errors a signal of a few hundredths; alone, they are standardised
+by their own spread) and ships it as ``any-platform-REGIME``, evaluated on the same unseen test
+platforms of that regime as the general model.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from gspfk.learning.weights import PRETRAINED_DIR, save_pretrained
 from gspfk.nn import build_model
 from gspfk.paper import TABLE3_HEADER, TEST_SEED, format_table3_row, table3_row
 from gspfk.platforms.data import load_or_make_platform_splits
+from gspfk.platforms.family import REGIMES
 
 NAME = "any-platform"
 
@@ -45,7 +51,15 @@ def main(argv=None) -> None:
     ap.add_argument("--n-test", type=int, default=100_000, help="nominal-platform Table 3 poses")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--from-study", default=None, help="MODEL-sSEED: ship that finished run of bench_platforms")
+    ap.add_argument("--specialist", choices=sorted(REGIMES), default=None, help="train on this regime alone")
+    ap.add_argument("--platforms", type=int, default=None, help="training platforms a regime (default 2,000)")
     a = ap.parse_args(argv)
+    if a.from_study and (a.specialist or a.platforms is not None):
+        ap.error("--from-study ships a run of the study; --specialist trains a new one: choose one")
+    name = NAME if a.specialist is None else f"{NAME}-{a.specialist}"
+    data = {} if a.specialist is None else {"regimes": [a.specialist]}
+    if a.platforms is not None:  # (the validation and test platforms do not depend on it)
+        data["n_platforms"] = a.platforms
     if a.from_study:
         (run,) = sorted(Path(a.runs, "platforms").glob(f"{a.from_study}-*"))
         ckpt = read_checkpoint(run / "checkpoint.pt")
@@ -58,11 +72,15 @@ def main(argv=None) -> None:
         history = ckpt["history"]
         command = f"python -m benchmarks.bench_platforms; python -m tools.make_any_platform --from-study {a.from_study}"
     else:
-        config = PlatformTrainConfig(model="resmlp-any", steps=a.steps, **{**RECIPE, "eval_every": 500})
-        run = Path(a.runs) / NAME
+        config = PlatformTrainConfig(model="resmlp-any", steps=a.steps, data=data, **{**RECIPE, "eval_every": 500})
+        run = Path(a.runs) / name
         result = train_platforms(config, run, progress=not a.quiet, threads=a.threads)
         model, history = result.model, result.history
         command = f"python -m tools.make_any_platform --steps {a.steps} --threads {a.threads}"
+        if a.specialist:
+            command += f" --specialist {a.specialist}"
+        if a.platforms is not None:
+            command += f" --platforms {a.platforms}"
     splits = load_or_make_platform_splits(config.split_spec())
     n_train = len(splits.train.leg_lengths_mm)
     meta = {
@@ -80,11 +98,11 @@ def main(argv=None) -> None:
         "platform_splits": config.split_spec().as_dict(),
         "history": history,
     }
-    path = save_pretrained(model.to(torch.float32), PRETRAINED_DIR / NAME, name=config.model, meta=meta)
-    shutil.copyfile(run / "metrics.csv", RESULTS / f"train_{NAME}_metrics.csv")
+    path = save_pretrained(model.to(torch.float32), PRETRAINED_DIR / name, name=config.model, meta=meta)
+    shutil.copyfile(run / "metrics.csv", RESULTS / f"train_{name}_metrics.csv")
     print(f"{path} ({path.stat().st_size / 1e6:.2f} MB), trained in {meta['train_wall_s'] / 60:.1f} min")
     print(TABLE3_HEADER)
-    print(format_table3_row(NAME + " (nominal)", meta["metrics"]))
+    print(format_table3_row(name + " (nominal)", meta["metrics"]))
     for regime, m in meta["platform_metrics"].items():
         print(f"{regime}: {m['trans_median_mm']:.4f} mm, {m['rot_median_deg']:.4f} deg medians; hybrid",
               meta["platform_hybrid"][regime])  # fmt: skip
