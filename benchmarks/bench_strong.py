@@ -37,20 +37,15 @@ from gspfk.paper import TEST_SEED, table3_row
 
 from ._common import add_output_argument, emit, machine
 
+_SHIPPED = dict(optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0})
 VARIANTS = {
     "adamw": dict(optimizer="adamw", model_kwargs={}),
     "+raw-loss": dict(optimizer="adamw", model_kwargs={"rotation_loss": "raw"}),
     "+muon": dict(optimizer="muon", model_kwargs={"rotation_loss": "raw"}),
-    "+rotation-weight-3": dict(optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0}),
-    "+batch-2048": dict(
-        optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0}, batch_size=2048, lr=2.8e-3
-    ),
-    "+batch-4096": dict(
-        optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0}, batch_size=4096, lr=4e-3
-    ),
-    "+width-128x4": dict(
-        optimizer="muon", model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0, "width": 128, "blocks": 4}
-    ),
+    "+rotation-weight-3": _SHIPPED,
+    "+batch-2048": {**_SHIPPED, "batch_size": 2048, "lr": 2.8e-3},
+    "+batch-4096": {**_SHIPPED, "batch_size": 4096, "lr": 4e-3},
+    "+width-128x4": {**_SHIPPED, "model_kwargs": {**_SHIPPED["model_kwargs"], "width": 128, "blocks": 4}},
 }
 
 

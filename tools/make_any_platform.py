@@ -2,7 +2,7 @@
 
     python -m tools.make_any_platform [--steps 12000] [--threads 1] [--runs runs]
     python -m tools.make_any_platform --from-study mlp-any-s0   # ship a finished run of the study
-    python -m tools.make_any_platform --specialist calibration --steps 20000 --platforms 8000 --threads 2
+    python -m tools.make_any_platform --specialist calibration --steps 36000 --platforms 8000 --threads 2
 
 The run is ``resmlp-any`` (:mod:`gspfk.nn.conditioned`) on the default platform splits
 (:class:`gspfk.platforms.data.PlatformSplitSpec`: 2,000 calibration and 2,000 design platforms, 64 Table

@@ -82,12 +82,11 @@ TRIALS = {
     # 74 epochs of ~11.5 s.
     "resmlp-15min": (
         "laptop",
-        dict(
-            model="resmlp",
-            model_kwargs={"rotation_loss": "raw", "rotation_weight": 3.0, "width": 128, "blocks": 4},
-            optimizer="muon",
-            epochs=74,
-        ),
+        {
+            **RECIPES["resmlp"][1],
+            "model_kwargs": {**RECIPES["resmlp"][1]["model_kwargs"], "width": 128, "blocks": 4},
+            "epochs": 74,
+        },
     ),
     # gct-fkp's recipe with 4 epochs of 125k poses: run 2 of the three full runs (README, "Shipped
     # weights"), which missed the Table 3 row (0.505 mm, 81.0% < 1 mm) in 16.2 minutes.
