@@ -282,17 +282,23 @@ def _solve_one_pose(geom, leg_lengths_mm, init, *, box, limits, **solver) -> FKS
     if s is None:
         return None
     dt = leg_lengths_mm.dtype
-    # scalar_tensor / from_numpy: cheaper than torch.tensor (this path is all overhead)
+    # one small tensor's views for the four flags, from_numpy and scalar_tensor: cheaper than
+    # torch.tensor (this path is all overhead)
+    converged, ambiguous, in_workspace, second_tries = _ONE_POSE_FLAGS[bool(s.in_workspace)].clone().unbind()
     return FKSolution(
         position_mm=torch.from_numpy(s.position_mm).to(dt),
         rotation=torch.from_numpy(s.rotation).to(dt),
-        converged=torch.scalar_tensor(True, dtype=torch.bool),
+        converged=converged,
         iterations=torch.scalar_tensor(s.iterations, dtype=torch.long),
         residual_mm=torch.scalar_tensor(s.residual_mm, dtype=dt),
-        ambiguous=torch.scalar_tensor(False, dtype=torch.bool),
-        in_workspace=torch.scalar_tensor(bool(s.in_workspace), dtype=torch.bool),
-        second_tries=torch.scalar_tensor(False, dtype=torch.bool),
+        ambiguous=ambiguous,
+        in_workspace=in_workspace,
+        second_tries=second_tries,
     )
+
+
+#: (converged, ambiguous, in_workspace, second_tries) of a one-pose answer, by its in_workspace
+_ONE_POSE_FLAGS = (torch.tensor([True, False, False, False]), torch.tensor([True, False, True, False]))
 
 
 def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box, limits, needs_grad,

@@ -9,13 +9,16 @@ rebuilt when its tensors change in place.
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 
+import numpy as np
 import torch
 
 from ..geometry import GSPGeometry
 from ..newton import kernel as newton_kernel
+from ..newton import lean
 from ..workspace import WorkspaceBox, pose_coordinates
 from . import branch
 from .single import SinglePoseSolution, SinglePoseSolver, _feasible, _legs_array
@@ -56,10 +59,14 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
         converged, far outside the workspace, or a branch that is not certain
         (:mod:`gspfk.solver.branch`), or outside the workspace (its legs may have a pose inside).
     """
+    rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else 100 * 2.0**-23  # (as_rotation_matrix: 100 eps)
+    if newton_kernel.enabled() and limits is None:
+        sol = _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min, damping)
+        if sol is not False:
+            return sol
     legs = _legs_array(leg_lengths_mm)
     x_np = x0.detach().double().numpy() if x0 is not None else None
     R_np = R0.detach().double().numpy() if R0 is not None else None
-    rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else 100 * 2.0**-23  # (as_rotation_matrix: 100 eps)
     if newton_kernel.enabled():
         x_np, R_np = SinglePoseSolver._check_start(x_np, R_np, rot_tol)  # (copies: the kernel writes into them)
         kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
@@ -92,3 +99,43 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
         if not sol.in_workspace:  # (the batched policy asks whether the legs have a pose inside)
             return None
     return sol
+
+
+def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min, damping):
+    """:func:`solve_one_pose` in one compiled call (:mod:`gspfk.newton.lean`): its answer, ``None``
+    (the batched solver decides), or ``False`` for input the kernel refuses (the NumPy checks of
+    the full path then raise the error that names it)."""
+    legs = leg_lengths_mm.detach()
+    legs = (legs if legs.dtype == torch.float64 else legs.double()).numpy()
+    if x0 is None:
+        x, R = np.zeros(3), _EYE.copy()
+    else:  # (copies: the kernel writes the answer into them)
+        x, R = (t.detach().to(torch.float64, copy=True).contiguous().numpy() for t in (x0, R0))
+    # [kernel geometry, branch threshold (on first use)], one cache entry per geometry and box
+    entry = _per_geometry(geom, ("lean", box), lambda: [newton_kernel.KernelGeometry(geom), None])
+    settings = np.array([tol_mm, max_iter, det_min, damping], dtype=np.float64)
+    code, err, iterations, det = lean.solve_lean(entry[0], np.ascontiguousarray(legs), x, R, settings, _edges(box),
+                                                 check_start=x0 is not None, rot_tol=rot_tol)  # fmt: skip
+    if code == lean.BAD_INPUT:
+        return False
+    if not code & lean.CONVERGED:
+        return None
+    sol = SinglePoseSolution(x, R, True, iterations, err)
+    if box is None:
+        return sol
+    # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path decides
+    # every pose whose branch is not certain, and every answer outside the workspace
+    if entry[1] is None:
+        entry[1] = branch.branch_survey(geom, box).det_threshold
+    if not (code & lean.NEAR and code & lean.IN_BOX and det >= entry[1]):
+        return None
+    sol.in_box = True
+    return sol
+
+
+_EYE = np.eye(3)
+
+
+@functools.lru_cache(maxsize=64)
+def _edges(box: WorkspaceBox | None) -> np.ndarray:
+    return lean.box_edges(box, None if box is None else branch.grown_box(box))

@@ -5,7 +5,9 @@ for a single pose; :class:`SinglePoseSolver` runs the same algorithm (analytic J
 update ``R <- exp([dw]x) R``, the same damped step where the column-scaled ``|det J|`` is below
 ``det_min``, the same stopping test on the max leg residual) on 3- and 6-vectors, for control loops:
 through the compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, its NumPy loop elsewhere
-(costs: ``python -m benchmarks.bench_fk``). Its result carries the ambiguity flag and the box test
+(costs: ``python -m benchmarks.bench_fk``). With its default settings, float64 NumPy legs (and
+start) and no stroke or joint limits, a solve is one compiled call (:mod:`gspfk.newton.lean`:
+the checks, Newton, the box tests and ``|det J|``), the lean path for a controller loop. Its result carries the ambiguity flag and the box test
 of :mod:`gspfk.solver.policy`, like ``FKSolution``; no autograd (the torch solver has gradients).
 
 :mod:`gspfk.solver.one_pose` is ``forward_kinematics``' shortcut for one pose, on the same loops.
@@ -22,6 +24,7 @@ import torch
 
 from ..geometry import GSPGeometry
 from ..newton import kernel as newton_kernel
+from ..newton import lean
 from ..newton.kernel import so3_exp_entries
 from ..platform import as_geometry, limit_margins
 from ..workspace import TABLE1_BOX, WorkspaceBox, pose_coordinates
@@ -172,7 +175,8 @@ class SinglePoseSolver:
         # a geometry singular at home has no inverse there: its first step is the damped one
         self.home_jacobian_inv = np.linalg.inv(self.home_jacobian) if self.home_det > self.det_min else None
         self.last_jacobian: np.ndarray | None = None  # (the NumPy loop's last J; None after a kernel solve)
-        self._kernel_geometry = self._branch = None  # the kernel's geometry, (grown box, det threshold): on first use
+        # on first use: the kernel's geometry, (grown box, det threshold), the lean path's box edges and settings
+        self._kernel_geometry = self._branch = self._edges = self._settings = None
 
     @staticmethod
     def _check_start(position_mm, rotation, rot_tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -223,6 +227,10 @@ class SinglePoseSolver:
                 "leg_lengths_mm requires grad, but SinglePoseSolver solves in float64 NumPy and carries no "
                 "gradient: use gspfk.forward_kinematics for derivatives, or pass leg_lengths_mm.detach()"
             )
+        if tol_mm is None and max_iter is None and self.limits is None and newton_kernel.enabled():
+            sol = self._solve_lean(leg_lengths_mm, position_mm, rotation)
+            if sol is not None:
+                return sol
         L = _legs_array(leg_lengths_mm)
         x, R = self._check_start(position_mm, rotation)
         tol = self.tol_mm if tol_mm is None else scalar_tol(tol_mm)
@@ -230,10 +238,8 @@ class SinglePoseSolver:
         _check_settings(tol, cap, minimum=1)  # (as the constructor: a solve takes at least one step)
         home = position_mm is None and rotation is None
         if newton_kernel.enabled():  # the compiled loop: the same iterates, without NumPy's per-call cost
-            if self._kernel_geometry is None:
-                self._kernel_geometry = newton_kernel.KernelGeometry(self._geometry)
             kw = dict(tol_mm=float(tol), max_iter=int(cap), det_min=self.det_min, damping=self.damping)
-            err, iterations, det = newton_kernel.solve_one(self._kernel_geometry, L, x, R, **kw)
+            err, iterations, det = newton_kernel.solve_one(self._kernel(), L, x, R, **kw)
             sol = SinglePoseSolution(x, R, err < tol, iterations, err)
         else:
             sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
@@ -247,14 +253,64 @@ class SinglePoseSolver:
             return sol
         if math.isnan(det):  # no step taken
             det = self.scaled_abs_det(sol.position_mm, sol.rotation)
-        if self._branch is None:  # (the geometry is this solver's own copy: its survey never changes)
+        self._settle(L, sol, self._survey()[0].contains_coordinates(coordinates), det)
+        return sol
+
+    def _kernel(self) -> newton_kernel.KernelGeometry:
+        if self._kernel_geometry is None:
+            self._kernel_geometry = newton_kernel.KernelGeometry(self._geometry)
+        return self._kernel_geometry
+
+    def _survey(self) -> tuple:
+        """``(grown box, det threshold)`` of the solver's box, on first use (the geometry is this
+        solver's own copy: its survey never changes)."""
+        if self._branch is None:
             self._branch = (branch.grown_box(self.box), branch.branch_survey(self._geometry, self.box).det_threshold)
-        near = self._branch[0].contains_coordinates(coordinates)
-        if not sol.in_workspace or (near and det < self._branch[1]):
-            self._decide(L, sol)  # (outside the workspace: the workspace mode, where the legs have one)
+        return self._branch
+
+    def _solve_lean(self, legs, position_mm, rotation) -> SinglePoseSolution | None:
+        """The whole solve in one compiled call (:mod:`gspfk.newton.lean`) for float64 NumPy input;
+        ``None`` where the full path must run: other input types, or input the kernel refuses (the
+        full path's checks then raise the error that names it)."""
+        if not (type(legs) is np.ndarray and legs.dtype == np.float64 and legs.shape == (6,)):
+            return None
+        if not (legs.flags.c_contiguous and legs.flags.writeable):  # (one compiled form of the kernel)
+            legs = legs.copy()
+        home = position_mm is None and rotation is None
+        if home:
+            x, R = np.zeros(3), np.eye(3)
+        elif type(position_mm) is np.ndarray and type(rotation) is np.ndarray:
+            # (copies, C-ordered float64: the kernel writes the answer into them)
+            x, R = np.array(position_mm, dtype=np.float64), np.array(rotation, dtype=np.float64, order="C")
+            if x.shape != (3,) or R.shape != (3, 3):
+                return None
+        else:
+            return None
+        if self._edges is None:
+            grown = None if self.box is None else self._survey()[0]
+            self._edges = lean.box_edges(self.box, grown)
+            self._settings = np.array([self.tol_mm, self.max_iter, self.det_min, self.damping])
+        code, err, iterations, det = lean.solve_lean(self._kernel(), legs, x, R, self._settings,
+                                                     self._edges, check_start=not home)  # fmt: skip
+        if code == lean.BAD_INPUT:
+            return None
+        sol = SinglePoseSolution(x, R, bool(code & lean.CONVERGED), iterations, err)
+        if self.box is None:
+            return sol
+        sol.in_box = sol.in_workspace = bool(code & lean.IN_BOX)
+        if sol.converged:
+            self._settle(legs, sol, bool(code & lean.NEAR), det)
+        return sol
+
+    def _settle(self, L, sol: SinglePoseSolution, near: bool, det: float) -> None:
+        """The batched policy's branch decision for a converged answer (in place): the certified
+        modes where its branch is not certain (in or just outside the workspace, ``|det J|`` below
+        the survey's threshold) or where it lies far outside (the workspace mode, where the legs
+        have one); otherwise it keeps its branch, marked outside the workspace where it lies outside."""
+        if not near or det < self._survey()[1]:
+            self._decide(L, sol)
         else:
             sol.ambiguous = det < SINGULAR_DET
-        return sol
 
     def _decide(self, L, sol: SinglePoseSolution) -> None:
         """The certified modes decide a branch that is not certain (in place; as the batched policy)."""
