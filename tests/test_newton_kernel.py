@@ -8,6 +8,7 @@ from _compare import assert_same_converged, assert_same_stops
 
 import gspfk
 from gspfk.newton import kernel as newton_kernel
+from gspfk.newton import workers
 from gspfk.newton.loop import newton_solve
 from gspfk.rotations import euler_to_matrix
 
@@ -66,6 +67,23 @@ def test_kernel_from_anywhere_matches_torch_loop():
     share_f, share_s = (ef < 1e-9).double().mean(), (es < 1e-9).double().mean()
     assert 0.2 < share_f < 0.9 and abs(share_f - share_s) < 0.01
     assert abs(itf.double().mean() - its.double().mean()) < 0.5
+
+
+@pytest.mark.parametrize("start", ["near", "anywhere"])
+def test_the_kernel_levenberg_marquardt_equals_the_torch_loop(start):
+    """method="lm" (the second tries) through the kernel: the torch loop's iterates. LM takes a step
+    only where it lowers the residual, so runs from anywhere stay comparable pose by pose."""
+    legs, x, R = _problem(600, 7, start)
+    (xf, Rf, ef, itf, df), (xs, Rs, es, its, ds) = _both(legs, x, R, method="lm")
+    assert torch.isnan(df).all() and torch.isnan(ds).all()
+    assert_same_converged(ef, es, 1e-9)
+    assert_same_stops(itf, its, ef, es, 1e-9)
+    conv = (ef < 1e-9) & (es < 1e-9)
+    assert conv.float().mean() > (0.99 if start == "near" else 0.2)
+    torch.testing.assert_close(xf[conv], xs[conv], rtol=0, atol=1e-8)
+    torch.testing.assert_close(Rf[conv], Rs[conv], rtol=0, atol=1e-11)
+    if start == "anywhere":  # some runs stall (the damping grows past its cap): the same ones
+        assert (~conv).any() and ((ef >= 1e-9) == (es >= 1e-9)).all()
 
 
 def test_kernel_edge_cases():
@@ -157,7 +175,7 @@ def test_the_kernel_split_over_threads_gives_the_same_bits_as_one_thread():
         one = newton_kernel.newton_solve_kernel(geom, legs, x0, R0, tol_mm=1e-9, max_iter=50)
     for a, b in zip(split, one, strict=True):
         assert torch.equal(a, b)
-    assert newton_kernel._WORKERS.get() is None  # restored
+    assert workers._WORKERS.get() is None  # restored
     # forward_kinematics(threads=1) keeps the kernels on one thread too
     seen = []
     real = newton_kernel.kernel_workers

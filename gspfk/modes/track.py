@@ -43,7 +43,7 @@ import importlib.util
 import numpy as np
 
 from ..newton.first_call import announced
-from ..newton.kernel import kernel_workers, worker_pool
+from ..newton.workers import kernel_workers, worker_pool
 from ..settings import numba_disabled
 
 __all__ = ["AVAILABLE", "STATUS", "track"]
@@ -332,7 +332,7 @@ def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.1, h_min=1e-9, max_steps=2
                resid[lo:hi], ratio[lo:hi])  # fmt: skip
 
     # the compiled loop releases the GIL: batches run in chunks on the Newton kernel's worker threads
-    # (gspfk.newton.kernel.kernel_workers; one thread for a few paths)
+    # (gspfk.newton.workers.kernel_workers; one thread for a few paths)
     workers = kernel_workers(n, PATHS_PER_WORKER) if _enabled() else 1
     if workers <= 1:
         run(0, n)

@@ -6,6 +6,7 @@ solver of the package shares.
   and the one-pose step the NumPy twin uses;
 * :mod:`~gspfk.newton.lean`: one pose in one compiled call (checks, Newton, box tests, ``|det J|``),
   the lean path of ``SinglePoseSolver`` and ``forward_kinematics``' one-pose shortcut;
+* :mod:`~gspfk.newton.workers`: the thread pool the GIL-free kernels run their chunks on;
 * :mod:`~gspfk.newton.first_call`: the one-line notice while a kernel compiles on first use.
 
 It sits in the core, below the ``modes/`` wing (which polishes its homotopy's solutions with it) and

@@ -6,12 +6,12 @@ the same algorithm pose by pose with every 3- and 6-vector in registers or a few
 scratch: the same analytic Jacobian with rotation columns divided by the platform radius, the same
 partial-pivoting LU and ``|det|`` singularity test, the same Levenberg-Marquardt step where
 ``|det| <= det_min``, the same SO(3) update ``R <- exp([dw]x) R`` and stopping rules (below
-``tol_mm``, ``max_iter`` steps, a non-finite or run-off step). Results agree with the torch loop
-to rounding (the tests compare them).
+``tol_mm``, ``max_iter`` steps, a non-finite or run-off step), and the same adaptive
+Levenberg-Marquardt for ``method="lm"`` (the second tries). Results agree with the torch loop to
+rounding (the tests compare them).
 
 Conventions: float64, CPU, column vectors, rotations as ``(3, 3)`` matrices acting on the hinge
-points relative to the pivot. Only ``method="newton"`` is compiled; ``"lm"`` (used for rare second
-tries) stays in torch.
+points relative to the pivot.
 
 numba compiles the kernel on first use (seconds; a one-line notice on stderr says so when it takes
 longer than a second, :mod:`~gspfk.newton.first_call`) and caches the machine code next to this file
@@ -22,20 +22,20 @@ milliseconds. Without numba (``AVAILABLE`` False), or with ``GSPFK_NO_NUMBA=1`` 
 
 from __future__ import annotations
 
-import contextvars
 import functools
 import importlib.util
 import math
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import torch
 
-from ..settings import numba_disabled, usable_cores
+from ..settings import numba_disabled
 from .first_call import announced
+from .workers import MIN_POSES_PER_WORKER, kernel_workers, worker_pool, workers_for
 
 __all__ = [
     "AVAILABLE",
+    "MIN_POSES_PER_WORKER",
     "KernelGeometry",
     "enabled",
     "kernel_workers",
@@ -134,29 +134,26 @@ def _scaled_jacobian(arm, leg, lengths, radius, J):
         J[k, 5] = (ax * uy - ay * ux) / radius
 
 
-def _step(J, res, radius, det_min, damping, A, rhs, step):
-    """The Newton step ``J step = -res`` (the damped least-squares step where ``|det| <= det_min``),
-    unscaled to (mm, rad); zeros where it is not finite. Returns ``(|det J|, finite)``."""
+def _damped(J, res, lam, A, rhs, step):
+    """The damped least-squares step ``(J^T J + lam diag(J^T J) + 1e-12 lam I) step = -J^T res``
+    (the torch loop's ``_lm_step``, Marquardt scaling), in scaled units."""
     for i in range(6):
-        rhs[i] = -res[i]
+        s = 0.0
+        for k in range(6):
+            s -= J[k, i] * res[k]
+        rhs[i] = s
         for j in range(6):
-            A[i, j] = J[i, j]
-    det = _lu_solve6(A, rhs, step)
-    if not det > det_min:
-        # near-singular: one damped least-squares step (J^T J + lam diag(J^T J) + eps I) d = -J^T r
-        for i in range(6):
-            s = 0.0
+            t = 0.0
             for k in range(6):
-                s -= J[k, i] * res[k]
-            rhs[i] = s
-            for j in range(6):
-                t = 0.0
-                for k in range(6):
-                    t += J[k, i] * J[k, j]
-                A[i, j] = t
-        for i in range(6):
-            A[i, i] += damping * A[i, i] + 1e-12 * damping
-        _lu_solve6(A, rhs, step)
+                t += J[k, i] * J[k, j]
+            A[i, j] = t
+    for i in range(6):
+        A[i, i] += lam * A[i, i] + 1e-12 * lam
+    _lu_solve6(A, rhs, step)
+
+
+def _unscaled(step, radius):
+    """The step in (mm, rad); zeros where it is not finite. Returns whether it was finite."""
     ok = True
     for i in range(6):
         if i >= 3:
@@ -166,7 +163,20 @@ def _step(J, res, radius, det_min, damping, A, rhs, step):
     if not ok:
         for i in range(6):
             step[i] = 0.0
-    return det, ok
+    return ok
+
+
+def _step(J, res, radius, det_min, damping, A, rhs, step):
+    """The Newton step ``J step = -res`` (the damped least-squares step where ``|det| <= det_min``),
+    unscaled to (mm, rad); zeros where it is not finite. Returns ``(|det J|, finite)``."""
+    for i in range(6):
+        rhs[i] = -res[i]
+        for j in range(6):
+            A[i, j] = J[i, j]
+    det = _lu_solve6(A, rhs, step)
+    if not det > det_min:
+        _damped(J, res, damping, A, rhs, step)  # near-singular: one damped least-squares step
+    return det, _unscaled(step, radius)
 
 
 def _moved(x, R, step, x_n, R_n):
@@ -187,7 +197,7 @@ def _max_abs_residual(lengths, target, p):
     return err
 
 
-def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_min, damping, diverged,
+def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_min, damping, diverged, lm,
             err_out, iters_out, det_out):  # fmt: skip
     n = target.shape[0]
     arm, leg, lengths = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
@@ -204,15 +214,30 @@ def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_
         err = _max_abs_residual(lengths, target, p)
         it = 0
         last_det = math.nan
+        lam = damping
         while err >= tol and it < max_iter:
             _scaled_jacobian(arm, leg, lengths, radius, J)
-            det, ok = _step(J, res, radius, det_min, damping, A, rhs, step)
+            if lm:  # adaptive Levenberg-Marquardt: every step damped, taken only if it lowers |res|^2
+                _damped(J, res, lam, A, rhs, step)
+                ok = _unscaled(step, radius)
+            else:
+                last_det, ok = _step(J, res, radius, det_min, damping, A, rhs, step)
             _moved(x, R, step, x_n, R_n)
             _legs(arm0, base, pivot, x_n, R_n, arm_n, leg_n, len_n)
             e_new = _max_abs_residual(len_n, target, p)
             it += 1
-            last_det = det
-            accept = ok and math.isfinite(e_new)
+            if lm:
+                ss, ss_new = 0.0, 0.0
+                for k in range(6):
+                    ss += res[k] * res[k]
+                    d = len_n[k] - target[p, k]
+                    ss_new += d * d
+                accept = ok and ss_new < ss
+                lam = max(lam / 10.0, 1e-12) if accept else lam * 10.0
+                stop = lam > 1e12  # (stalled)
+            else:
+                accept = ok and math.isfinite(e_new)
+                stop = not accept or e_new > diverged  # a plain Newton iterate that has run off will not come back
             if accept:
                 x[:] = x_n
                 R[:, :] = R_n
@@ -222,8 +247,8 @@ def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_
                     lengths[k] = len_n[k]
                     res[k] = len_n[k] - target[p, k]
                 err = e_new
-            if not accept or e_new > diverged:
-                break  # a plain Newton iterate that has run off will not come back
+            if stop:
+                break
         x_all[p] = x
         R_all[p] = R
         err_out[p] = err
@@ -245,55 +270,11 @@ def _compiled():
     except RuntimeError:
         cache = False  # compile in every process rather than fail
     opts = dict(cache=cache, nogil=True, error_model="numpy")
-    for name in ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_step", "_moved", "_max_abs_residual"):
+    helpers = ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_damped", "_unscaled", "_step", "_moved",
+               "_max_abs_residual")  # fmt: skip
+    for name in helpers:
         g[name] = numba.njit(**opts)(g[name])
     return announced(numba.njit(**opts)(_kernel), "the Newton kernel of exact FK")
-
-
-#: poses a worker thread gets at least: below ``2 x`` this a batch runs on the calling thread alone
-#: (waking a pool costs tens of microseconds; ``python -m benchmarks.bench_fk``)
-MIN_POSES_PER_WORKER = 1024
-#: the worker threads of a batched kernel call: ``None``, one per core this process may use; set
-#: by ``forward_kinematics(threads=n)`` for its call (:func:`workers_for`)
-_WORKERS: contextvars.ContextVar[int | None] = contextvars.ContextVar("gspfk_kernel_workers", default=None)
-
-
-def kernel_workers(n: int, per_worker: int = MIN_POSES_PER_WORKER) -> int:
-    """Threads for a batch of ``n`` items: at most one per core (or the count a caller set with
-    :func:`workers_for`), and at least ``per_worker`` items each (poses here; the homotopy's paths,
-    ~20x dearer, pass their own). Python threads over a GIL-free kernel do not spin-wait, so a core
-    held by another process slows only its share."""
-    want = _WORKERS.get()
-    if want is None:
-        want = _cores()
-    return max(1, min(want, n // per_worker))
-
-
-class workers_for:
-    """``with workers_for(n):`` batched kernel calls inside use at most ``n`` threads (``None``: one
-    per core). A class, not a generator context manager: the one-pose path enters it on every call."""
-
-    __slots__ = ("n", "token")
-
-    def __init__(self, n: int | None):
-        self.n = n
-
-    def __enter__(self):
-        self.token = _WORKERS.set(self.n)
-
-    def __exit__(self, *exc):
-        _WORKERS.reset(self.token)
-
-
-#: (cached: kernel_workers runs on every batched call, and the affinity is a system call)
-_cores = functools.cache(usable_cores)
-
-
-@functools.cache
-def worker_pool(workers: int) -> ThreadPoolExecutor:
-    """The process's pool of ``workers`` threads for GIL-free kernels (made once per size: starting
-    threads on every call would cost more than a small batch's solve)."""
-    return ThreadPoolExecutor(workers, thread_name_prefix="gspfk-newton")
 
 
 class KernelGeometry:
@@ -325,21 +306,23 @@ def solve_one(kg: KernelGeometry, leg_lengths_mm: np.ndarray, x: np.ndarray, R: 
     out_err, out_it, out_det = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1)
     diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0)
     _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x.reshape(1, 3), R.reshape(1, 3, 3), float(tol_mm),
-                int(max_iter), float(det_min), float(damping), diverged, out_err, out_it, out_det)  # fmt: skip
+                int(max_iter), float(det_min), float(damping), diverged, False, out_err, out_it, out_det)  # fmt: skip
     return float(out_err[0]), int(out_it[0]), float(out_det[0])
 
 
-def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3):
-    """:func:`gspfk.newton.loop.newton_solve` (``method="newton"``, ``return_det=True``) through the kernel.
+def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3, method="newton"):
+    """:func:`gspfk.newton.loop.newton_solve` (``return_det=True``) through the kernel.
 
     Args:
         g: the platform (float64, CPU).
         target: ``(n, 6)`` float64 leg lengths, mm.
         x, R: ``(n, 3)``, ``(n, 3, 3)`` float64 initial poses; not modified.
-        tol_mm, max_iter, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics`.
+        tol_mm, max_iter, det_min, damping, method: as :func:`gspfk.solver.fk.forward_kinematics`
+            (``"lm"``: adaptive Levenberg-Marquardt from ``lam = damping``, as the torch loop).
 
     Returns:
-        ``(x (n, 3), R (n, 3, 3), err_mm (n,), iterations (n,) int64, det (n,))`` torch tensors.
+        ``(x (n, 3), R (n, 3, 3), err_mm (n,), iterations (n,) int64, det (n,))`` torch tensors
+        (``det`` NaN for ``"lm"``).
     """
     if not AVAILABLE:  # pragma: no cover
         raise RuntimeError("numba is not installed")
@@ -354,7 +337,7 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
     det = np.empty(n)
     kernel = _compiled()
 
-    settings = (float(tol_mm), int(max_iter), float(det_min), float(damping), diverged)
+    settings = (float(tol_mm), int(max_iter), float(det_min), float(damping), diverged, method == "lm")
 
     def run(lo, hi):
         kernel(kg.arm0, kg.base, kg.pivot, kg.radius, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], *settings,

@@ -78,7 +78,7 @@ def _lean(arm0, base, pivot, radius, legs, x, R, check_start, rot_tol, settings,
     tol, max_iter, det_min, damping = settings[0], int(settings[1]), settings[2], settings[3]
     err, iters, det = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1)
     _kernel(arm0, base, pivot, radius, legs.reshape((1, 6)), x.reshape((1, 3)), R.reshape((1, 3, 3)), tol, max_iter,
-            det_min, damping, 1e3 * max(longest, 1.0), err, iters, det)  # fmt: skip
+            det_min, damping, 1e3 * max(longest, 1.0), False, err, iters, det)  # fmt: skip
     code = 1 if err[0] < tol else 0
     d = det[0]
     if code and math.isnan(d):  # no step taken: |det J| at the answer itself

@@ -42,21 +42,20 @@ def newton_solve(
             step (NaN where no step was taken or ``method="lm"``).
         kernel: run the compiled kernel of :mod:`gspfk.newton.kernel` (the same algorithm, faster
             than these tensor operations: ``python -m benchmarks.bench_fk``). ``None``: wherever it can, i.e.
-            ``method="newton"`` on float64 CPU tensors with numba present; ``False``: never.
+            on float64 CPU tensors with numba present (either method); ``False``: never.
 
     Returns:
         ``(x, R, err_mm, iterations)`` (and ``det``), flat.
     """
     if (
         kernel is not False
-        and method == "newton"
         and target.dtype == torch.float64
         and target.device.type == "cpu"
         and x.dtype == R.dtype == torch.float64
         and newton_kernel.enabled()
     ):
         out = newton_kernel.newton_solve_kernel(
-            g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping
+            g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping, method=method
         )
         return out if return_det else out[:4]
     n = target.shape[0]

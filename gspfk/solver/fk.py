@@ -63,7 +63,7 @@ SMALL_SOLVE_POSES = 16384
 def _thread_policy(fn):
     """Run ``fn`` on the intra-op threads its ``threads`` keyword asks for: ``None``, one thread up
     to ``SMALL_SOLVE_POSES`` poses and torch's setting above (and the compiled kernels' own worker
-    threads, which do not spin-wait, one per core: :func:`gspfk.newton.kernel.kernel_workers`); an
+    threads, which do not spin-wait, one per core: :func:`gspfk.newton.workers.kernel_workers`); an
     integer >= 1, that many for both. The whole call (checks, solve, box and ambiguity tests) runs
     inside; ``fn`` never sees ``threads``."""
 
@@ -104,14 +104,20 @@ def pick_backend(
       one-pose ``(position (3,), rotation)`` pair: the one-pose shortcut of
       :func:`gspfk.solver.one_pose.solve_one_pose`, through the compiled kernel (``"kernel"``) or, with numba
       absent or off, the NumPy twin (``"numpy"``). A pose it hands back takes the batched path.
-    * Everything else is batched: the compiled kernel for ``method="newton"`` on float64 CPU
-      tensors with numba on, the torch loop (``"torch"``) otherwise. Second tries (Levenberg-
-      Marquardt) and the ambiguity search always run the torch loop.
+    * Everything else is batched: the compiled kernel on float64 CPU tensors with numba on (both
+      methods, and the Levenberg-Marquardt second tries), the torch loop (``"torch"``) otherwise.
     """
     cdtype = leg_lengths_mm.dtype if dtype is None else dtype
     kernel = newton_kernel.enabled()
-    cpu64 = method == "newton" and leg_lengths_mm.device.type == "cpu" and cdtype == torch.float64
-    one = leg_lengths_mm.dim() == 1 and cpu64 and not needs_grad and max_iter >= 1 and _one_pose_start(init)
+    cpu64 = leg_lengths_mm.device.type == "cpu" and cdtype == torch.float64
+    one = (
+        leg_lengths_mm.dim() == 1
+        and cpu64
+        and method == "newton"
+        and not needs_grad
+        and max_iter >= 1
+        and _one_pose_start(init)
+    )
     if one:
         return Backend(True, "kernel" if kernel else "numpy")
     return Backend(False, "kernel" if kernel and cpu64 else "torch")

@@ -7,9 +7,11 @@ each answer stands, and how a solve is scored against the truth.
   or converged *far* outside the workspace (beyond the box grown by
   :data:`gspfk.solver.branch.NEAR_MARGIN`; Newton from home can run off, or jump to a mode 1.6 m
   away, for a few poses in 10^6, ``tests/test_assembly.py``). Levenberg-Marquardt from home, then
-  from starts spread through the box. Their work is bounded whatever the caller's ``max_iter``: at
-  most :data:`RESCUE_MAX_ITER` iterations a start, and none for legs that no pose of the box
-  produces (:func:`reachable`, :func:`box_leg_bounds`).
+  from starts spread through the box (in the compiled kernel on float64 CPU tensors); the first
+  that converges in the workspace is the answer, else the first that converges just outside it
+  (legs whose pose lies just outside get that pose, not "not converged"). Their work is bounded
+  whatever the caller's ``max_iter``: at most :data:`RESCUE_MAX_ITER` iterations a start, and
+  none for legs that no pose of the box produces (:func:`reachable`, :func:`box_leg_bounds`).
 * **The branch** (:mod:`gspfk.solver.branch`): a converged answer in or just outside the workspace
   whose scaled ``|det J|`` is below the platform's threshold (its own scale, surveyed once per
   box) is decided by the certified modes: ``ambiguous`` where another mode lies in the workspace,
@@ -226,7 +228,8 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     """Solve again the poses of ``only`` (default: those that did not converge or converged outside
     the box; flat batches, updated in place): Levenberg-Marquardt from home and from the spread
     starts, at most ``min(max_iter, RESCUE_MAX_ITER)`` iterations each; the first start (home first)
-    that converges inside the workspace (the box and ``limits``) replaces what the first solve found.
+    that converges inside the workspace (the box and ``limits``) replaces what the first solve found,
+    or, where none does, the first that converges just outside it (in :func:`grown_box`).
     Legs that fail :func:`reachable` or lie outside :func:`box_leg_bounds` have no solution in the
     box and are not tried.
 
@@ -249,7 +252,12 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     xs, Rs = sx.repeat(n, 1), sR.repeat(n, 1, 1)
     cap = min(max_iter, RESCUE_MAX_ITER)
     xs, Rs, es, its = newton_solve(g, tgt, xs, Rs, tol_mm=tol_mm, max_iter=cap, method="lm")
-    good = ((es < tol_mm).cpu() & in_workspace(g, xs, Rs, box, limits)).to(dev).reshape(n, m)
+    conv = (es < tol_mm).cpu()
+    good = (conv & in_workspace(g, xs, Rs, box, limits)).to(dev).reshape(n, m)
+    # where no start converges in the workspace, one just outside it (the grown box) is the answer:
+    # its legs are valid, and the branch decisions that follow treat it as any answer there
+    near = (conv & grown_box(box).contains(xs, Rs).cpu()).to(dev).reshape(n, m)
+    good = torch.where(good.any(-1, keepdim=True), good, near)
     has = good.any(-1)
     first = good.to(torch.uint8).argmax(-1)  # home first, then the spread starts
     pick = torch.arange(n, device=dev) * m + first

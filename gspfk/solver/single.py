@@ -7,8 +7,9 @@ update ``R <- exp([dw]x) R``, the same damped step where the column-scaled ``|de
 through the compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, its NumPy loop elsewhere
 (costs: ``python -m benchmarks.bench_fk``). With its default settings, float64 NumPy legs (and
 start) and no stroke or joint limits, a solve is one compiled call (:mod:`gspfk.newton.lean`:
-the checks, Newton, the box tests and ``|det J|``), the lean path for a controller loop. Its result carries the ambiguity flag and the box test
-of :mod:`gspfk.solver.policy`, like ``FKSolution``; no autograd (the torch solver has gradients).
+the checks, Newton, the box tests and ``|det J|``), the lean path for a controller loop. Its
+result carries the ambiguity flag and the box test of :mod:`gspfk.solver.policy`, like
+``FKSolution``; no autograd (the torch solver has gradients).
 
 :mod:`gspfk.solver.one_pose` is ``forward_kinematics``' shortcut for one pose, on the same loops.
 """
