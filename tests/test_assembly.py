@@ -6,6 +6,7 @@ import torch
 import gspfk
 from gspfk.modes.assembly import assembly_modes
 from gspfk.rotations import geodesic_angle
+from gspfk.solver import branch
 from gspfk.solver.nearby import nearby_modes
 from gspfk.workspace import TABLE1_BOX, WorkspaceBox
 
@@ -136,6 +137,23 @@ def test_second_tries_rescue_runaway_and_far_branch_solves():
     sol = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-10)
     ok6, _ = gspfk.success_mask(sol, x, R, tol_mm=1e-6, tol_deg=1e-6)
     assert ok6.all() and not sol.ambiguous.any()
+
+
+def test_legs_of_a_pose_just_outside_the_box_get_that_pose_when_newton_from_home_fails():
+    """Found on 2000 poses of a box 20% larger (seed 11), outside Table 1's: plain Newton from home
+    does not converge for these; the second tries find no start converging in the box, and answer
+    with one converging just outside it (they answered "not converged" before)."""
+    big = WorkspaceBox(1.2 * TABLE1_BOX.position_range_mm, 1.2 * TABLE1_BOX.angle_range_deg)
+    p = gspfk.sample_poses(2000, generator=torch.Generator().manual_seed(11), box=big)
+    idx = torch.tensor([419, 1007, 1043])
+    x, R = p.position_mm[idx], p.rotation[idx]
+    assert not TABLE1_BOX.contains(x, R).any()
+    legs = gspfk.inverse_kinematics(GEOM, x, R)
+    assert not gspfk.forward_kinematics(GEOM, legs, box=None).converged.any()
+    sol = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-9)
+    assert sol.converged.all() and sol.second_tries.all() and not sol.in_workspace.any()
+    assert (sol.residual_mm < 1e-9).all() and branch.grown_box(TABLE1_BOX).contains(sol.position_mm, sol.rotation).all()
+    assert gspfk.success_mask(sol, x, R).success.any()  # (the truth itself for some of them)
 
 
 def test_workspace_box():

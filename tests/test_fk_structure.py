@@ -18,9 +18,10 @@ from gspfk.solver import one_pose as fk_numpy
 from gspfk.solver import policy as fk_policy
 
 PKG = Path(gspfk.__file__).resolve().parent
-ROOM = ["solver/fk", "solver/initial", "solver/single", "solver/policy", "solver/nearby", "newton/loop",
-        "newton/kernel", "workspace", "geometry", "ik", "calibration/fit", "calibration/identify",
-        "calibration/measurements", "calibration/robust", "data", "settings"]  # fmt: skip
+ROOM = ["solver/fk", "solver/initial", "solver/single", "solver/policy", "solver/nearby", "solver/one_pose",
+        "newton/loop", "newton/kernel", "newton/lean", "newton/workers", "workspace", "geometry", "ik",
+        "calibration/fit", "calibration/identify", "calibration/measurements", "calibration/robust", "data",
+        "settings"]  # fmt: skip
 
 
 @pytest.mark.parametrize("name", ROOM)
@@ -67,7 +68,7 @@ def test_one_function_picks_the_backend(monkeypatch):
     assert fk.pick_backend(legs[None]) == fk.Backend(False, kernel)
     assert fk.pick_backend(legs) == fk.Backend(True, "kernel" if newton_kernel.AVAILABLE else "numpy")
     assert fk.pick_backend(legs, needs_grad=True).one_pose is False
-    assert fk.pick_backend(legs, method="lm") == fk.Backend(False, "torch")
+    assert fk.pick_backend(legs, method="lm") == fk.Backend(False, kernel)  # (LM is compiled too; batched)
     assert fk.pick_backend(legs.float(), dtype=None) == fk.Backend(False, "torch")
     assert fk.pick_backend(legs, "randn").one_pose is False
     monkeypatch.setenv("GSPFK_NO_NUMBA", "1")

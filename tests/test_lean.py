@@ -96,9 +96,9 @@ def test_the_twin_keeps_a_certain_answer_just_outside_as_the_batched_policy_does
     batched = gspfk.forward_kinematics(geom, legs)
     for i in range(len(legs)):
         s = solver.solve(legs[i].numpy())
-        assert s.converged == bool(batched.converged[i])
-        if not s.converged:
+        if not s.converged:  # (the twin never restarts; the batched solver's second tries may converge)
             continue
+        assert bool(batched.converged[i])
         assert (s.in_workspace, s.ambiguous) == (bool(batched.in_workspace[i]), bool(batched.ambiguous[i]))
         if not bool(batched.second_tries[i]):  # the batched policy kept its answer: so does the twin
             assert not s.second_tries

@@ -163,22 +163,22 @@ def test_the_kernel_split_over_threads_gives_the_same_bits_as_one_thread():
     if not newton_kernel.enabled():
         pytest.skip("numba is not installed or disabled")
     geom = gspfk.GSPGeometry.paper()
-    p = gspfk.sample_poses(2 * newton_kernel.MIN_POSES_PER_WORKER + 7, generator=torch.Generator().manual_seed(5))
+    p = gspfk.sample_poses(2 * workers.MIN_POSES_PER_WORKER + 7, generator=torch.Generator().manual_seed(5))
     legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
     x0 = torch.zeros(len(legs), 3, dtype=torch.float64)
     R0 = torch.eye(3, dtype=torch.float64).expand(len(legs), 3, 3)
-    with newton_kernel.workers_for(2):
-        assert newton_kernel.kernel_workers(len(legs)) == 2 and newton_kernel.kernel_workers(100) == 1
+    with workers.workers_for(2):
+        assert workers.kernel_workers(len(legs)) == 2 and workers.kernel_workers(100) == 1
         split = newton_kernel.newton_solve_kernel(geom, legs, x0, R0, tol_mm=1e-9, max_iter=50)
-    with newton_kernel.workers_for(1):
-        assert newton_kernel.kernel_workers(len(legs)) == 1
+    with workers.workers_for(1):
+        assert workers.kernel_workers(len(legs)) == 1
         one = newton_kernel.newton_solve_kernel(geom, legs, x0, R0, tol_mm=1e-9, max_iter=50)
     for a, b in zip(split, one, strict=True):
         assert torch.equal(a, b)
     assert workers._WORKERS.get() is None  # restored
     # forward_kinematics(threads=1) keeps the kernels on one thread too
     seen = []
-    real = newton_kernel.kernel_workers
+    real = workers.kernel_workers
 
     def spy(n, *args):
         seen.append(real(n, *args))

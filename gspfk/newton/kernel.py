@@ -31,19 +31,15 @@ import torch
 
 from ..settings import numba_disabled
 from .first_call import announced
-from .workers import MIN_POSES_PER_WORKER, kernel_workers, worker_pool, workers_for
+from .workers import kernel_workers, worker_pool
 
 __all__ = [
     "AVAILABLE",
-    "MIN_POSES_PER_WORKER",
     "KernelGeometry",
     "enabled",
-    "kernel_workers",
     "newton_solve_kernel",
     "so3_exp_entries",
     "solve_one",
-    "worker_pool",
-    "workers_for",
 ]
 
 #: True where numba is installed and the compiled kernel can run (numba is imported on first use,

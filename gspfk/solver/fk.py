@@ -36,6 +36,7 @@ from ..ik import (
 )
 from ..newton import kernel as newton_kernel
 from ..newton.loop import METHODS, newton_solve
+from ..newton.workers import workers_for
 from ..platform import as_geometry, limit_margins
 from ..settings import intra_op_threads
 from ..workspace import TABLE1_BOX, WorkspaceBox
@@ -75,7 +76,7 @@ def _thread_policy(fn):
             threads = 1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()
         elif isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
             raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
-        with intra_op_threads(int(threads)), newton_kernel.workers_for(workers):
+        with intra_op_threads(int(threads)), workers_for(workers):
             return fn(geom, leg_lengths_mm, *args, **kwargs)
 
     return wrapper
