@@ -119,3 +119,19 @@ def test_one_pose_forward_kinematics_takes_awkward_tensors():
         gspfk.forward_kinematics(geom, legs[1], (p.position_mm[1], 1.01 * p.rotation[1]))
     with pytest.raises(ValueError):
         gspfk.forward_kinematics(geom, torch.full((6,), math.nan, dtype=torch.float64))
+
+
+def test_the_lean_path_follows_settings_changed_after_a_solve():
+    geom = gspfk.GSPGeometry.paper()
+    p = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(8))
+    legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)[0].numpy()
+    solver = gspfk.SinglePoseSolver(geom)
+    loose = solver.solve(legs)
+    solver.tol_mm = 1e-10
+    tight = solver.solve(legs)
+    assert loose.residual_mm >= 1e-10 > tight.residual_mm and tight.iterations > loose.iterations
+    assert loose.in_box and not loose.second_tries
+    solver.box = gspfk.WorkspaceBox(1e-3, 1e-3)  # a box the pose lies far outside of
+    assert not solver.solve(legs).in_box
+    solver.box = None
+    assert solver.solve(legs).in_box is None

@@ -177,7 +177,7 @@ class SinglePoseSolver:
         self.home_jacobian_inv = np.linalg.inv(self.home_jacobian) if self.home_det > self.det_min else None
         self.last_jacobian: np.ndarray | None = None  # (the NumPy loop's last J; None after a kernel solve)
         # on first use: the kernel's geometry, (grown box, det threshold), the lean path's box edges and settings
-        self._kernel_geometry = self._branch = self._edges = self._settings = None
+        self._kernel_geometry = self._branch = self._edges = self._settings = self._lean_key = None
 
     @staticmethod
     def _check_start(position_mm, rotation, rot_tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -265,9 +265,10 @@ class SinglePoseSolver:
     def _survey(self) -> tuple:
         """``(grown box, det threshold)`` of the solver's box, on first use (the geometry is this
         solver's own copy: its survey never changes)."""
-        if self._branch is None:
-            self._branch = (branch.grown_box(self.box), branch.branch_survey(self._geometry, self.box).det_threshold)
-        return self._branch
+        if self._branch is None or self._branch[0] != self.box:
+            survey = branch.branch_survey(self._geometry, self.box)  # (cached per geometry and box)
+            self._branch = (self.box, branch.grown_box(self.box), survey.det_threshold)
+        return self._branch[1:]
 
     def _solve_lean(self, legs, position_mm, rotation) -> SinglePoseSolution | None:
         """The whole solve in one compiled call (:mod:`gspfk.newton.lean`) for float64 NumPy input;
@@ -287,10 +288,12 @@ class SinglePoseSolver:
                 return None
         else:
             return None
-        if self._edges is None:
-            grown = None if self.box is None else self._survey()[0]
+        key = (self.box, self.tol_mm, self.max_iter, self.det_min, self.damping)
+        if self._lean_key != key:  # (made again where a caller changed the solver's settings)
+            grown = None if self.box is None else branch.grown_box(self.box)
             self._edges = lean.box_edges(self.box, grown)
-            self._settings = np.array([self.tol_mm, self.max_iter, self.det_min, self.damping])
+            self._settings = np.array(key[1:], dtype=np.float64)
+            self._lean_key = key
         code, err, iterations, det = lean.solve_lean(self._kernel(), legs, x, R, self._settings,
                                                      self._edges, check_start=not home)  # fmt: skip
         if code == lean.BAD_INPUT:
