@@ -29,12 +29,11 @@ def test_the_kernel_box_tests_and_det_equal_the_python_ones():
     legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
     kg = newton_kernel.KernelGeometry(geom)
     settings = np.array([1e-9, 50, 1e-8, 1e-3])
-    codes = set()
+    codes, edges = set(), newton_kernel.box_edges(box, grown)
     for i in range(300):
         # started at the truth: no step, so det is the one at the answer, and the answer is the truth
         x, R = p.position_mm[i].numpy().copy(), p.rotation[i].numpy().copy()
-        code, err, it, det = lean.solve_lean(kg, legs[i].numpy().copy(), x, R, settings, lean.box_edges(box, grown),
-                                             check_start=True)  # fmt: skip
+        code, err, it, det = lean.solve_lean(kg, legs[i].numpy().copy(), x, R, settings, edges, check_start=True)
         codes.add(code)
         assert code & lean.CONVERGED and it == 0 and err < 1e-9
         assert bool(code & lean.IN_BOX) == box.contains_one(x, R)
@@ -49,7 +48,7 @@ def test_the_kernel_refuses_what_the_python_checks_refuse():
     geom = gspfk.GSPGeometry.paper()
     kg = newton_kernel.KernelGeometry(geom.to(dtype=torch.float64))
     home = geom.home_leg_lengths_mm.double().numpy()
-    settings, edges = np.array([1e-4, 50, 1e-8, 1e-3]), lean.box_edges(None, None)
+    settings, edges = np.array([1e-4, 50, 1e-8, 1e-3]), newton_kernel.box_edges(None, None)
 
     def code(legs, R=None, x=None):
         start = R is not None or x is not None

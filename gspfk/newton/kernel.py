@@ -35,16 +35,33 @@ from .workers import kernel_workers, worker_pool
 
 __all__ = [
     "AVAILABLE",
+    "CONVERGED",
+    "IN_BOX",
+    "NEAR",
     "KernelGeometry",
+    "box_edges",
     "enabled",
     "newton_solve_kernel",
     "so3_exp_entries",
-    "solve_one",
 ]
 
 #: True where numba is installed and the compiled kernel can run (numba is imported on first use,
 #: not with gspfk: ``import numba`` alone is slow).
 AVAILABLE = importlib.util.find_spec("numba") is not None
+
+
+#: the bits of an answer's standing (``flags`` of :func:`newton_solve_kernel`, :mod:`gspfk.newton.lean`):
+#: max leg residual below ``tol_mm``; inside the box; inside the grown box of
+#: :func:`gspfk.solver.branch.grown_box` ("just outside" where not inside the box)
+CONVERGED, IN_BOX, NEAR = 1, 2, 4
+
+
+def box_edges(box, grown) -> np.ndarray:
+    """``(4, 6)`` float64: the edges (lo, hi) of ``box`` and of ``grown`` as ``contains`` tests them
+    (x, y, z mm, rx, ry, rz rad; slack 1e-9); NaN where ``box`` is ``None`` (no test)."""
+    if box is None:
+        return np.full((4, 6), np.nan)
+    return np.array([*box._edges_cached(1e-9), *grown._edges_cached(1e-9)], dtype=np.float64)
 
 
 def enabled() -> bool:
@@ -193,8 +210,8 @@ def _max_abs_residual(lengths, target, p):
     return err
 
 
-def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_min, damping, diverged, lm,
-            err_out, iters_out, det_out):  # fmt: skip
+def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_min, damping, diverged, lm, edges,
+            err_out, iters_out, det_out, flags_out):  # fmt: skip
     n = target.shape[0]
     arm, leg, lengths = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
     arm_n, leg_n, len_n = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
@@ -250,6 +267,28 @@ def _kernel(arm0, base, pivot, radius, target, x_all, R_all, tol, max_iter, det_
         err_out[p] = err
         iters_out[p] = it
         det_out[p] = last_det
+        flags_out[p] = _standing(x, R, err < tol, edges)
+
+
+def _inside(c, edges, row):
+    for k in range(6):
+        if not (edges[row, k] <= c[k] <= edges[row + 1, k]):
+            return False
+    return True
+
+
+def _standing(x, R, converged, edges):
+    """The answer's :data:`CONVERGED`, :data:`IN_BOX` and :data:`NEAR` bits (the box tests of
+    :meth:`gspfk.workspace.WorkspaceBox.contains` on the XYZ Euler angles, on ``edges``)."""
+    code = CONVERGED if converged else 0
+    if not math.isnan(edges[0, 0]):
+        c = (x[0], x[1], x[2], math.atan2(-R[1, 2], R[2, 2]), math.asin(max(-1.0, min(1.0, R[0, 2]))),
+             math.atan2(-R[0, 1], R[0, 0]))  # fmt: skip
+        if _inside(c, edges, 0):
+            code |= IN_BOX
+        if _inside(c, edges, 2):
+            code |= NEAR
+    return code
 
 
 @functools.cache
@@ -267,7 +306,7 @@ def _compiled():
         cache = False  # compile in every process rather than fail
     opts = dict(cache=cache, nogil=True, error_model="numpy")
     helpers = ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_damped", "_unscaled", "_step", "_moved",
-               "_max_abs_residual")  # fmt: skip
+               "_max_abs_residual", "_inside", "_standing")  # fmt: skip
     for name in helpers:
         g[name] = numba.njit(**opts)(g[name])
     return announced(numba.njit(**opts)(_kernel), "the Newton kernel of exact FK")
@@ -285,28 +324,11 @@ class KernelGeometry:
         self.radius = float(np.linalg.norm(self.arm0, axis=1).mean())
 
 
-def solve_one(kg: KernelGeometry, leg_lengths_mm: np.ndarray, x: np.ndarray, R: np.ndarray, *, tol_mm: float,
-              max_iter: int, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
-    """One pose through the kernel, NumPy in and out, no checks (``gspfk.solver.fk``'s single-pose path;
-    its cost beside the torch loop and the NumPy twin: ``python -m benchmarks.bench_fk``).
-
-    Args:
-        kg: the platform.
-        leg_lengths_mm: ``(6,)`` float64.
-        x, R: ``(3,)``, ``(3, 3)`` float64 start, overwritten with the result.
-
-    Returns:
-        ``(err_mm, iterations, det)`` as Python numbers; the pose is in ``x`` and ``R``.
-    """
-    tgt = leg_lengths_mm.reshape(1, 6)
-    out_err, out_it, out_det = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1)
-    diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0)
-    _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x.reshape(1, 3), R.reshape(1, 3, 3), float(tol_mm),
-                int(max_iter), float(det_min), float(damping), diverged, False, out_err, out_it, out_det)  # fmt: skip
-    return float(out_err[0]), int(out_it[0]), float(out_det[0])
+_NO_BOX = box_edges(None, None)
 
 
-def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3, method="newton"):
+def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3, method="newton",
+                        edges=None):  # fmt: skip
     """:func:`gspfk.newton.loop.newton_solve` (``return_det=True``) through the kernel.
 
     Args:
@@ -315,10 +337,12 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
         x, R: ``(n, 3)``, ``(n, 3, 3)`` float64 initial poses; not modified.
         tol_mm, max_iter, det_min, damping, method: as :func:`gspfk.solver.fk.forward_kinematics`
             (``"lm"``: adaptive Levenberg-Marquardt from ``lam = damping``, as the torch loop).
+        edges: :func:`box_edges` of the workspace box, or ``None``.
 
     Returns:
         ``(x (n, 3), R (n, 3, 3), err_mm (n,), iterations (n,) int64, det (n,))`` torch tensors
-        (``det`` NaN for ``"lm"``).
+        (``det`` NaN for ``"lm"``), and with ``edges`` the answers' standing, ``flags (n,)`` int64
+        (:data:`CONVERGED`, :data:`IN_BOX`, :data:`NEAR`), measured in the same pass.
     """
     if not AVAILABLE:  # pragma: no cover
         raise RuntimeError("numba is not installed")
@@ -331,13 +355,14 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
     err = np.empty(n)
     iters = np.empty(n, dtype=np.int64)
     det = np.empty(n)
+    flags = np.empty(n, dtype=np.int64)
     kernel = _compiled()
-
-    settings = (float(tol_mm), int(max_iter), float(det_min), float(damping), diverged, method == "lm")
+    box = _NO_BOX if edges is None else edges
+    settings = (float(tol_mm), int(max_iter), float(det_min), float(damping), diverged, method == "lm", box)
 
     def run(lo, hi):
         kernel(kg.arm0, kg.base, kg.pivot, kg.radius, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], *settings,
-               err[lo:hi], iters[lo:hi], det[lo:hi])  # fmt: skip
+               err[lo:hi], iters[lo:hi], det[lo:hi], flags[lo:hi])  # fmt: skip
 
     workers = kernel_workers(n)
     if workers <= 1:
@@ -345,10 +370,5 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
     else:  # the kernel releases the GIL; small chunks, so that a core another process holds takes fewer
         bounds = np.linspace(0, n, 4 * workers + 1).astype(int)
         list(worker_pool(workers).map(run, bounds[:-1], bounds[1:]))
-    return (
-        torch.from_numpy(x_np),
-        torch.from_numpy(R_np),
-        torch.from_numpy(err),
-        torch.from_numpy(iters),
-        torch.from_numpy(det),
-    )
+    out = tuple(torch.from_numpy(a) for a in (x_np, R_np, err, iters, det))
+    return out if edges is None else out + (torch.from_numpy(flags),)

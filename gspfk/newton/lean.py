@@ -27,29 +27,16 @@ import numpy as np
 
 from . import kernel as _kernel_module
 from .first_call import announced
+from .kernel import CONVERGED as CONVERGED
+from .kernel import IN_BOX as IN_BOX
+from .kernel import NEAR as NEAR
+from .kernel import box_edges
 
-__all__ = ["BAD_INPUT", "CONVERGED", "IN_BOX", "NEAR", "box_edges", "solve_lean"]
+__all__ = ["BAD_INPUT", "solve_lean", "solve_one"]
 
 BAD_INPUT = -1
-CONVERGED, IN_BOX, NEAR = 1, 2, 4
 #: the Newton kernel and its helpers, bound by :func:`_compiled` to their compiled forms
 _kernel = _legs = _scaled_jacobian = _lu_solve6 = None
-
-
-def box_edges(box, grown) -> np.ndarray:
-    """``(4, 6)`` float64: the edges (lo, hi) of ``box`` and of ``grown`` as ``contains`` tests them
-    (x, y, z mm, rx, ry, rz rad; slack 1e-9); NaN rows where ``box`` is ``None`` (no test)."""
-    if box is None:
-        return np.full((4, 6), np.nan)
-    rows = [*box._edges_cached(1e-9), *grown._edges_cached(1e-9)]
-    return np.array(rows, dtype=np.float64)
-
-
-def _inside(c, edges, row):
-    for k in range(6):
-        if not (edges[row, k] <= c[k] <= edges[row + 1, k]):
-            return False
-    return True
 
 
 def _lean(arm0, base, pivot, radius, legs, x, R, check_start, rot_tol, settings, edges, out):
@@ -76,30 +63,18 @@ def _lean(arm0, base, pivot, radius, legs, x, R, check_start, rot_tol, settings,
         if not det_r > 0.0:
             return -1
     tol, max_iter, det_min, damping = settings[0], int(settings[1]), settings[2], settings[3]
-    err, iters, det = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1)
+    err, iters, det, flags = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1, dtype=np.int64)
     _kernel(arm0, base, pivot, radius, legs.reshape((1, 6)), x.reshape((1, 3)), R.reshape((1, 3, 3)), tol, max_iter,
-            det_min, damping, 1e3 * max(longest, 1.0), False, err, iters, det)  # fmt: skip
-    code = 1 if err[0] < tol else 0
+            det_min, damping, 1e3 * max(longest, 1.0), False, edges, err, iters, det, flags)  # fmt: skip
     d = det[0]
-    if code and math.isnan(d):  # no step taken: |det J| at the answer itself
+    if flags[0] & 1 and math.isnan(d):  # converged without a step: |det J| at the answer itself
         arm, leg, lengths = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
-        J, A, rhs, step = np.empty((6, 6)), np.empty((6, 6)), np.zeros(6), np.empty(6)
+        J, rhs, step = np.empty((6, 6)), np.zeros(6), np.empty(6)
         _legs(arm0, base, pivot, x, R, arm, leg, lengths)
         _scaled_jacobian(arm, leg, lengths, radius, J)
-        A[:, :] = J
-        d = _lu_solve6(A, rhs, step)
-    if not math.isnan(edges[0, 0]):
-        c = np.empty(6)
-        c[0], c[1], c[2] = x[0], x[1], x[2]
-        c[3] = math.atan2(-R[1, 2], R[2, 2])
-        c[4] = math.asin(max(-1.0, min(1.0, R[0, 2])))
-        c[5] = math.atan2(-R[0, 1], R[0, 0])
-        if _inside(c, edges, 0):
-            code |= 2
-        if _inside(c, edges, 2):
-            code |= 4
+        d = _lu_solve6(J, rhs, step)
     out[0], out[1], out[2] = err[0], iters[0], d
-    return code
+    return flags[0]
 
 
 @functools.cache
@@ -113,10 +88,8 @@ def _compiled():
         g[name] = getattr(_kernel_module, name)
     g["_kernel"] = _kernel_module._compiled().__wrapped__
     try:
-        g["_inside"] = numba.njit(cache=True, nogil=True, error_model="numpy")(_inside)
         fn = numba.njit(cache=True, nogil=True, error_model="numpy")(_lean)
     except RuntimeError:  # no writable cache folder: compile in every process
-        g["_inside"] = numba.njit(nogil=True, error_model="numpy")(_inside)
         fn = numba.njit(nogil=True, error_model="numpy")(_lean)
     return announced(fn, "the one-pose kernel of exact FK")
 
@@ -138,4 +111,30 @@ def solve_lean(kg, legs: np.ndarray, x: np.ndarray, R: np.ndarray, settings: np.
     """
     out = np.empty(3)
     code = _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, legs, x, R, check_start, rot_tol, settings, edges, out)
-    return code, float(out[0]), int(out[1]), float(out[2])
+    return int(code), float(out[0]), int(out[1]), float(out[2])
+
+
+def solve_one(kg, leg_lengths_mm: np.ndarray, x: np.ndarray, R: np.ndarray, *, tol_mm: float, max_iter: int,
+              det_min: float = 1e-8, damping: float = 1e-3) -> tuple[float, int, float]:  # fmt: skip
+    """One pose through the Newton kernel with any settings, NumPy in and out, no checks (the
+    one-pose paths where :func:`solve_lean` does not apply: settings given per call, stroke and
+    joint limits, or numba's absence upstream).
+
+    Args:
+        kg: :class:`gspfk.newton.kernel.KernelGeometry`.
+        leg_lengths_mm: ``(6,)`` float64.
+        x, R: ``(3,)``, ``(3, 3)`` float64 start, overwritten with the result.
+
+    Returns:
+        ``(err_mm, iterations, det)`` as Python numbers; the pose is in ``x`` and ``R``.
+    """
+    tgt = leg_lengths_mm.reshape(1, 6)
+    err, iters, det, flags = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1, dtype=np.int64)
+    diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0)
+    _kernel_module._compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x.reshape(1, 3), R.reshape(1, 3, 3),
+                               float(tol_mm), int(max_iter), float(det_min), float(damping), diverged, False,
+                               _NO_BOX, err, iters, det, flags)  # fmt: skip
+    return float(err[0]), int(iters[0]), float(det[0])
+
+
+_NO_BOX = box_edges(None, None)

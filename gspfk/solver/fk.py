@@ -40,7 +40,7 @@ from ..newton.workers import workers_for
 from ..platform import as_geometry, limit_margins
 from ..settings import intra_op_threads
 from ..workspace import TABLE1_BOX, WorkspaceBox
-from .branch import in_workspace
+from .branch import grown_box, in_workspace
 from .implicit import implicit_function_steps
 from .initial import initial_pose
 from .one_pose import solve_one_pose
@@ -350,12 +350,17 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
 def _solve_with_policy(g, target, x, R, box, limits, kernel: bool, *, tol_mm, max_iter, method, det_min, damping):
     """Newton (flat batches, no autograd), then :func:`gspfk.solver.policy.apply_policy` where there
     is a box: ``(x, R, err, iterations, ambiguous, in_workspace, second_tries)``."""
-    x, R, err, iters, det = newton_solve(
-        g, target, x, R, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping,
-        return_det=True, kernel=None if kernel else False,
-    )  # fmt: skip
+    settings = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping)
+    flags = None
+    if kernel and box is not None:  # the kernel tests the box in the solve's own pass
+        edges = newton_kernel.box_edges(box, grown_box(box))
+        x, R, err, iters, det, flags = newton_kernel.newton_solve_kernel(g, target, x, R, edges=edges, **settings)
+    else:
+        x, R, err, iters, det = newton_solve(g, target, x, R, return_det=True, kernel=None if kernel else False,
+                                             **settings)  # fmt: skip
     if box is not None and target.shape[0] and max_iter > 0:
-        return tuple(apply_policy(g, target, x, R, err, iters, det, box, limits, tol_mm=tol_mm, max_iter=max_iter))
+        return tuple(apply_policy(g, target, x, R, err, iters, det, box, limits, tol_mm=tol_mm, max_iter=max_iter,
+                                  flags=flags))  # fmt: skip
     ambiguous = torch.zeros_like(err, dtype=torch.bool)
     inside = in_workspace(g, x, R, box, limits).to(err.device)
     return x, R, err, iters, ambiguous, inside, torch.zeros_like(ambiguous)

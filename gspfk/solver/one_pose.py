@@ -70,7 +70,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
     if newton_kernel.enabled():
         x_np, R_np = SinglePoseSolver._check_start(x_np, R_np, rot_tol)  # (copies: the kernel writes into them)
         kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
-        err, iterations, det = newton_kernel.solve_one(
+        err, iterations, det = lean.solve_one(
             kg, legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping
         )
         sol = SinglePoseSolution(x_np, R_np, err < tol_mm, iterations, err)
@@ -138,4 +138,4 @@ _EYE = np.eye(3)
 
 @functools.lru_cache(maxsize=64)
 def _edges(box: WorkspaceBox | None) -> np.ndarray:
-    return lean.box_edges(box, None if box is None else branch.grown_box(box))
+    return newton_kernel.box_edges(box, None if box is None else branch.grown_box(box))

@@ -44,6 +44,7 @@ from typing import NamedTuple
 import torch
 
 from ..ik import leg_vectors
+from ..newton.kernel import IN_BOX, NEAR
 from ..newton.loop import newton_solve
 from ..rotations import euler_to_matrix, geodesic_angle
 from ..workspace import WorkspaceBox
@@ -87,8 +88,8 @@ class PolicyResult(NamedTuple):
     second_tries: torch.Tensor
 
 
-def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=None, *, tol_mm: float,
-                 max_iter: int) -> PolicyResult:  # fmt: skip
+def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=None, *, tol_mm: float, max_iter: int,
+                 flags=None) -> PolicyResult:  # fmt: skip
     """Second tries, branch decisions and standing of a first solve (see the module docstring).
 
     Args:
@@ -98,13 +99,16 @@ def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=Non
             within ``tol_mm`` of the solution; the threshold's margin covers that).
         box: the workspace box; limits: :class:`gspfk.platform.Limits` or ``None``.
         tol_mm, max_iter: the caller's.
+        flags: ``(n,)`` the first solve's standing bits from the Newton kernel (``IN_BOX`` and ``NEAR``
+            of :mod:`gspfk.newton.kernel`, measured in the solve's own pass), or ``None``: tested here.
     """
     n, dev = target.shape[0], x.device
     tries = torch.zeros(n, dtype=torch.bool)
-    near = grown_box(box).contains(x, R).cpu()
-    redo = ~(err < tol_mm).cpu() | ~near
+    st = _Standing(box, x, R, flags)
+    redo = ~(err < tol_mm).cpu() | ~st.near
     x, R, err, iters, rescued, tried = second_tries(g, target, x, R, err, iters, box, tol_mm=tol_mm,
                                                     max_iter=max_iter, only=redo, limits=limits)  # fmt: skip
+    st.update(rescued, x, R)
     tries[tried.cpu()] = True
     det = det.detach().clone().cpu()
     det[rescued.cpu()] = math.nan
@@ -113,19 +117,43 @@ def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=Non
     if fresh.numel():
         det[fresh] = scaled_abs_det(g, x[fresh.to(dev)], R[fresh.to(dev)]).cpu().to(det.dtype)
     ambiguous = torch.zeros(n, dtype=torch.bool)
-    done = _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries)
-    _settle_outside(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries, done)
+    done = _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries)
+    _settle_outside(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries, done)
     conv = (err < tol_mm).cpu()
     ambiguous |= conv & (det < SINGULAR_DET)
-    inside = in_workspace(g, x, R, box, limits)
+    inside = st.workspace(g, x, R, limits)
     return PolicyResult(x, R, err, iters, ambiguous.to(dev), inside.to(dev), tries.to(dev))
 
 
-def _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries) -> torch.Tensor:
+class _Standing:
+    """Where every answer lies, kept as answers change: ``in_box`` and ``near`` (the grown box),
+    ``(n,)`` bool on the CPU; from the Newton kernel's flags where given."""
+
+    def __init__(self, box: WorkspaceBox, x, R, flags=None):
+        self.box, self.grown = box, grown_box(box)
+        if flags is None:
+            self.in_box, self.near = box.contains(x, R).cpu(), self.grown.contains(x, R).cpu()
+        else:
+            f = flags.cpu()
+            self.in_box, self.near = (f & IN_BOX) != 0, (f & NEAR) != 0
+
+    def update(self, idx, x, R) -> None:
+        """The answers ``idx`` changed: test them again."""
+        if idx.numel():
+            d, c = idx.to(x.device), idx.cpu()
+            self.in_box[c] = self.box.contains(x[d], R[d]).cpu()
+            self.near[c] = self.grown.contains(x[d], R[d]).cpu()
+
+    def workspace(self, g, x, R, limits) -> torch.Tensor:
+        """``(n,)`` in the box and within ``limits`` (:func:`gspfk.solver.branch.in_workspace`)."""
+        return self.in_box.clone() if limits is None else self.in_box & in_workspace(g, x, R, None, limits)
+
+
+def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries) -> torch.Tensor:
     """The certified modes decide the uncertain answers (in place). A batch whose ambiguous answers
     have modes with ``|det J|`` above the survey's threshold raises it for its other answers.
     Returns the ``(n,)`` mask of the answers decided."""
-    near = grown_box(box).contains(x, R).cpu()
+    near, box = st.near.clone(), st.box
     g64 = g.to(dtype=torch.float64, device="cpu")
     threshold = branch_survey(g64, box).det_threshold
     done = torch.zeros_like(conv)
@@ -135,7 +163,7 @@ def _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambig
             break
         r = _certified(g64, target, x, R, idx, box, limits)
         done[idx], tries[idx], ambiguous[idx] = True, True, r.ambiguous
-        _replace(g, target, x, R, err, det, idx, r, tol_mm)
+        _replace(g, target, x, R, err, det, idx, r, tol_mm, st)
         raised = AMBIGUITY_MARGIN * r.max_ambiguous_det
         if raised <= threshold:
             break
@@ -143,13 +171,13 @@ def _decide_branches(g, target, x, R, err, det, conv, box, limits, tol_mm, ambig
     return done
 
 
-def _settle_outside(g, target, x, R, err, det, conv, box, limits, tol_mm, ambiguous, tries, done) -> None:
+def _settle_outside(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries, done) -> None:
     """Converged answers still outside the workspace (not yet decided) whose legs may have a
     pose in the box: the certified modes replace each by the workspace mode nearest to it, where
     there is one (ambiguous where there are two or more), in place. An answer outside the workspace
     is thus one whose legs have no (feasible) pose in it: never a wrong branch beside the true one."""
-    near = grown_box(box).contains(x, R).cpu()  # (near and certain: no other mode within reach, keep it)
-    idx = (conv & ~near & ~in_workspace(g, x, R, box, limits) & ~done).nonzero().squeeze(-1)
+    box = st.box  # (near and certain: no other mode within reach, keep it)
+    idx = (conv & ~st.near & ~st.workspace(g, x, R, limits) & ~done).nonzero().squeeze(-1)
     if idx.numel():
         low, high = (t.to(target) for t in box_leg_bounds(g, box))
         t = target[idx.to(x.device)]
@@ -159,7 +187,7 @@ def _settle_outside(g, target, x, R, err, det, conv, box, limits, tol_mm, ambigu
     r = _certified(g.to(dtype=torch.float64, device="cpu"), target, x, R, idx, box, limits)
     tries[idx] = True
     ambiguous[idx] = r.ambiguous
-    _replace(g, target, x, R, err, det, idx, r, tol_mm)
+    _replace(g, target, x, R, err, det, idx, r, tol_mm, st)
 
 
 def _certified(g64, target, x, R, idx, box, limits):
@@ -167,7 +195,7 @@ def _certified(g64, target, x, R, idx, box, limits):
     return certified_check(g64, target[d].double().cpu(), x[d].double().cpu(), R[d].double().cpu(), box, limits)
 
 
-def _replace(g, target, x, R, err, det, idx, r, tol_mm) -> None:
+def _replace(g, target, x, R, err, det, idx, r, tol_mm, st) -> None:
     """The workspace modes of a :func:`certified_check` replace the answers it says (in place)."""
     rep = r.replaced.nonzero().squeeze(-1)
     if rep.numel() == 0:
@@ -178,6 +206,7 @@ def _replace(g, target, x, R, err, det, idx, r, tol_mm) -> None:
     ok = en < tol_mm  # (in float32 a mode may not round to tol_mm: the first answer stays)
     x[i[ok]], R[i[ok]], err[i[ok]] = xn[ok], Rn[ok], en[ok]
     det[idx[rep][ok.cpu()]] = scaled_abs_det(g, xn[ok], Rn[ok]).cpu().to(det.dtype)
+    st.update(i[ok], x, R)
 
 
 def reachable(g, target: torch.Tensor) -> torch.Tensor:

@@ -240,7 +240,7 @@ class SinglePoseSolver:
         home = position_mm is None and rotation is None
         if newton_kernel.enabled():  # the compiled loop: the same iterates, without NumPy's per-call cost
             kw = dict(tol_mm=float(tol), max_iter=int(cap), det_min=self.det_min, damping=self.damping)
-            err, iterations, det = newton_kernel.solve_one(self._kernel(), L, x, R, **kw)
+            err, iterations, det = lean.solve_one(self._kernel(), L, x, R, **kw)
             sol = SinglePoseSolution(x, R, err < tol, iterations, err)
         else:
             sol, det = self._iterate(L, x, R, float(tol), int(cap), home, self.det_min, self.damping)
@@ -291,7 +291,7 @@ class SinglePoseSolver:
         key = (self.box, self.tol_mm, self.max_iter, self.det_min, self.damping)
         if self._lean_key != key:  # (made again where a caller changed the solver's settings)
             grown = None if self.box is None else branch.grown_box(self.box)
-            self._edges = lean.box_edges(self.box, grown)
+            self._edges = newton_kernel.box_edges(self.box, grown)
             self._settings = np.array(key[1:], dtype=np.float64)
             self._lean_key = key
         code, err, iterations, det = lean.solve_lean(self._kernel(), legs, x, R, self._settings,
