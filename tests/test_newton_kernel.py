@@ -192,3 +192,28 @@ def test_the_kernel_split_over_threads_gives_the_same_bits_as_one_thread():
     finally:
         k.kernel_workers = old
     assert seen and max(seen) == 1
+
+
+def test_the_kernel_flags_are_the_box_tests_and_the_policy_gives_the_same_answers_with_or_without_them():
+    from gspfk.solver import branch, policy
+
+    big = gspfk.WorkspaceBox(1.3 * gspfk.TABLE1_BOX.position_range_mm, 1.3 * gspfk.TABLE1_BOX.angle_range_deg)
+    p = gspfk.sample_poses(1500, generator=torch.Generator().manual_seed(9), box=big)
+    legs = gspfk.inverse_kinematics(GEOM, p.position_mm, p.rotation)
+    box, grown = gspfk.TABLE1_BOX, branch.grown_box(gspfk.TABLE1_BOX)
+    home_x = torch.zeros(len(legs), 3, dtype=torch.float64)
+    home_R = torch.eye(3, dtype=torch.float64).expand(len(legs), 3, 3).clone()
+    x, R, err, it, det, flags = newton_kernel.newton_solve_kernel(
+        GEOM, legs, home_x, home_R, tol_mm=1e-9, max_iter=50, edges=newton_kernel.box_edges(box, grown)
+    )
+    assert torch.equal((flags & newton_kernel.IN_BOX) != 0, box.contains(x, R))
+    assert torch.equal((flags & newton_kernel.NEAR) != 0, grown.contains(x, R))
+    assert torch.equal((flags & newton_kernel.CONVERGED) != 0, err < 1e-9)
+    kinds = set(flags.tolist())
+    assert {1 | 2 | 4, 1 | 4} <= kinds and any(not k & 4 for k in kinds)  # inside, just outside, far or failed
+    runs = []
+    for f in (flags, None):
+        args = [t.clone() for t in (x, R, err, it, det)]
+        runs.append(policy.apply_policy(GEOM, legs, *args, box, tol_mm=1e-9, max_iter=50, flags=f))
+    for a, b in zip(*runs, strict=True):
+        assert torch.equal(a, b)
