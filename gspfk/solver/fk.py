@@ -73,6 +73,8 @@ def _thread_policy(fn):
         workers = threads  # the compiled kernels' threads: one per core unless threads= says
         if threads is None:
             n = leg_lengths_mm.numel() // 6 if isinstance(leg_lengths_mm, torch.Tensor) else 0
+            if n == 1:  # (one pose: no tensor is large enough for intra-op threads; switching costs)
+                return fn(geom, leg_lengths_mm, *args, **kwargs)
             threads = 1 if n <= SMALL_SOLVE_POSES else torch.get_num_threads()
         elif isinstance(threads, bool) or not isinstance(threads, numbers.Integral) or threads < 1:
             raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
@@ -335,16 +337,10 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
         with torch.no_grad():
             err = leg_vectors(g, x_out.detach().to(cdtype), R_out.detach().to(cdtype)).lengths_mm - target
             err = err.abs().amax(-1)
-    return FKSolution(
-        position_mm=x_out.reshape(batch + (3,)),
-        rotation=R_out.reshape(batch + (3, 3)),
-        converged=converged.reshape(batch),
-        iterations=iters.reshape(batch),
-        residual_mm=err.reshape(batch).to(out_dtype),
-        ambiguous=ambiguous.reshape(batch),
-        in_workspace=inside.reshape(batch),
-        second_tries=tries.reshape(batch),
-    )
+    # (FKSolution's fields in order: position_mm, rotation, converged, iterations, residual_mm,
+    # ambiguous, in_workspace, second_tries)
+    flat = (converged, iters, err.to(out_dtype), ambiguous, inside, tries)
+    return FKSolution(x_out.reshape(batch + (3,)), R_out.reshape(batch + (3, 3)), *(t.reshape(batch) for t in flat))
 
 
 def _solve_with_policy(g, target, x, R, box, limits, kernel: bool, *, tol_mm, max_iter, method, det_min, damping):
