@@ -50,10 +50,14 @@ __all__ = [
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
-#: the bits of an answer's standing (``flags`` of :func:`newton_solve_kernel`, :mod:`gspfk.newton.lean`):
-#: max leg residual below ``tol_mm``; inside the box; inside the grown box of
-#: :func:`gspfk.solver.branch.grown_box` ("just outside" where not inside the box)
-CONVERGED, IN_BOX, NEAR = 1, 2, 4
+#: A bit of an answer's standing (the ``flags`` of :func:`newton_solve_kernel` and the codes of
+#: :mod:`gspfk.newton.lean`). This one says the max leg residual is below ``tol_mm``.
+CONVERGED = 1
+#: The standing bit of an answer inside the box.
+IN_BOX = 2
+#: The standing bit of an answer inside the grown box of :func:`gspfk.solver.branch.grown_box`
+#: ("just outside" where it is not inside the box).
+NEAR = 4
 
 
 def box_edges(box, grown) -> np.ndarray:

@@ -17,11 +17,11 @@ from ..settings import usable_cores
 __all__ = ["MIN_POSES_PER_WORKER", "kernel_workers", "worker_pool", "workers_for"]
 
 
-#: poses a worker thread gets at least: below ``2 x`` this a batch runs on the calling thread alone
-#: (waking a pool costs tens of microseconds; ``python -m benchmarks.bench_fk``)
+#: The fewest poses a worker thread gets. A batch of fewer than twice this runs on the calling
+#: thread alone (waking a pool costs tens of microseconds; ``python -m benchmarks.bench_fk``).
 MIN_POSES_PER_WORKER = 1024
-#: the worker threads of a batched kernel call: ``None``, one per core this process may use; set
-#: by ``forward_kinematics(threads=n)`` for its call (:func:`workers_for`)
+#: The worker threads of a batched kernel call, ``None`` for one per core this process may use; set
+#: by ``forward_kinematics(threads=n)`` for its call (:func:`workers_for`).
 _WORKERS: contextvars.ContextVar[int | None] = contextvars.ContextVar("gspfk_kernel_workers", default=None)
 
 

@@ -258,7 +258,8 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     the box; flat batches, updated in place): Levenberg-Marquardt from home and from the spread
     starts, at most ``min(max_iter, RESCUE_MAX_ITER)`` iterations each; the first start (home first)
     that converges inside the workspace (the box and ``limits``) replaces what the first solve found,
-    or, where none does, the first that converges just outside it (in :func:`grown_box`).
+    or, where none does, the first that converges just outside it (in
+    :func:`gspfk.solver.branch.grown_box`).
     Legs that fail :func:`reachable` or lie outside :func:`box_leg_bounds` have no solution in the
     box and are not tried.
 
