@@ -10,7 +10,10 @@ On Table 1 leg sets of the paper's platform (seed 0), float64 on the CPU, numba'
 * the share of ``--n-certify`` Table 1 leg sets certified complete, the distribution of the number
   of real modes, and whether the true pose is always among them;
 * Dietmaier's 40-real-mode platform (40 paths, no mirror halving) and a random general platform;
-* the random search (``method="search"``, 2000 starts) on a few sets, for scale.
+* the random search (``method="search"``, 2000 starts) on a few sets, for scale;
+* the tracker's step settings (issue 30): the batched homotopy and its certificates with the
+  defaults beside the earlier ``h0=0.1, h_max=0.5``, in the same process, on the Table 1 sets and
+  on 300 leg sets of each of 6 design-family platforms (seed 5; their poses seeds 0-5).
 
 The first call in a process compiles the tracking kernel (or loads numba's cache) and builds the
 platform's start system; it is timed separately and excluded from the rest.
@@ -19,6 +22,8 @@ platform's start system; it is timed separately and excluded from the rest.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import statistics
 import time
 from pathlib import Path
@@ -28,8 +33,9 @@ import torch
 
 import gspfk
 from gspfk.modes import homotopy as modes_solve
+from gspfk.modes import track as modes_track
 from gspfk.modes.assembly import assembly_modes
-from gspfk.platforms import dietmaier_1998
+from gspfk.platforms import dietmaier_1998, sample_platforms
 
 from ._common import RESULTS, add_output_argument, emit, machine, timeit
 
@@ -111,6 +117,7 @@ def main(argv=None) -> None:
     ts = _median_single(lambda i: assembly_modes(geom, legs[i], method="search"), a.n_search)
     res["search_one_set_s"] = ts
     rows.append([f"random search, one leg set (median of {a.n_search})", f"{ts:.3f} s", "2000 starts, uncertified"])
+    _steps(geom, batch, a, res, rows)
     emit(res, rows, ["what", "result", "note"], a.out_json)
     if a.out_txt and a.out_txt != "-":
         lines = [f"{r[0]:<56} {r[1]:<14} {r[2]}" for r in rows]
@@ -119,6 +126,38 @@ def main(argv=None) -> None:
             + "\n".join(lines)
             + "\n"
         )
+
+
+@contextlib.contextmanager
+def _tracker_steps(h0: float, h_max: float):
+    """The homotopy's tracker with other step settings, inside the block."""
+    default = modes_solve.track
+    modes_solve.track = functools.partial(modes_track.track, h0=h0, h_max=h_max)
+    try:
+        yield
+    finally:
+        modes_solve.track = default
+
+
+def _steps(geom, batch, a, res, rows) -> None:
+    """The tracker's defaults beside the earlier steps (h0 0.1, h_max 0.5): time and certificates."""
+    args = (geom.base_points_mm.numpy(), (geom.top_points_mm - geom.pivot_mm).numpy(), geom.pivot_mm.numpy())
+    design = sample_platforms(6, "design", generator=torch.Generator().manual_seed(5)).platforms
+    sets = []
+    for i, g in enumerate(design):
+        p = gspfk.sample_poses(300, generator=torch.Generator().manual_seed(i))
+        g = g.to(dtype=torch.float64)
+        hinge = (g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy())
+        sets.append((hinge, gspfk.inverse_kinematics(g, p.position_mm, p.rotation).numpy()))
+    for name, ctx in (("earlier", lambda: _tracker_steps(0.1, 0.5)), ("default", contextlib.nullcontext)):
+        with ctx():
+            t = timeit(lambda: modes_solve.solve_all(*args, batch.numpy()), max(a.repeats, 5))
+            ok = sum(int(modes_solve.solve_all(*h, legs).complete.sum()) for h, legs in sets)
+        res[f"steps_{name}_batch_homotopy_s"], res[f"steps_{name}_design_certified"] = t["median_s"], ok
+        rows.append([f"{len(batch)} sets, homotopy alone, {name} steps", f"{t['median_s']:.3f} s",
+                     f"design-family sets certified: {ok} of {300 * len(sets)}"])  # fmt: skip
+    res["steps_speedup"] = res["steps_earlier_batch_homotopy_s"] / res["steps_default_batch_homotopy_s"]
+    rows.append(["  the defaults' speed-up", f"{res['steps_speedup']:.2f}x", "h0 0.5, h_max 1.0 vs 0.1, 0.5"])
 
 
 def _threads() -> int:
