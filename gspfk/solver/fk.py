@@ -315,8 +315,10 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
     x0, R0 = initial_pose(init, geom, leg_lengths_mm, generator=generator)
     out_dtype, dev = leg_lengths_mm.dtype, leg_lengths_mm.device
     cdtype = dtype or out_dtype
-    # a learned start was just projected onto SO(3) by initial_pose: no need to check it again
-    R0 = (R0 if hasattr(init, "predict") else as_rotation_matrix(R0)).to(dtype=cdtype, device=dev)
+    # a learned start was just projected onto SO(3) by initial_pose, and home is the identity: no
+    # need to check them again
+    checked = hasattr(init, "predict") or (isinstance(init, str) and init == "home")
+    R0 = (R0 if checked else as_rotation_matrix(R0)).to(dtype=cdtype, device=dev)
     x0 = check_position(x0).to(dtype=cdtype, device=dev)
     batch = torch.broadcast_shapes(leg_lengths_mm.shape[:-1], x0.shape[:-1], R0.shape[:-2])
     g = geom.to(dtype=cdtype, device=dev)
