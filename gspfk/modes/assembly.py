@@ -144,8 +144,9 @@ def _modes_from_candidates(g, legs, x, R, ok, box, dedupe_mm=1e-3, dedupe_rad=1e
     return AssemblyModes(x[o], R[o], det.sign().long()[o], in_box[o], res[o])
 
 
-def _modes_batched(g, legs, x, R, owner, B, box) -> list[AssemblyModes]:
-    """:func:`_modes_from_candidates` for candidates already distinct (a certified set), all sets at once."""
+def _modes_batched(g, legs, x, R, owner, B, box, tol_mm) -> tuple[list[AssemblyModes], list[int]]:
+    """:func:`_modes_from_candidates` for candidates already distinct (a certified set), all sets at
+    once; also the sets with a mode that misses ``tol_mm``."""
     with torch.no_grad():
         v = leg_vectors(g, x, R)
         det = torch.linalg.det(jacobian_from_vectors(v))
@@ -155,8 +156,11 @@ def _modes_batched(g, legs, x, R, owner, B, box) -> list[AssemblyModes]:
     # the same order as the search's: by set, home side first, then by distance from home
     o = torch.from_numpy(np.lexsort((x.norm(dim=-1).numpy(), -sign.numpy(), owner.numpy())))
     sizes = torch.bincount(owner, minlength=B).tolist()
-    cols = [t[o].split(sizes) for t in (x, R, sign, in_box, res)]
-    return [AssemblyModes(*c) for c in zip(*cols, strict=True)]
+    feasible = torch.ones(x.shape[0], dtype=torch.bool)  # (one tensor for all sets, not one each)
+    cols = [t[o].split(sizes) for t in (x, R, sign, in_box, res)] + [feasible.split(sizes)]
+    out = [AssemblyModes(*c[:5], feasible=c[5]) for c in zip(*cols, strict=True)]
+    missing = owner[~(res < tol_mm)].unique().tolist()
+    return out, missing
 
 
 def _in_box(box: WorkspaceBox | None, x: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
@@ -164,10 +168,11 @@ def _in_box(box: WorkspaceBox | None, x: torch.Tensor, R: torch.Tensor) -> torch
     return torch.ones(x.shape[0], dtype=torch.bool) if box is None else box.contains(x, R)
 
 
-def _within_tol(out: list[AssemblyModes], tol_mm: float) -> list[AssemblyModes]:
-    """Each set without the modes whose legs miss ``tol_mm`` (NaN included), the last guard: a set
-    that loses one is no longer certified (its count is then not all of the platform's)."""
-    for m in out:
+def _within_tol(out: list[AssemblyModes], tol_mm: float, only=None) -> list[AssemblyModes]:
+    """Each set (of ``only``, the indices of the sets that may miss, where given) without the modes
+    whose legs miss ``tol_mm`` (NaN included), the last guard: a set that loses one is no longer
+    certified (its count is then not all of the platform's)."""
+    for m in out if only is None else (out[b] for b in only):
         keep = m.residual_mm < tol_mm
         if bool(keep.all()):
             continue
@@ -348,14 +353,15 @@ def assembly_modes(
         return out[0] if single else out
     x, R, ok, owner, complete, n_complex = _homotopy(g, legs, tol_mm)
     sure = complete[owner]
-    out = _modes_batched(g, legs, x[sure], R[sure], owner[sure], B, box)
+    out, missing = _modes_batched(g, legs, x[sure], R[sure], owner[sure], B, box, tol_mm)
     bad = (~complete).nonzero().flatten()
     if bad.numel():  # uncertified sets: the search's modes join the homotopy's
         search = (n_starts, float(position_spread_mm), tol_mm, gen, extra_starts)
         _join_search(out, g, legs, bad, (x, R, ok, owner), search, box)
     for b, m in enumerate(out):
         m.complete, m.n_complex = bool(complete[b]), int(n_complex[b])
-    out = _home_side_and_limits(_within_tol(out, tol_mm), g, limits)
+    check = sorted(set(missing) | set(bad.tolist()))  # (every other set's modes all meet tol_mm)
+    out = _home_side_and_limits(_within_tol(out, tol_mm, check), g, limits)
     return out[0] if single else out
 
 
