@@ -103,7 +103,7 @@ def solve_lean(kg, legs: np.ndarray, x: np.ndarray, R: np.ndarray, settings: np.
         legs: ``(6,)`` float64 C-contiguous; x, R: ``(3,)``, ``(3, 3)`` float64 C-contiguous start,
             overwritten with the answer.
         settings: ``(4,)`` float64 ``(tol_mm, max_iter, det_min, damping)``.
-        edges: :func:`box_edges`.
+        edges: :func:`gspfk.newton.kernel.box_edges`.
         check_start: test the start (finite, a rotation within ``rot_tol``); False for home.
 
     Returns:
