@@ -29,7 +29,7 @@ def test_the_kernel_box_tests_and_det_equal_the_python_ones():
     legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
     kg = newton_kernel.KernelGeometry(geom)
     settings = np.array([1e-9, 50, 1e-8, 1e-3])
-    codes, edges = set(), newton_kernel.box_edges(box, grown)
+    codes, edges = set(), lean.box_edges(box, grown)
     for i in range(300):
         # started at the truth: no step, so det is the one at the answer, and the answer is the truth
         x, R = p.position_mm[i].numpy().copy(), p.rotation[i].numpy().copy()
@@ -48,7 +48,7 @@ def test_the_kernel_refuses_what_the_python_checks_refuse():
     geom = gspfk.GSPGeometry.paper()
     kg = newton_kernel.KernelGeometry(geom.to(dtype=torch.float64))
     home = geom.home_leg_lengths_mm.double().numpy()
-    settings, edges = np.array([1e-4, 50, 1e-8, 1e-3]), newton_kernel.box_edges(None, None)
+    settings, edges = np.array([1e-4, 50, 1e-8, 1e-3]), lean.box_edges(None, None)
 
     def code(legs, R=None, x=None):
         start = R is not None or x is not None

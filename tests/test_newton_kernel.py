@@ -8,7 +8,7 @@ from _compare import assert_same_converged, assert_same_stops
 
 import gspfk
 from gspfk.newton import kernel as newton_kernel
-from gspfk.newton import workers
+from gspfk.newton import lean, workers
 from gspfk.newton.loop import newton_solve
 from gspfk.rotations import euler_to_matrix
 
@@ -156,6 +156,7 @@ def test_the_real_kernels_are_wrapped_with_the_notice():
     if not kernel.enabled():
         pytest.skip("numba is not installed or disabled")
     assert kernel._compiled().__wrapped__ is not None
+    assert kernel._compiled_lean().__wrapped__ is not None  # (the one-pose kernel)
     assert track._compiled().__wrapped__ is not None
 
 
@@ -204,7 +205,7 @@ def test_the_kernel_flags_are_the_box_tests_and_the_policy_gives_the_same_answer
     home_x = torch.zeros(len(legs), 3, dtype=torch.float64)
     home_R = torch.eye(3, dtype=torch.float64).expand(len(legs), 3, 3).clone()
     x, R, err, it, det, flags = newton_kernel.newton_solve_kernel(
-        GEOM, legs, home_x, home_R, tol_mm=1e-9, max_iter=50, edges=newton_kernel.box_edges(box, grown)
+        GEOM, legs, home_x, home_R, tol_mm=1e-9, max_iter=50, edges=lean.box_edges(box, grown)
     )
     assert torch.equal((flags & newton_kernel.IN_BOX) != 0, box.contains(x, R))
     assert torch.equal((flags & newton_kernel.NEAR) != 0, grown.contains(x, R))

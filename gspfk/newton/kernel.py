@@ -1,23 +1,18 @@
 """The batched Newton loop of :func:`gspfk.newton.loop.newton_solve` as one compiled kernel (numba).
 
-Torch runs the loop as ~150 tensor operations an iteration, each a pass over ``(n, 6, 3)``
-tensors in memory, of which the arithmetic (~600 flops a pose) is a small part. This kernel runs
-the same algorithm pose by pose with every 3- and 6-vector in registers or a few bytes of
-scratch: the same analytic Jacobian with rotation columns divided by the platform radius, the same
-partial-pivoting LU and ``|det|`` singularity test, the same Levenberg-Marquardt step where
-``|det| <= det_min``, the same SO(3) update ``R <- exp([dw]x) R`` and stopping rules (below
-``tol_mm``, ``max_iter`` steps, a non-finite or run-off step), and the same adaptive
-Levenberg-Marquardt for ``method="lm"`` (the second tries). Results agree with the torch loop to
-rounding (the tests compare them).
+Torch runs the loop as ~150 tensor operations an iteration, each a pass over ``(n, 6, 3)`` tensors
+in memory, of which the arithmetic (~600 flops a pose) is a small part. This kernel runs the same
+algorithm pose by pose in registers and a few bytes of scratch: the analytic Jacobian with rotation
+columns divided by the platform radius, the partial-pivoting LU and ``|det|`` test, the damped step
+where ``|det| <= det_min``, the update ``R <- exp([dw]x) R``, the stopping rules, and the adaptive
+Levenberg-Marquardt of ``method="lm"``; results agree with the torch loop to rounding (tested).
+Float64, CPU, rotations acting on the hinge points relative to the pivot. The one-pose kernel of
+:mod:`gspfk.newton.lean` lives here too: numba's disk cache watches only the file of the function
+it compiles, and that kernel runs this one.
 
-Conventions: float64, CPU, column vectors, rotations as ``(3, 3)`` matrices acting on the hinge
-points relative to the pivot.
-
-numba compiles the kernel on first use (seconds; a one-line notice on stderr says so when it takes
-longer than a second, :mod:`~gspfk.newton.first_call`) and caches the machine code next to this file
-(or in the user's cache directory when that is read-only), so later processes load it in
-milliseconds. Without numba (``AVAILABLE`` False), or with ``GSPFK_NO_NUMBA=1`` in the environment,
-:func:`gspfk.newton.loop.newton_solve` runs the torch loop.
+numba compiles on first use (seconds; a notice on stderr past one, :mod:`~gspfk.newton.first_call`)
+and caches the machine code next to this file (or in the user's cache directory), so later
+processes load it in milliseconds. Without numba, or with ``GSPFK_NO_NUMBA=1``, the torch loop runs.
 """
 
 from __future__ import annotations
@@ -33,39 +28,20 @@ from ..settings import numba_disabled
 from .first_call import announced
 from .workers import kernel_workers, worker_pool
 
-__all__ = [
-    "AVAILABLE",
-    "CONVERGED",
-    "IN_BOX",
-    "NEAR",
-    "KernelGeometry",
-    "box_edges",
-    "enabled",
-    "newton_solve_kernel",
-    "so3_exp_entries",
-]
+__all__ = ["AVAILABLE", "CONVERGED", "IN_BOX", "NEAR", "KernelGeometry", "enabled", "newton_solve_kernel",
+           "so3_exp_entries"]  # fmt: skip
 
 #: True where numba is installed and the compiled kernel can run (numba is imported on first use,
 #: not with gspfk: ``import numba`` alone is slow).
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
-#: A bit of an answer's standing (the ``flags`` of :func:`newton_solve_kernel` and the codes of
-#: :mod:`gspfk.newton.lean`). This one says the max leg residual is below ``tol_mm``.
+#: A standing bit (``flags`` of :func:`newton_solve_kernel`, codes of :mod:`gspfk.newton.lean`): converged.
 CONVERGED = 1
 #: The standing bit of an answer inside the box.
 IN_BOX = 2
-#: The standing bit of an answer inside the grown box of :func:`gspfk.solver.branch.grown_box`
-#: ("just outside" where it is not inside the box).
+#: The standing bit of an answer inside the grown box of :func:`gspfk.solver.branch.grown_box`.
 NEAR = 4
-
-
-def box_edges(box, grown) -> np.ndarray:
-    """``(4, 6)`` float64: the edges (lo, hi) of ``box`` and of ``grown`` as ``contains`` tests them
-    (x, y, z mm, rx, ry, rz rad; slack 1e-9); NaN where ``box`` is ``None`` (no test)."""
-    if box is None:
-        return np.full((4, 6), np.nan)
-    return np.array([*box._edges_cached(1e-9), *grown._edges_cached(1e-9)], dtype=np.float64)
 
 
 def enabled() -> bool:
@@ -295,6 +271,39 @@ def _standing(x, R, converged, edges):
     return code
 
 
+def _lean(arm0, base, pivot, radius, legs, x, R, check_start, rot_tol, settings, edges, out):
+    """One pose, its input checks first: :func:`gspfk.newton.lean.solve_lean` documents it."""
+    longest = 0.0
+    for k in range(6):
+        if not (legs[k] > 0.0 and legs[k] < math.inf):
+            return -1
+        longest = max(longest, legs[k])
+    if check_start:
+        for r in range(3):
+            if not math.isfinite(x[r]):
+                return -1
+            for c in range(3):
+                s = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
+                if not abs(s - (1.0 if r == c else 0.0)) <= rot_tol:  # (NaN fails too)
+                    return -1
+        det_r = (R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1]) - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
+                 + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0]))  # fmt: skip
+        if not det_r > 0.0:
+            return -1
+    err, iters, det, flags = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1, dtype=np.int64)
+    tol, cap, det_min, damping = settings[0], int(settings[1]), settings[2], settings[3]
+    _kernel(arm0, base, pivot, radius, legs.reshape((1, 6)), x.reshape((1, 3)), R.reshape((1, 3, 3)), tol, cap,
+            det_min, damping, 1e3 * max(longest, 1.0), False, edges, err, iters, det, flags)  # fmt: skip
+    d = det[0]
+    if flags[0] & CONVERGED and math.isnan(d):  # converged without a step: |det J| at the answer itself
+        arm, leg, lengths, J, step = np.empty((6, 3)), np.empty((6, 3)), np.empty(6), np.empty((6, 6)), np.empty(6)
+        _legs(arm0, base, pivot, x, R, arm, leg, lengths)
+        _scaled_jacobian(arm, leg, lengths, radius, J)
+        d = _lu_solve6(J, np.zeros(6), step)
+    out[0], out[1], out[2] = err[0], iters[0], d
+    return flags[0]
+
+
 @functools.cache
 def _compiled():
     """The kernel, compiled (or loaded from numba's cache) on first use. The helpers are compiled
@@ -313,7 +322,15 @@ def _compiled():
                "_max_abs_residual", "_inside", "_standing")  # fmt: skip
     for name in helpers:
         g[name] = numba.njit(**opts)(g[name])
-    return announced(numba.njit(**opts)(_kernel), "the Newton kernel of exact FK")
+    g["_kernel"] = numba.njit(**opts)(_kernel)  # (rebound too: the one-pose kernel calls it)
+    g["_lean_compiled"] = announced(numba.njit(**opts)(_lean), "the one-pose kernel of exact FK")
+    return announced(g["_kernel"], "the Newton kernel of exact FK")
+
+
+def _compiled_lean():
+    """The one-pose kernel (:mod:`gspfk.newton.lean`), compiled on first use after the kernel."""
+    _compiled()
+    return _lean_compiled
 
 
 class KernelGeometry:
@@ -328,7 +345,8 @@ class KernelGeometry:
         self.radius = float(np.linalg.norm(self.arm0, axis=1).mean())
 
 
-_NO_BOX = box_edges(None, None)
+_NO_BOX = np.full((4, 6), np.nan)  # (edges of no box: gspfk.newton.lean.box_edges)
+_lean_compiled = None  # (set by _compiled)
 
 
 def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damping=1e-3, method="newton",
@@ -341,7 +359,7 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
         x, R: ``(n, 3)``, ``(n, 3, 3)`` float64 initial poses; not modified.
         tol_mm, max_iter, det_min, damping, method: as :func:`gspfk.solver.fk.forward_kinematics`
             (``"lm"``: adaptive Levenberg-Marquardt from ``lam = damping``, as the torch loop).
-        edges: :func:`box_edges` of the workspace box, or ``None``.
+        edges: :func:`gspfk.newton.lean.box_edges` of the workspace box, or ``None``.
 
     Returns:
         ``(x (n, 3), R (n, 3, 3), err_mm (n,), iterations (n,) int64, det (n,))`` torch tensors

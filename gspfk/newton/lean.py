@@ -15,83 +15,33 @@ that. Here they all run inside one numba call, which returns a status code:
 ``out`` receives ``(err_mm, iterations, det)``: ``det`` is the scaled ``|det J|`` at the last Newton
 step, or at the answer where no step was taken (the batched policy's convention). Callers:
 :class:`gspfk.solver.single.SinglePoseSolver` and ``forward_kinematics``' one-pose shortcut
-(:mod:`gspfk.solver.one_pose`); costs: ``python -m benchmarks.bench_fk``.
+(:mod:`gspfk.solver.one_pose`); costs: ``python -m benchmarks.bench_fk``. The compiled function
+itself (``_lean``) sits in :mod:`gspfk.newton.kernel`, beside the Newton kernel it runs: numba's
+disk cache watches only the file of the function it compiles, and would otherwise keep a stale
+copy of the kernel after an edit there.
 """
 
 from __future__ import annotations
 
-import functools
-import math
-
 import numpy as np
 
 from . import kernel as _kernel_module
-from .first_call import announced
 from .kernel import CONVERGED as CONVERGED
 from .kernel import IN_BOX as IN_BOX
 from .kernel import NEAR as NEAR
-from .kernel import box_edges
 
-__all__ = ["BAD_INPUT", "solve_lean", "solve_one"]
+__all__ = ["BAD_INPUT", "box_edges", "solve_lean", "solve_one"]
 
 BAD_INPUT = -1
-#: the Newton kernel and its helpers, bound by :func:`_compiled` to their compiled forms
-_kernel = _legs = _scaled_jacobian = _lu_solve6 = None
 
 
-def _lean(arm0, base, pivot, radius, legs, x, R, check_start, rot_tol, settings, edges, out):
-    longest = 0.0
-    for k in range(6):
-        v = legs[k]
-        if not (v > 0.0 and v < math.inf):
-            return -1
-        longest = max(longest, v)
-    if check_start:
-        for r in range(3):
-            if not math.isfinite(x[r]):
-                return -1
-            for c in range(3):
-                if not math.isfinite(R[r, c]):
-                    return -1
-        for r in range(3):
-            for c in range(3):
-                s = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
-                if not abs(s - (1.0 if r == c else 0.0)) <= rot_tol:
-                    return -1
-        det_r = (R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1]) - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-                 + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0]))  # fmt: skip
-        if not det_r > 0.0:
-            return -1
-    tol, max_iter, det_min, damping = settings[0], int(settings[1]), settings[2], settings[3]
-    err, iters, det, flags = np.empty(1), np.empty(1, dtype=np.int64), np.empty(1), np.empty(1, dtype=np.int64)
-    _kernel(arm0, base, pivot, radius, legs.reshape((1, 6)), x.reshape((1, 3)), R.reshape((1, 3, 3)), tol, max_iter,
-            det_min, damping, 1e3 * max(longest, 1.0), False, edges, err, iters, det, flags)  # fmt: skip
-    d = det[0]
-    if flags[0] & 1 and math.isnan(d):  # converged without a step: |det J| at the answer itself
-        arm, leg, lengths = np.empty((6, 3)), np.empty((6, 3)), np.empty(6)
-        J, rhs, step = np.empty((6, 6)), np.zeros(6), np.empty(6)
-        _legs(arm0, base, pivot, x, R, arm, leg, lengths)
-        _scaled_jacobian(arm, leg, lengths, radius, J)
-        d = _lu_solve6(J, rhs, step)
-    out[0], out[1], out[2] = err[0], iters[0], d
-    return flags[0]
-
-
-@functools.cache
-def _compiled():
-    """Compiled on first use, after (and from) the Newton kernel's own helpers."""
-    import numba
-
-    _kernel_module._compiled()
-    g = globals()
-    for name in ("_legs", "_scaled_jacobian", "_lu_solve6"):
-        g[name] = getattr(_kernel_module, name)
-    g["_kernel"] = _kernel_module._compiled().__wrapped__
-    try:
-        fn = numba.njit(cache=True, nogil=True, error_model="numpy")(_lean)
-    except RuntimeError:  # no writable cache folder: compile in every process
-        fn = numba.njit(nogil=True, error_model="numpy")(_lean)
-    return announced(fn, "the one-pose kernel of exact FK")
+def box_edges(box, grown) -> np.ndarray:
+    """``(4, 6)`` float64: the edges (lo, hi) of ``box`` and of ``grown`` as ``contains`` tests them
+    (x, y, z mm, rx, ry, rz rad; slack 1e-9), as the kernels read them; NaN where ``box`` is
+    ``None`` (no test)."""
+    if box is None:
+        return np.full((4, 6), np.nan)
+    return np.array([*box._edges_cached(1e-9), *grown._edges_cached(1e-9)], dtype=np.float64)
 
 
 def solve_lean(kg, legs: np.ndarray, x: np.ndarray, R: np.ndarray, settings: np.ndarray, edges: np.ndarray, *,
@@ -103,14 +53,15 @@ def solve_lean(kg, legs: np.ndarray, x: np.ndarray, R: np.ndarray, settings: np.
         legs: ``(6,)`` float64 C-contiguous; x, R: ``(3,)``, ``(3, 3)`` float64 C-contiguous start,
             overwritten with the answer.
         settings: ``(4,)`` float64 ``(tol_mm, max_iter, det_min, damping)``.
-        edges: :func:`gspfk.newton.kernel.box_edges`.
+        edges: :func:`box_edges`.
         check_start: test the start (finite, a rotation within ``rot_tol``); False for home.
 
     Returns:
         ``(code, err_mm, iterations, det)``.
     """
     out = np.empty(3)
-    code = _compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, legs, x, R, check_start, rot_tol, settings, edges, out)
+    kernel = _kernel_module._compiled_lean()  # (in kernel.py: numba's cache watches one file a function)
+    code = kernel(kg.arm0, kg.base, kg.pivot, kg.radius, legs, x, R, check_start, rot_tol, settings, edges, out)
     return int(code), float(out[0]), int(out[1]), float(out[2])
 
 

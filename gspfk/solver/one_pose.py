@@ -138,4 +138,4 @@ _EYE = np.eye(3)
 
 @functools.lru_cache(maxsize=64)
 def _edges(box: WorkspaceBox | None) -> np.ndarray:
-    return newton_kernel.box_edges(box, None if box is None else branch.grown_box(box))
+    return lean.box_edges(box, None if box is None else branch.grown_box(box))

@@ -291,7 +291,7 @@ class SinglePoseSolver:
         key = (self.box, self.tol_mm, self.max_iter, self.det_min, self.damping)
         if self._lean_key != key:  # (made again where a caller changed the solver's settings)
             grown = None if self.box is None else branch.grown_box(self.box)
-            self._edges = newton_kernel.box_edges(self.box, grown)
+            self._edges = lean.box_edges(self.box, grown)
             self._settings = np.array(key[1:], dtype=np.float64)
             self._lean_key = key
         code, err, iterations, det = lean.solve_lean(self._kernel(), legs, x, R, self._settings,
