@@ -53,7 +53,7 @@ def _median_single(fn, n):
 
 def _certify(geom, legs, x, R, chunk=2000):
     """Certified share, real-mode counts and the truth's presence over many leg sets (chunked)."""
-    args = (geom.base_points_mm.numpy(), (geom.top_points_mm - geom.pivot_mm).numpy(), geom.pivot_mm.numpy())
+    args = _hinges(geom)
     n_ok, n_real, worst = 0, [], 0.0
     for lo in range(0, legs.shape[0], chunk):
         r = modes_solve.solve_all(*args, legs[lo : lo + chunk].numpy())
@@ -86,7 +86,7 @@ def main(argv=None) -> None:
     res["first_call_s"] = time.perf_counter() - t
     res["paper_platform_n_complex"] = first.n_complex
     rows = [["first call (compile or cache load + platform start)", f"{res['first_call_s']:.2f} s", ""]]
-    args = (geom.base_points_mm.numpy(), (geom.top_points_mm - geom.pivot_mm).numpy(), geom.pivot_mm.numpy())
+    args = _hinges(geom)
     one = _median_single(lambda i: assembly_modes(geom, legs[i]), a.n_single)
     hom = _median_single(lambda i: modes_solve.solve_all(*args, legs[i : i + 1].numpy()), a.n_single)
     res["one_set_ms"], res["one_set_homotopy_ms"] = one * 1e3, hom * 1e3
@@ -128,6 +128,11 @@ def main(argv=None) -> None:
         )
 
 
+def _hinges(g) -> tuple:
+    """``(base, top - pivot, pivot)`` hinge points as NumPy arrays: the homotopy's platform arguments."""
+    return g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy()
+
+
 @contextlib.contextmanager
 def _tracker_steps(h0: float, h_max: float):
     """The homotopy's tracker with other step settings, inside the block."""
@@ -141,14 +146,13 @@ def _tracker_steps(h0: float, h_max: float):
 
 def _steps(geom, batch, a, res, rows) -> None:
     """The tracker's defaults beside the earlier steps (h0 0.1, h_max 0.5): time and certificates."""
-    args = (geom.base_points_mm.numpy(), (geom.top_points_mm - geom.pivot_mm).numpy(), geom.pivot_mm.numpy())
+    args = _hinges(geom)
     design = sample_platforms(6, "design", generator=torch.Generator().manual_seed(5)).platforms
     sets = []
     for i, g in enumerate(design):
         p = gspfk.sample_poses(300, generator=torch.Generator().manual_seed(i))
         g = g.to(dtype=torch.float64)
-        hinge = (g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy())
-        sets.append((hinge, gspfk.inverse_kinematics(g, p.position_mm, p.rotation).numpy()))
+        sets.append((_hinges(g), gspfk.inverse_kinematics(g, p.position_mm, p.rotation).numpy()))
     for name, ctx in (("earlier", lambda: _tracker_steps(0.1, 0.5)), ("default", contextlib.nullcontext)):
         with ctx():
             t = timeit(lambda: modes_solve.solve_all(*args, batch.numpy()), max(a.repeats, 5))

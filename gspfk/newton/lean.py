@@ -84,8 +84,5 @@ def solve_one(kg, leg_lengths_mm: np.ndarray, x: np.ndarray, R: np.ndarray, *, t
     diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0)
     _kernel_module._compiled()(kg.arm0, kg.base, kg.pivot, kg.radius, tgt, x.reshape(1, 3), R.reshape(1, 3, 3),
                                float(tol_mm), int(max_iter), float(det_min), float(damping), diverged, False,
-                               _NO_BOX, err, iters, det, flags)  # fmt: skip
+                               _kernel_module._NO_BOX, err, iters, det, flags)  # fmt: skip
     return float(err[0]), int(iters[0]), float(det[0])
-
-
-_NO_BOX = box_edges(None, None)

@@ -39,6 +39,7 @@ import torch
 
 from ..ik import inverse_kinematics, jacobian_from_vectors, leg_vectors
 from ..modes import homotopy
+from ..newton.lean import box_edges
 from ..newton.loop import newton_solve
 from ..platform import limit_margins
 from ..rotations import euler_to_matrix, geodesic_angle, orthonormalize
@@ -56,6 +57,7 @@ __all__ = [
     "certified_check",
     "grown_box",
     "in_workspace",
+    "kernel_edges",
     "scaled_abs_det",
 ]
 
@@ -91,6 +93,13 @@ def grown_box(box: WorkspaceBox, margin: float = NEAR_MARGIN) -> WorkspaceBox:
         lo, hi = lo - w, hi + w
         out[k] = (max(lo, -89.0), min(hi, 89.0)) if k.endswith("_deg") else (lo, hi)
     return WorkspaceBox.from_bounds(out)
+
+
+@functools.lru_cache(maxsize=64)
+def kernel_edges(box: WorkspaceBox | None):
+    """``(4, 6)``: the edges of ``box`` and of its :func:`grown_box` as the compiled kernels test them
+    (:func:`gspfk.newton.lean.box_edges`), made once per box; NaN for no box."""
+    return box_edges(box, None if box is None else grown_box(box))
 
 
 def in_workspace(g, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox | None, limits=None) -> torch.Tensor:

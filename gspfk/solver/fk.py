@@ -35,13 +35,12 @@ from ..ik import (
     leg_vectors,
 )
 from ..newton import kernel as newton_kernel
-from ..newton.lean import box_edges
 from ..newton.loop import METHODS, newton_solve
 from ..newton.workers import workers_for
 from ..platform import as_geometry, limit_margins
 from ..settings import intra_op_threads
 from ..workspace import TABLE1_BOX, WorkspaceBox
-from .branch import grown_box, in_workspace
+from .branch import in_workspace, kernel_edges
 from .implicit import implicit_function_steps
 from .initial import initial_pose
 from .one_pose import solve_one_pose
@@ -352,8 +351,8 @@ def _solve_with_policy(g, target, x, R, box, limits, kernel: bool, *, tol_mm, ma
     settings = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping)
     flags = None
     if kernel and box is not None:  # the kernel tests the box in the solve's own pass
-        edges = box_edges(box, grown_box(box))
-        x, R, err, iters, det, flags = newton_kernel.newton_solve_kernel(g, target, x, R, edges=edges, **settings)
+        x, R, err, iters, det, flags = newton_kernel.newton_solve_kernel(g, target, x, R, edges=kernel_edges(box),
+                                                                         **settings)  # fmt: skip
     else:
         x, R, err, iters, det = newton_solve(g, target, x, R, return_det=True, kernel=None if kernel else False,
                                              **settings)  # fmt: skip

@@ -9,7 +9,6 @@ rebuilt when its tensors change in place.
 
 from __future__ import annotations
 
-import functools
 import math
 import weakref
 
@@ -69,7 +68,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
     R_np = R0.detach().double().numpy() if R0 is not None else None
     if newton_kernel.enabled():
         x_np, R_np = SinglePoseSolver._check_start(x_np, R_np, rot_tol)  # (copies: the kernel writes into them)
-        kg = _per_geometry(geom, "kernel", lambda: newton_kernel.KernelGeometry(geom))
+        kg = _kernel_geometry(_cached(geom, box), geom)
         err, iterations, det = lean.solve_one(
             kg, legs, x_np, R_np, tol_mm=tol_mm, max_iter=max_iter, det_min=det_min, damping=damping
         )
@@ -91,8 +90,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
             )
         # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path
         # decides every pose whose branch is not certain
-        threshold = _per_geometry(geom, ("branch", box), lambda: branch.branch_survey(geom, box).det_threshold)
-        if not det >= threshold:
+        if not det >= _threshold(_cached(geom, box), geom, box):
             return None
         sol.in_box = box.contains_coordinates(coordinates)
         sol.in_workspace = sol.in_box and sol.in_workspace
@@ -111,11 +109,11 @@ def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min,
         x, R = np.zeros(3), _EYE.copy()
     else:  # (copies: the kernel writes the answer into them)
         x, R = (t.detach().to(torch.float64, copy=True).contiguous().numpy() for t in (x0, R0))
-    # [kernel geometry, branch threshold (on first use)], one cache entry per geometry and box
-    entry = _per_geometry(geom, ("lean", box), lambda: [newton_kernel.KernelGeometry(geom), None])
+    entry = _cached(geom, box)
     settings = np.array([tol_mm, max_iter, det_min, damping], dtype=np.float64)
-    code, err, iterations, det = lean.solve_lean(entry[0], np.ascontiguousarray(legs), x, R, settings, _edges(box),
-                                                 check_start=x0 is not None, rot_tol=rot_tol)  # fmt: skip
+    code, err, iterations, det = lean.solve_lean(_kernel_geometry(entry, geom), np.ascontiguousarray(legs), x, R,
+                                                 settings, branch.kernel_edges(box), check_start=x0 is not None,
+                                                 rot_tol=rot_tol)  # fmt: skip
     if code == lean.BAD_INPUT:
         return False
     if not code & lean.CONVERGED:
@@ -125,9 +123,7 @@ def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min,
         return sol
     # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path decides
     # every pose whose branch is not certain, and every answer outside the workspace
-    if entry[1] is None:
-        entry[1] = branch.branch_survey(geom, box).det_threshold
-    if not (code & lean.NEAR and code & lean.IN_BOX and det >= entry[1]):
+    if not (code & lean.NEAR and code & lean.IN_BOX and det >= _threshold(entry, geom, box)):
         return None
     sol.in_box = True
     return sol
@@ -136,6 +132,19 @@ def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min,
 _EYE = np.eye(3)
 
 
-@functools.lru_cache(maxsize=64)
-def _edges(box: WorkspaceBox | None) -> np.ndarray:
-    return lean.box_edges(box, None if box is None else branch.grown_box(box))
+def _cached(geom: GSPGeometry, box: WorkspaceBox | None) -> list:
+    """``[kernel geometry, branch threshold of box]`` of ``geom``, each made on first use: one
+    cache entry per geometry and box, for both kernel paths."""
+    return _per_geometry(geom, ("kernel", box), lambda: [None, None])
+
+
+def _kernel_geometry(entry: list, geom: GSPGeometry) -> newton_kernel.KernelGeometry:
+    if entry[0] is None:
+        entry[0] = newton_kernel.KernelGeometry(geom)
+    return entry[0]
+
+
+def _threshold(entry: list, geom: GSPGeometry, box: WorkspaceBox) -> float:
+    if entry[1] is None:
+        entry[1] = branch.branch_survey(geom, box).det_threshold
+    return entry[1]

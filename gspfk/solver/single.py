@@ -176,8 +176,8 @@ class SinglePoseSolver:
         # a geometry singular at home has no inverse there: its first step is the damped one
         self.home_jacobian_inv = np.linalg.inv(self.home_jacobian) if self.home_det > self.det_min else None
         self.last_jacobian: np.ndarray | None = None  # (the NumPy loop's last J; None after a kernel solve)
-        # on first use: the kernel's geometry, (grown box, det threshold), the lean path's box edges and settings
-        self._kernel_geometry = self._branch = self._edges = self._settings = self._lean_key = None
+        # on first use: the kernel's geometry, (box, grown box, det threshold), the lean path's settings
+        self._kernel_geometry = self._branch = self._settings = self._lean_key = None
 
     @staticmethod
     def _check_start(position_mm, rotation, rot_tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -288,14 +288,11 @@ class SinglePoseSolver:
                 return None
         else:
             return None
-        key = (self.box, self.tol_mm, self.max_iter, self.det_min, self.damping)
+        key = (self.tol_mm, self.max_iter, self.det_min, self.damping)
         if self._lean_key != key:  # (made again where a caller changed the solver's settings)
-            grown = None if self.box is None else branch.grown_box(self.box)
-            self._edges = lean.box_edges(self.box, grown)
-            self._settings = np.array(key[1:], dtype=np.float64)
-            self._lean_key = key
+            self._settings, self._lean_key = np.array(key, dtype=np.float64), key
         code, err, iterations, det = lean.solve_lean(self._kernel(), legs, x, R, self._settings,
-                                                     self._edges, check_start=not home)  # fmt: skip
+                                                     branch.kernel_edges(self.box), check_start=not home)  # fmt: skip
         if code == lean.BAD_INPUT:
             return None
         sol = SinglePoseSolution(x, R, bool(code & lean.CONVERGED), iterations, err)
