@@ -8,7 +8,7 @@ import gspfk
 from gspfk.modes import homotopy as modes_solve
 from gspfk.modes import start as modes_start
 from gspfk.modes.assembly import assembly_modes
-from gspfk.platforms import dietmaier_1998
+from gspfk.platforms import dietmaier_1998, sample_platforms
 from gspfk.rotations import geodesic_angle
 
 PAPER = gspfk.GSPGeometry.paper()
@@ -121,6 +121,35 @@ def test_a_solution_near_the_null_cone_is_not_counted_at_infinity():
     )
     m = assembly_modes(geom, home[0])
     assert bool(m.complete) and int(m.n_complex) == 40
+
+
+@pytest.mark.parametrize("regime, seed, index", [("design", 6, 2), ("calibration", 3, 1)])
+def test_the_generic_count_of_a_near_special_platform_does_not_depend_on_the_start_legs(regime, seed, index):
+    # close to the paper's 28-solution architecture, these platforms have generic solutions near the
+    # null cone, nearly double: one run of step 2 counted 32 (a certificate with 2 solutions missing)
+    # where 34 exist; pooled runs, with what ends within NULL_CONE of the cone counted at infinity,
+    # give one count whatever the start legs, and the solutions of the planar one pair up
+    g = sample_platforms(12, regime, generator=torch.Generator().manual_seed(seed)).platforms[index]
+    g = g.to(dtype=torch.float64)
+    base, top = g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy()
+    scale = float(max(np.linalg.norm(base, axis=1).max(), np.linalg.norm(top, axis=1).max()))
+    S, counts = modes_start.start_system(), []
+    for k in range(3):
+        rng = np.random.default_rng(10 + k)
+        b, t = base / scale, top / scale
+        P = modes_start.leg_params(b, t, ((t - b) ** 2).sum(-1).mean() * (1 + 0.5 * modes_start._crand(rng, 6)))
+        sols, n_inf, ended = modes_solve._generic_count(S, P, rng)
+        assert ended and len(sols) + n_inf == modes_solve.N_SOLUTIONS
+        counts.append(len(sols))
+    assert len(set(counts)) == 1 and 28 < counts[0] <= 40
+    modes_solve._PLATFORMS.clear()
+    ps = modes_solve.platform_start(base, top)
+    assert ps.n_generic == counts[0]
+    assert 2 * ps.tracked.size == ps.n_generic if ps.mirror is not None else ps.tracked.size == ps.n_generic
+    p = gspfk.sample_poses(4, generator=torch.Generator().manual_seed(0))
+    legs = gspfk.inverse_kinematics(g, p.position_mm, p.rotation)
+    res = modes_solve.solve_all(base, top, g.pivot_mm.numpy(), legs.numpy())
+    assert res.complete.all() and (res.n_complex == ps.n_generic).all()
 
 
 def test_mirror_map_sends_solutions_to_solutions():

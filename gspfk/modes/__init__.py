@@ -3,6 +3,7 @@
 * :mod:`~gspfk.modes.assembly`: :func:`~gspfk.modes.assembly.assembly_modes` (certified homotopy, or a
   many-start search);
 * :mod:`~gspfk.modes.homotopy`: parameter homotopy in Study coordinates, and its certificate;
+* :mod:`~gspfk.modes.mirror`: the mirror pairs of a platform with planar base and top (half the paths);
 * :mod:`~gspfk.modes.start`: the stored generic start system (``start.json``);
 * :mod:`~gspfk.modes.track`: the compiled path tracker;
 * :mod:`~gspfk.modes.map`: real-mode counts over a slice of the workspace;

@@ -22,11 +22,20 @@ pose at all. Where a path fails, two endpoints meet (after retries with new gamm
 are singular (a double mode on det J = 0), ``complete`` is False. This is a numerical certificate
 (floating-point tests, not interval arithmetic or Smale's alpha theory).
 
+What step 2 counts at infinity: paths that run off towards ``e . e = 0``, and endpoints within
+:data:`NULL_CONE` of it (``|e . e| / |e|^2 <= 1e-6``; 1 at every real pose). Platforms close to one
+with fewer solutions (most of the design family, near the paper's 28) have generic solutions just
+above and below that, nearly double: single runs counted 34 to 40 from one run to the next, and
+the count claimed a certificate while up to 2 of them were missing. Step 2 now pools
+:data:`START_RUNS` runs: on 48 design- and calibration-family platforms the count is the same for
+three different start legs, and on 24 the pooled runs find what 18 find. What "complete" then promises: every solution
+farther than ``1e-6`` from the null cone at the start legs, continued to the target legs.
+
 Counts measured: 40 for random general and random planar platforms (all real on Dietmaier's); 28
 for the paper's (its hexagons are mirror-symmetric about one plane; 12 paths run to ``e . e = 0``).
 
 Planar base and top: the reflection through the base plane maps solutions to solutions
-(``_mirror``), so they come in mirror pairs and only one of each pair is tracked (half the work).
+(:mod:`gspfk.modes.mirror`), so they come in mirror pairs and only one of each pair is tracked (half the work).
 """
 
 from __future__ import annotations
@@ -35,6 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .mirror import mirror_matrix_of, mirror_pairs
+from .mirror import reflect as _mirror
 from .start import N_SOLUTIONS, _crand, _gammas, _qmul, leg_params, start_system
 from .track import track
 
@@ -100,35 +111,6 @@ def _architecturally_singular(base, top_rel, pivot, size: float, n: int = 8) -> 
     return not bool((s[:, -1] > ARCHITECTURE_RTOL * s[:, 0]).any())
 
 
-def _plane(points):
-    """``(unit normal, offset)`` of the plane through ``points (6, 3)``, or None where they are not coplanar."""
-    c = points.mean(0)
-    _, sv, vt = np.linalg.svd(points - c)
-    return (vt[-1], float(vt[-1] @ c)) if sv[-1] <= 1e-9 * max(sv[0], 1e-300) else None
-
-
-def _mirror(Z, mirror, patch):
-    """The reflection of solutions ``Z (..., 8)`` through a planar base, for a planar top.
-
-    With ``c -> M_b c + m_b`` the reflection in the base plane and ``b -> M_t b + m_t`` the one in
-    the top plane (which fixes the top points), the pose ``(R, x)`` maps to
-    ``(M_b R M_t, M_b (R m_t + x) + m_b)``; in Study coordinates that is linear:
-    ``e' = q_b e q_t``, ``g' = -q_b (g + e m_t / 2) q_t + m_b e' / 2`` (``q`` the unit normals as
-    pure quaternions), rescaled to the chart. ``mirror`` is the map's ``(8, 8)`` matrix ``W``
-    (``z' ~ z W``, from :func:`_mirror_matrix`).
-    """
-    out = Z @ mirror
-    return out / (out[..., :4] @ patch)[..., None]
-
-
-def _mirror_matrix(qb, qt, mb, mt):
-    """The linear map of ``_mirror`` as a matrix: its rows are the images of the unit vectors."""
-    E = np.eye(8, dtype=np.complex128)
-    e, g = E[:, :4], E[:, 4:]
-    e2 = _qmul(_qmul(qb, e), qt)
-    return np.concatenate([e2, -_qmul(_qmul(qb, g + _qmul(e, mt) / 2), qt) + _qmul(mb, e2) / 2], -1)
-
-
 @dataclass
 class PlatformStart:
     """Step 2's result for one platform.
@@ -162,11 +144,32 @@ class PlatformStart:
 _PLATFORMS: dict[bytes, PlatformStart] = {}
 
 
-def _generic_count(S, P, rng, tries: int = 4):
-    """Track the 40 generic start solutions to parameters ``P``; returns ``(finite solutions, paths
-    that ran off to infinity, every path ended)``."""
+#: Step 2 pools the finite endpoints of this many runs of the 40 paths, each with its own gamma. One
+#: run can end a path at a finite solution close to the null cone (``e . e`` ~ 1e-6, nearly double)
+#: with a step-size underflow, which looks like a path to infinity. On 6 design-family platforms
+#: single runs counted 34 to 40, where 3 pooled runs find what 18 pooled runs find (24 platforms).
+START_RUNS = 3
+#: Step 2 counts a generic solution within this of the null cone (``|e . e| / |e|^2``; 1 for every
+#: real pose) at infinity. Platforms close to one with fewer than 40 solutions (a calibrated copy of
+#: the paper's 28, most of the design family) have solutions at ~1e-6 that are nearly double, which
+#: no run reaches reliably (counts of 34 to 40 from run to run); they are complex rotations scaled
+#: by ~1e6, so far from any real pose that their continuations are taken to stay complex.
+NULL_CONE = 1e-6
+
+
+def _distinct(keep, Z1):
+    """``keep`` with the rows of ``Z1`` that are not within ``1e-6`` (relative) of a row before them."""
+    for z in Z1:
+        if not keep.shape[0] or np.abs(keep - z).max(-1).min() > 1e-6 * (1 + np.abs(z).max()):
+            keep = np.concatenate([keep, z[None]])
+    return keep
+
+
+def _one_count(S, P, rng, tries: int = 4):
+    """One run of step 2's count with one gamma (retries with new gammas for the paths that failed or
+    met another); returns ``(finite solutions, every path ended at one or at infinity)``."""
     Z, todo = S["solutions"], np.arange(N_SOLUTIONS)
-    keep, at_inf = np.zeros((0, 8), np.complex128), np.zeros(N_SOLUTIONS, bool)
+    keep = np.zeros((0, 8), np.complex128)
     for _ in range(tries):
         n = todo.size
         gam = np.full(n, _gammas(rng, 1)[0])
@@ -174,19 +177,30 @@ def _generic_count(S, P, rng, tries: int = 4):
                                       gam, S["patch"])  # fmt: skip
         e = Z1[:, :4]
         fin = np.abs((e * e).sum(-1)) / (np.abs(e) ** 2).sum(-1)
-        ok = (st == 0) & (res < 1e-9) & (ratio > 1e-12) & (fin > 1e-6)
-        inf = (st != 0) & (fin < 1e-3) & (np.abs(Z1).max(-1) > 5.0)  # ran off towards the null cone
-        at_inf[todo[inf]] = True
-        done = ok | inf
+        ok = (st == 0) & (res < 1e-9) & (ratio > 1e-12) & (fin > NULL_CONE)
+        # at infinity: ran off towards the null cone, or ended within NULL_CONE of it (there, with
+        # coordinates ~1e3, the residual need not reach 1e-9)
+        done = ok | ((st != 0) & (fin < 1e-3) & (np.abs(Z1).max(-1) > 5.0)) | ((st == 0) & (fin <= NULL_CONE))
         for i in np.flatnonzero(ok):
-            if not keep.shape[0] or np.abs(keep - Z1[i]).max(-1).min() > 1e-6 * (1 + np.abs(Z1[i]).max()):
-                keep = np.concatenate([keep, Z1[i : i + 1]])
-            else:
-                done[i] = False  # two paths met: jumped, try again
+            grown = _distinct(keep, Z1[i : i + 1])
+            done[i] = grown.shape[0] > keep.shape[0]  # two paths met: jumped, try again
+            keep = grown
         todo = todo[~done]
         if todo.size == 0:
             break
-    return keep, int(at_inf.sum()), todo.size == 0
+    return keep, todo.size == 0
+
+
+def _generic_count(S, P, rng, runs: int = START_RUNS):
+    """Step 2's count: the distinct finite solutions over ``runs`` independent runs of the 40 paths;
+    returns ``(solutions, paths at infinity = 40 - found, every run ended)``. A path one run counts at
+    infinity but another ends at a new finite solution was a finite one (the pooled count can only
+    grow towards the truth; above 40 it fails the check of :func:`platform_start`)."""
+    keep, ended = np.zeros((0, 8), np.complex128), True
+    for _ in range(runs):
+        sols, ok = _one_count(S, P, rng)
+        keep, ended = _distinct(keep, sols), ended and ok
+    return keep, N_SOLUTIONS - len(keep), ended
 
 
 def _mirror_completion(S, P, sols, mirror, rng):
@@ -203,22 +217,7 @@ def _mirror_completion(S, P, sols, mirror, rng):
     Z1, st, _, res, ratio = track(miss, P[None], P[None], np.zeros(n, np.int64), np.zeros(n, np.int64),
                                   np.full(n, _gammas(rng, 1)[0]), S["patch"])  # fmt: skip
     ok = (st == 0) & (res < 1e-9) & (ratio > 1e-12)
-    out = np.zeros((0, 8), np.complex128)
-    for z in Z1[ok]:
-        if np.abs(np.concatenate([sols, out]) - z).max(-1).min() > 1e-6 * (1 + np.abs(z).max()):
-            out = np.concatenate([out, z[None]])
-    return out
-
-
-def _pairs(Z, mirror, patch):
-    """``(tracked, partner)``: one solution of each mirror pair and its partner (empty where unpaired)."""
-    M = _mirror(Z, mirror, patch)
-    d = np.abs(M[:, None] - Z[None]).max(-1)
-    j = d.argmin(-1)
-    if not (np.sort(j) == np.arange(len(Z))).all() or (j == np.arange(len(Z))).any() or (d.min(-1) > 1e-6).any():
-        return np.arange(len(Z)), np.zeros(0, np.int64)
-    rep = np.array([i for i in range(len(Z)) if i < j[i]])
-    return rep, j[rep]
+    return _distinct(sols, Z1[ok])[len(sols) :]
 
 
 def platform_start(base_mm: np.ndarray, top_rel_mm: np.ndarray) -> PlatformStart:
@@ -234,12 +233,8 @@ def platform_start(base_mm: np.ndarray, top_rel_mm: np.ndarray) -> PlatformStart
     home_sq = ((top - base) ** 2).sum(-1)
     P = leg_params(base, top, home_sq.mean() * (1 + 0.5 * _crand(rng, 6)))
     sols, n_inf, ended = _generic_count(S, P, rng)
-    pb, pt = _plane(base), _plane(top)
-    mirror = None
-    if pb is not None and pt is not None:
-        q = [np.concatenate([[0.0], v[0]]).astype(np.complex128) for v in (pb, pt)]
-        m = [np.concatenate([[0.0], 2 * v[1] * v[0]]).astype(np.complex128) for v in (pb, pt)]
-        mirror = _mirror_matrix(q[0], q[1], m[0], m[1])
+    mirror = mirror_matrix_of(base, top)
+    if mirror is not None:
         if len(sols):
             found = _mirror_completion(S, P, sols, mirror, rng)
             # each one found was a path wrongly counted at infinity (the total stays 40)
@@ -247,7 +242,7 @@ def platform_start(base_mm: np.ndarray, top_rel_mm: np.ndarray) -> PlatformStart
     verified = ended and n_inf >= 0 and len(sols) + n_inf == N_SOLUTIONS
     tracked, partner = (np.arange(len(sols)), np.zeros(0, np.int64))
     if mirror is not None and len(sols):
-        tracked, partner = _pairs(sols, mirror, S["patch"])
+        tracked, partner = mirror_pairs(sols, mirror, S["patch"])
     out = PlatformStart(scale, base, top, P, sols, len(sols) if verified else -1, mirror, tracked, partner)
     if len(_PLATFORMS) >= 16:
         _PLATFORMS.pop(next(iter(_PLATFORMS)))
@@ -293,17 +288,30 @@ def _poses(Z, ps: PlatformStart, pivot_mm):
     return t * ps.scale_mm - pivot_mm, R, np.abs(ee) / (np.abs(e) ** 2).sum(-1)
 
 
+#: A fixed unit direction in the 16 real coordinates of an endpoint: two endpoints within ``r`` of
+#: each other have projections within ``r``, so sets whose sorted projections are all farther apart
+#: have no close pair and skip the pairwise test (nearly every set; 1000 sets 6x faster).
+_PROBE = np.random.default_rng(16).normal(size=16)
+_PROBE /= np.linalg.norm(_PROBE)
+
+
 def _duplicates(Z, good, rel=1e-6, both=False):
     """``(B, K)`` bool: good endpoints within ``rel`` of an earlier good endpoint of the same set
     (``both``: of any other one, so that both ends of a meeting are tracked again)."""
-    # |z_i - z_j|^2 from the Gram matrix of the real and imaginary parts: one real batched matmul
-    # (BLAS), 2.5x faster than the complex einsum it replaces on 1000 sets of 28 endpoints
     X = np.concatenate([Z.real, Z.imag], -1)
-    nrm = (X * X).sum(-1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        nrm = np.where(good, (X * X).sum(-1), 0.0)
+        key = np.sort(np.where(good, X @ _PROBE, np.inf), axis=-1)
+        maybe = (np.diff(key, axis=-1) <= (rel * np.sqrt(1 + nrm.max(-1, initial=0.0)))[:, None]).any(-1)
+    out = np.zeros(good.shape, bool)
+    if not maybe.any():
+        return out
+    X, nrm, g = X[maybe], nrm[maybe], good[maybe]
+    # |z_i - z_j|^2 from the Gram matrix of the real and imaginary parts: one real batched matmul
     d2 = nrm[:, :, None] + nrm[:, None, :] - 2 * (X @ X.transpose(0, 2, 1))
-    close = (d2 < (rel**2) * (1 + nrm[:, :, None])) & good[:, :, None] & good[:, None, :]
-    close = np.tril(close, -1)
-    return (close.any(-1) | close.any(-2)) if both else close.any(-1)
+    close = np.tril((d2 < (rel**2) * (1 + nrm[:, :, None])) & g[:, :, None] & g[:, None, :], -1)
+    out[maybe] = (close.any(-1) | close.any(-2)) if both else close.any(-1)
+    return out
 
 
 def _repeated(Z, good, ps, patch):
@@ -352,9 +360,10 @@ def solve_all(base_mm, top_rel_mm, pivot_mm, legs_mm: np.ndarray, *, retries: in
     P1 = leg_params(ps.base, ps.top, (legs_mm / ps.scale_mm) ** 2)
     Z, good = _track_sets(ps, S, P1, B, rng, retries)
     if ps.partner.size:
+        # no duplicate test here: _repeated already took out every tracked endpoint that meets another
+        # endpoint or reflection, so the good ones and their reflections are distinct
         Z = np.concatenate([Z, _mirror(Z, ps.mirror, S["patch"])], 1)
         good = np.concatenate([good, good], 1)
-        good &= ~_duplicates(Z, good)
     x, R, _ = _poses(Z, ps, pivot_mm)
     imag = np.maximum(np.abs(R.imag).max((-1, -2)), np.abs(x.imag).max(-1) / ps.scale_mm)
     n = good.sum(-1)

@@ -28,6 +28,10 @@ complex) move from a start ``P0``, whose 40 solutions are known, to a target ``P
 probability one). Each path is followed from ``t = 0`` to ``1`` by a fourth-order Runge-Kutta
 predictor on ``dz/dt = -J^-1 dH/dt`` and a Newton corrector, with the step doubled after two
 accepted steps and halved after a rejected one; the endpoint is polished by Newton at ``t = 1``.
+Work a path saves (22 factorizations a path on Table 1 legs against 28): the velocity where a
+step starts comes from the corrector's last factors; a rejected step keeps it; the corrector stops
+one iteration early where Newton's quadratic model predicts the next step below tolerance; the
+endpoint's pivot ratio is the polish's last. 10-14% less time a path, single-threaded.
 
 Everything runs path by path in one compiled loop (numba; large batches in chunks on
 ``torch.get_num_threads()`` threads, the loop releasing the GIL; plain Python without numba, far
@@ -94,9 +98,12 @@ def _w_and_dw(z, P, dP, i):
     return w0 * v0 + w1 * v1 + w2 * v2 + w3 * v3
 
 
-def _solve8(A, b, out):
+def _solve8(A, b, out, piv):
     """Solve ``A out = b`` (8x8 complex) by Gaussian elimination with partial pivoting, in place on
-    ``A`` and ``b``; returns the smallest pivot modulus over the largest (0 where singular)."""
+    ``A`` and ``b``, keeping the factors for :func:`_lu_solve8` (the multipliers below the diagonal,
+    ``piv[k]`` the row swapped with row ``k``). Returns the smallest pivot modulus over the largest
+    (0 where singular, ``out`` then untouched). One pass for factors and ``b``: 20% faster than
+    factoring first and substituting after."""
     big, small = 0.0, np.inf
     for k in range(8):
         # |re| + |im| for the pivot choice: as good as the modulus, without a hypot per entry
@@ -108,23 +115,43 @@ def _solve8(A, b, out):
         if best == 0.0 or best != best:
             return 0.0
         big, small = max(big, best), min(small, best)
+        piv[k] = p
         if p != k:
-            for j in range(8):
+            # columns k.. only: the multipliers of earlier columns stay with the elimination step that
+            # made them, so _lu_solve8 replays the elimination on another b in the order it happened
+            for j in range(k, 8):
                 A[k, j], A[p, j] = A[p, j], A[k, j]
             b[k], b[p] = b[p], b[k]
         inv = 1.0 / A[k, k]
         for i in range(k + 1, 8):
             f = A[i, k] * inv
+            A[i, k] = f
             if f != 0.0:
                 for j in range(k + 1, 8):
                     A[i, j] -= f * A[k, j]
                 b[i] -= f * b[k]
+    _back8(A, b, out)
+    return small / big
+
+
+def _back8(A, b, out):
+    """Back substitution with the upper triangle of ``A``."""
     for i in range(7, -1, -1):
         s = b[i]
         for j in range(i + 1, 8):
             s -= A[i, j] * out[j]
         out[i] = s / A[i, i]
-    return small / big
+
+
+def _lu_solve8(A, piv, b, out):
+    """Solve ``A out = b`` with the factors :func:`_solve8` left in ``A`` and ``piv`` (``b`` is overwritten)."""
+    for k in range(8):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+        for i in range(k + 1, 8):
+            b[i] -= A[i, k] * b[k]
+    _back8(A, b, out)
 
 
 def _params(P0, dP, gamma, t, P):
@@ -137,16 +164,27 @@ def _params(P0, dP, gamma, t, P):
     return gamma / (den * den)
 
 
-def _velocity(z, t, P0, dP, gamma, patch, P, F, J, rhs, v):
+def _rhs(z, P, dP, dtau, rhs):
+    """``-dH/dt`` at ``z`` into ``rhs`` (``J dz/dt = rhs``)."""
+    ee = z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]
+    for i in range(6):
+        # where only the legs move (every leg set of a platform), w_i does not move with t
+        moves = False
+        for k in range(6):
+            if dP[i, k] != 0.0:
+                moves = True
+        dw = _w_and_dw(z, P, dP, i) if moves else 0.0
+        rhs[i] = -dtau * (2 * dw - dP[i, 6] * ee)
+    rhs[6] = 0.0
+    rhs[7] = 0.0
+
+
+def _velocity(z, t, P0, dP, gamma, patch, P, F, J, piv, rhs, v):
     """``dz/dt`` at ``(z, t)`` into ``v``; returns the pivot ratio of ``J`` (0 where singular)."""
     dtau = _params(P0, dP, gamma, t, P)
     _eval(z, P, patch, F, J)
-    ee = z[0] * z[0] + z[1] * z[1] + z[2] * z[2] + z[3] * z[3]
-    for i in range(6):
-        rhs[i] = -dtau * (2 * _w_and_dw(z, P, dP, i) - dP[i, 6] * ee)
-    rhs[6] = 0.0
-    rhs[7] = 0.0
-    return _solve8(J, rhs, v)
+    _rhs(z, P, dP, dtau, rhs)
+    return _solve8(J, rhs, v, piv)
 
 
 def _norm(z):
@@ -157,66 +195,79 @@ def _norm(z):
     return s
 
 
-def _newton(z, P, patch, F, J, dz, max_iter, tol):
+def _newton(z, P, patch, F, J, piv, dz, max_iter, tol, extrapolate):
     """Newton on ``F(., P) = 0`` from ``z`` (in place). Returns ``(converged, first step, last step,
-    pivot ratio)``; converged means a step below ``tol (1 + |z|)`` with quadratic-looking contraction."""
+    pivot ratio)``; converged means a step below ``tol (1 + |z|)`` with quadratic-looking contraction,
+    or (``extrapolate``) a next step predicted below it from the last two by Newton's quadratic
+    model (``|dz_k|^3 / |dz_(k-1)|^2``): the test the next iteration would make, without its
+    factorization (so never on the last iteration allowed). ``J`` keeps the factors of the last Jacobian."""
     first, last, ratio = np.inf, np.inf, 0.0
     for it in range(max_iter):
         _eval(z, P, patch, F, J)
         for k in range(8):
             F[k] = -F[k]
-        ratio = _solve8(J, F, dz)
+        ratio = _solve8(J, F, dz, piv)
         if ratio == 0.0:
             return False, first, last, 0.0
         step = _norm(dz)
+        predicted = np.inf
         if it == 0:
             first = step
         elif step > 0.5 * last:
             return False, first, step, ratio
+        elif extrapolate and it < max_iter - 1:
+            predicted = step * (step / last) ** 2
         last = step
         for k in range(8):
             z[k] += dz[k]
-        if step <= tol * (1.0 + _norm(z)):
+        bound = tol * (1.0 + _norm(z))
+        if step <= bound or predicted <= bound:
             return True, first, last, ratio
     return False, first, last, ratio
 
 
-def _rk4(z, t, h, P0, dP, gamma, patch, P, F, J, rhs, k1, k2, k3, k4, zt, out):
-    """One fourth-order Runge-Kutta step of ``dz/dt`` from ``(z, t)`` over ``h`` into ``out``;
-    returns False where a Jacobian on the way is singular."""
-    if _velocity(z, t, P0, dP, gamma, patch, P, F, J, rhs, k1) == 0.0:
-        return False
+def _rk4(z, t, h, k1, P0, dP, gamma, patch, P, F, J, piv, rhs, k2, k3, k4, zt, out):
+    """One fourth-order Runge-Kutta step of ``dz/dt`` from ``(z, t)`` over ``h`` into ``out``, given
+    ``k1 = dz/dt (z, t)``; returns False where a Jacobian on the way is singular."""
     for k in range(8):
         zt[k] = z[k] + 0.5 * h * k1[k]
-    if _velocity(zt, t + 0.5 * h, P0, dP, gamma, patch, P, F, J, rhs, k2) == 0.0:
+    if _velocity(zt, t + 0.5 * h, P0, dP, gamma, patch, P, F, J, piv, rhs, k2) == 0.0:
         return False
     for k in range(8):
         zt[k] = z[k] + 0.5 * h * k2[k]
-    if _velocity(zt, t + 0.5 * h, P0, dP, gamma, patch, P, F, J, rhs, k3) == 0.0:
+    if _velocity(zt, t + 0.5 * h, P0, dP, gamma, patch, P, F, J, piv, rhs, k3) == 0.0:
         return False
     for k in range(8):
         zt[k] = z[k] + h * k3[k]
-    if _velocity(zt, t + h, P0, dP, gamma, patch, P, F, J, rhs, k4) == 0.0:
+    if _velocity(zt, t + h, P0, dP, gamma, patch, P, F, J, piv, rhs, k4) == 0.0:
         return False
     for k in range(8):
         out[k] = z[k] + h / 6.0 * (k1[k] + 2 * k2[k] + 2 * k3[k] + k4[k])
     return True
 
 
-def _track_one(z, P0, dP, gamma, patch, opts, P, F, J, rhs, k1, k2, k3, k4, zt, zp):
-    """Follow one path from ``t = 0`` to ``1`` (``z`` in place). Returns ``(status, steps)``."""
+def _track_one(z, P0, dP, gamma, patch, opts, P, F, J, piv, rhs, k1, k2, k3, k4, zt, zp):
+    """Follow one path from ``t = 0`` to ``1`` (``z`` in place). Returns ``(status, steps)``.
+
+    ``k1`` (the velocity where a step starts) is factored once per accepted point: after a rejected
+    step it is unchanged, and after an accepted one it comes from the corrector's last factors (the
+    Jacobian one converged Newton step away, a change far below what the corrector absorbs) by one
+    substitution."""
     h, h_min, max_steps, tol_c, max_corr, h_max = opts[0], opts[1], int(opts[2]), opts[3], opts[4], opts[5]
+    extrapolate = opts[6] != 0.0
     t, steps, good = 0.0, 0, 0
+    if _velocity(z, t, P0, dP, gamma, patch, P, F, J, piv, rhs, k1) == 0.0:
+        return 1, 0
     while t < 1.0:
         if steps >= max_steps:
             return 3, steps
         steps += 1
         h = min(h, 1.0 - t)
-        ok = _rk4(z, t, h, P0, dP, gamma, patch, P, F, J, rhs, k1, k2, k3, k4, zt, zp)
+        t1 = 1.0 if h >= 1.0 - t else t + h
+        ok = _rk4(z, t, h, k1, P0, dP, gamma, patch, P, F, J, piv, rhs, k2, k3, k4, zt, zp)
         if ok:
-            t1 = 1.0 if h >= 1.0 - t else t + h
-            _params(P0, dP, gamma, t1, P)
-            ok, first, _, _ = _newton(zp, P, patch, F, J, zt, 3, tol_c)
+            dtau = _params(P0, dP, gamma, t1, P)
+            ok, first, _, _ = _newton(zp, P, patch, F, J, piv, zt, 3, tol_c, extrapolate)
             ok = ok and first <= max_corr * (1.0 + _norm(z))
         if ok:
             for k in range(8):
@@ -227,6 +278,9 @@ def _track_one(z, P0, dP, gamma, patch, opts, P, F, J, rhs, k1, k2, k3, k4, zt, 
                 h, good = min(2.0 * h, h_max), 0
             if _norm(z) > 1e8:
                 return 2, steps
+            if t < 1.0:
+                _rhs(z, P, dP, dtau, rhs)
+                _lu_solve8(J, piv, rhs, k1)
         else:
             h, good = 0.5 * h, 0
             if h < h_min:
@@ -238,34 +292,26 @@ def _kernel(Z, P0s, P1s, i0, i1, gammas, patch, opts, status, steps, resid, rati
     n = Z.shape[0]
     for p in range(n):
         P, dP, J = np.empty((6, 7), np.complex128), np.empty((6, 7), np.complex128), np.empty((8, 8), np.complex128)
-        F, rhs, zt, zp = (
-            np.empty(8, np.complex128),
-            np.empty(8, np.complex128),
-            np.empty(8, np.complex128),
-            np.empty(8, np.complex128),
-        )
-        k1, k2, k3, k4 = (
-            np.empty(8, np.complex128),
-            np.empty(8, np.complex128),
-            np.empty(8, np.complex128),
-            np.empty(8, np.complex128),
-        )
+        piv, work = np.empty(8, np.int64), np.empty((8, 8), np.complex128)
+        F, rhs, zt, zp, k1, k2, k3, k4 = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
         z = Z[p]
         for i in range(6):
             for k in range(7):
                 dP[i, k] = P1s[i1[p], i, k] - P0s[i0[p], i, k]
-        st, ns = _track_one(z, P0s[i0[p]], dP, gammas[p], patch, opts, P, F, J, rhs, k1, k2, k3, k4, zt, zp)
-        # polish at t = 1 and measure: residual of the system and the Jacobian's pivot ratio
+        st, ns = _track_one(z, P0s[i0[p]], dP, gammas[p], patch, opts, P, F, J, piv, rhs, k1, k2, k3, k4, zt, zp)
+        # polish at t = 1 and measure: residual of the system and the Jacobian's pivot ratio (the
+        # polish's last one, one tiny step from the endpoint, where it ran)
         for i in range(6):
             for k in range(7):
                 P[i, k] = P1s[i1[p], i, k]
+        rt = 0.0
         if st == 0:
-            _newton(z, P, patch, F, J, zt, 4, 1e-15)
+            rt = _newton(z, P, patch, F, J, piv, zt, 4, 1e-15, False)[3]
         _eval(z, P, patch, F, J)
         r = _norm(F)
-        for k in range(8):
-            F[k] = 0.0
-        ratio[p] = _solve8(J, F, zt)
+        if st != 0:
+            rt = _solve8(J, F, zt, piv)
+        ratio[p] = rt
         resid[p] = r
         if st == 0 and not (r == r and _norm(z) == _norm(z)):
             st = 4
@@ -285,7 +331,8 @@ def _compiled():
     except RuntimeError:
         cache = False
     opts = dict(cache=cache, nogil=True, error_model="numpy")
-    for name in ("_eval", "_w_and_dw", "_solve8", "_params", "_velocity", "_norm", "_newton", "_rk4", "_track_one"):
+    names = "_eval _w_and_dw _back8 _lu_solve8 _solve8 _params _rhs _velocity _norm _newton _rk4 _track_one"
+    for name in names.split():
         g[name] = numba.njit(**opts)(g[name])
     return announced(numba.njit(**opts)(_kernel), "the path tracker of assembly_modes")
 
@@ -299,7 +346,7 @@ def _enabled() -> bool:
 
 
 def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.5, h_min=1e-9, max_steps=2000, tol=1e-8, max_corr=0.1,
-          h_max=1.0):  # fmt: skip
+          h_max=1.0, extrapolate=True):  # fmt: skip
     """Track paths ``p`` from the solutions ``Z[p]`` of ``P0s[i0[p]]`` to solutions of ``P1s[i1[p]]``.
 
     Args:
@@ -316,6 +363,8 @@ def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.5, h_min=1e-9, max_steps=2
             steps that would jump paths).
         tol: corrector tolerance (relative step); max_corr: largest first corrector step accepted
             (relative), the guard against jumping to another path.
+        extrapolate: let the corrector stop where the next step is predicted below ``tol`` (see
+            ``_newton``); False makes it take that step.
 
     Returns:
         ``(Z1 (N, 8), status (N,) int64 (see STATUS), steps (N,) int64, residual (N,) max |F| at the
@@ -325,7 +374,7 @@ def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.5, h_min=1e-9, max_steps=2
     n = Z1.shape[0]
     status, steps = np.zeros(n, np.int64), np.zeros(n, np.int64)
     resid, ratio = np.zeros(n), np.zeros(n)
-    opts = np.array([h0, h_min, max_steps, tol, max_corr, h_max], dtype=np.float64)
+    opts = np.array([h0, h_min, max_steps, tol, max_corr, h_max, float(extrapolate)], dtype=np.float64)
     kernel = _compiled() if _enabled() else _kernel
     arrays = [np.ascontiguousarray(a, t) for a, t in ((P0s, np.complex128), (P1s, np.complex128), (i0, np.int64),
                                                       (i1, np.int64), (gammas, np.complex128))]  # fmt: skip
