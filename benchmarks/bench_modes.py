@@ -11,9 +11,10 @@ On Table 1 leg sets of the paper's platform (seed 0), float64 on the CPU, numba'
   of real modes, and whether the true pose is always among them;
 * Dietmaier's 40-real-mode platform (40 paths, no mirror halving) and a random general platform;
 * the random search (``method="search"``, 2000 starts) on a few sets, for scale;
-* the tracker's step settings (issue 30): the batched homotopy and its certificates with the
-  defaults beside the earlier ``h0=0.1, h_max=0.5``, in the same process, on the Table 1 sets and
-  on 300 leg sets of each of 6 design-family platforms (seed 5; their poses seeds 0-5).
+* the tracker's settings (issue 30): the batched homotopy and its certificates with the defaults
+  beside the earlier steps ``h0=0.1, h_max=0.5`` and beside the corrector without its early stop
+  (``extrapolate=False``), in the same process, on the Table 1 sets and on 300 leg sets of each of
+  6 design-family platforms (seed 5; their poses seeds 0-5).
 
 The first call in a process compiles the tracking kernel (or loads numba's cache) and builds the
 platform's start system; it is timed separately and excluded from the rest.
@@ -134,10 +135,10 @@ def _hinges(g) -> tuple:
 
 
 @contextlib.contextmanager
-def _tracker_steps(h0: float, h_max: float):
-    """The homotopy's tracker with other step settings, inside the block."""
+def _tracker_steps(**settings):
+    """The homotopy's tracker with other settings (``h0``, ``h_max``, ``extrapolate``), inside the block."""
     default = modes_solve.track
-    modes_solve.track = functools.partial(modes_track.track, h0=h0, h_max=h_max)
+    modes_solve.track = functools.partial(modes_track.track, **settings)
     try:
         yield
     finally:
@@ -145,7 +146,8 @@ def _tracker_steps(h0: float, h_max: float):
 
 
 def _steps(geom, batch, a, res, rows) -> None:
-    """The tracker's defaults beside the earlier steps (h0 0.1, h_max 0.5): time and certificates."""
+    """The tracker's defaults beside the earlier steps (h0 0.1, h_max 0.5) and beside the corrector
+    without its early stop: time and certificates."""
     args = _hinges(geom)
     design = sample_platforms(6, "design", generator=torch.Generator().manual_seed(5)).platforms
     sets = []
@@ -153,15 +155,23 @@ def _steps(geom, batch, a, res, rows) -> None:
         p = gspfk.sample_poses(300, generator=torch.Generator().manual_seed(i))
         g = g.to(dtype=torch.float64)
         sets.append((_hinges(g), gspfk.inverse_kinematics(g, p.position_mm, p.rotation).numpy()))
-    for name, ctx in (("earlier", lambda: _tracker_steps(0.1, 0.5)), ("default", contextlib.nullcontext)):
+    variants = (
+        ("earlier", lambda: _tracker_steps(h0=0.1, h_max=0.5)),
+        ("no_early_stop", lambda: _tracker_steps(extrapolate=False)),
+        ("default", contextlib.nullcontext),
+    )
+    for name, ctx in variants:
         with ctx():
+            modes_solve._PLATFORMS.clear()  # each variant's own step 2 (timeit's warm-up call makes it)
             t = timeit(lambda: modes_solve.solve_all(*args, batch.numpy()), max(a.repeats, 5))
             ok = sum(int(modes_solve.solve_all(*h, legs).complete.sum()) for h, legs in sets)
         res[f"steps_{name}_batch_homotopy_s"], res[f"steps_{name}_design_certified"] = t["median_s"], ok
-        rows.append([f"{len(batch)} sets, homotopy alone, {name} steps", f"{t['median_s']:.3f} s",
+        rows.append([f"{len(batch)} sets, homotopy alone, {name.replace('_', ' ')}", f"{t['median_s']:.3f} s",
                      f"design-family sets certified: {ok} of {300 * len(sets)}"])  # fmt: skip
     res["steps_speedup"] = res["steps_earlier_batch_homotopy_s"] / res["steps_default_batch_homotopy_s"]
+    res["early_stop_speedup"] = res["steps_no_early_stop_batch_homotopy_s"] / res["steps_default_batch_homotopy_s"]
     rows.append(["  the defaults' speed-up", f"{res['steps_speedup']:.2f}x", "h0 0.5, h_max 1.0 vs 0.1, 0.5"])
+    rows.append(["  the corrector's early stop", f"{res['early_stop_speedup']:.2f}x", "extrapolate True vs False"])
 
 
 def _threads() -> int:

@@ -288,7 +288,7 @@ def _poses(Z, ps: PlatformStart, pivot_mm):
     return t * ps.scale_mm - pivot_mm, R, np.abs(ee) / (np.abs(e) ** 2).sum(-1)
 
 
-#: A fixed unit direction in the 16 real coordinates of an endpoint: two endpoints within ``r`` of
+#: A fixed unit direction in the 16 real coordinates of an endpoint. Two endpoints within ``r`` of
 #: each other have projections within ``r``, so sets whose sorted projections are all farther apart
 #: have no close pair and skip the pairwise test (nearly every set; 1000 sets 6x faster).
 _PROBE = np.random.default_rng(16).normal(size=16)

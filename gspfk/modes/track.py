@@ -357,10 +357,10 @@ def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.5, h_min=1e-9, max_steps=2
         patch: ``(4,)`` complex128 chart ``c``.
         h0, h_min, max_steps: first step, smallest step before a path is given up, step cap (in ``t``).
             The first step is half the path and the largest (``h_max``) the whole of it: most
-            paths take 3-4 steps, against 5.7 from ``h0=0.1, h_max=0.5`` (25-30% of the time
-            saved, every Table 1 leg set of 10,000 still certified, and more design-family sets
-            certified: 1675 of 1800 against 1510; the corrector's guard ``max_corr`` rejects the
-            steps that would jump paths).
+            paths take 3-4 steps, against 5.7 from ``h0=0.1, h_max=0.5`` (1.4-1.8x faster,
+            every Table 1 leg set of 10,000 still certified, and more design-family sets
+            certified, 1799 of 1800 against 1565 in ``bench_modes``; the corrector's guard
+            ``max_corr`` rejects the steps that would jump paths).
         tol: corrector tolerance (relative step); max_corr: largest first corrector step accepted
             (relative), the guard against jumping to another path.
         extrapolate: let the corrector stop where the next step is predicted below ``tol`` (see
