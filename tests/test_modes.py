@@ -229,6 +229,35 @@ def test_homotopy_agrees_with_the_search_on_100_leg_sets():
     assert same >= 95  # and it mostly finds them all
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_trackers_factors_solve_a_second_right_hand_side(compiled):
+    # the next step's velocity is one substitution with the corrector's last factors: they must
+    # replay the pivoted elimination on any right-hand side (rows swapped on the way included)
+    from gspfk.modes import track
+
+    if compiled and not track.AVAILABLE:
+        pytest.skip("numba is not installed")
+    if compiled:
+        track._compiled()  # (replaces the module's functions by their compiled dispatchers)
+    solve8, lu_solve8 = track._solve8, track._lu_solve8
+    if not compiled:  # the Python bodies, compiled or not so far
+        solve8, lu_solve8 = getattr(solve8, "py_func", solve8), getattr(lu_solve8, "py_func", lu_solve8)
+    rng = np.random.default_rng(0)
+    for k in range(20):
+        A = rng.normal(size=(8, 8)) + 1j * rng.normal(size=(8, 8))
+        if k % 2:
+            A[:4, :4] *= 1e-6  # small leading pivots: every step swaps rows
+        b, c = rng.normal(size=8) + 1j * rng.normal(size=8), rng.normal(size=8) + 1j * rng.normal(size=8)
+        F, piv, x, y = A.copy(), np.zeros(8, np.int64), np.zeros(8, complex), np.zeros(8, complex)
+        ratio = solve8(F, b.copy(), x, piv)
+        lu_solve8(F, piv, c.copy(), y)
+        assert ratio > 0 and (piv != np.arange(8)).any()
+        np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9, atol=1e-9 * np.abs(x).max())
+        np.testing.assert_allclose(y, np.linalg.solve(A, c), rtol=1e-9, atol=1e-9 * np.abs(y).max())
+    S = np.ones((8, 8), complex)  # singular: a zero pivot, reported as ratio 0
+    assert solve8(S, np.ones(8, complex), np.zeros(8, complex), np.zeros(8, np.int64)) == 0.0
+
+
 @pytest.mark.slow
 def test_without_numba_the_same_modes(monkeypatch):
     p = gspfk.sample_poses(1, generator=torch.Generator().manual_seed(2))
