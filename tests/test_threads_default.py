@@ -86,6 +86,15 @@ def test_a_resumed_run_keeps_the_thread_count_it_started_with(monkeypatch, tmp_p
     train_mod.train(longer, tmp_path / "run", progress=False, cache_dir=tmp_path / "cache")
     train_mod.train(longer, tmp_path / "new", progress=False, cache_dir=tmp_path / "cache")
     assert seen == [1, None]  # (the resume asked for its saved count; a fresh run for the default)
+    # the resume read the checkpoint once, under the folder's lock (it was read twice, once unlocked)
+    reads = []
+    read = train_mod.read_checkpoint
+    monkeypatch.setattr(train_mod, "read_checkpoint", lambda path: (reads.append(path), read(path))[1])
+    again = train_mod.TrainConfig.preset("fast", epochs=3, n_total=300, n_eval=0)
+    train_mod.train(again, tmp_path / "run", progress=False, cache_dir=tmp_path / "cache")
+    assert reads == [tmp_path / "run" / "checkpoint.pt"]
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "checkpoint.pt").write_text("not a checkpoint")
-    assert train_mod._saved_threads(tmp_path / "bad") is None
+    with pytest.raises(train_mod.CheckpointMismatchError, match="cannot be read"):
+        train_mod.train(again, tmp_path / "bad", progress=False, cache_dir=tmp_path / "cache")
+    assert train_mod._saved_threads({"threads": 10**6}) is None and train_mod._saved_threads({"threads": 1}) == 1

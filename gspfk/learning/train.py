@@ -165,34 +165,39 @@ def train(
     every rank records the world size. One run at a time writes into ``out_dir``: a second is
     refused with :class:`gspfk.learning.lock.FolderLockedError`.
     """
-    if threads is None and resume:  # (a resumed run keeps its first part's count: float bits depend on it)
-        threads = _saved_threads(out_dir)
-    threads, note = pick_threads(threads)
-    if note and progress:
-        tqdm.write(f"gspfk: {note}")
-    with intra_op_threads(threads), folder_lock(out_dir, "training run"), flush_denormal():
-        return _train(config or TrainConfig(), out_dir, resume=resume, progress=progress, cache_dir=cache_dir)
+    with folder_lock(out_dir, "training run"):
+        # the checkpoint is read once, under the lock: no other run can replace it in between
+        old = _read_resume(out_dir) if resume else None
+        if threads is None:  # (a resumed run keeps its first part's count: float bits depend on it)
+            threads = _saved_threads(old)
+        threads, note = pick_threads(threads)
+        if note and progress:
+            tqdm.write(f"gspfk: {note}")
+        with intra_op_threads(threads), flush_denormal():
+            return _train(config or TrainConfig(), out_dir, old=old, progress=progress, cache_dir=cache_dir)
 
 
-def _saved_threads(out_dir) -> int | None:
-    """The thread count the run in ``out_dir`` checkpointed with, or ``None`` (no or an unreadable checkpoint:
-    :func:`_resume` then says what is wrong)."""
+def _read_resume(out_dir) -> dict | None:
+    """The checkpoint in ``out_dir``, or ``None`` where there is none (or no ``out_dir``).
+
+    Raises:
+        CheckpointMismatchError: it cannot be read as a gspfk checkpoint.
+    """
     path = Path(out_dir) / "checkpoint.pt" if out_dir is not None else None
-    if path is None or not path.is_file():
-        return None
-    try:
-        n = read_checkpoint(path).get("threads")
-    except (CheckpointMismatchError, OSError):
-        return None
+    return read_checkpoint(path) if path is not None and path.exists() else None
+
+
+def _saved_threads(old: dict | None) -> int | None:
+    """The thread count a checkpoint was written with, or ``None`` (no checkpoint, or no valid count)."""
+    n = None if old is None else old.get("threads")
     return n if isinstance(n, int) and 1 <= n <= max_threads() else None
 
 
-def _resume(ckpt_path: Path | None, config: TrainConfig, model, opt) -> dict | None:
-    """Load a finished epoch's state into ``model`` and ``opt``; the checkpoint's dict, or ``None``
-    when there is nothing to resume."""
-    if ckpt_path is None or not ckpt_path.exists():
+def _resume(old: dict | None, ckpt_path: Path | None, config: TrainConfig, model, opt) -> dict | None:
+    """Load a finished epoch's state from the checkpoint ``old`` (read from ``ckpt_path``) into
+    ``model`` and ``opt``; ``old``, or ``None`` when there is nothing to resume."""
+    if old is None:
         return None
-    old = read_checkpoint(ckpt_path)
     diffs = config_diff(old.get("train_config", {}), config.as_dict(), ignore=("epochs", "device"))
     if diffs:
         raise CheckpointMismatchError(
@@ -311,7 +316,7 @@ def _save(run: _Run, ckpt_path: Path | None, csv_path: Path | None, geom, epoch:
     write_metrics_csv(csv_path, run.history)
 
 
-def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_dir) -> TrainResult:
+def _train(config: TrainConfig, out_dir, *, old: dict | None, progress: bool, cache_dir) -> TrainResult:
     rank, world, device = _distributed(resolve_device(config.device))
     dtype = getattr(torch, config.dtype)
     geom = config.get_platform().geometry
@@ -324,7 +329,7 @@ def _train(config: TrainConfig, out_dir, *, resume: bool, progress: bool, cache_
         if rank == 0:
             out.mkdir(parents=True, exist_ok=True)
         ckpt_path, csv_path = out / "checkpoint.pt", out / "metrics.csv"
-    old = _resume(ckpt_path, config, model, opt) if resume else None
+    old = _resume(old, ckpt_path, config, model, opt)
     start_epoch = old["epoch"] + 1 if old is not None else 0
     train_set, test_set = _load_splits(config, cache_dir, progress and rank == 0)
     if config.standardize and start_epoch == 0:
