@@ -23,11 +23,11 @@ are singular (a double mode on det J = 0), ``complete`` is False. This is a nume
 (floating-point tests, not interval arithmetic or Smale's alpha theory).
 
 What step 2 counts at infinity: paths that run off towards ``e . e = 0``, and endpoints within
-:data:`NULL_CONE` of it (``|e . e| / |e|^2 <= 1e-6``; 1 at every real pose). Platforms close to one
+``NULL_CONE`` of it (``|e . e| / |e|^2 <= 1e-6``; 1 at every real pose). Platforms close to one
 with fewer solutions (most of the design family, near the paper's 28) have generic solutions just
 above and below that, nearly double: single runs counted 34 to 40 from one run to the next, and
 the count claimed a certificate while up to 2 of them were missing. Step 2 now pools
-:data:`START_RUNS` runs: on 48 design- and calibration-family platforms the count is the same for
+``START_RUNS`` runs: on 48 design- and calibration-family platforms the count is the same for
 three different start legs, and on 24 the pooled runs find what 18 find. What "complete" then promises: every solution
 farther than ``1e-6`` from the null cone at the start legs, continued to the target legs.
 
