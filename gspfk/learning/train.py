@@ -165,6 +165,7 @@ def train(
     every rank records the world size. One run at a time writes into ``out_dir``: a second is
     refused with :class:`gspfk.learning.lock.FolderLockedError`.
     """
+    intra_op_threads(threads)  # (refuses a bad count before the run folder and its lock exist)
     with folder_lock(out_dir, "training run"):
         # the checkpoint is read once, under the lock: no other run can replace it in between
         old = _read_resume(out_dir) if resume else None
