@@ -7,6 +7,8 @@ from _compare import assert_same_stops
 import gspfk
 from gspfk import rotations
 from gspfk.geometry import GSPGeometry
+from gspfk.ik import jacobian_from_vectors, leg_vectors
+from gspfk.rotations import euler_to_matrix, geodesic_angle
 
 
 def _data(n, seed=0, dtype=torch.float64, pivot="base"):
@@ -242,3 +244,25 @@ def test_iterations_never_exceed_max_iter_when_a_second_try_solves_the_pose():
     for max_iter in (3, 20):
         sol = gspfk.forward_kinematics(geom, legs, init=below, max_iter=max_iter)
         assert bool(sol.converged.all()) and 1 <= int(sol.iterations.max()) <= max_iter
+
+
+def test_an_ill_conditioned_answer_is_polished_past_tol_on_every_path():
+    # a Table 1 pose with the platform pivot 0.0007 from singular (smallest singular value of J): its
+    # answer at 1e-9 mm lay 1.4e-6 mm from it before the polish of the settled answers
+    g = gspfk.GSPGeometry.paper(pivot="platform")
+    x = torch.tensor([[10.504483546496058, -49.60460741433018, -49.80594206419512]], dtype=torch.float64)
+    R = euler_to_matrix(torch.tensor([[-0.3953565050989009, -0.523475669900609, -0.20700199196930574]],
+                                     dtype=torch.float64))  # fmt: skip
+    legs = gspfk.inverse_kinematics(g, x, R)
+    assert torch.linalg.svdvals(jacobian_from_vectors(leg_vectors(g, x, R)))[0, -1] < 1e-3
+    batched = gspfk.forward_kinematics(g, legs, tol_mm=1e-9)
+    one = gspfk.forward_kinematics(g, legs[0], tol_mm=1e-9)
+    single = gspfk.SinglePoseSolver(g, tol_mm=1e-9).solve(legs[0].numpy())
+    for pos, rot, res in [(batched.position_mm[0], batched.rotation[0], batched.residual_mm[0]),
+                          (one.position_mm, one.rotation, one.residual_mm),
+                          (torch.from_numpy(single.position_mm), torch.from_numpy(single.rotation),
+                           torch.tensor(single.residual_mm))]:  # fmt: skip
+        assert float(torch.linalg.norm(pos - x[0])) < 1e-7
+        assert math.degrees(float(geodesic_angle(rot, R[0]))) < 1e-7
+        assert float(res) < 1e-9
+    assert not bool(batched.ambiguous[0]) and bool(batched.in_workspace[0]) and bool(batched.second_tries[0])

@@ -13,7 +13,7 @@ from ..ik import LegVectors, jacobian_from_vectors, leg_vectors
 from ..rotations import so3_exp
 from . import kernel as newton_kernel
 
-__all__ = ["METHODS", "newton_solve"]
+__all__ = ["METHODS", "POLISH_STEPS", "newton_solve", "polish"]
 
 #: The methods of the solver, plain Newton (damped only near singularities) and adaptive Levenberg-Marquardt.
 METHODS = ("newton", "lm")
@@ -26,6 +26,26 @@ def _lm_step(Js: torch.Tensor, r: torch.Tensor, lam: torch.Tensor) -> torch.Tens
     d = JtJ.diagonal(dim1=-2, dim2=-1)
     A = JtJ + torch.diag_embed(lam[:, None] * d + 1e-12 * lam[:, None])
     return torch.linalg.solve_ex(A, -(Jt @ r.unsqueeze(-1)))[0].squeeze(-1)
+
+
+#: Newton steps past ``tol_mm`` that :func:`polish` takes. The solver's policy polishes the answers
+#: that its second tries or the certified modes settled (kept where they lower the residual), since
+#: there a pose's error is about its residual over the Jacobian's smallest singular value; one that
+#: had just met ``tol_mm`` = 1e-9 mm lay 1.4e-6 mm from its pose (one Table 1 pose in 20,000 with the
+#: platform pivot, ``tests/test_fk.py``).
+POLISH_STEPS = 2
+
+
+def polish(g, target, x, R, err, mask) -> None:
+    """:data:`POLISH_STEPS` Newton steps on the answers of ``mask`` ``(n,)`` bool, each kept where it
+    lowers the residual: in place on ``x (n, 3)``, ``R (n, 3, 3)`` and ``err (n,)``, the leg residual."""
+    idx = mask.to(x.device).nonzero().squeeze(-1)
+    if idx.numel() == 0:
+        return
+    xs, Rs, es, _ = newton_solve(g, target[idx], x[idx].clone(), R[idx].clone(), tol_mm=0.0, max_iter=POLISH_STEPS)
+    keep = es < err[idx]
+    i = idx[keep]
+    x[i], R[i], err[i] = xs[keep], Rs[keep], es[keep]
 
 
 def newton_solve(

@@ -27,6 +27,10 @@ each answer stands, and how a solve is scored against the truth.
   answer, marked ``in_workspace`` False: the survey's threshold says no other mode lies within
   reach, so that poses just outside the box cost about what poses inside it cost (a few times, for
   the uncertain ones among them; ``python -m benchmarks.bench_fk``).
+* **Polish**: the answers settled by the second tries or the certified modes (near the singular
+  surface, or restarted) take :data:`gspfk.newton.loop.POLISH_STEPS` more Newton steps past
+  ``tol_mm``, kept where they lower the residual: a pose's error there is its residual over a
+  small singular value.
 * **Where it stands**: ``in_workspace`` (the box, and the stroke and joint limits where given) and
   ``second_tries`` (restarted, or decided by the certified modes) for every pose.
 * **Scoring** (:func:`success_mask`): converged *and* near the ground truth (Table 5's "< 1 mm and
@@ -45,7 +49,7 @@ import torch
 
 from ..ik import leg_vectors
 from ..newton.kernel import IN_BOX, NEAR
-from ..newton.loop import newton_solve
+from ..newton.loop import newton_solve, polish
 from ..rotations import euler_to_matrix, geodesic_angle
 from ..workspace import WorkspaceBox
 from .branch import AMBIGUITY_MARGIN, branch_survey, certified_check, grown_box, in_workspace, scaled_abs_det
@@ -119,6 +123,7 @@ def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=Non
     ambiguous = torch.zeros(n, dtype=torch.bool)
     done = _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries)
     _settle_outside(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries, done)
+    polish(g, target, x, R, err, (err < tol_mm).cpu() & tries)
     conv = (err < tol_mm).cpu()
     ambiguous |= conv & (det < SINGULAR_DET)
     inside = st.workspace(g, x, R, limits)

@@ -27,6 +27,7 @@ from ..geometry import GSPGeometry
 from ..newton import kernel as newton_kernel
 from ..newton import lean
 from ..newton.kernel import so3_exp_entries
+from ..newton.loop import polish
 from ..platform import as_geometry, limit_margins
 from ..workspace import TABLE1_BOX, WorkspaceBox, pose_coordinates
 from . import branch
@@ -324,6 +325,11 @@ class SinglePoseSolver:
             sol.residual_mm = float(np.abs(self._lengths(sol.position_mm, sol.rotation) - L).max())
             sol.in_box = self.box.contains_one(sol.position_mm, sol.rotation)
             sol.in_workspace = sol.in_box and _feasible(g, self.limits, sol.position_mm, sol.rotation)
+        if sol.converged:  # (as the batched policy: steps past tol_mm where the pose may be ill-conditioned)
+            x, R = torch.from_numpy(np.array(sol.position_mm))[None], torch.from_numpy(np.array(sol.rotation))[None]
+            err = torch.tensor([sol.residual_mm], dtype=torch.float64)
+            polish(g, t[0], x, R, err, torch.ones(1, dtype=torch.bool))
+            sol.position_mm, sol.rotation, sol.residual_mm = x[0].numpy(), R[0].numpy(), float(err[0])
         sol.ambiguous = bool(r.ambiguous[0]) or self.scaled_abs_det(sol.position_mm, sol.rotation) < SINGULAR_DET
 
     def _lengths(self, x, R) -> np.ndarray:
