@@ -1,14 +1,16 @@
-"""Exact FK on platforms it was not tuned on: is every converged, unflagged answer right? (issue 27)
+"""Exact FK on platforms it was not tuned on: is every converged, unflagged answer right? (issues 27, 30)
 
-    python -m benchmarks.bench_heldout [--n 10000] [--n-paper 100000] [--seed 0] [--smoke]
+    python -m benchmarks.bench_heldout [--n 10000] [--n-paper 100000] [--n-outside 4000] [--seed 0] [--smoke]
 
-For each held-out platform (the paper's with 0.3x its height, with 3x its radii, with non-planar
-hinges, Dietmaier's 40-real-mode platform, a small hexapod of 0.5 m, and the shipped
-``small-hexapod.toml``: its own asymmetric box and its stroke and joint limits) and the paper's own, ``--n``
-poses (``--n-paper`` for the paper) are drawn uniformly in a workspace box scaled to the platform's
-size (:func:`platform_box`; the file's platform: rejection-sampled in its box under its limits),
-their legs computed by IK, and ``forward_kinematics(geom, legs,
-box=box, tol_mm=1e-10 * unit)`` solved from home. Every answer falls in one class:
+For each held-out platform (the paper's with its pivot at the platform, with 0.3x its height, with 3x
+its radii, with non-planar hinges, Dietmaier's 40-real-mode platform, a small hexapod of 0.5 m, and
+the shipped ``small-hexapod.toml``: its own asymmetric box and its stroke and joint limits) and the
+paper's own, ``--n`` poses (``--n-paper`` for the paper) are drawn uniformly in a workspace box
+scaled to the platform's size (:func:`platform_box`; the file's platform: rejection-sampled in its
+box under its limits), and ``--n-outside`` more just outside it (uniform in the box widened 20% about
+its centre, outside the box; within the file platform's limits), their legs computed by IK, and
+``forward_kinematics(geom, legs, box=box, tol_mm=1e-10 * unit)`` solved from home. Every answer
+falls in one class:
 
 * ``exact``: converged, unflagged, within 1e-6 mm and 1e-6 deg of the truth;
 * ``flagged``: ``ambiguous`` (another solution with the same legs lies in the workspace);
@@ -34,7 +36,7 @@ import torch
 
 import gspfk
 from gspfk.geometry import GSPGeometry
-from gspfk.platform import Platform
+from gspfk.platform import Platform, limit_margins
 from gspfk.platforms import dietmaier_1998, load_platform, shipped_platforms
 from gspfk.rotations import geodesic_angle
 from gspfk.workspace import TABLE1_BOX, WorkspaceBox
@@ -42,6 +44,8 @@ from gspfk.workspace import TABLE1_BOX, WorkspaceBox
 from ._common import RESULTS, add_output_argument, emit, plain_table
 
 CLASSES = ("exact", "flagged", "not_converged", "outside", "silent")
+#: The poses "just outside" come from the box widened by this factor about its centre (issue 30's 20%).
+OUTSIDE_FACTOR = 1.2
 #: the size of the paper's platform that the Table 1 box goes with (mean hinge-ring radius, mm)
 _PAPER = GSPGeometry.paper()
 
@@ -83,9 +87,9 @@ def held_out_platforms() -> dict[str, tuple[GSPGeometry, WorkspaceBox]]:
                         t + torch.nn.functional.pad(dz_top[:, None], (2, 0)))  # fmt: skip
     dietmaier, _ = dietmaier_1998()
     small = small_hexapod()
-    plats = {"paper": _PAPER, "height-0.3x": low, "radius-3x": wide, "non-planar": bumpy,
-             "dietmaier-1998": dietmaier, "small-hexapod": small}  # fmt: skip
-    out = {k: (g, TABLE1_BOX if k == "paper" else platform_box(g)) for k, g in plats.items()}
+    plats = {"paper": _PAPER, "paper-platform-pivot": GSPGeometry.paper(pivot="platform"), "height-0.3x": low,
+             "radius-3x": wide, "non-planar": bumpy, "dietmaier-1998": dietmaier, "small-hexapod": small}  # fmt: skip
+    out = {k: (g, TABLE1_BOX if k.startswith("paper") else platform_box(g)) for k, g in plats.items()}
     own = load_platform(shipped_platforms()["small-hexapod"])  # (its own box, stroke and joint limits)
     out["small-hexapod-file"] = (own, own.workspace)
     return out
@@ -133,9 +137,35 @@ def classify(sol, x_true, R_true, box: WorkspaceBox, unit: float = 1.0) -> dict:
     return out
 
 
-def run_platform(geom: GSPGeometry, box: WorkspaceBox, n: int, seed: int, *, metres: bool = False) -> dict:
-    """Sample, IK, solve from home, classify (see the module docstring)."""
-    if isinstance(geom, Platform):  # its own box, uniform in the part its limits allow
+def grown(box: WorkspaceBox, factor: float = OUTSIDE_FACTOR) -> WorkspaceBox:
+    """``box`` with every axis widened about its centre by ``factor``."""
+    return WorkspaceBox.from_bounds({k: [(lo + hi) / 2 - factor * (hi - lo) / 2, (lo + hi) / 2 + factor * (hi - lo) / 2]
+                                     for k, (lo, hi) in box.as_dict().items()})  # fmt: skip
+
+
+def outside_poses(geom, box: WorkspaceBox, n: int, seed: int):
+    """``n`` poses uniform in :func:`grown` ``box`` but outside ``box`` (and, for a Platform, within
+    its stroke and joint limits), seeded; ``(position_mm, rotation)``."""
+    g = geom.geometry if isinstance(geom, Platform) else geom
+    xs, Rs, gen = [], [], torch.Generator().manual_seed(seed)
+    while sum(len(x) for x in xs) < n:
+        p = gspfk.sample_poses(8 * n, generator=gen, box=grown(box))
+        keep = ~box.contains(p.position_mm, p.rotation)
+        if isinstance(geom, Platform):
+            keep &= limit_margins(geom.limits, g, p.position_mm, p.rotation).feasible
+        xs.append(p.position_mm[keep])
+        Rs.append(p.rotation[keep])
+    return torch.cat(xs)[:n], torch.cat(Rs)[:n]
+
+
+def run_platform(geom: GSPGeometry, box: WorkspaceBox, n: int, seed: int, *, metres: bool = False,
+                 outside: bool = False) -> dict:  # fmt: skip
+    """Sample, IK, solve from home, classify (see the module docstring); ``outside``: poses just
+    outside the box (:func:`outside_poses`)."""
+    if outside:
+        pos, rot = outside_poses(geom, box, n, seed)
+        p = type("Poses", (), {"position_mm": pos, "rotation": rot})
+    elif isinstance(geom, Platform):  # its own box, uniform in the part its limits allow
         p = gspfk.make_dataset(geom, n, seed)
     else:
         gen = torch.Generator().manual_seed(seed)
@@ -159,25 +189,29 @@ def main(argv=None) -> None:
     ap.add_argument("--smoke", action="store_true", help="200 poses each (a quick check that it runs)")
     ap.add_argument("--platforms", nargs="*", default=None, help="a subset of the platforms, by name")
     ap.add_argument("--no-metres", action="store_true", help="skip the runs in metres")
+    ap.add_argument("--n-outside", type=int, default=4000, help="poses just outside each box (0: none)")
     ap.add_argument("--out-txt", default=str(RESULTS / "heldout.txt"), help="the table as text ('-': none)")
     add_output_argument(ap, "heldout")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     n, n_paper = (200, 200) if args.smoke else (args.n, args.n_paper)
     rows, records = [], []
+    header = ["platform", "poses", "units", "n", *CLASSES, "second_tries"]
+    n_out = 200 if args.smoke else args.n_outside
     for name, (geom, box) in held_out_platforms().items():
         if args.platforms and name not in args.platforms:
             continue
-        for metres in (False,) if args.no_metres else (False, True):
-            m = n_paper if name == "paper" else n
-            rec = {"platform": name, "units": "m" if metres else "mm", "n": m, "seed": args.seed,
-                   "box": [box.position_range_mm, box.angle_range_deg]}  # fmt: skip
-            rec.update(run_platform(geom, box, m, args.seed, metres=metres))
-            records.append(rec)
-            rows.append([name, rec["units"], m] + [rec[k] for k in CLASSES] + [rec["second_tries"]])
-            print(plain_table(rows[-1:], ["platform", "units", "n", *CLASSES, "second_tries"]), flush=True)
-    result = {"benchmark": "heldout", "gspfk": gspfk.__version__, "records": records}
-    header = ["platform", "units", "n", *CLASSES, "second_tries"]
+        for where in ("in box", "just outside") if n_out else ("in box",):
+            for metres in (False,) if args.no_metres else (False, True):
+                m = n_out if where != "in box" else n_paper if name == "paper" else n
+                rec = {"platform": name, "poses": where, "units": "m" if metres else "mm", "n": m, "seed": args.seed,
+                       "box": box.as_dict()}  # fmt: skip
+                rec.update(run_platform(geom, box, m, args.seed, metres=metres, outside=where != "in box"))
+                records.append(rec)
+                rows.append([name, where, rec["units"], m] + [rec[k] for k in CLASSES] + [rec["second_tries"]])
+                print(plain_table(rows[-1:], header), flush=True)
+    result = {"benchmark": "heldout", "gspfk": gspfk.__version__, "outside_factor": OUTSIDE_FACTOR,
+              "records": records}  # fmt: skip
     emit(result, rows, header, args.out_json)
     if args.out_txt and args.out_txt != "-":
         Path(args.out_txt).parent.mkdir(parents=True, exist_ok=True)

@@ -112,7 +112,8 @@ def test_ambiguous_poses_are_flagged_and_nothing_unflagged_is_wrong(table1_100k)
     ok, _ = gspfk.success_mask(sol, p.position_mm, p.rotation)
     assert not (sol.converged & ~sol.ambiguous & ~ok).any()  # never converged, unflagged and wrong
     assert sol.ambiguous[15620] and sol.ambiguous[40587]  # the two known ones (another mode in the box)
-    assert sol.ambiguous.double().mean() < 1e-4  # tiny: ~5e-5 in truth
+    # rare: 35 in 100,000 have another mode in the box or just outside it (5 in the box alone)
+    assert sol.ambiguous.double().mean() < 5e-4
     # the second solution the flag speaks of is real and in the box
     idx = torch.tensor([15620, 40587])
     found, ox, oR = nearby_modes(GEOM, legs[idx], sol.position_mm[idx], sol.rotation[idx], box=TABLE1_BOX)

@@ -18,9 +18,16 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   platform in metres gets the same threshold. The survey is geometric (box only, no limits), which
   can only make more answers uncertain.
 * :func:`certified_check` decides the uncertain answers: every real mode of their legs, certified
-  ``complete`` (no real mode missing). The answer is ambiguous when another mode lies in the
-  workspace (the box and, where given, the stroke and joint limits of :mod:`gspfk.platform`). An
-  answer outside the workspace is replaced by the workspace mode nearest to it, where there is one.
+  ``complete`` (no real mode missing). The answer is ambiguous when another mode lies within
+  reach: in the workspace (the box and, where given, the stroke and joint limits of
+  :mod:`gspfk.platform`) or just outside it (the box grown by :data:`NEAR_MARGIN`, within the
+  limits), where a platform that strays from its box may be: on poses just outside the box, an
+  answer in it that a second mode outside shadowed was the silent failure of the held-out
+  platforms (up to 5%, ``python -m benchmarks.bench_heldout``). An answer outside the workspace
+  is replaced by the workspace mode nearest to it, where there is one (ambiguous when another mode,
+  such as the one it replaced, is within reach). The survey's threshold still counts in-box pairs
+  only: with two well-conditioned modes on either side of the box's boundary, no threshold sees
+  the second one (the paper's platform with its pivot at the platform: 2% of its survey's leg sets).
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 
@@ -191,7 +198,7 @@ class CheckResult(NamedTuple):
     """What :func:`certified_check` decided for ``n`` converged answers (all ``(n,)`` unless said).
 
     Attributes:
-        ambiguous: another solution lies in the workspace (or, uncertified, the local search found one).
+        ambiguous: another solution lies within reach (or, uncertified, the local search found one).
         replaced: the answer lay outside the workspace and a workspace mode replaces it.
         position_mm: ``(n, 3)``, the answers after replacement.
         rotation: ``(n, 3, 3)``, the answers after replacement.
@@ -222,9 +229,10 @@ def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckRes
     """Decide answers ``x (n, 3), R (n, 3, 3)`` of legs ``target (n, 6)`` by every real mode.
 
     ``g`` float64 on the CPU (as the poses). An answer inside the workspace is ambiguous when
-    another mode lies in the workspace; one outside it is replaced by the workspace mode nearest to
-    it (ambiguous when there are two or more). Sets whose modes are not certified, or whose answer
-    matches no mode, fall back on :func:`gspfk.solver.nearby.nearby_modes` (from the answer as replaced).
+    another mode lies within reach (the workspace, or the grown box within the limits); one outside
+    it is replaced by the workspace mode nearest to it (ambiguous when another is within reach).
+    Sets whose modes are not certified, or whose answer matches no mode, fall back on
+    :func:`gspfk.solver.nearby.nearby_modes` (from the answer as replaced, in the grown box).
     """
     n = target.shape[0]
     if n == 0:
@@ -244,18 +252,24 @@ def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckRes
     matched = has & (first < 1e-3 * g.platform_radius_mm) & (first < 0.25 * second)
     certified = complete & matched
     same = nearest & matched[owner]
+    # within reach: the workspace, or just outside it (the grown box, within the limits), where a
+    # platform that strays from its box may be: a second mode there makes the answer ambiguous
+    grown = grown_box(box)
+    reach = ws | in_workspace(g, mx, mR, grown, limits)
     inside = in_workspace(g, x, R, box, limits)
     n_ws = torch.zeros(n, dtype=torch.long).index_add_(0, owner, ws.long())
-    n_other = torch.zeros(n, dtype=torch.long).index_add_(0, owner, (ws & ~same).long())
-    ambiguous = torch.where(inside, n_other >= 1, n_ws >= 2)
+    n_reach = torch.zeros(n, dtype=torch.long).index_add_(0, owner, reach.long())
+    n_other = torch.zeros(n, dtype=torch.long).index_add_(0, owner, (reach & ~same).long())
     # an answer outside the workspace: the workspace mode nearest to it, where there is one
     pick = _first_per_owner(owner, torch.where(ws, d, torch.full_like(d, math.inf)), n)
     replaced = ~inside & (n_ws >= 1) & (pick >= 0)
+    # (a replaced answer is ambiguous where another mode is within reach: the one it replaced, if near)
+    ambiguous = torch.where(inside, n_other >= 1, replaced & (n_reach >= 2))
     x_out, R_out = x.clone(), R.clone()
     x_out[replaced], R_out[replaced] = mx[pick[replaced]], mR[pick[replaced]]
     fall = (inside & ~certified) | (replaced & ~complete)
     if bool(fall.any()):
-        found, _, _ = nearby_modes(g, target[fall], x_out[fall], R_out[fall], box=box)
+        found, _, _ = nearby_modes(g, target[fall], x_out[fall], R_out[fall], box=grown)
         ambiguous[fall] = ambiguous[fall] | found
     geo = box.contains(mx, mR)
     n_geo = torch.zeros(n, dtype=torch.long).index_add_(0, owner, geo.long())

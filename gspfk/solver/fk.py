@@ -206,7 +206,8 @@ def forward_kinematics(
             or converged far outside the workspace, is solved again from starts inside it (a
             bounded amount of work); an answer whose branch is not certain is decided by the
             certified modes (:mod:`gspfk.solver.policy`); ``ambiguous`` says where another solution
-            lies inside the workspace, ``in_workspace`` where the answer does. ``None``: plain
+            lies within reach (in the workspace, or just outside it where the certified modes
+            decided), ``in_workspace`` where the answer does. ``None``: plain
             Newton, no second tries, ``ambiguous`` all False.
         det_min: singularity threshold of ``method="newton"`` (see above).
         damping: Levenberg-Marquardt damping where a step is damped.

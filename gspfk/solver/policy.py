@@ -14,8 +14,10 @@ each answer stands, and how a solve is scored against the truth.
   none for legs that no pose of the box produces (:func:`reachable`, :func:`box_leg_bounds`).
 * **The branch** (:mod:`gspfk.solver.branch`): a converged answer in or just outside the workspace
   whose scaled ``|det J|`` is below the platform's threshold (its own scale, surveyed once per
-  box) is decided by the certified modes: ``ambiguous`` where another mode lies in the workspace,
-  and an answer just outside it replaced by the workspace mode nearest to it, where there is one.
+  box) is decided by the certified modes: ``ambiguous`` where another mode lies within reach (in
+  the workspace, or just outside it in the grown box), and an answer just outside it replaced by
+  the workspace mode nearest to it, where there is one (then ambiguous: the answer it replaced
+  lies within reach).
   Every other converged answer in the workspace keeps its branch: that costs nothing beyond the
   solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix the pose
   even locally: ambiguous too.

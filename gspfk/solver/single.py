@@ -46,8 +46,9 @@ class SinglePoseSolution:
         converged: max leg residual below ``tol_mm``.
         iterations: Newton steps taken.
         residual_mm: ``max_i abs(l_i(pose) - l_i)`` over the six legs, mm.
-        ambiguous: converged, and the legs do not determine the pose: another solution lies inside
-            the solver's workspace, or the pose is on the singular surface (as ``FKSolution.ambiguous``).
+        ambiguous: converged, and the legs do not determine the pose: another solution lies within
+            reach of the solver's workspace, or the pose is on the singular surface (as
+            ``FKSolution.ambiguous``).
         in_box: the pose lies inside the solver's box (``None`` for a solver without a box).
         in_workspace: the pose lies in the workspace: inside the box (where there is one) and
             within a Platform's limits (where it has them). "Exact or flagged" is promised for

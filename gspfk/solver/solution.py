@@ -27,12 +27,15 @@ class FKSolution:
         residual_mm: ``(...)`` ``max_i abs(l_i(pose) - l_i)`` over the six legs of the pose *as returned*
             (in the dtype of the leg lengths), mm.
         ambiguous: ``(...)`` bool: the leg lengths do not determine the pose here. Either another
-            solution with the same legs lies inside the workspace (the box, and with a
-            :class:`~gspfk.platform.Platform` its stroke and joint limits: only feasible solutions
-            count), or the pose sits on the singular surface det J = 0 (J numerically singular).
-            Decided by the certified modes wherever the answer's branch is not certain
-            (:mod:`gspfk.solver.branch`). A few poses in 100,000 of the Table 1 box are ambiguous
-            (``python -m benchmarks.bench_fk`` counts them); ``gspfk.assembly_modes`` lists every solution.
+            solution with the same legs lies within reach: inside the workspace (the box, and with
+            a :class:`~gspfk.platform.Platform` its stroke and joint limits: only feasible
+            solutions count) or, where the certified modes decided the answer, just outside it
+            (the box grown by :data:`gspfk.solver.branch.NEAR_MARGIN`, within the limits), where a
+            platform that strays from its box may be; or the pose sits on the singular surface
+            det J = 0 (J numerically singular). Decided by the certified modes wherever the
+            answer's branch is not certain (:mod:`gspfk.solver.branch`). About 4 poses in 10,000
+            of the Table 1 box are ambiguous (``python -m benchmarks.bench_fk`` counts them);
+            ``gspfk.assembly_modes`` lists every solution.
         in_workspace: ``(...)`` bool: the returned pose lies in the workspace: inside the box and,
             with a Platform that has limits, within them (a geometric test of the pose returned,
             converged or not; every pose where ``box=None`` and no limits are given).
@@ -48,7 +51,11 @@ class FKSolution:
     The promise, **exact or flagged**: where the true pose lies in the workspace, a converged
     answer with ``in_workspace`` True and ``ambiguous`` False is that pose (to ``tol_mm``), on any
     platform and in any units (``python -m benchmarks.bench_heldout``). An answer outside the
-    workspace is a solution of the legs, but no branch is promised there.
+    workspace is a solution of the legs, but no branch is promised there. Where the true pose lies
+    just outside the workspace the answer is, as measured, exact, flagged or marked outside it on
+    every held-out platform but one: with two well-conditioned modes on either side of the box's
+    boundary (the paper's platform with its pivot at the platform), no ``|det J|`` test sees the
+    second one, and an answer in the box can be the wrong one of the two.
     """
 
     position_mm: torch.Tensor
