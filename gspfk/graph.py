@@ -25,7 +25,7 @@ from __future__ import annotations
 import torch
 
 from .geometry import GSPGeometry
-from .ik import check_leg_lengths
+from .ik import broadcast_shapes, check_leg_lengths
 
 __all__ = [
     "NUM_VERTICES",
@@ -175,5 +175,5 @@ def hinge_message(hinge_points_mm: torch.Tensor, leg_lengths_mm: torch.Tensor) -
     )  # (..., 12): edge i -> i+1 within each hexagon
     prev = torch.cat([nxt[..., :6].roll(1, -1), nxt[..., 6:].roll(1, -1)], dim=-1)
     legs12 = torch.cat([leg_lengths_mm, leg_lengths_mm], dim=-1)
-    lead = torch.broadcast_shapes(legs12.shape[:-1], nxt.shape[:-1])
+    lead = broadcast_shapes(legs12.shape[:-1], nxt.shape[:-1])
     return torch.stack([legs12.expand(lead + (12,)), prev.expand(lead + (12,)), nxt.expand(lead + (12,))], dim=-1)

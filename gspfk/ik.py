@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from .geometry import GSPGeometry
@@ -35,6 +36,7 @@ __all__ = [
     "UnsupportedDtypeError",
     "Pose",
     "as_rotation_matrix",
+    "broadcast_shapes",
     "check_dtype",
     "check_leg_lengths",
     "check_position",
@@ -84,6 +86,22 @@ class LegVectors(NamedTuple):
 
 
 # ---------------------------------------------------------------------------- input checks
+def broadcast_shapes(*shapes) -> torch.Size:
+    """The broadcast of batch ``shapes`` (tuples of ints or ``torch.Size``), as ``torch.broadcast_shapes``.
+
+    NumPy's rules on plain integers: ``torch.broadcast_shapes`` imports torch's symbolic-shape
+    machinery (and sympy) on its first call, half a second that the first ``forward_kinematics`` of a
+    process paid.
+
+    Raises:
+        RuntimeError: the shapes do not broadcast (as ``torch.broadcast_shapes``).
+    """
+    try:
+        return torch.Size(np.broadcast_shapes(*(tuple(int(d) for d in s) for s in shapes)))
+    except ValueError as e:
+        raise RuntimeError(f"shapes {[tuple(s) for s in shapes]} do not broadcast: {e}") from None
+
+
 def check_dtype(t: torch.Tensor, name: str) -> torch.Tensor:
     """Refuse a tensor whose dtype is not in :data:`SUPPORTED_DTYPES` (:class:`UnsupportedDtypeError`)."""
     if t.dtype not in SUPPORTED_DTYPES:

@@ -176,3 +176,17 @@ def test_learning_stack_does_not_load_the_top_layer():
     code = f"import sys, gspfk.learning.train, gspfk.nn; print([m for m in {top!r} if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.strip() == "[]"
+
+
+def test_the_first_fk_call_does_not_load_torchs_symbolic_shapes():
+    # torch.broadcast_shapes imports torch.fx.experimental.symbolic_shapes and sympy on first use
+    # (0.5 s on a 2-core VM); gspfk.ik.broadcast_shapes keeps a first FK call without them
+    code = (
+        "import sys, torch, gspfk\n"
+        "g = gspfk.GSPGeometry.paper()\n"
+        "legs = gspfk.inverse_kinematics(g, torch.zeros(3, 3, dtype=torch.float64), torch.eye(3).expand(3, 3, 3))\n"
+        "gspfk.forward_kinematics(g, legs, init=(torch.zeros(3), torch.eye(3)))\n"
+        "print('torch.fx.experimental.symbolic_shapes' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    assert out.strip() == "False"

@@ -29,6 +29,7 @@ from ..geometry import GSPGeometry
 from ..ik import (
     SUPPORTED_DTYPES,
     as_rotation_matrix,
+    broadcast_shapes,
     check_dtype,
     check_leg_lengths,
     check_position,
@@ -321,7 +322,7 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
     checked = hasattr(init, "predict") or (isinstance(init, str) and init == "home")
     R0 = (R0 if checked else as_rotation_matrix(R0)).to(dtype=cdtype, device=dev)
     x0 = check_position(x0).to(dtype=cdtype, device=dev)
-    batch = torch.broadcast_shapes(leg_lengths_mm.shape[:-1], x0.shape[:-1], R0.shape[:-2])
+    batch = broadcast_shapes(leg_lengths_mm.shape[:-1], x0.shape[:-1], R0.shape[:-2])
     g = geom.to(dtype=cdtype, device=dev)
     target = leg_lengths_mm.detach().to(cdtype).expand(batch + (6,)).reshape(-1, 6)
     x = x0.detach().expand(batch + (3,)).reshape(-1, 3).clone()

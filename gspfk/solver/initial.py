@@ -26,7 +26,7 @@ from typing import Protocol, runtime_checkable
 import torch
 
 from ..geometry import GSPGeometry
-from ..ik import ORTHONORMAL_TOL, SUPPORTED_DTYPES, Pose, check_leg_lengths
+from ..ik import ORTHONORMAL_TOL, SUPPORTED_DTYPES, Pose, broadcast_shapes, check_leg_lengths
 from ..rotations import euler_to_matrix, orthonormalize
 
 __all__ = ["Predictor", "initial_pose"]
@@ -94,7 +94,7 @@ def _check_prediction(name: str, what: str, t, tail: tuple, batch) -> None:
         raise ValueError(f"{name}.predict returned {what} as {t.dtype}; expected float32 or float64")
     ok = t.dim() >= len(tail) and tuple(t.shape[t.dim() - len(tail) :]) == tail
     try:
-        ok = ok and torch.broadcast_shapes(t.shape[: t.dim() - len(tail)], batch) == batch
+        ok = ok and broadcast_shapes(t.shape[: t.dim() - len(tail)], batch) == batch
     except RuntimeError:
         ok = False
     if not ok:
