@@ -53,8 +53,8 @@ def _solve(args) -> int:
             file=sys.stderr,
         )
     elif sol.ambiguous:
-        print(f"gspfk solve: ambiguous: another pose with the same legs lies in {platform.name}'s workspace box",
-              file=sys.stderr)  # fmt: skip
+        print(f"gspfk solve: ambiguous: another pose with the same legs lies in or just outside {platform.name}'s "
+              "workspace box", file=sys.stderr)  # fmt: skip
     elif not result["feasible"]:
         print(f"gspfk solve: the pose is outside {platform.name}'s stroke or joint limits", file=sys.stderr)
     return 0 if sol.converged else 1

@@ -55,8 +55,8 @@ def implicit_function_steps(g, tgt, x, R, converged, ambiguous=None):
     n_amb = 0 if ambiguous is None else int((ambiguous.to(converged.device) & converged).sum())
     if n_amb:
         warnings.warn(
-            f"forward_kinematics: {n_amb} of {n} poses are ambiguous (another pose has the same legs in the "
-            "workspace): their gradients are those of the branch returned",
+            f"forward_kinematics: {n_amb} of {n} poses are ambiguous (another pose has the same legs in or "
+            "just outside the workspace): their gradients are those of the branch returned",
             RuntimeWarning,
             stacklevel=5,
         )
