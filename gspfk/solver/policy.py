@@ -24,8 +24,8 @@ each answer stands, and how a solve is scored against the truth.
 * **Outside the workspace** (``_settle_outside``): a converged answer still outside the grown
   box after all that (it converged far outside, and the restarts from the box did not bring it in),
   whose legs pass the cheap tests for a pose in the box, is decided by the certified modes too:
-  replaced by the workspace mode nearest to it where there is one (``ambiguous`` where there are
-  two or more). An answer just outside (inside the grown box) whose branch is certain keeps its
+  replaced by the workspace mode nearest to it where there is one (``ambiguous`` where another
+  lies within reach). An answer just outside (inside the grown box) whose branch is certain keeps its
   answer, marked ``in_workspace`` False: the survey's threshold says no other mode lies within
   reach, so that poses just outside the box cost about what poses inside it cost (a few times, for
   the uncertain ones among them; ``python -m benchmarks.bench_fk``).
@@ -181,7 +181,7 @@ def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambigu
 def _settle_outside(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries, done) -> None:
     """Converged answers still outside the workspace (not yet decided) whose legs may have a
     pose in the box: the certified modes replace each by the workspace mode nearest to it, where
-    there is one (ambiguous where there are two or more), in place. An answer outside the workspace
+    there is one (ambiguous where another lies within reach), in place. An answer outside the workspace
     is thus one whose legs have no (feasible) pose in it: never a wrong branch beside the true one."""
     box = st.box  # (near and certain: no other mode within reach, keep it)
     idx = (conv & ~st.near & ~st.workspace(g, x, R, limits) & ~done).nonzero().squeeze(-1)
