@@ -39,13 +39,15 @@ from gspfk.geometry import GSPGeometry
 from gspfk.platform import Platform, limit_margins
 from gspfk.platforms import dietmaier_1998, load_platform, shipped_platforms
 from gspfk.rotations import geodesic_angle
+from gspfk.solver.branch import grown_box
 from gspfk.workspace import TABLE1_BOX, WorkspaceBox
 
 from ._common import RESULTS, add_output_argument, emit, plain_table
 
 CLASSES = ("exact", "flagged", "not_converged", "outside", "silent")
-#: The poses "just outside" come from the box widened by this factor about its centre (issue 30's 20%).
-OUTSIDE_FACTOR = 1.2
+#: The poses "just outside" come from the box grown by this fraction of its half-width on every
+#: side (issue 30's box 20% larger; :func:`gspfk.solver.branch.grown_box`).
+OUTSIDE_MARGIN = 0.2
 #: the size of the paper's platform that the Table 1 box goes with (mean hinge-ring radius, mm)
 _PAPER = GSPGeometry.paper()
 
@@ -137,19 +139,13 @@ def classify(sol, x_true, R_true, box: WorkspaceBox, unit: float = 1.0) -> dict:
     return out
 
 
-def grown(box: WorkspaceBox, factor: float = OUTSIDE_FACTOR) -> WorkspaceBox:
-    """``box`` with every axis widened about its centre by ``factor``."""
-    return WorkspaceBox.from_bounds({k: [(lo + hi) / 2 - factor * (hi - lo) / 2, (lo + hi) / 2 + factor * (hi - lo) / 2]
-                                     for k, (lo, hi) in box.as_dict().items()})  # fmt: skip
-
-
 def outside_poses(geom, box: WorkspaceBox, n: int, seed: int):
-    """``n`` poses uniform in :func:`grown` ``box`` but outside ``box`` (and, for a Platform, within
+    """``n`` poses uniform in ``box`` grown by :data:`OUTSIDE_MARGIN` but outside ``box`` (and, for a Platform, within
     its stroke and joint limits), seeded; ``(position_mm, rotation)``."""
     g = geom.geometry if isinstance(geom, Platform) else geom
     xs, Rs, gen = [], [], torch.Generator().manual_seed(seed)
     while sum(len(x) for x in xs) < n:
-        p = gspfk.sample_poses(8 * n, generator=gen, box=grown(box))
+        p = gspfk.sample_poses(8 * n, generator=gen, box=grown_box(box, OUTSIDE_MARGIN))
         keep = ~box.contains(p.position_mm, p.rotation)
         if isinstance(geom, Platform):
             keep &= limit_margins(geom.limits, g, p.position_mm, p.rotation).feasible
@@ -164,21 +160,22 @@ def run_platform(geom: GSPGeometry, box: WorkspaceBox, n: int, seed: int, *, met
     outside the box (:func:`outside_poses`)."""
     if outside:
         pos, rot = outside_poses(geom, box, n, seed)
-        p = type("Poses", (), {"position_mm": pos, "rotation": rot})
     elif isinstance(geom, Platform):  # its own box, uniform in the part its limits allow
         p = gspfk.make_dataset(geom, n, seed)
+        pos, rot = p.position_mm, p.rotation
     else:
         gen = torch.Generator().manual_seed(seed)
         p = gspfk.sample_poses(n, generator=gen, position_range_mm=box.position_range_mm,
                                angle_range_deg=box.angle_range_deg)  # fmt: skip
+        pos, rot = p.position_mm, p.rotation
     unit = 1.0
     if metres:
         geom, box = in_metres(geom, box)
         unit = 1e-3
-    x = p.position_mm * unit
-    legs = gspfk.inverse_kinematics(geom.geometry if isinstance(geom, Platform) else geom, x, p.rotation)
+    x = pos * unit
+    legs = gspfk.inverse_kinematics(geom.geometry if isinstance(geom, Platform) else geom, x, rot)
     sol = gspfk.forward_kinematics(geom, legs, box=box, tol_mm=1e-10 * unit)
-    return classify(sol, x, p.rotation, box, unit)
+    return classify(sol, x, rot, box, unit)
 
 
 def main(argv=None) -> None:
@@ -210,7 +207,7 @@ def main(argv=None) -> None:
                 records.append(rec)
                 rows.append([name, where, rec["units"], m] + [rec[k] for k in CLASSES] + [rec["second_tries"]])
                 print(plain_table(rows[-1:], header), flush=True)
-    result = {"benchmark": "heldout", "gspfk": gspfk.__version__, "outside_factor": OUTSIDE_FACTOR,
+    result = {"benchmark": "heldout", "gspfk": gspfk.__version__, "outside_factor": 1 + OUTSIDE_MARGIN,
               "records": records}  # fmt: skip
     emit(result, rows, header, args.out_json)
     if args.out_txt and args.out_txt != "-":
