@@ -33,7 +33,7 @@ class FKSolution:
             (the box grown by :data:`gspfk.solver.branch.NEAR_MARGIN`, within the limits), where a
             platform that strays from its box may be; or the pose sits on the singular surface
             det J = 0 (J numerically singular). Decided by the certified modes wherever the
-            answer's branch is not certain (:mod:`gspfk.solver.branch`). About 4 poses in 10,000
+            answer's branch is not certain (:mod:`gspfk.solver.branch`). About 3 poses in 10,000
             of the Table 1 box are ambiguous (``python -m benchmarks.bench_fk`` counts them);
             ``gspfk.assembly_modes`` lists every solution.
         in_workspace: ``(...)`` bool: the returned pose lies in the workspace: inside the box and,
@@ -53,9 +53,9 @@ class FKSolution:
     platform and in any units (``python -m benchmarks.bench_heldout``). An answer outside the
     workspace is a solution of the legs, but no branch is promised there. Where the true pose lies
     just outside the workspace the answer is, as measured, exact, flagged or marked outside it on
-    every held-out platform but one: with two well-conditioned modes on either side of the box's
-    boundary (the paper's platform with its pivot at the platform), no ``|det J|`` test sees the
-    second one, and an answer in the box can be the wrong one of the two.
+    every held-out platform but two: with two well-conditioned modes on either side of the box's
+    boundary (the paper's platform with its pivot at the platform: 18 poses of 4,000; Dietmaier's:
+    1), no ``|det J|`` test sees the second one, and an answer in the box can be the wrong one of the two.
     """
 
     position_mm: torch.Tensor
