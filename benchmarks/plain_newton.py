@@ -1,7 +1,8 @@
 """A plain Newton loop for exact FK, the yardstick of ``bench_fk`` (issue 30): not part of gspfk.
 
 numba, float64, ``prange`` over poses, from home, no box, no ambiguity test, no second tries, no
-singular-step damping: the least a Newton solve of 4000 leg sets can cost on this machine. The
+singular-step damping: the least a scalar Newton loop of 4000 leg sets costs on this machine (the
+package's vectorized lanes, :mod:`gspfk.newton.lanes`, run several poses at once and beat it). The
 package's default path (``gspfk.forward_kinematics``) is measured beside it in the same process,
 so that the ratio says what the checks and the policy cost. Same conventions as
 :mod:`gspfk.newton.kernel`: rotation columns of J scaled by the platform radius, the SO(3) update

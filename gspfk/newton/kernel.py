@@ -6,9 +6,10 @@ algorithm pose by pose in registers and a few bytes of scratch: the analytic Jac
 columns divided by the platform radius, the partial-pivoting LU and ``|det|`` test, the damped step
 where ``|det| <= det_min``, the update ``R <- exp([dw]x) R``, the stopping rules, and the adaptive
 Levenberg-Marquardt of ``method="lm"``; results agree with the torch loop to rounding (tested).
-Float64, CPU, rotations acting on the hinge points relative to the pivot. The one-pose kernel of
-:mod:`gspfk.newton.lean` lives here too: numba's disk cache watches only the file of the function
-it compiles, and that kernel runs this one.
+Float64, CPU, rotations acting on the hinge points relative to the pivot. Plain Newton on many
+poses runs :mod:`gspfk.newton.lanes` (32 poses at once, vectorized) first, then this kernel for
+the poses it leaves and every answer's standing. The one-pose kernel of :mod:`gspfk.newton.lean`
+lives here: numba's disk cache watches only the file of the function it compiles.
 
 numba compiles on first use (seconds; a notice on stderr past one, :mod:`~gspfk.newton.first_call`)
 and caches the machine code next to this file (or in the user's cache directory), so later
@@ -25,16 +26,15 @@ import numpy as np
 import torch
 
 from ..settings import numba_disabled
+from . import lanes
 from .first_call import announced
 from .workers import kernel_workers, worker_pool
 
 __all__ = ["AVAILABLE", "CONVERGED", "IN_BOX", "NEAR", "KernelGeometry", "enabled", "newton_solve_kernel",
            "so3_exp_entries"]  # fmt: skip
 
-#: True where numba is installed and the compiled kernel can run (numba is imported on first use,
-#: not with gspfk: ``import numba`` alone is slow).
+#: True where numba is installed (it is imported on first use, not with gspfk: ``import numba`` is slow).
 AVAILABLE = importlib.util.find_spec("numba") is not None
-
 
 #: A standing bit (``flags`` of :func:`newton_solve_kernel`, codes of :mod:`gspfk.newton.lean`): converged.
 CONVERGED = 1
@@ -312,15 +312,13 @@ def _compiled():
 
     g = globals()
     try:
-        # numba raises here when neither this file's folder nor a user cache folder is writable
-        numba.njit(cache=True)(_legs)
+        numba.njit(cache=True)(_legs)  # (raises where neither this folder nor a user cache folder is writable)
         cache = True
     except RuntimeError:
         cache = False  # compile in every process rather than fail
     opts = dict(cache=cache, nogil=True, error_model="numpy")
-    helpers = ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_damped", "_unscaled", "_step", "_moved",
-               "_max_abs_residual", "_inside", "_standing")  # fmt: skip
-    for name in helpers:
+    for name in ("_lu_solve6", "_legs", "so3_exp_entries", "_scaled_jacobian", "_damped", "_unscaled", "_step",
+                 "_moved", "_max_abs_residual", "_inside", "_standing"):  # fmt: skip
         g[name] = numba.njit(**opts)(g[name])
     g["_kernel"] = numba.njit(**opts)(_kernel)  # (rebound too: the one-pose kernel calls it)
     g["_lean_compiled"] = announced(numba.njit(**opts)(_lean), "the one-pose kernel of exact FK")
@@ -374,23 +372,29 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
     R_np = np.array(R.detach().numpy(), dtype=np.float64, order="C")
     kg = KernelGeometry(g)
     diverged = 1e3 * max(float(np.abs(tgt).max()), 1.0) if n else 1.0
-    err = np.empty(n)
-    iters = np.empty(n, dtype=np.int64)
-    det = np.empty(n)
-    flags = np.empty(n, dtype=np.int64)
-    kernel = _compiled()
+    err, iters, det, flags, kernel = np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64), _compiled()
     box = _NO_BOX if edges is None else edges
     settings = (float(tol_mm), int(max_iter), float(det_min), float(damping), diverged, method == "lm", box)
 
+    # (from the answers lanes.py converged, this kernel takes 0 iterations: it measures their standing)
+    many = method != "lm" and n >= 2 * lanes.LANES
+    order, L = (lanes.row_order(kg.arm0, kg.base, kg.pivot, kg.radius), lanes.LANES) if many else (None, 1)
+
     def run(lo, hi):
+        if many:
+            it0, det0, _ = lanes.solve_lanes(kg, order, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], tol_mm=tol_mm,
+                                             max_iter=max_iter, det_min=det_min, diverged=diverged)  # fmt: skip
         kernel(kg.arm0, kg.base, kg.pivot, kg.radius, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], *settings,
                err[lo:hi], iters[lo:hi], det[lo:hi], flags[lo:hi])  # fmt: skip
+        if many:
+            iters[lo:hi] += it0
+            np.copyto(det[lo:hi], det0, where=np.isnan(det[lo:hi]) & (it0 > 0))
 
     workers = kernel_workers(n)
     if workers <= 1:
         run(0, n)
-    else:  # the kernel releases the GIL; small chunks, so that a core another process holds takes fewer
-        bounds = np.linspace(0, n, 4 * workers + 1).astype(int)
+    else:  # the kernels release the GIL; small chunks (of whole blocks), so that a core held elsewhere takes fewer
+        bounds = np.append(np.linspace(0, n // L, 4 * workers + 1).astype(int)[:-1] * L, n)
         list(worker_pool(workers).map(run, bounds[:-1], bounds[1:]))
     out = tuple(torch.from_numpy(a) for a in (x_np, R_np, err, iters, det))
     return out if edges is None else out + (torch.from_numpy(flags),)
