@@ -33,7 +33,7 @@ from .workers import kernel_workers, worker_pool
 __all__ = ["AVAILABLE", "CONVERGED", "IN_BOX", "NEAR", "KernelGeometry", "enabled", "newton_solve_kernel",
            "so3_exp_entries"]  # fmt: skip
 
-#: True where numba is installed (it is imported on first use, not with gspfk: ``import numba`` is slow).
+#: True where numba is installed (imported on first use, not with gspfk, as ``import numba`` is slow).
 AVAILABLE = importlib.util.find_spec("numba") is not None
 
 #: A standing bit (``flags`` of :func:`newton_solve_kernel`, codes of :mod:`gspfk.newton.lean`): converged.
