@@ -101,9 +101,10 @@ def test_an_architecturally_singular_platform_is_a_continuum_said_before_any_tra
     # such platforms once returned 1000-2000 "modes" after 10-19 s; in metres (scale 1e-3) alike
     geom = _scaled(SINGULAR[name], scale)
     legs = gspfk.inverse_kinematics(geom, torch.zeros(3, dtype=torch.float64), torch.eye(3, dtype=torch.float64))
-    with pytest.raises(ValueError, match=r"^geom is architecturally singular.*continuum") as e:
-        assembly_modes(geom, legs, tol_mm=1e-6 * scale)
-    assert "\n" not in str(e.value)
+    for _ in range(2):  # (the test is cached per platform: the second call is refused as the first)
+        with pytest.raises(ValueError, match=r"^geom is architecturally singular.*continuum") as e:
+            assembly_modes(geom, legs, tol_mm=1e-6 * scale)
+        assert "\n" not in str(e.value)
 
 
 @pytest.mark.parametrize("scale", [1.0, 1e-3, 10.0])

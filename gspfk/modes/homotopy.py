@@ -40,6 +40,7 @@ Planar base and top: the reflection through the base plane maps solutions to sol
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,12 +86,20 @@ def check_platform(base_mm, top_rel_mm, pivot_mm, legs_mm, tol_mm: float) -> Non
             f"tol_mm={tol_mm:g} is below float64's resolution for leg_lengths_mm up to {longest:.4g} mm on this "
             f"platform ({RESOLUTION_ULPS} ulps: {floor:.2g} mm): give tol_mm >= {floor:.2g}"
         )
-    if _architecturally_singular(np.asarray(base_mm), np.asarray(top_rel_mm), np.asarray(pivot_mm), size):
+    pts = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (base_mm, top_rel_mm, pivot_mm))
+    if _singular_cached(*(a.tobytes() for a in pts), size):
         raise ValueError(
             "geom is architecturally singular (det J = 0 at every pose: congruent or similar hexagons, collinear "
             "hinges, ...): its solution set is a continuum, not a finite set of modes; give a platform whose "
             "Jacobian is regular somewhere"
         )
+
+
+@functools.lru_cache(maxsize=64)
+def _singular_cached(base: bytes, top_rel: bytes, pivot: bytes, size: float) -> bool:
+    # (per platform, not per call: assembly_modes on one leg set spent a sixth of its time here)
+    base_mm, top_mm = (np.frombuffer(b, dtype=np.float64).reshape(6, 3) for b in (base, top_rel))
+    return _architecturally_singular(base_mm, top_mm, np.frombuffer(pivot, dtype=np.float64), size)
 
 
 def _architecturally_singular(base, top_rel, pivot, size: float, n: int = 8) -> bool:
