@@ -1,7 +1,8 @@
 """Exact FK: the hybrid solver (learned initial value + Newton), the single-pose path, and the
 batched solve beside a busy process.
 
-    python -m benchmarks.bench_fk [--model NAME|PATH ...] [--n 4000] [--n-check 100000]
+    python -m benchmarks.bench_fk [--model NAME|PATH ...] [--n 4000] [--n-check 100000] [--only-outside]
+                                  [--pivot base|platform]
 
 * hybrid: ``forward_kinematics(geom, legs, init=model, tol_mm=1e-9)`` for ``--n`` Table 1 poses,
   end to end (network + Newton + box and ambiguity checks), against the home start (also through
@@ -127,11 +128,18 @@ def main(argv=None) -> None:
     ap.add_argument("--no-busy", action="store_true", help="skip the busy-process measurement")
     ap.add_argument("--n-outside", type=int, default=4000, help="poses just outside the box (0: skip)")
     ap.add_argument("--only-outside", action="store_true", help="only the in-box / just-outside comparison")
+    ap.add_argument("--pivot", choices=("base", "platform"), default="base",
+                    help="the paper's platform with its pivot at the base (default) or at the platform, whose "
+                    "Table 1 box is another, far more ambiguous region (record fk_*_pivot_platform.json)")  # fmt: skip
     add_output_argument(ap, "fk")
     a = ap.parse_args(argv)
-    geom = gspfk.GSPGeometry.paper()
-    res = {"benchmark": "fk", "n": a.n, "machine": machine(), "small_solve_poses": SMALL_SOLVE_POSES}
+    geom = gspfk.GSPGeometry.paper(pivot=a.pivot)
+    res = {"benchmark": "fk", "n": a.n, "machine": machine(), "small_solve_poses": SMALL_SOLVE_POSES,
+           "pivot": a.pivot}  # fmt: skip
     rows = []
+    suffix = "" if a.pivot == "base" else f"_pivot_{a.pivot}"
+    if suffix and a.out_json == str(RESULTS / "fk.json"):
+        a.out_json = str(RESULTS / f"fk{'_outside' if a.only_outside else ''}{suffix}.json")
     poses = gspfk.sample_poses(a.n, generator=torch.Generator().manual_seed(0))
     legs = gspfk.inverse_kinematics(geom, poses.position_mm, poses.rotation)
 

@@ -73,6 +73,18 @@ def test_bench_fk(tmp_path):
     assert res["plain_loop_max_error_mm"] < 1e-6 and res["plain_loop_max_error_rot"] < 1e-9
 
 
+def test_bench_fk_outside_with_the_platform_pivot(tmp_path):
+    args = ("--only-outside", "--pivot", "platform", "--n-outside", "200", "--repeats", "1")
+    res, _ = _run("bench_fk", tmp_path, *args)
+    assert res["pivot"] == "platform" and res["outside_cost_ratio"] > 0
+    for name in ("inside", "just_outside"):
+        r = res[f"outside_{name}"]
+        stands = ("exact", "ambiguous", "marked_outside_not_exact", "silent", "not_converged")
+        assert r["n"] == 200 and sum(r[k] for k in stands) == 200
+    # with the pivot at the platform the Table 1 box holds far more ambiguous leg sets than with it at the base
+    assert res["outside_inside"]["ambiguous"] > 0
+
+
 def test_bench_recipe(tmp_path):
     plot = tmp_path / "recipe.png"
     res, text = _run(
