@@ -4,20 +4,24 @@ The batched kernel of :mod:`gspfk.newton.kernel` solves one pose after another: 
 chain of dependent scalar operations (legs, Jacobian, a pivoting LU, the SO(3) update), a few
 hundred flops that the CPU's vector units do not share. This kernel lays :data:`LANES` poses side by
 side (structure of arrays, the pose index last) and runs every step as a loop over the lanes, which
-LLVM turns into AVX instructions: 4000 Table 1 poses on one core in about a quarter of the
-scalar kernel's time (``python -m benchmarks.bench_fk``).
+LLVM turns into AVX instructions: 4000 Table 1 poses on one core in about a third of the scalar
+kernel's time (2.8-3.4 ms against 8.7-9.2 in one process; ``python -m benchmarks.bench_fk``).
 
 It is the same algorithm on the common path only, the first pass of
-:func:`gspfk.newton.kernel.newton_solve_kernel` for ``method="newton"``:
+:func:`gspfk.newton.kernel.newton_solve_kernel` for ``method="newton"``; two things differ so that
+no lane branches:
 
-* the LU takes its pivots in one fixed row order (partial pivoting's order at the platform's home
-  pose, :func:`row_order`), not per pose: a lane whose pivot falls below :data:`PIVOT_RATIO` times
-  the largest entry of its column would want another order;
+* the LU pivots without swapping rows per lane (which would not vectorize): the rows come in one
+  fixed order (partial pivoting's at the platform's home pose, :func:`row_order`), and where a
+  lane's pivot is below :data:`PIVOT_RATIO` times the largest entry under it in its column, that
+  row is added to the pivot row, signed so that the two add up: ``det J`` is unchanged and every
+  multiplier is at most 1, as with partial pivoting (a fixed order alone left 2-12% of Table 1
+  poses with pivots below a hundredth of their column);
 * ``exp([w]x)`` comes from the series of ``sin t / t`` and ``(1 - cos t) / t^2`` (exact to rounding
   for rotation steps up to 2 rad, :data:`MAX_STEP_RAD`; no ``sin`` or ``cos`` call, which would not
   vectorize).
 
-A lane that leaves that path (a small pivot, ``|det J| <= det_min`` where the scalar kernel damps the
+A lane that leaves that path (a zero pivot, ``|det J| <= det_min`` where the scalar kernel damps the
 step, a larger rotation step, a residual that is not finite or runs off, or no convergence within
 ``max_iter``) is marked, and the scalar kernel solves that pose again from its start, so that every
 pose gets the scalar kernel's answer within rounding (``tests/test_lanes.py``). The stopping rule, the
@@ -40,11 +44,12 @@ from .first_call import announced
 __all__ = ["LANES", "MAX_STEP_RAD", "PIVOT_RATIO", "row_order", "solve_lanes"]
 
 #: Poses solved side by side. The lane loops must not be fully unrolled for LLVM to vectorize them
-#: (8 were not; 32 ran 4x faster than the scalar kernel, 64 no faster), so the width is an argument.
+#: (a constant 8 were not; a run-time 32 ran ~3x faster than the scalar kernel, 64 no faster), so
+#: the width is an argument.
 LANES = 32
 #: A lane's pivot below this fraction of the largest entry under it in its column takes that row in.
 PIVOT_RATIO = 0.5
-#: Rotation steps up to this angle take the series form of ``exp([w]x)`` (28 terms exact to rounding).
+#: Rotation steps up to this angle take the series form of ``exp([w]x)`` (12 terms each, exact to rounding).
 MAX_STEP_RAD = 2.0
 _TERMS = 12
 # Horner coefficients of sin t / t = 1 - t^2 / (2 3) (1 - t^2 / (4 5) (...)) and of
