@@ -61,10 +61,9 @@ def _assert_same(a, b, tol_mm=1e-9, atol_mm=1e-8):
 def test_lanes_give_the_scalar_kernels_answers(start):
     legs, x, R = _poses(PAPER, 2000, 3, start)
     _assert_same(_solve(PAPER, legs, x, R), _solve(PAPER, legs, x, R, chunk=SCALAR_CHUNK))
-    kg = newton_kernel.KernelGeometry(PAPER)
-    order = lanes.row_order(kg.arm0, kg.base, kg.pivot, kg.radius)
-    _, _, left = lanes.solve_lanes(kg, order, legs.numpy().copy(), x.numpy().copy(), R.numpy().copy(),
-                                   tol_mm=1e-9, max_iter=50, det_min=1e-8, diverged=1e7)  # fmt: skip
+    lp = lanes.plan(newton_kernel.KernelGeometry(PAPER))
+    _, _, left = lanes.solve_lanes(lp, legs.numpy().copy(), x.numpy().copy(), R.numpy().copy(), tol_mm=1e-9,
+                                   max_iter=50, det_min=1e-8, diverged=1e7)  # fmt: skip
     # the common path: every block is solved by the lanes (the last 2000 % 32 poses by the scalar kernel)
     assert int(left.sum()) == 2000 % lanes.LANES and bool(left[-(2000 % lanes.LANES) :].all())
 
@@ -73,10 +72,9 @@ def test_lanes_leave_what_they_cannot_take_to_the_scalar_kernel():
     # starts anywhere: a share of the lanes leave (large rotation steps, runs off, near-singular),
     # and every pose still gets the scalar kernel's answer
     legs, x, R = _poses(PAPER, 1500, 4, "anywhere")
-    kg = newton_kernel.KernelGeometry(PAPER)
-    order = lanes.row_order(kg.arm0, kg.base, kg.pivot, kg.radius)
-    _, _, left = lanes.solve_lanes(kg, order, legs.numpy().copy(), x.numpy().copy(), R.numpy().copy(),
-                                   tol_mm=1e-9, max_iter=50, det_min=1e-8, diverged=1e7)  # fmt: skip
+    lp = lanes.plan(newton_kernel.KernelGeometry(PAPER))
+    _, _, left = lanes.solve_lanes(lp, legs.numpy().copy(), x.numpy().copy(), R.numpy().copy(), tol_mm=1e-9,
+                                   max_iter=50, det_min=1e-8, diverged=1e7)  # fmt: skip
     assert 0.02 < float(left.mean()) < 0.98
     a, b = _solve(PAPER, legs, x, R), _solve(PAPER, legs, x, R, chunk=SCALAR_CHUNK)
     # (chaotic runs: rounding can send a far start to another mode; compare where both took the same one)

@@ -378,11 +378,11 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
 
     # (from the answers lanes.py converged, this kernel takes 0 iterations: it measures their standing)
     many = method != "lm" and n >= 2 * lanes.LANES
-    order, L = (lanes.row_order(kg.arm0, kg.base, kg.pivot, kg.radius), lanes.LANES) if many else (None, 1)
+    lp, L = (lanes.plan(kg), lanes.LANES) if many else (None, 1)
 
     def run(lo, hi):
         if many:
-            it0, det0, _ = lanes.solve_lanes(kg, order, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], tol_mm=tol_mm,
+            it0, det0, _ = lanes.solve_lanes(lp, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], tol_mm=tol_mm,
                                              max_iter=max_iter, det_min=det_min, diverged=diverged)  # fmt: skip
         kernel(kg.arm0, kg.base, kg.pivot, kg.radius, tgt[lo:hi], x_np[lo:hi], R_np[lo:hi], *settings,
                err[lo:hi], iters[lo:hi], det[lo:hi], flags[lo:hi])  # fmt: skip

@@ -34,14 +34,15 @@ divided by the platform radius, ``R <- exp([dw]x) R``.
 
 from __future__ import annotations
 
+import functools
 import math
-import threading
+from typing import NamedTuple
 
 import numpy as np
 
 from .first_call import announced
 
-__all__ = ["LANES", "MAX_STEP_RAD", "PIVOT_RATIO", "row_order", "solve_lanes"]
+__all__ = ["LANES", "MAX_STEP_RAD", "PIVOT_RATIO", "LanePlan", "plan", "row_order", "solve_lanes"]
 
 #: Poses solved side by side. The lane loops must not be fully unrolled for LLVM to vectorize them
 #: (a constant 8 were not; a run-time 32 ran ~3x faster than the scalar kernel, 64 no faster), so
@@ -254,19 +255,8 @@ def _lanes(arm0, off, order, radius, target, x_all, R_all, tol, max_iter, det_mi
         it_out[p], det_out[p], bad_out[p] = 0, math.nan, 1
 
 
-_COMPILING = threading.Lock()
-_KERNEL: list = []
-
-
+@functools.cache
 def _compiled():
-    if not _KERNEL:
-        with _COMPILING:  # (the worker threads of one batch may all ask first)
-            if not _KERNEL:
-                _KERNEL.append(_compile())
-    return _KERNEL[0]
-
-
-def _compile():
     import numba
 
     g = globals()
@@ -283,12 +273,28 @@ def _compile():
     return announced(numba.njit(**opts)(_lanes), "the vectorized Newton kernel of exact FK")
 
 
-def solve_lanes(kg, order, target, x, R, *, tol_mm: float, max_iter: int, det_min: float, diverged: float):
-    """Newton from ``x (n, 3), R (n, 3, 3)`` (float64 C-contiguous, overwritten with the answers of
-    the lanes that stayed on the common path) to legs ``target (n, 6)``.
+class LanePlan(NamedTuple):
+    """The platform as the lanes read it (rows in :func:`row_order`) and the compiled kernel."""
 
-    Args:
-        kg: :class:`gspfk.newton.kernel.KernelGeometry`; order: its :func:`row_order`.
+    kernel: object
+    order: np.ndarray
+    arm0: np.ndarray
+    off: np.ndarray
+    radius: float
+
+
+def plan(kg) -> LanePlan:
+    """The :class:`LanePlan` of a :class:`gspfk.newton.kernel.KernelGeometry`, once per batched call
+    and in the calling thread (the kernel compiles on first use; the worker threads only run it)."""
+    order = row_order(kg.arm0, kg.base, kg.pivot, kg.radius)
+    arm0, off = np.ascontiguousarray(kg.arm0[order]), np.ascontiguousarray(kg.pivot[None, :] - kg.base[order])
+    return LanePlan(_compiled(), order, arm0, off, kg.radius)
+
+
+def solve_lanes(lp: LanePlan, target, x, R, *, tol_mm: float, max_iter: int, det_min: float, diverged: float):
+    """Newton from ``x (n, 3), R (n, 3, 3)`` (float64 C-contiguous, overwritten with the answers of
+    the lanes that stayed on the common path) to legs ``target (n, 6)``, on the platform of ``lp``
+    (:func:`plan`).
 
     Returns:
         ``(iterations (n,) int64, det (n,), left (n,) bool)``: ``left`` marks the poses this kernel
@@ -297,8 +303,6 @@ def solve_lanes(kg, order, target, x, R, *, tol_mm: float, max_iter: int, det_mi
     """
     n = target.shape[0]
     it, det, bad = np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64)
-    off = np.ascontiguousarray(kg.pivot[None, :] - kg.base[order])
-    arm0 = np.ascontiguousarray(kg.arm0[order])
-    _compiled()(arm0, off, order, kg.radius, target, x, R, float(tol_mm), int(max_iter), float(det_min),
-                float(diverged), _SIN_C, _COS_C, LANES, it, det, bad)  # fmt: skip
+    lp.kernel(lp.arm0, lp.off, lp.order, lp.radius, target, x, R, float(tol_mm), int(max_iter), float(det_min),
+              float(diverged), _SIN_C, _COS_C, LANES, it, det, bad)  # fmt: skip
     return it, det, bad != 0
