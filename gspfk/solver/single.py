@@ -326,11 +326,11 @@ class SinglePoseSolver:
             sol.residual_mm = float(np.abs(self._lengths(sol.position_mm, sol.rotation) - L).max())
             sol.in_box = self.box.contains_one(sol.position_mm, sol.rotation)
             sol.in_workspace = sol.in_box and _feasible(g, self.limits, sol.position_mm, sol.rotation)
-        if sol.converged:  # (as the batched policy: steps past tol_mm where the pose may be ill-conditioned)
-            x, R = torch.from_numpy(np.array(sol.position_mm))[None], torch.from_numpy(np.array(sol.rotation))[None]
-            err = torch.tensor([sol.residual_mm], dtype=torch.float64)
-            polish(g, t[0], x, R, err, torch.ones(1, dtype=torch.bool))
-            sol.position_mm, sol.rotation, sol.residual_mm = x[0].numpy(), R[0].numpy(), float(err[0])
+        # (as the batched policy: steps past tol_mm where the pose may be ill-conditioned; converged, as _settle asks)
+        x, R = torch.from_numpy(np.array(sol.position_mm))[None], torch.from_numpy(np.array(sol.rotation))[None]
+        err = torch.tensor([sol.residual_mm], dtype=torch.float64)
+        polish(g, t[0], x, R, err, torch.ones(1, dtype=torch.bool))
+        sol.position_mm, sol.rotation, sol.residual_mm = x[0].numpy(), R[0].numpy(), float(err[0])
         sol.ambiguous = bool(r.ambiguous[0]) or self.scaled_abs_det(sol.position_mm, sol.rotation) < SINGULAR_DET
 
     def _lengths(self, x, R) -> np.ndarray:
