@@ -46,10 +46,12 @@ import torch
 
 from ..ik import inverse_kinematics, jacobian_from_vectors, leg_vectors
 from ..modes import homotopy
+from ..newton import kernel as newton_kernel
+from ..newton.kernel import IN_BOX, NEAR
 from ..newton.lean import box_edges
 from ..newton.loop import newton_solve
 from ..platform import limit_margins
-from ..rotations import euler_to_matrix, geodesic_angle, orthonormalize
+from ..rotations import euler_to_matrix, orthonormalize
 from ..workspace import AXES, WorkspaceBox
 from .nearby import nearby_modes
 
@@ -117,30 +119,49 @@ def in_workspace(g, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox | None, 
     return ok
 
 
-def _distance(g, x1, R1, x2, R2) -> torch.Tensor:
-    """Pose distance in the platform's scale: max(position, platform radius x rotation angle)."""
-    return torch.maximum(torch.linalg.norm(x1 - x2, dim=-1), g.platform_radius_mm * geodesic_angle(R1, R2))
+class RealModes(NamedTuple):
+    """What :func:`real_modes` returns: ``position_mm (M, 3)``, ``rotation (M, 3, 3)``, ``owner (M,)``
+    (the leg set of each mode), ``complete (B,)`` bool (each set's certificate: a real endpoint Newton
+    cannot polish breaks it), and with a box ``in_box``, ``near (M,)`` bool: each mode inside the
+    box and its :func:`grown_box` (``None`` without a box)."""
+
+    position_mm: torch.Tensor
+    rotation: torch.Tensor
+    owner: torch.Tensor
+    complete: torch.Tensor
+    in_box: torch.Tensor | None = None
+    near: torch.Tensor | None = None
 
 
-def real_modes(g, legs: torch.Tensor):
-    """Every real mode of each leg set ``legs (B, 6)`` by the homotopy, polished by Newton (float64 CPU).
-
-    Returns:
-        ``(x (M, 3), R (M, 3, 3), owner (M,), complete (B,) bool)``: the modes of all sets, the set
-        of each, and the certificate of each set (a real endpoint Newton cannot polish breaks it).
-    """
+def real_modes(g, legs: torch.Tensor, box: WorkspaceBox | None = None) -> RealModes:
+    """Every real mode of each leg set ``legs (B, 6)`` by the homotopy, polished by Newton (float64
+    CPU); with ``box``, where each mode lies (tested in the polish's compiled pass where it can)."""
     res = homotopy.solve_all(g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy(),
                              legs.numpy())  # fmt: skip
     b_idx, k_idx = res.real.nonzero()
-    x = torch.from_numpy(res.position_mm.real[b_idx, k_idx].copy())
-    R = orthonormalize(torch.from_numpy(res.rotation.real[b_idx, k_idx].copy()))
-    owner = torch.from_numpy(b_idx).long()
+    x = torch.from_numpy(res.position_mm.real[b_idx, k_idx])
+    R = orthonormalize(torch.from_numpy(res.rotation.real[b_idx, k_idx]))
+    owner = torch.from_numpy(b_idx)
     tol = _POLISH_REL * float(legs.abs().max()) if legs.numel() else 1.0
-    x, R, err, _ = newton_solve(g, legs[owner], x, R, tol_mm=tol, max_iter=20, method="newton", det_min=1e-12)
-    complete = torch.from_numpy(res.complete.copy())
-    ok = err < tol
-    complete[owner[~ok].unique()] = False
-    return x[ok], R[ok], owner[ok], complete
+    opts = dict(tol_mm=tol, max_iter=20, method="newton", det_min=1e-12)
+    in_box = near = None
+    if box is not None and newton_kernel.enabled():
+        x, R, err, _, _, flags = newton_kernel.newton_solve_kernel(
+            g, legs[owner], x, R, edges=kernel_edges(box), **opts
+        )
+        in_box, near = (flags & IN_BOX) != 0, (flags & NEAR) != 0
+    else:
+        x, R, err, _ = newton_solve(g, legs[owner], x, R, **opts)
+        if box is not None:
+            in_box, near = box.contains(x, R), grown_box(box).contains(x, R)
+    complete = res.complete.copy()
+    ok = (err < tol).numpy()
+    complete[b_idx[~ok]] = False
+    if ok.all():
+        return RealModes(x, R, owner, torch.from_numpy(complete), in_box, near)
+    keep = torch.from_numpy(ok)
+    in_box, near = (None, None) if box is None else (in_box[keep], near[keep])
+    return RealModes(x[keep], R[keep], owner[keep], torch.from_numpy(complete), in_box, near)
 
 
 class BranchSurvey(NamedTuple):
@@ -180,8 +201,7 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     with torch.no_grad():
         legs = inverse_kinematics(g, x, R)
         median = float(scaled_abs_det(g, x, R).median())
-        mx, mR, owner, complete = real_modes(g, legs)
-        inside = box.contains(mx, mR)
+        mx, mR, owner, complete, inside, _ = real_modes(g, legs, box)
         n_in = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, inside.long())
         amb = (n_in >= 2) & complete
         pick = inside & amb[owner]
@@ -215,13 +235,35 @@ class CheckResult(NamedTuple):
     max_ambiguous_det: float
 
 
-def _first_per_owner(owner: torch.Tensor, key: torch.Tensor, n: int) -> torch.Tensor:
-    """``(n,)`` index of the mode with the smallest ``key`` of each set (-1 for a set without modes)."""
-    out = torch.full((n,), -1, dtype=torch.long)
-    if owner.numel():
-        order = np.lexsort((key.numpy(), owner.numpy()))
-        first = np.unique(owner.numpy()[order], return_index=True)
-        out[torch.from_numpy(first[0])] = torch.from_numpy(order[first[1]])
+def _first_per_owner(owner: np.ndarray, key: np.ndarray, n: int) -> np.ndarray:
+    """``(n,)`` index of the mode with the smallest ``key`` of each set (the first of equal ones; -1
+    for a set without modes)."""
+    out = np.full(n, -1, dtype=np.int64)
+    if owner.size:
+        order = np.lexsort((key, owner))
+        sets, first = np.unique(owner[order], return_index=True)
+        out[sets] = order[first]
+    return out
+
+
+def _distance(radius_mm: float, x1, R1, x2, R2) -> np.ndarray:
+    """Pose distance in the platform's scale: max(position, ``radius_mm`` x rotation angle), NumPy.
+
+    The angle of ``M = R1^T R2`` as :func:`gspfk.rotations.geodesic_angle` takes it, ``atan2(|vee(M -
+    M^T)| / 2, (tr M - 1) / 2)``, with ``tr M`` the sum of ``R1 * R2`` and ``vee(M - M^T)`` the sum of
+    the cross products of the rows of ``R2`` and ``R1`` (each row pair adds ``v u^T - u v^T``)."""
+    s = 0.5 * np.linalg.norm(np.cross(R2, R1).sum(-2), axis=-1)
+    c = 0.5 * ((R1 * R2).sum((-1, -2)) - 1.0)
+    return np.maximum(np.linalg.norm(x1 - x2, axis=-1), radius_mm * np.arctan2(s, c))
+
+
+def _count(owner: np.ndarray, mask: np.ndarray, n: int) -> np.ndarray:
+    return np.bincount(owner[mask], minlength=n)
+
+
+def _per_owner_min(owner: np.ndarray, d: np.ndarray, n: int) -> np.ndarray:
+    out = np.full(n, math.inf)
+    np.minimum.at(out, owner, d)
     return out
 
 
@@ -233,46 +275,49 @@ def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckRes
     it is replaced by the workspace mode nearest to it (ambiguous when another is within reach).
     Sets whose modes are not certified, or whose answer matches no mode, fall back on
     :func:`gspfk.solver.nearby.nearby_modes` (from the answer as replaced, in the grown box).
+    (NumPy inside: a few dozen modes, where each torch operation would cost more than its work.)
     """
     n = target.shape[0]
     if n == 0:
         none = torch.zeros(0, dtype=torch.bool)
         return CheckResult(none, none, x, R, none, 0.0)
-    mx, mR, owner, complete = real_modes(g, target)
-    d = _distance(g, mx, mR, x[owner], R[owner])
-    ws = in_workspace(g, mx, mR, box, limits)
-    near_i = _first_per_owner(owner, d, n)
+    modes = real_modes(g, target, box)
+    own, complete = modes.owner.numpy(), modes.complete.numpy()
+    mx, mR = modes.position_mm.numpy(), modes.rotation.numpy()
+    geo, near = modes.in_box.numpy(), modes.near.numpy()
+    if limits is None:
+        ws, reach = geo, geo | near
+    else:
+        feasible = limit_margins(limits, g, modes.position_mm, modes.rotation).feasible.numpy()
+        ws, reach = geo & feasible, (geo | near) & feasible
+    radius = float(g.platform_radius_mm)
+    d = _distance(radius, mx, mR, x.numpy()[own], R.numpy()[own])
+    near_i = _first_per_owner(own, d, n)
     has = near_i >= 0
-    nearest = torch.zeros_like(ws)
+    nearest = np.zeros(own.size, bool)
     nearest[near_i[has]] = True
     # the answer is its nearest mode when close to it and much closer to it than to any other
-    d2 = torch.where(nearest, torch.full_like(d, math.inf), d)
-    second = torch.full((n,), math.inf, dtype=d.dtype).scatter_reduce(0, owner, d2, "amin")
-    first = torch.full((n,), math.inf, dtype=d.dtype).scatter_reduce(0, owner, d, "amin")
-    matched = has & (first < 1e-3 * g.platform_radius_mm) & (first < 0.25 * second)
+    first, second = _per_owner_min(own, d, n), _per_owner_min(own, np.where(nearest, math.inf, d), n)
+    matched = has & (first < 1e-3 * radius) & (first < 0.25 * second)
     certified = complete & matched
-    same = nearest & matched[owner]
+    same = nearest & matched[own]
     # within reach: the workspace, or just outside it (the grown box, within the limits), where a
     # platform that strays from its box may be: a second mode there makes the answer ambiguous
-    grown = grown_box(box)
-    reach = ws | in_workspace(g, mx, mR, grown, limits)
-    inside = in_workspace(g, x, R, box, limits)
-    n_ws = torch.zeros(n, dtype=torch.long).index_add_(0, owner, ws.long())
-    n_reach = torch.zeros(n, dtype=torch.long).index_add_(0, owner, reach.long())
-    n_other = torch.zeros(n, dtype=torch.long).index_add_(0, owner, (reach & ~same).long())
+    inside = in_workspace(g, x, R, box, limits).numpy()
+    n_ws, n_reach, n_other = _count(own, ws, n), _count(own, reach, n), _count(own, reach & ~same, n)
     # an answer outside the workspace: the workspace mode nearest to it, where there is one
-    pick = _first_per_owner(owner, torch.where(ws, d, torch.full_like(d, math.inf)), n)
+    pick = _first_per_owner(own, np.where(ws, d, math.inf), n)
     replaced = ~inside & (n_ws >= 1) & (pick >= 0)
     # (a replaced answer is ambiguous where another mode is within reach: the one it replaced, if near)
-    ambiguous = torch.where(inside, n_other >= 1, replaced & (n_reach >= 2))
+    ambiguous = torch.from_numpy(np.where(inside, n_other >= 1, replaced & (n_reach >= 2)))
     x_out, R_out = x.clone(), R.clone()
-    x_out[replaced], R_out[replaced] = mx[pick[replaced]], mR[pick[replaced]]
-    fall = (inside & ~certified) | (replaced & ~complete)
+    rep = torch.from_numpy(replaced)
+    if replaced.any():
+        x_out[rep], R_out[rep] = modes.position_mm[pick[replaced]], modes.rotation[pick[replaced]]
+    fall = torch.from_numpy((inside & ~certified) | (replaced & ~complete))
     if bool(fall.any()):
-        found, _, _ = nearby_modes(g, target[fall], x_out[fall], R_out[fall], box=grown)
+        found, _, _ = nearby_modes(g, target[fall], x_out[fall], R_out[fall], box=grown_box(box))
         ambiguous[fall] = ambiguous[fall] | found
-    geo = box.contains(mx, mR)
-    n_geo = torch.zeros(n, dtype=torch.long).index_add_(0, owner, geo.long())
-    sel = geo & (n_geo >= 2)[owner] & complete[owner]
-    top = float(scaled_abs_det(g, mx[sel], mR[sel]).max()) if bool(sel.any()) else 0.0
-    return CheckResult(ambiguous, replaced, x_out, R_out, certified, top)
+    sel = torch.from_numpy(geo & (_count(own, geo, n) >= 2)[own] & complete[own])
+    top = float(scaled_abs_det(g, modes.position_mm[sel], modes.rotation[sel]).max()) if bool(sel.any()) else 0.0
+    return CheckResult(ambiguous, rep, x_out, R_out, torch.from_numpy(certified), top)

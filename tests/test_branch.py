@@ -1,0 +1,129 @@
+"""The certified branch decisions (gspfk.solver.branch) against an oracle written here with torch."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import gspfk
+from gspfk.newton import kernel as newton_kernel
+from gspfk.platform import Limits, limit_margins
+from gspfk.platforms.family import dietmaier_1998
+from gspfk.rotations import euler_to_matrix, geodesic_angle
+from gspfk.solver import branch
+
+BOX = gspfk.TABLE1_BOX
+BIG = gspfk.WorkspaceBox(1.2 * BOX.position_range_mm, 1.2 * BOX.angle_range_deg)
+PLATFORMS = {
+    "paper": lambda: gspfk.GSPGeometry.paper(),
+    "platform pivot": lambda: gspfk.GSPGeometry.paper(pivot="platform"),
+    "dietmaier": lambda: dietmaier_1998()[0],
+}
+
+
+def _rotations(n, seed, angle_rad=None):
+    gen = torch.Generator().manual_seed(seed)
+    axis = torch.nn.functional.normalize(torch.randn(n, 3, generator=gen, dtype=torch.float64), dim=-1)
+    angle = math.pi * torch.rand(n, 1, generator=gen, dtype=torch.float64) if angle_rad is None else angle_rad
+    return gspfk.rotations.so3_exp(axis * angle)
+
+
+@pytest.mark.parametrize("angle", [None, 1e-9, 1e-4, 0.5, math.pi - 1e-6, math.pi])
+def test_numpy_distance_is_the_geodesic_angle_to_rounding(angle):
+    R1 = _rotations(64, 1)
+    R2 = _rotations(64, 2, angle) @ R1
+    x1, x2 = torch.randn(64, 3, dtype=torch.float64), torch.randn(64, 3, dtype=torch.float64)
+    for radius in (1.0, 1e3):
+        got = branch._distance(radius, x1.numpy(), R1.numpy(), x2.numpy(), R2.numpy())
+        want = torch.maximum(torch.linalg.norm(x1 - x2, dim=-1), radius * geodesic_angle(R1, R2))
+        np.testing.assert_allclose(got, want.numpy(), rtol=1e-9, atol=1e-15 * radius)
+    assert (branch._distance(1.0, x1.numpy(), R1.numpy(), x1.numpy(), R1.numpy()) == 0).all()
+
+
+def _legs(geom, box, n, seed):
+    gen = torch.Generator().manual_seed(seed)
+    x, eul = box.map_unit(torch.rand(n, 6, generator=gen, dtype=torch.float64))
+    R = euler_to_matrix(eul)
+    return gspfk.inverse_kinematics(geom, x, R), x, R
+
+
+@pytest.mark.parametrize("name", list(PLATFORMS))
+def test_real_modes_say_where_each_mode_lies_with_and_without_the_kernel(name, monkeypatch):
+    geom = PLATFORMS[name]().to(dtype=torch.float64)
+    legs, _, _ = _legs(geom, BIG, 24, 5)
+    m = branch.real_modes(geom, legs, BOX)
+    assert m.position_mm.shape[0] == m.owner.shape[0] == m.in_box.shape[0] > 24
+    assert torch.equal(m.in_box, BOX.contains(m.position_mm, m.rotation))
+    assert torch.equal(m.near, branch.grown_box(BOX).contains(m.position_mm, m.rotation))
+    assert branch.real_modes(geom, legs).in_box is None
+    monkeypatch.setattr(newton_kernel, "enabled", lambda: False)
+    t = branch.real_modes(geom, legs, BOX)
+    assert torch.equal(t.owner, m.owner) and torch.equal(t.complete, m.complete)
+    assert torch.equal(t.in_box, m.in_box) and torch.equal(t.near, m.near)
+    torch.testing.assert_close(t.position_mm, m.position_mm, rtol=0, atol=1e-9)
+
+
+def _oracle(geom, legs, x, R, limits):
+    """certified_check's rule, written again with torch on its modes: per set, is another mode within
+    reach of an answer in the workspace, and where is the workspace mode nearest an answer outside it."""
+    m = branch.real_modes(geom, legs)
+    feasible = limit_margins(limits, geom, m.position_mm, m.rotation).feasible
+    ws = BOX.contains(m.position_mm, m.rotation) & feasible
+    reach = ws | (branch.grown_box(BOX).contains(m.position_mm, m.rotation) & feasible)
+    inside = BOX.contains(x, R) & limit_margins(limits, geom, x, R).feasible
+    radius = float(geom.platform_radius_mm)
+    out = []
+    for i in range(legs.shape[0]):
+        k = (m.owner == i).nonzero().squeeze(-1)
+        d = torch.maximum(
+            torch.linalg.norm(m.position_mm[k] - x[i], dim=-1), radius * geodesic_angle(m.rotation[k], R[i])
+        )
+        own = int(k[d.argmin()])
+        if bool(inside[i]):
+            out.append((bool((reach[k] & (k != own)).any()), None))
+        elif bool(ws[k].any()):
+            dw = torch.where(ws[k], d, torch.full_like(d, math.inf))
+            out.append((int(reach[k].sum()) >= 2, int(k[dw.argmin()])))
+        else:
+            out.append((False, None))
+    return m, out
+
+
+@pytest.mark.parametrize("name", ["platform pivot", "dietmaier"])
+@pytest.mark.parametrize("limited", [False, True])
+def test_certified_check_agrees_with_the_oracle_on_answers_inside_and_just_outside(name, limited):
+    geom = PLATFORMS[name]().to(dtype=torch.float64)
+    legs, x, R = _legs(geom, BIG, 400, 7)  # the truths as answers: about half outside Table 1's box
+    # (a stroke that some truths and some modes exceed: infeasible modes are outside the workspace)
+    longest = legs[BOX.contains(x, R)].max(-1).values
+    limits = Limits(leg_max_mm=float(longest.quantile(0.8))) if limited else None
+    r = branch.certified_check(geom, legs, x, R, BOX, limits)
+    if limited:  # (some truths break the stroke: outside the workspace though inside the box)
+        assert int((BOX.contains(x, R) & ~limit_margins(limits, geom, x, R).feasible).sum()) >= 5
+    m, want = _oracle(geom, legs, x, R, limits)
+    certain = r.certified.numpy()
+    assert certain.sum() >= 390  # (the oracle's rule is the certified one; uncertified sets fall back)
+    n_rep = 0
+    for i, (amb, pick) in enumerate(want):
+        if not certain[i]:
+            continue
+        assert bool(r.ambiguous[i]) == amb, i
+        assert bool(r.replaced[i]) == (pick is not None), i
+        if pick is not None:
+            n_rep += 1
+            assert torch.equal(r.position_mm[i], m.position_mm[pick]) and torch.equal(r.rotation[i], m.rotation[pick])
+        else:
+            assert torch.equal(r.position_mm[i], x[i])
+    assert n_rep >= 2 and 3 <= int(r.ambiguous.sum()) < 400  # (the replaced path is exercised)
+    kept = ~r.replaced
+    assert torch.equal(r.position_mm[kept], x[kept]) and torch.equal(r.rotation[kept], R[kept])
+
+
+def test_certified_check_of_no_answers():
+    geom = gspfk.GSPGeometry.paper().to(dtype=torch.float64)
+    z = torch.zeros(0, 6, dtype=torch.float64)
+    r = branch.certified_check(
+        geom, z, torch.zeros(0, 3, dtype=torch.float64), torch.zeros(0, 3, 3, dtype=torch.float64), BOX
+    )
+    assert r.ambiguous.shape == (0,) and r.max_ambiguous_det == 0.0
