@@ -284,11 +284,19 @@ class LanePlan(NamedTuple):
 
 
 def plan(kg) -> LanePlan:
-    """The :class:`LanePlan` of a :class:`gspfk.newton.kernel.KernelGeometry`, once per batched call
-    and in the calling thread (the kernel compiles on first use; the worker threads only run it)."""
-    order = row_order(kg.arm0, kg.base, kg.pivot, kg.radius)
-    arm0, off = np.ascontiguousarray(kg.arm0[order]), np.ascontiguousarray(kg.pivot[None, :] - kg.base[order])
-    return LanePlan(_compiled(), order, arm0, off, kg.radius)
+    """The :class:`LanePlan` of a :class:`gspfk.newton.kernel.KernelGeometry`, in the calling thread (the
+    kernel compiles on first use; the worker threads only run it), made once per platform (cached on
+    its values: a batched call of 4000 poses would spend 5% of its time on the row order)."""
+    return _plan(kg.arm0.tobytes(), kg.base.tobytes(), kg.pivot.tobytes(), kg.radius)
+
+
+@functools.lru_cache(maxsize=16)
+def _plan(arm0_b: bytes, base_b: bytes, pivot_b: bytes, radius: float) -> LanePlan:
+    # (copies: np.frombuffer is read-only, and numba compiles read-only arrays as another type)
+    arm0, base, pivot = (np.frombuffer(b).reshape(-1, 3).copy() for b in (arm0_b, base_b, pivot_b))
+    order = row_order(arm0, base, pivot[0], radius)
+    arm, off = np.ascontiguousarray(arm0[order]), np.ascontiguousarray(pivot - base[order])
+    return LanePlan(_compiled(), order, arm, off, radius)
 
 
 def solve_lanes(lp: LanePlan, target, x, R, *, tol_mm: float, max_iter: int, det_min: float, diverged: float):
