@@ -3,6 +3,8 @@
 * :mod:`~gspfk.modes.assembly`: :func:`~gspfk.modes.assembly.assembly_modes` (certified homotopy, or a
   many-start search);
 * :mod:`~gspfk.modes.homotopy`: parameter homotopy in Study coordinates, and its certificate;
+* :mod:`~gspfk.modes.real`: the homotopy's real modes of many leg sets, polished (shared with exact FK's
+  certified branch decisions);
 * :mod:`~gspfk.modes.mirror`: the mirror pairs of a platform with planar base and top (half the paths);
 * :mod:`~gspfk.modes.start`: the stored generic start system (``start.json``);
 * :mod:`~gspfk.modes.track`: the compiled path tracker;

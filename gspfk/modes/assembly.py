@@ -44,9 +44,10 @@ from ..geometry import GSPGeometry
 from ..ik import check_leg_lengths, jacobian_from_vectors, leg_vectors
 from ..newton.loop import newton_solve
 from ..platform import LimitMargins, Limits, as_geometry, limit_margins
-from ..rotations import geodesic_angle, orthonormalize, quaternion_to_matrix
+from ..rotations import geodesic_angle, quaternion_to_matrix
 from ..workspace import TABLE1_BOX, WorkspaceBox
 from . import homotopy
+from .real import real_modes
 
 __all__ = ["MAX_STARTS", "AssemblyModes", "assembly_modes"]
 
@@ -270,19 +271,8 @@ def _search_chunk(g, legs, n_starts, position_spread_mm, tol_mm, gen, extra_star
 
 def _homotopy(g, legs, tol_mm):
     """The homotopy's real modes, polished: ``(x, R, ok, owner, complete (B,), n_complex (B,))``."""
-    base = g.base_points_mm.numpy()
-    res = homotopy.solve_all(base, (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy(), legs.numpy())
-    b_idx, k_idx = res.real.nonzero()
-    x = torch.from_numpy(res.position_mm.real[b_idx, k_idx].copy())
-    R = orthonormalize(torch.from_numpy(res.rotation.real[b_idx, k_idx].copy()))
-    owner = torch.from_numpy(b_idx).long()
-    with torch.no_grad():
-        x, R, err, _ = _polish(g, legs[owner], x, R, tol_mm)
-    ok = err < tol_mm
-    complete = torch.from_numpy(res.complete.copy())
-    # a real endpoint that Newton cannot polish to tol_mm breaks the certificate of its set
-    complete[owner[~ok].unique()] = False
-    return x, R, ok, owner, complete, res.n_complex
+    m = real_modes(g, legs, tol_mm)
+    return m.position_mm, m.rotation, m.ok, m.owner, m.complete, m.n_complex
 
 
 def assembly_modes(

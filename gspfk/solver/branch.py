@@ -45,13 +45,11 @@ import numpy as np
 import torch
 
 from ..ik import inverse_kinematics, jacobian_from_vectors, leg_vectors
-from ..modes import homotopy
-from ..newton import kernel as newton_kernel
-from ..newton.kernel import IN_BOX, NEAR
+from ..modes import real as modes_real
+from ..modes.real import RealModes
 from ..newton.lean import box_edges
-from ..newton.loop import newton_solve
 from ..platform import limit_margins
-from ..rotations import euler_to_matrix, orthonormalize
+from ..rotations import euler_to_matrix
 from ..workspace import AXES, WorkspaceBox
 from .nearby import nearby_modes
 
@@ -119,49 +117,19 @@ def in_workspace(g, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox | None, 
     return ok
 
 
-class RealModes(NamedTuple):
-    """What :func:`real_modes` returns: ``position_mm (M, 3)``, ``rotation (M, 3, 3)``, ``owner (M,)``
-    (the leg set of each mode), ``complete (B,)`` bool (each set's certificate: a real endpoint Newton
-    cannot polish breaks it), and with a box ``in_box``, ``near (M,)`` bool: each mode inside the
-    box and its :func:`grown_box` (``None`` without a box)."""
-
-    position_mm: torch.Tensor
-    rotation: torch.Tensor
-    owner: torch.Tensor
-    complete: torch.Tensor
-    in_box: torch.Tensor | None = None
-    near: torch.Tensor | None = None
-
-
 def real_modes(g, legs: torch.Tensor, box: WorkspaceBox | None = None) -> RealModes:
-    """Every real mode of each leg set ``legs (B, 6)`` by the homotopy, polished by Newton (float64
-    CPU); with ``box``, where each mode lies (tested in the polish's compiled pass where it can)."""
-    res = homotopy.solve_all(g.base_points_mm.numpy(), (g.top_points_mm - g.pivot_mm).numpy(), g.pivot_mm.numpy(),
-                             legs.numpy())  # fmt: skip
-    b_idx, k_idx = res.real.nonzero()
-    x = torch.from_numpy(res.position_mm.real[b_idx, k_idx])
-    R = orthonormalize(torch.from_numpy(res.rotation.real[b_idx, k_idx]))
-    owner = torch.from_numpy(b_idx)
+    """Every real mode of each leg set ``legs (B, 6)`` (float64 CPU), polished to
+    :data:`_POLISH_REL` of the longest leg (:func:`gspfk.modes.real.real_modes`), the modes that
+    miss it left out (their sets not ``complete``); with ``box``, where each mode lies (in ``box``
+    and in its :func:`grown_box`)."""
     tol = _POLISH_REL * float(legs.abs().max()) if legs.numel() else 1.0
-    opts = dict(tol_mm=tol, max_iter=20, method="newton", det_min=1e-12)
-    in_box = near = None
-    if box is not None and newton_kernel.enabled():
-        x, R, err, _, _, flags = newton_kernel.newton_solve_kernel(
-            g, legs[owner], x, R, edges=kernel_edges(box), **opts
-        )
-        in_box, near = (flags & IN_BOX) != 0, (flags & NEAR) != 0
-    else:
-        x, R, err, _ = newton_solve(g, legs[owner], x, R, **opts)
-        if box is not None:
-            in_box, near = box.contains(x, R), grown_box(box).contains(x, R)
-    complete = res.complete.copy()
-    ok = (err < tol).numpy()
-    complete[b_idx[~ok]] = False
-    if ok.all():
-        return RealModes(x, R, owner, torch.from_numpy(complete), in_box, near)
-    keep = torch.from_numpy(ok)
-    in_box, near = (None, None) if box is None else (in_box[keep], near[keep])
-    return RealModes(x[keep], R[keep], owner[keep], torch.from_numpy(complete), in_box, near)
+    m = modes_real.real_modes(g, legs, tol, None if box is None else (box, grown_box(box)))
+    if bool(m.ok.all()):
+        return m
+    keep = m.ok
+    pick = [None if t is None else t[keep] for t in (m.in_box, m.near)]
+    return m._replace(position_mm=m.position_mm[keep], rotation=m.rotation[keep], owner=m.owner[keep],
+                      ok=m.ok[keep], in_box=pick[0], near=pick[1])  # fmt: skip
 
 
 class BranchSurvey(NamedTuple):
@@ -201,7 +169,7 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     with torch.no_grad():
         legs = inverse_kinematics(g, x, R)
         median = float(scaled_abs_det(g, x, R).median())
-        mx, mR, owner, complete, inside, _ = real_modes(g, legs, box)
+        mx, mR, owner, _, complete, _, inside, _ = real_modes(g, legs, box)
         n_in = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, inside.long())
         amb = (n_in >= 2) & complete
         pick = inside & amb[owner]
