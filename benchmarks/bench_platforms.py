@@ -2,6 +2,7 @@
 
     python -m benchmarks.bench_platforms [--budget-s 360] [--seeds 0 1 2] [--models ...] [--threads 1]
     python -m benchmarks.bench_platforms --report-only   # aggregate the finished runs, train nothing
+    python -m benchmarks.bench_platforms --recount-shipped [NAME ...]  # the shipped models' hybrid counts, now
 
 Three networks conditioned on the platform (:mod:`gspfk.nn.conditioned`), at equal parameters
 (496k each) and equal wall time, with one head, loss and recipe (Muon + AdamW, one-cycle to 2e-3,
@@ -99,12 +100,13 @@ def calibrate(models, threads: int, path: Path, splits) -> dict:
     return cal
 
 
-def hybrid_counts(model, datasets: dict) -> dict:
-    """Per regime: poses the hybrid returns exact, flagged ambiguous (and not exact), or neither."""
+def hybrid_counts(model, datasets: dict, max_platforms: int | None = None) -> dict:
+    """Per regime: poses the hybrid returns exact, flagged ambiguous (and not exact), or neither (on
+    the first ``max_platforms`` test platforms of each regime, default all)."""
     out = {}
     for regime, ds in datasets.items():
         exact = flagged = wrong = 0
-        for i in range(len(ds.base_points_mm)):
+        for i in range(min(len(ds.base_points_mm), max_platforms or len(ds.base_points_mm))):
             sel = ds.platform_index == i
             geom = ds.geometry(i)
             sol = forward_kinematics(geom, ds.leg_lengths_mm[sel], init=model, tol_mm=1e-9)
@@ -179,6 +181,31 @@ def refresh_hybrid(splits, work_dir: Path) -> None:
         print(path.name, rec["hybrid"], flush=True)
 
 
+#: the shipped conditioned networks whose hybrid counts their metadata keeps (``platform_hybrid``)
+SHIPPED = ("any-platform", "any-platform-calibration")
+
+
+def recount_shipped(out: Path, max_platforms: int | None = None, names: tuple[str, ...] = SHIPPED) -> dict:
+    """The hybrid counts of the shipped conditioned networks on their own test platforms, under the
+    solver as it is now, beside the counts their metadata stored when they were made (a solver
+    change that moves one shows here; ``max_platforms`` a regime for a quick run, then not compared)."""
+    from gspfk.learning.weights import PRETRAINED, load_pretrained
+    from gspfk.platforms.data import PlatformSplitSpec
+
+    rec = {"benchmark": "bench_platforms --recount-shipped", "gspfk_version": __version__, "machine": machine()}
+    for name in names:
+        meta = PRETRAINED[name]
+        split = {k: tuple(v) if isinstance(v, list) else v for k, v in meta["platform_splits"].items()}
+        spec = PlatformSplitSpec(**split)
+        t0 = time.perf_counter()
+        now = hybrid_counts(load_pretrained(name), load_or_make_platform_splits(spec).test, max_platforms)
+        same = None if max_platforms else now == meta["platform_hybrid"]
+        rec[name] = dict(now=now, stored=meta["platform_hybrid"], same=same, wall_s=round(time.perf_counter() - t0, 1))
+        print(name, rec[name], flush=True)
+    atomic_write(out, lambda p: p.write_text(json.dumps(rec, indent=1) + "\n"))
+    return rec
+
+
 def compare(rows: list[dict], regimes) -> list[dict]:
     """Graph vs each MLP, per regime and metric: Welch and paired 95% intervals of the difference."""
     out = []
@@ -243,7 +270,15 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--refresh-hybrid", action="store_true", help="recompute every finished run's hybrid counts from its checkpoint"
     )
+    ap.add_argument("--recount-shipped", nargs="*", choices=SHIPPED, default=None, metavar="NAME",
+                    help="recount shipped models' hybrid (default: both), train nothing")  # fmt: skip
+    ap.add_argument("--max-platforms", type=int, default=None, help="with --recount-shipped: test platforms a regime")
+    ap.add_argument("--out-json", default=None, help="with --recount-shipped: where (default the record)")
     a = ap.parse_args(argv)
+    if a.recount_shipped is not None:
+        names = tuple(a.recount_shipped) or SHIPPED
+        recount_shipped(Path(a.out_json or RESULTS / "platforms_recount.json"), a.max_platforms, names)
+        return
     splits = load_or_make_platform_splits()
     regimes = list(splits.test)
     cal = calibrate(MODELS, a.threads, RUNS_DIR / "calibration.json", splits)

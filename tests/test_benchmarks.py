@@ -85,6 +85,17 @@ def test_bench_fk_outside_with_the_platform_pivot(tmp_path):
     assert res["outside_inside"]["ambiguous"] > 0
 
 
+def test_bench_platforms_recounts_the_shipped_models_hybrid(tmp_path):
+    res, _ = _run("bench_platforms", tmp_path, "--recount-shipped", "any-platform", "--max-platforms", "1")
+    assert "any-platform-calibration" not in res
+    for name in ("any-platform",):
+        r = res[name]
+        assert r["same"] is None and set(r["now"]) == set(r["stored"])  # (a partial count is not compared)
+        for regime, c in r["now"].items():
+            assert c["n"] == 200 and c["exact"] + c["flagged_ambiguous"] + c["neither"] == 200, regime
+            assert c["exact"] >= 190  # (the shipped hybrid is exact on 10,000 of 10,000 calibration poses)
+
+
 def test_bench_recipe(tmp_path):
     plot = tmp_path / "recipe.png"
     res, text = _run(
