@@ -259,7 +259,7 @@ def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckRes
         feasible = limit_margins(limits, g, modes.position_mm, modes.rotation).feasible.numpy()
         ws, reach = geo & feasible, (geo | near) & feasible
     radius = float(g.platform_radius_mm)
-    d = _distance(radius, mx, mR, x.numpy()[own], R.numpy()[own])
+    d = _distance(radius, mx, mR, x.detach().numpy()[own], R.detach().numpy()[own])
     near_i = _first_per_owner(own, d, n)
     has = near_i >= 0
     nearest = np.zeros(own.size, bool)
