@@ -92,6 +92,21 @@ def test_randn_init_is_seeded(capsys, monkeypatch):
     assert all(o["iterations"] <= 50 for o in outs)  # the documented cap
 
 
+def test_warmup_makes_each_first_call_and_says_where_the_cache_is(capsys, monkeypatch):
+    from gspfk.newton import first_call, kernel
+
+    assert cli.main(["warmup"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4 and all(" s" in line for line in lines[:3]), lines
+    assert kernel._compiled.cache_info().currsize == 1  # (the kernels were compiled, or loaded)
+    folder = first_call.cache_folder(kernel._compiled())
+    assert lines[3].startswith("ready") and folder in lines[3] and Path(folder).is_dir()
+    monkeypatch.setattr(first_call, "cache_folder", lambda k: None)
+    assert cli.main(["warmup"]) == 0 and "compiles the kernels again" in capsys.readouterr().out
+    monkeypatch.setattr(kernel, "enabled", lambda: False)
+    assert cli.main(["warmup"]) == 0 and "nothing to compile" in capsys.readouterr().out
+
+
 def _run(argv, stdout):
     # (block-buffered stdout, as a user's shell gives it: no PYTHONUNBUFFERED)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}

@@ -1,5 +1,5 @@
 """Command line: ``gspfk reproduce``, ``train``, ``evaluate``, ``solve``, ``modes``, ``platform``,
-``workspace``, ``calibrate`` and ``export`` (also ``python -m gspfk``).
+``workspace``, ``calibrate``, ``export`` and ``warmup`` (also ``python -m gspfk``).
 
 Every failure is one line on stderr, ``gspfk COMMAND: error: ...``, never a traceback: exit status 2
 for a bad argument, file or model, 1 for a solve that found no pose, a calibration
@@ -13,12 +13,22 @@ import argparse
 import sys
 
 from ..version import __version__
-from . import calibrate_cmd, export_cmd, learning_cmds, platform_cmds, reproduce_cmd, solve_cmd, workspace_cmd
+from . import (
+    calibrate_cmd,
+    export_cmd,
+    learning_cmds,
+    platform_cmds,
+    reproduce_cmd,
+    solve_cmd,
+    warmup_cmd,
+    workspace_cmd,
+)
 from .common import silence_stdout
 
 #: The command modules, in the order ``gspfk --help`` lists them; each has ``add(subparsers)``,
 #: which adds its commands and sets ``func`` to the function that runs one.
-COMMANDS = (reproduce_cmd, learning_cmds, solve_cmd, platform_cmds, workspace_cmd, calibrate_cmd, export_cmd)
+COMMANDS = (reproduce_cmd, learning_cmds, solve_cmd, platform_cmds, workspace_cmd, calibrate_cmd, export_cmd,
+            warmup_cmd)  # fmt: skip
 
 DESCRIPTION = (
     "gspfk: exact and learned forward kinematics of the 6-UCU Gough-Stewart platform, and the "
@@ -26,7 +36,7 @@ DESCRIPTION = (
     "evaluate (a checkpoint, weights file or shipped name), solve (FK of six leg lengths), modes (every "
     "assembly mode), platform (check a platform file), workspace (map it), calibrate (hinge points from "
     "measurements) and export (URDF or MJCF); each of these takes --platform FILE (a platform file; "
-    "the paper's platform without it). "
+    "the paper's platform without it). warmup compiles the kernels of exact FK once, ahead of first use. "
     "'gspfk COMMAND --help' describes each."
 )
 

@@ -16,7 +16,7 @@ import contextlib
 import sys
 import threading
 
-__all__ = ["announced", "said_if_slow"]
+__all__ = ["announced", "cache_folder", "said_if_slow"]
 
 #: seconds a first call may take before the notice is printed
 NOTICE_AFTER_S = 1.0
@@ -58,3 +58,10 @@ def announced(kernel, name: str, *, after_s: float = NOTICE_AFTER_S):
     call.__wrapped__ = kernel
     call.__doc__ = kernel.__doc__
     return call
+
+
+def cache_folder(kernel) -> str | None:
+    """The folder where numba keeps ``kernel``'s machine code (a compiled function, or one wrapped by
+    :func:`announced`), ``None`` where it compiles in every process (no writable cache folder)."""
+    cache = getattr(getattr(kernel, "__wrapped__", kernel), "_cache", None)  # (numba's dispatcher)
+    return getattr(cache, "_cache_path", None)
