@@ -13,6 +13,7 @@ import torch
 import gspfk
 from gspfk.modes import assembly as asm
 from gspfk.modes import homotopy
+from gspfk.modes import real as modes_real
 from gspfk.modes.assembly import assembly_modes
 from gspfk.platforms import dietmaier_1998
 from gspfk.workspace import TABLE1_BOX
@@ -70,7 +71,16 @@ def test_a_mode_that_misses_tol_mm_is_never_returned(monkeypatch):
         x[::2, 0] += 1.0
         return x, R, err, it
 
-    monkeypatch.setattr(asm, "_polish", lying_polish)
+    monkeypatch.setattr(asm, "_polish", lying_polish)  # (the search's polish)
+    real_solve = modes_real.newton_solve
+
+    def lying_solve(g, target, x, R, **kw):  # (the homotopy's, in gspfk.modes.real)
+        x, R, err, it = real_solve(g, target, x, R, **kw)
+        x = x.clone()
+        x[::2, 0] += 1.0
+        return x, R, err, it
+
+    monkeypatch.setattr(modes_real, "newton_solve", lying_solve)
     for method in ("homotopy", "search"):
         m = assembly_modes(PAPER, HOME_LEGS, method=method, n_starts=50)
         assert len(m) > 0  # the honest half survives
