@@ -127,3 +127,20 @@ def test_certified_check_of_no_answers():
         geom, z, torch.zeros(0, 3, dtype=torch.float64), torch.zeros(0, 3, 3, dtype=torch.float64), BOX
     )
     assert r.ambiguous.shape == (0,) and r.max_ambiguous_det == 0.0
+
+
+def test_the_survey_counts_mode_pairs_across_the_box_boundary_that_its_threshold_misses():
+    for name, want in (("paper", 0), ("platform pivot", 3)):
+        geom = PLATFORMS[name]().to(dtype=torch.float64)
+        s = branch.branch_survey(geom, BOX)
+        # the survey's own leg sets, and the rule said again: an in-box mode at or above the
+        # threshold (FK keeps it unflagged), and another mode in the grown box but not in the box
+        u = torch.rand(branch.SURVEY_POSES, 6, generator=torch.Generator().manual_seed(20270), dtype=torch.float64)
+        x, eul = BOX.map_unit(u)
+        m = branch.real_modes(geom, gspfk.inverse_kinematics(geom, x, euler_to_matrix(eul)), BOX)
+        det = branch.scaled_abs_det(geom, m.position_mm, m.rotation)
+        count = 0
+        for i in range(branch.SURVEY_POSES):
+            k = m.owner == i
+            count += bool((m.in_box[k] & (det[k] >= s.det_threshold)).any() and (m.near[k] & ~m.in_box[k]).any())
+        assert s.n_shadowed == count == want, name

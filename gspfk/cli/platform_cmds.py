@@ -118,8 +118,23 @@ def _platform(args) -> int:
         return 0
     if args.file is None:
         raise ValueError("platform check needs a FILE (a platform file or a shipped name)")
-    out(json.dumps({"ok": True, **_summary(load_platform(args.file))}, indent=2))
+    platform = load_platform(args.file)
+    summary = {"ok": True, **_summary(platform)}
+    if args.survey:
+        summary["branch_survey"] = _survey(platform)
+    out(json.dumps(summary, indent=2))
     return 0
+
+
+def _survey(platform) -> dict:
+    """The branch survey of exact FK on the platform's box (:func:`gspfk.solver.branch.branch_survey`)."""
+    import torch
+
+    from ..solver.branch import branch_survey
+
+    s = branch_survey(platform.geometry.to(dtype=torch.float64), platform.workspace)
+    return {"det_threshold": s.det_threshold, "median_det": s.median_det, "n_poses": s.n_poses,
+            "n_ambiguous": s.n_ambiguous, "n_uncertified": s.n_uncertified, "n_shadowed": s.n_shadowed}  # fmt: skip
 
 
 def _add_platform(sub) -> None:
@@ -133,4 +148,8 @@ def _add_platform(sub) -> None:
     )
     s.add_argument("action", choices=["check", "list"])
     s.add_argument("file", nargs="?", metavar="FILE", help="the platform file (or a shipped name)")
+    s.add_argument("--survey", action="store_true",
+                   help="check: also run exact FK's branch survey of the box (a second or so): its |det J| "
+                   "threshold, and n_shadowed, the surveyed leg sets whose in-box mode FK keeps unflagged "
+                   "though a second mode lies just outside the box (0 is what you want)")  # fmt: skip
     s.set_defaults(func=_platform)

@@ -141,6 +141,11 @@ class BranchSurvey(NamedTuple):
         n_poses: surveyed leg sets; n_ambiguous: of them, with two or more modes in the box;
         n_uncertified: of them, whose count the homotopy could not certify.
         max_ambiguous_det: the largest ``|det J|`` at an in-box mode of an ambiguous set (0 where none).
+        n_shadowed: surveyed leg sets with an in-box mode at or above the threshold and a second
+            mode just outside the box (in the grown box): pairs on either side of the box's boundary
+            that the threshold does not see, so that FK keeps an answer there unflagged. 0 on the
+            paper's platform; 3 with its pivot at the platform (a limit of the method, said by
+            ``gspfk platform check --survey``).
     """
 
     det_threshold: float
@@ -149,6 +154,7 @@ class BranchSurvey(NamedTuple):
     n_ambiguous: int
     n_uncertified: int
     max_ambiguous_det: float
+    n_shadowed: int = 0
 
 
 def _key(g, box) -> tuple:
@@ -169,13 +175,15 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     with torch.no_grad():
         legs = inverse_kinematics(g, x, R)
         median = float(scaled_abs_det(g, x, R).median())
-        mx, mR, owner, _, complete, _, inside, _ = real_modes(g, legs, box)
+        mx, mR, owner, _, complete, _, inside, near = real_modes(g, legs, box)
         n_in = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, inside.long())
         amb = (n_in >= 2) & complete
-        pick = inside & amb[owner]
-        top = float(scaled_abs_det(g, mx[pick], mR[pick]).max()) if bool(pick.any()) else 0.0
-    threshold = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
-    out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top)
+        det = scaled_abs_det(g, mx, mR)
+        top = float(det[inside & amb[owner]].max()) if bool((inside & amb[owner]).any()) else 0.0
+        threshold = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
+        ring = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, (near & ~inside).long())
+        shadowed = owner[inside & (det >= threshold) & (ring[owner] >= 1)].unique().numel()
+    out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top, shadowed)
     if len(_CACHE) >= 32:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = out
