@@ -30,11 +30,14 @@ class RealModes(NamedTuple):
     """What :func:`real_modes` returns for ``B`` leg sets and ``M`` real endpoints.
 
     Attributes:
-        position_mm: ``(M, 3)``; rotation: ``(M, 3, 3)``: the polished modes.
-        owner: ``(M,)`` int64, the leg set of each; ok: ``(M,)`` bool, polished to ``tol_mm``.
+        position_mm: ``(M, 3)``, the polished modes.
+        rotation: ``(M, 3, 3)``.
+        owner: ``(M,)`` int64, the leg set of each mode.
+        ok: ``(M,)`` bool, polished to ``tol_mm``.
         complete: ``(B,)`` bool, each set's certificate (False where a mode missed ``tol_mm``).
         n_complex: ``(B,)`` NumPy int, the distinct complex solutions found.
-        in_box, near: ``(M,)`` bool, inside the first and the second of ``boxes`` (``None`` without).
+        in_box: ``(M,)`` bool, inside the first of ``boxes`` (``None`` without boxes).
+        near: ``(M,)`` bool, inside the second of ``boxes`` (``None`` without boxes).
     """
 
     position_mm: torch.Tensor
