@@ -96,6 +96,18 @@ def test_bench_platforms_recounts_the_shipped_models_hybrid(tmp_path):
             assert c["exact"] >= 190  # (the shipped hybrid is exact on 10,000 of 10,000 calibration poses)
 
 
+def test_bench_workers(tmp_path):
+    res, text = _run("bench_workers", tmp_path, "--sizes", "64", "2048", "--repeats", "1", "--out-txt", "-")
+    rows = {(r["condition"], r["n"]): r for r in res["rows"]}
+    assert set(rows) == {(c, n) for c in ("quiet", "busy") for n in (64, 2048)} and "threads=1" in text
+    from gspfk.settings import usable_cores
+
+    assert rows["quiet", 64]["workers_default"] == 1
+    assert rows["quiet", 2048]["workers_default"] == min(2, usable_cores())
+    assert all(r["one_worker_ms"] > 0 and r["default_ms"] > 0 for r in rows.values())
+    assert rows["busy", 2048]["busy_over_quiet_default"] > 0
+
+
 def test_bench_recipe(tmp_path):
     plot = tmp_path / "recipe.png"
     res, text = _run(
