@@ -129,18 +129,24 @@ def test_certified_check_of_no_answers():
     assert r.ambiguous.shape == (0,) and r.max_ambiguous_det == 0.0
 
 
-def test_the_survey_counts_mode_pairs_across_the_box_boundary_that_its_threshold_misses():
-    for name, want in (("paper", 0), ("platform pivot", 3)):
+def test_the_survey_threshold_covers_mode_pairs_across_the_box_boundary():
+    for name, want in (("paper", 0), ("platform pivot", 6)):
         geom = PLATFORMS[name]().to(dtype=torch.float64)
         s = branch.branch_survey(geom, BOX)
-        # the survey's own leg sets, and the rule said again: an in-box mode at or above the
-        # threshold (FK keeps it unflagged), and another mode in the grown box but not in the box
+        # the survey's own leg sets, and the rule said again: an in-box mode and another in the
+        # grown box but not in the box; the threshold is at least the margin times their |det J|
         u = torch.rand(branch.SURVEY_POSES, 6, generator=torch.Generator().manual_seed(20270), dtype=torch.float64)
         x, eul = BOX.map_unit(u)
         m = branch.real_modes(geom, gspfk.inverse_kinematics(geom, x, euler_to_matrix(eul)), BOX)
         det = branch.scaled_abs_det(geom, m.position_mm, m.rotation)
-        count = 0
+        count, top = 0, 0.0
         for i in range(branch.SURVEY_POSES):
             k = m.owner == i
-            count += bool((m.in_box[k] & (det[k] >= s.det_threshold)).any() and (m.near[k] & ~m.in_box[k]).any())
-        assert s.n_shadowed == count == want, name
+            if m.in_box[k].any() and (m.near[k] & ~m.in_box[k]).any():
+                count += 1
+                top = max(top, float(det[k][m.in_box[k]].max()))
+        assert s.n_across == count == want and s.max_across_det == pytest.approx(top, rel=1e-12), name
+        assert s.det_threshold >= branch.AMBIGUITY_MARGIN * top
+    # with the pivot at the platform those pairs are well conditioned: they, not the in-box pairs or
+    # the median, set the threshold
+    assert s.det_threshold == pytest.approx(branch.AMBIGUITY_MARGIN * s.max_across_det) and s.max_across_det > 1

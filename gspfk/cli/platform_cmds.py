@@ -134,7 +134,8 @@ def _survey(platform) -> dict:
 
     s = branch_survey(platform.geometry.to(dtype=torch.float64), platform.workspace)
     return {"det_threshold": s.det_threshold, "median_det": s.median_det, "n_poses": s.n_poses,
-            "n_ambiguous": s.n_ambiguous, "n_uncertified": s.n_uncertified, "n_shadowed": s.n_shadowed}  # fmt: skip
+            "n_ambiguous": s.n_ambiguous, "n_uncertified": s.n_uncertified, "n_across": s.n_across,
+            "max_across_det": s.max_across_det}  # fmt: skip
 
 
 def _add_platform(sub) -> None:
@@ -150,6 +151,7 @@ def _add_platform(sub) -> None:
     s.add_argument("file", nargs="?", metavar="FILE", help="the platform file (or a shipped name)")
     s.add_argument("--survey", action="store_true",
                    help="check: also run exact FK's branch survey of the box (a second or so): its |det J| "
-                   "threshold, and n_shadowed, the surveyed leg sets whose in-box mode FK keeps unflagged "
-                   "though a second mode lies just outside the box (0 is what you want)")  # fmt: skip
+                   "threshold (below it an answer is decided by the certified modes; a large one makes FK "
+                   "slow), and n_across, the surveyed leg sets with a mode pair across the box's boundary "
+                   "(which raise it)")  # fmt: skip
     s.set_defaults(func=_platform)

@@ -11,12 +11,14 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
 * :func:`branch_survey` looks at the platform once per box (cached for the process):
   :data:`SURVEY_POSES` seeded poses of the box, every real mode of their legs by the certified
   homotopy (:mod:`gspfk.modes.homotopy`). A converged answer's branch is *uncertain* below the
-  threshold: the larger of :data:`AMBIGUITY_FRACTION` times the median scaled ``|det J|`` of the box
-  and :data:`AMBIGUITY_MARGIN` times the largest ``|det J|`` at an in-box mode of a surveyed leg set
-  with two or more modes in the box. Scaled ``|det J|`` is dimensionless (the rows' translation
-  parts are unit vectors, the rotation columns are divided by the platform radius): the same
-  platform in metres gets the same threshold. The survey is geometric (box only, no limits), which
-  can only make more answers uncertain.
+  threshold: the largest of :data:`AMBIGUITY_FRACTION` times the median scaled ``|det J|`` of the
+  box, :data:`AMBIGUITY_MARGIN` times the largest ``|det J|`` at an in-box mode of a surveyed leg
+  set with two or more modes in the box, and the margin times the largest at an in-box mode of a
+  set with a second mode just outside it (in the grown box): a pair *across* the box's boundary,
+  which makes an answer in the box ambiguous as a pair inside it does. Scaled ``|det J|`` is
+  dimensionless (the rows' translation parts are unit vectors, the rotation columns are divided by
+  the platform radius): the same platform in metres gets the same threshold. The survey is
+  geometric (box only, no limits), which can only make more answers uncertain.
 * :func:`certified_check` decides the uncertain answers: every real mode of their legs, certified
   ``complete`` (no real mode missing). The answer is ambiguous when another mode lies within
   reach: in the workspace (the box and, where given, the stroke and joint limits of
@@ -25,9 +27,13 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   answer in it that a second mode outside shadowed was the silent failure of the held-out
   platforms (up to 5%, ``python -m benchmarks.bench_heldout``). An answer outside the workspace
   is replaced by the workspace mode nearest to it, where there is one (ambiguous when another mode,
-  such as the one it replaced, is within reach). The survey's threshold still counts in-box pairs
-  only: with two well-conditioned modes on either side of the box's boundary, no threshold sees
-  the second one (the paper's platform with its pivot at the platform: 2% of its survey's leg sets).
+  such as the one it replaced, is within reach). Pairs across the boundary are why the survey
+  counts the modes just outside too: with its pivot at the platform, the paper's Table 1 box has
+  well-conditioned ones (6 of its survey's 256 leg sets, ``|det J|`` up to 1.26 at the in-box mode,
+  against an in-box threshold of 0.73), and a threshold of in-box pairs alone left 18 of 4000 answers
+  for poses just outside silently on the wrong mode; covering them makes most of that box's answers
+  uncertain (a certified call each), which is the price of the promise there. (A batch's own
+  ambiguous answers raise the threshold for in-box pairs only, :mod:`gspfk.solver.policy`.)
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 
@@ -141,11 +147,10 @@ class BranchSurvey(NamedTuple):
         n_poses: surveyed leg sets; n_ambiguous: of them, with two or more modes in the box;
         n_uncertified: of them, whose count the homotopy could not certify.
         max_ambiguous_det: the largest ``|det J|`` at an in-box mode of an ambiguous set (0 where none).
-        n_shadowed: surveyed leg sets with an in-box mode at or above the threshold and a second
-            mode just outside the box (in the grown box): pairs on either side of the box's boundary
-            that the threshold does not see, so that FK keeps an answer there unflagged. 0 on the
-            paper's platform; 3 with its pivot at the platform (a limit of the method, said by
-            ``gspfk platform check --survey``).
+        n_across: surveyed leg sets with a mode in the box and another just outside it (in the grown
+            box): pairs across the box's boundary. 0 on the paper's platform; 6 of 256 with its pivot
+            at the platform (``gspfk platform check --survey`` reports it).
+        max_across_det: the largest ``|det J|`` at an in-box mode of such a set (0 where none).
     """
 
     det_threshold: float
@@ -154,7 +159,8 @@ class BranchSurvey(NamedTuple):
     n_ambiguous: int
     n_uncertified: int
     max_ambiguous_det: float
-    n_shadowed: int = 0
+    n_across: int = 0
+    max_across_det: float = 0.0
 
 
 def _key(g, box) -> tuple:
@@ -180,10 +186,12 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
         amb = (n_in >= 2) & complete
         det = scaled_abs_det(g, mx, mR)
         top = float(det[inside & amb[owner]].max()) if bool((inside & amb[owner]).any()) else 0.0
-        threshold = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
         ring = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, (near & ~inside).long())
-        shadowed = owner[inside & (det >= threshold) & (ring[owner] >= 1)].unique().numel()
-    out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top, shadowed)
+        across = inside & (ring[owner] >= 1) & complete[owner]
+        top_across = float(det[across].max()) if bool(across.any()) else 0.0
+    threshold = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top, AMBIGUITY_MARGIN * top_across)
+    out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top,
+                       owner[across].unique().numel(), top_across)  # fmt: skip
     if len(_CACHE) >= 32:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = out
