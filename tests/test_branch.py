@@ -150,3 +150,23 @@ def test_the_survey_threshold_covers_mode_pairs_across_the_box_boundary():
     # with the pivot at the platform those pairs are well conditioned: they, not the in-box pairs or
     # the median, set the threshold
     assert s.det_threshold == pytest.approx(branch.AMBIGUITY_MARGIN * s.max_across_det) and s.max_across_det > 1
+
+
+def test_single_pose_solver_can_leave_out_the_pairs_across_the_boundary():
+    geom = PLATFORMS["platform pivot"]().to(dtype=torch.float64)
+    s = branch.branch_survey(geom, BOX)
+    want = max(branch.AMBIGUITY_FRACTION * s.median_det, branch.AMBIGUITY_MARGIN * s.max_ambiguous_det)
+    assert s.det_threshold_box == pytest.approx(want)
+    assert s.det_threshold_box < s.det_threshold
+    legs, x, R = _legs(geom, BOX, 60, 11)
+    det = branch.scaled_abs_det(geom, x, R)
+    mid = ((det > 1.2 * s.det_threshold_box) & (det < 0.8 * s.det_threshold)).nonzero().squeeze(-1)
+    assert mid.numel() >= 10  # (poses whose branch only the pairs across the boundary make uncertain)
+    full = gspfk.SinglePoseSolver(geom, tol_mm=1e-9)
+    fast = gspfk.SinglePoseSolver(geom, tol_mm=1e-9, across_boundary=False)
+    for i in mid.tolist():
+        a, b = full.solve(legs[i].numpy()), fast.solve(legs[i].numpy())
+        assert a.converged and b.converged and a.second_tries and not b.second_tries, i
+    paper = gspfk.GSPGeometry.paper().to(dtype=torch.float64)  # (no such pairs: the same threshold)
+    p = branch.branch_survey(paper, BOX)
+    assert p.n_across == 0 and p.det_threshold_box == p.det_threshold

@@ -151,6 +151,8 @@ class BranchSurvey(NamedTuple):
             box): pairs across the box's boundary. 0 on the paper's platform; 6 of 256 with its pivot
             at the platform (``gspfk platform check --survey`` reports it).
         max_across_det: the largest ``|det J|`` at an in-box mode of such a set (0 where none).
+        det_threshold_box: the threshold without the pairs across the boundary (pairs inside the
+            box only, as before stop 40), for ``SinglePoseSolver(across_boundary=False)``.
     """
 
     det_threshold: float
@@ -161,6 +163,7 @@ class BranchSurvey(NamedTuple):
     max_ambiguous_det: float
     n_across: int = 0
     max_across_det: float = 0.0
+    det_threshold_box: float = 0.0
 
 
 def _key(g, box) -> tuple:
@@ -189,9 +192,10 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
         ring = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, (near & ~inside).long())
         across = inside & (ring[owner] >= 1) & complete[owner]
         top_across = float(det[across].max()) if bool(across.any()) else 0.0
-    threshold = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top, AMBIGUITY_MARGIN * top_across)
+    in_box_only = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
+    threshold = max(in_box_only, AMBIGUITY_MARGIN * top_across)
     out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top,
-                       owner[across].unique().numel(), top_across)  # fmt: skip
+                       owner[across].unique().numel(), top_across, in_box_only)  # fmt: skip
     if len(_CACHE) >= 32:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = out

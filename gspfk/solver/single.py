@@ -145,6 +145,12 @@ class SinglePoseSolver:
         box: the workspace box of ``in_box`` and ``ambiguous`` (Table 1 by default; ``None``: no
             box, ``in_box`` None and ``ambiguous`` False, as ``forward_kinematics(box=None)``).
         det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics`.
+        across_boundary: the branch threshold covers mode pairs across the box's boundary too (the
+            default, as ``forward_kinematics``: exact or flagged for poses just outside the box).
+            ``False``: pairs inside the box only (:attr:`gspfk.solver.branch.BranchSurvey.det_threshold_box`),
+            for a controller loop on a platform with such pairs (``gspfk platform check --survey``
+            reports ``n_across``), where most answers would pay a certified call (~2 ms); an answer
+            in the box may then be the wrong one of such a pair for a pose just outside it.
 
     Example::
 
@@ -154,7 +160,8 @@ class SinglePoseSolver:
     """
 
     def __init__(self, geom: GSPGeometry, tol_mm: float = 1e-4, max_iter: int = 50, *,
-                 box: WorkspaceBox | None = TABLE1_BOX, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+                 box: WorkspaceBox | None = TABLE1_BOX, det_min: float = 1e-8, damping: float = 1e-3,
+                 across_boundary: bool = True):  # fmt: skip
         geom, box, _limits = as_geometry(geom, box)  # a Platform: its workspace is the box
         _check_settings(tol_mm, max_iter, minimum=1)
         # a detached float64 copy for the (rare) torch ambiguity search; no reference to ``geom``
@@ -170,7 +177,7 @@ class SinglePoseSolver:
         self.arm_home_mm = (geom.top_points_mm - geom.pivot_mm).detach().double().cpu().numpy()
         self.tol_mm, self.max_iter = float(tol_mm), int(max_iter)
         self.box, self.det_min, self.damping = box, float(det_min), float(damping)
-        self.limits = _limits
+        self.limits, self.across_boundary = _limits, bool(across_boundary)
         self.radius_mm = float(np.linalg.norm(self.arm_home_mm, axis=1).mean())
         leg0 = self.arm_home_mm + self.pivot_mm - self.base_mm
         self.home_jacobian = _jacobian(self.arm_home_mm, leg0, np.sqrt((leg0 * leg0).sum(1)))
@@ -269,7 +276,8 @@ class SinglePoseSolver:
         solver's own copy: its survey never changes)."""
         if self._branch is None or self._branch[0] != self.box:
             survey = branch.branch_survey(self._geometry, self.box)  # (cached per geometry and box)
-            self._branch = (self.box, branch.grown_box(self.box), survey.det_threshold)
+            threshold = survey.det_threshold if self.across_boundary else survey.det_threshold_box
+            self._branch = (self.box, branch.grown_box(self.box), threshold)
         return self._branch[1:]
 
     def _solve_lean(self, legs, position_mm, rotation) -> SinglePoseSolution | None:
