@@ -34,12 +34,13 @@ from .platform import LimitMargins, Limits, Platform, as_geometry, limit_margins
 from .platforms.file import PlatformFileError, load_platform
 from .sampling import PoseSample, sample_poses
 from .settings import FAST
-from .solver.fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
+from .solver.fk import FKSolution, forward_kinematics, initial_pose
 from .solver.policy import (  # (documented in gspfk.learning.metrics; core, so no learning stack)
     SuccessMasks,
     success_mask,
 )
 from .solver.single import SinglePoseSolution, SinglePoseSolver
+from .solver.trajectory import solve_trajectory
 from .version import __version__
 from .workspace import TABLE1_BOX, WorkspaceBox
 

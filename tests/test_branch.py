@@ -167,6 +167,14 @@ def test_single_pose_solver_can_leave_out_the_pairs_across_the_boundary():
     for i in mid.tolist():
         a, b = full.solve(legs[i].numpy()), fast.solve(legs[i].numpy())
         assert a.converged and b.converged and a.second_tries and not b.second_tries, i
+    # forward_kinematics, batched and one pose at a time: the same switch
+    for kw in ({}, {"across_boundary": False}):
+        batch = gspfk.forward_kinematics(geom, legs[mid], tol_mm=1e-9, **kw)
+        one = [gspfk.forward_kinematics(geom, legs[i], tol_mm=1e-9, **kw) for i in mid.tolist()]
+        tried = [bool(t) for t in batch.second_tries] + [bool(o.second_tries) for o in one]
+        assert batch.converged.all() and tried == [not kw] * len(tried)  # (every one, or none)
+    with pytest.raises(TypeError, match="across_boundary"):
+        gspfk.forward_kinematics(geom, legs[0], across_boundary="no")
     paper = gspfk.GSPGeometry.paper().to(dtype=torch.float64)  # (no such pairs: the same threshold)
     p = branch.branch_survey(paper, BOX)
     assert p.n_across == 0 and p.det_threshold_box == p.det_threshold

@@ -1,7 +1,7 @@
 """The FK solver wing: leg lengths -> pose, exact to ``tol_mm``, with every answer's standing.
 
-* :mod:`~gspfk.solver.fk`: :func:`~gspfk.solver.fk.forward_kinematics` (the one entry point),
-  :func:`~gspfk.solver.fk.solve_trajectory`, the backend choice;
+* :mod:`~gspfk.solver.fk`: :func:`~gspfk.solver.fk.forward_kinematics` (the one entry point), the
+  backend choice; :mod:`~gspfk.solver.trajectory`: :func:`~gspfk.solver.trajectory.solve_trajectory`;
 * :mod:`~gspfk.solver.solution`: :class:`~gspfk.solver.solution.FKSolution`, the result;
 * :mod:`~gspfk.solver.initial`: initial values (``init="home"``, a pose, or any ``predict`` model);
 * :mod:`~gspfk.solver.policy`: the second tries and the ambiguity flag;
@@ -14,10 +14,11 @@ It runs the batched Newton / Levenberg-Marquardt loop of :mod:`gspfk.newton.loop
 the modes wing polishes with too), and may ask the certified homotopy of :mod:`gspfk.modes`.
 """
 
-from .fk import FKSolution, forward_kinematics, initial_pose, solve_trajectory
+from .fk import FKSolution, forward_kinematics, initial_pose
 from .nearby import nearby_modes
 from .policy import SuccessMasks, success_mask
 from .single import SinglePoseSolution, SinglePoseSolver
+from .trajectory import solve_trajectory
 
 __all__ = [
     "FKSolution",

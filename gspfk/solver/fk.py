@@ -11,8 +11,8 @@ from initial values chosen by one contract (``init``, :mod:`gspfk.solver.initial
 (float64 CPU tensors, numba present), the torch loop of :mod:`gspfk.newton.loop`, or for one pose
 without gradient the one-pose shortcut (kernel, or the float64 NumPy twin
 :class:`gspfk.solver.single.SinglePoseSolver`). The second tries and the ambiguity flag are
-:mod:`gspfk.solver.policy`. :func:`solve_trajectory` warm-starts each step of a trajectory from the
-previous solution.
+:mod:`gspfk.solver.policy`. :func:`gspfk.solver.trajectory.solve_trajectory` warm-starts each step of a
+trajectory from the previous solution.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from __future__ import annotations
 import functools
 import math
 import numbers
-from dataclasses import fields
 from typing import NamedTuple
 
 import torch
@@ -52,7 +51,7 @@ from .policy import success_mask as success_mask  # (documented in gspfk.learnin
 from .single import _check_settings, scalar_tol
 from .solution import FKSolution
 
-__all__ = ["Backend", "forward_kinematics", "initial_pose", "pick_backend", "solve_trajectory"]
+__all__ = ["Backend", "forward_kinematics", "initial_pose", "pick_backend"]
 
 
 # ---------------------------------------------------------------------------- backend
@@ -140,7 +139,9 @@ def _one_pose_start(init) -> bool:
     )
 
 
-def _check_arguments(leg_lengths_mm, *, tol_mm, max_iter, method, dtype, det_min, damping) -> None:
+def _check_arguments(leg_lengths_mm, *, tol_mm, max_iter, method, dtype, det_min, damping, across_boundary=True):
+    if not isinstance(across_boundary, bool):
+        raise TypeError(f"across_boundary must be True or False, got {across_boundary!r}")
     if isinstance(leg_lengths_mm, torch.Tensor) and tuple(leg_lengths_mm.shape) == (6,):
         check_dtype(leg_lengths_mm, "leg_lengths_mm")  # (values: the one-pose path checks them in NumPy)
     else:
@@ -179,6 +180,7 @@ def forward_kinematics(
     damping: float = 1e-3,
     threads: int | None = None,
     strict: bool = True,
+    across_boundary: bool = True,
 ) -> FKSolution:
     """Solve the FKP: the pose whose six leg lengths are ``leg_lengths_mm``.
 
@@ -219,6 +221,8 @@ def forward_kinematics(
         strict: with a Platform that has a stroke, leg lengths outside it are refused (a
             ``ValueError`` naming the pose and the leg); ``False`` solves them anyway, and the
             answer's ``feasible`` says it is out of the limits.
+        across_boundary: ``False``: the branch threshold of mode pairs inside the box only, as
+            ``BranchSurvey.det_threshold_box``: faster where pairs straddle the boundary, no promise just outside.
 
     Returns:
         :class:`~gspfk.solver.solution.FKSolution`. Unreachable leg lengths (no pose produces them) give
@@ -234,9 +238,10 @@ def forward_kinematics(
     geom, box, _limits = as_geometry(geom, box)  # a Platform: its workspace is the box (limits: gspfk.platform)
     tol_mm = scalar_tol(tol_mm)
     _check_arguments(leg_lengths_mm, tol_mm=tol_mm, max_iter=max_iter, method=method, dtype=dtype,
-                     det_min=det_min, damping=damping)  # fmt: skip
+                     det_min=det_min, damping=damping, across_boundary=across_boundary)  # fmt: skip
     _check_stroke(leg_lengths_mm, _limits, strict)
-    solver = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping)
+    solver = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping,
+                  across_boundary=across_boundary)  # fmt: skip
     sol = _forward_kinematics(geom, leg_lengths_mm, init, generator=generator, dtype=dtype, box=box, limits=_limits,
                               **solver)  # fmt: skip
     return _with_margins(sol, geom, _limits)
@@ -347,7 +352,8 @@ def _solve_batched(geom, leg_lengths_mm, init, backend, *, generator, dtype, box
     return FKSolution(x_out.reshape(batch + (3,)), R_out.reshape(batch + (3, 3)), *(t.reshape(batch) for t in flat))
 
 
-def _solve_with_policy(g, target, x, R, box, limits, kernel: bool, *, tol_mm, max_iter, method, det_min, damping):
+def _solve_with_policy(g, target, x, R, box, limits, kernel: bool, *, tol_mm, max_iter, method, det_min, damping,
+                       across_boundary=True):  # fmt: skip
     """Newton (flat batches, no autograd), then :func:`gspfk.solver.policy.apply_policy` where there
     is a box: ``(x, R, err, iterations, ambiguous, in_workspace, second_tries)``."""
     settings = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=det_min, damping=damping)
@@ -360,39 +366,7 @@ def _solve_with_policy(g, target, x, R, box, limits, kernel: bool, *, tol_mm, ma
                                              **settings)  # fmt: skip
     if box is not None and target.shape[0] and max_iter > 0:
         return tuple(apply_policy(g, target, x, R, err, iters, det, box, limits, tol_mm=tol_mm, max_iter=max_iter,
-                                  flags=flags))  # fmt: skip
+                                  flags=flags, across_boundary=across_boundary))  # fmt: skip
     ambiguous = torch.zeros_like(err, dtype=torch.bool)
     inside = in_workspace(g, x, R, box, limits).to(err.device)
     return x, R, err, iters, ambiguous, inside, torch.zeros_like(ambiguous)
-
-
-def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home", **kwargs) -> FKSolution:
-    """Warm-started FK along a trajectory.
-
-    Args:
-        geom: the platform.
-        leg_lengths_mm: ``(T, ..., 6)`` leg lengths, one set per time step, mm.
-        init: initial values of step 0 (as :func:`forward_kinematics`); step t starts from the
-            solution of step t - 1.
-        kwargs: passed to :func:`forward_kinematics` (``tol_mm``, ``max_iter``, ``method``, ...).
-
-    Returns:
-        :class:`~gspfk.solver.solution.FKSolution` of shape ``(T, ...)``.
-    """
-    check_leg_lengths(leg_lengths_mm)
-    if leg_lengths_mm.dim() < 2:
-        raise ValueError(f"leg_lengths_mm must have shape (T, ..., 6), got {tuple(leg_lengths_mm.shape)}")
-    if leg_lengths_mm.shape[0] == 0:
-        raise ValueError("leg_lengths_mm has no time steps (shape (0, ..., 6)): give at least one set of legs")
-    sols = []
-    prev = init
-    for t in range(leg_lengths_mm.shape[0]):
-        sol = forward_kinematics(geom, leg_lengths_mm[t], prev, **kwargs)
-        sols.append(sol)
-        prev = (sol.position_mm, sol.rotation)
-    out = {f.name: [getattr(s, f.name) for s in sols] for f in fields(FKSolution)}
-    margins = out.pop("limit_margins")
-    sol = FKSolution(**{k: torch.stack(v) for k, v in out.items()})
-    if margins[0] is not None:
-        sol.limit_margins = type(margins[0])(*(torch.stack(m) for m in zip(*margins, strict=True)))
-    return sol

@@ -44,13 +44,15 @@ def _per_geometry(geom: GSPGeometry, kind: str, make):
 
 
 def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, tol_mm: float, max_iter: int,
-                   box: WorkspaceBox | None, limits=None, det_min: float = 1e-8, damping: float = 1e-3):  # fmt: skip
+                   box: WorkspaceBox | None, limits=None, det_min: float = 1e-8, damping: float = 1e-3,
+                   across_boundary: bool = True):  # fmt: skip
     """One pose without autograd through the compiled kernel (or this twin without numba).
 
     Args:
         geom: the platform; leg_lengths_mm: ``(6,)`` tensor (float32 or float64, CPU).
         x0, R0: ``(3,)`` and ``(3, 3)`` start tensors, or ``None`` for home.
-        tol_mm, max_iter, box, det_min, damping: as :func:`gspfk.solver.fk.forward_kinematics` (``max_iter >= 1``).
+        tol_mm, max_iter, box, det_min, damping, across_boundary: as
+            :func:`gspfk.solver.fk.forward_kinematics` (``max_iter >= 1``).
         limits: :class:`gspfk.platform.Limits` or ``None``.
 
     Returns:
@@ -60,7 +62,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
     """
     rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else 100 * 2.0**-23  # (as_rotation_matrix: 100 eps)
     if newton_kernel.enabled() and limits is None:
-        sol = _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min, damping)
+        sol = _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min, damping, across_boundary)
         if sol is not False:
             return sol
     legs = _legs_array(leg_lengths_mm)
@@ -90,7 +92,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
             )
         # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path
         # decides every pose whose branch is not certain
-        if not det >= _threshold(_cached(geom, box), geom, box):
+        if not det >= _threshold(_cached(geom, box), geom, box, across_boundary):
             return None
         sol.in_box = box.contains_coordinates(coordinates)
         sol.in_workspace = sol.in_box and sol.in_workspace
@@ -99,7 +101,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
     return sol
 
 
-def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min, damping):
+def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min, damping, across=True):
     """:func:`solve_one_pose` in one compiled call (:mod:`gspfk.newton.lean`): its answer, ``None``
     (the batched solver decides), or ``False`` for input the kernel refuses (the NumPy checks of
     the full path then raise the error that names it)."""
@@ -123,7 +125,7 @@ def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min,
         return sol
     # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path decides
     # every pose whose branch is not certain, and every answer outside the workspace
-    if not (code & lean.NEAR and code & lean.IN_BOX and det >= _threshold(entry, geom, box)):
+    if not (code & lean.NEAR and code & lean.IN_BOX and det >= _threshold(entry, geom, box, across)):
         return None
     sol.in_box = True
     return sol
@@ -133,8 +135,9 @@ _EYE = np.eye(3)
 
 
 def _cached(geom: GSPGeometry, box: WorkspaceBox | None) -> list:
-    """``[kernel geometry, branch threshold of box]`` of ``geom``, each made on first use: one
-    cache entry per geometry and box, for both kernel paths."""
+    """``[kernel geometry, branch thresholds of box (with and without the pairs across its
+    boundary)]`` of ``geom``, each made on first use: one cache entry per geometry and box, for both
+    kernel paths."""
     return _per_geometry(geom, ("kernel", box), lambda: [None, None])
 
 
@@ -144,7 +147,8 @@ def _kernel_geometry(entry: list, geom: GSPGeometry) -> newton_kernel.KernelGeom
     return entry[0]
 
 
-def _threshold(entry: list, geom: GSPGeometry, box: WorkspaceBox) -> float:
+def _threshold(entry: list, geom: GSPGeometry, box: WorkspaceBox, across: bool) -> float:
     if entry[1] is None:
-        entry[1] = branch.branch_survey(geom, box).det_threshold
-    return entry[1]
+        survey = branch.branch_survey(geom, box)
+        entry[1] = (survey.det_threshold_box, survey.det_threshold)
+    return entry[1][across]

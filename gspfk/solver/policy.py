@@ -95,7 +95,7 @@ class PolicyResult(NamedTuple):
 
 
 def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=None, *, tol_mm: float, max_iter: int,
-                 flags=None) -> PolicyResult:  # fmt: skip
+                 flags=None, across_boundary: bool = True) -> PolicyResult:  # fmt: skip
     """Second tries, branch decisions and standing of a first solve (see the module docstring).
 
     Args:
@@ -107,6 +107,8 @@ def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=Non
         tol_mm, max_iter: the caller's.
         flags: ``(n,)`` the first solve's standing bits from the Newton kernel (``IN_BOX`` and ``NEAR``
             of :mod:`gspfk.newton.kernel`, measured in the solve's own pass), or ``None``: tested here.
+        across_boundary: the survey's threshold with mode pairs across the box's boundary (default),
+            or of pairs inside it only (``forward_kinematics(across_boundary=False)``).
     """
     n, dev = target.shape[0], x.device
     tries = torch.zeros(n, dtype=torch.bool)
@@ -123,7 +125,7 @@ def apply_policy(g, target, x, R, err, iters, det, box: WorkspaceBox, limits=Non
     if fresh.numel():
         det[fresh] = scaled_abs_det(g, x[fresh.to(dev)], R[fresh.to(dev)]).cpu().to(det.dtype)
     ambiguous = torch.zeros(n, dtype=torch.bool)
-    done = _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries)
+    done = _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries, across_boundary)
     _settle_outside(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries, done)
     conv = (err < tol_mm).cpu()
     polish(g, target, x, R, err, conv & tries)  # (lowers residuals only: conv stands)
@@ -156,13 +158,14 @@ class _Standing:
         return self.in_box.clone() if limits is None else self.in_box & in_workspace(g, x, R, None, limits)
 
 
-def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries) -> torch.Tensor:
+def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguous, tries, across=True):
     """The certified modes decide the uncertain answers (in place). A batch whose ambiguous answers
     have modes with ``|det J|`` above the survey's threshold raises it for its other answers.
     Returns the ``(n,)`` mask of the answers decided."""
     near, box = st.near.clone(), st.box
     g64 = g.to(dtype=torch.float64, device="cpu")
-    threshold = branch_survey(g64, box).det_threshold
+    survey = branch_survey(g64, box)
+    threshold = survey.det_threshold if across else survey.det_threshold_box
     done = torch.zeros_like(conv)
     for _ in range(_MAX_RAISES + 1):
         idx = (conv & near & (det < threshold) & ~done).nonzero().squeeze(-1)
