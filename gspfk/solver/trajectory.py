@@ -20,9 +20,9 @@ def solve_trajectory(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, init="home
     Args:
         geom: the platform.
         leg_lengths_mm: ``(T, ..., 6)`` leg lengths, one set per time step, mm.
-        init: initial values of step 0 (as :func:`forward_kinematics`); step t starts from the
+        init: initial values of step 0 (as :func:`~gspfk.solver.fk.forward_kinematics`); step t starts from the
             solution of step t - 1.
-        kwargs: passed to :func:`forward_kinematics` (``tol_mm``, ``max_iter``, ``method``, ...).
+        kwargs: passed to :func:`~gspfk.solver.fk.forward_kinematics` (``tol_mm``, ``max_iter``, ``method``, ...).
 
     Returns:
         :class:`~gspfk.solver.solution.FKSolution` of shape ``(T, ...)``.
