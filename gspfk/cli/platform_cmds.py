@@ -132,10 +132,7 @@ def _survey(platform) -> dict:
 
     from ..solver.branch import branch_survey
 
-    s = branch_survey(platform.geometry.to(dtype=torch.float64), platform.workspace)
-    return {"det_threshold": s.det_threshold, "median_det": s.median_det, "n_poses": s.n_poses,
-            "n_ambiguous": s.n_ambiguous, "n_uncertified": s.n_uncertified, "n_across": s.n_across,
-            "max_across_det": s.max_across_det}  # fmt: skip
+    return branch_survey(platform.geometry.to(dtype=torch.float64), platform.workspace)._asdict()
 
 
 def _add_platform(sub) -> None:

@@ -165,6 +165,10 @@ class BranchSurvey(NamedTuple):
     max_across_det: float = 0.0
     det_threshold_box: float = 0.0
 
+    def threshold(self, across_boundary: bool = True) -> float:
+        """``det_threshold``, or without the pairs across the boundary ``det_threshold_box``."""
+        return self.det_threshold if across_boundary else self.det_threshold_box
+
 
 def _key(g, box) -> tuple:
     pts = torch.cat([g.base_points_mm.reshape(-1), g.top_points_mm.reshape(-1), g.pivot_mm.reshape(-1)])

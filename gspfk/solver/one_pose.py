@@ -135,9 +135,8 @@ _EYE = np.eye(3)
 
 
 def _cached(geom: GSPGeometry, box: WorkspaceBox | None) -> list:
-    """``[kernel geometry, branch thresholds of box (with and without the pairs across its
-    boundary)]`` of ``geom``, each made on first use: one cache entry per geometry and box, for both
-    kernel paths."""
+    """``[kernel geometry, branch survey of box]`` of ``geom``, each made on first use: one cache
+    entry per geometry and box, for both kernel paths."""
     return _per_geometry(geom, ("kernel", box), lambda: [None, None])
 
 
@@ -149,6 +148,5 @@ def _kernel_geometry(entry: list, geom: GSPGeometry) -> newton_kernel.KernelGeom
 
 def _threshold(entry: list, geom: GSPGeometry, box: WorkspaceBox, across: bool) -> float:
     if entry[1] is None:
-        survey = branch.branch_survey(geom, box)
-        entry[1] = (survey.det_threshold_box, survey.det_threshold)
-    return entry[1][across]
+        entry[1] = branch.branch_survey(geom, box)
+    return entry[1].threshold(across)

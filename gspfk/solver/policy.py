@@ -164,8 +164,7 @@ def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambigu
     Returns the ``(n,)`` mask of the answers decided."""
     near, box = st.near.clone(), st.box
     g64 = g.to(dtype=torch.float64, device="cpu")
-    survey = branch_survey(g64, box)
-    threshold = survey.det_threshold if across else survey.det_threshold_box
+    threshold = branch_survey(g64, box).threshold(across)
     done = torch.zeros_like(conv)
     for _ in range(_MAX_RAISES + 1):
         idx = (conv & near & (det < threshold) & ~done).nonzero().squeeze(-1)

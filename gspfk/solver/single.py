@@ -276,8 +276,7 @@ class SinglePoseSolver:
         solver's own copy: its survey never changes)."""
         if self._branch is None or self._branch[0] != self.box:
             survey = branch.branch_survey(self._geometry, self.box)  # (cached per geometry and box)
-            threshold = survey.det_threshold if self.across_boundary else survey.det_threshold_box
-            self._branch = (self.box, branch.grown_box(self.box), threshold)
+            self._branch = (self.box, branch.grown_box(self.box), survey.threshold(self.across_boundary))
         return self._branch[1:]
 
     def _solve_lean(self, legs, position_mm, rotation) -> SinglePoseSolution | None:
