@@ -40,6 +40,7 @@ import torch
 
 import gspfk
 from gspfk.settings import intra_op_threads
+from gspfk.solver.branch import branch_survey
 from gspfk.solver.fk import SMALL_SOLVE_POSES
 
 from ._common import RESULTS, add_output_argument, emit, environment, machine, machine_condition, timeit
@@ -154,14 +155,20 @@ def main(argv=None) -> None:
     # multi-threaded torch work, whose idle OpenMP threads keep spinning for a while)
     m = min(200, a.n)
     solver = gspfk.SinglePoseSolver(geom)
+    # where pairs across the box's boundary raise the branch threshold (the platform pivot), the
+    # switch that keeps the in-box one is measured beside the default
+    survey = branch_survey(geom.to(dtype=torch.float64), gspfk.TABLE1_BOX)
+    two_thresholds = survey.threshold(False) != survey.threshold(True)
+    res["det_threshold"], res["det_threshold_box"] = survey.threshold(True), survey.threshold(False)
+    solver_box = gspfk.SinglePoseSolver(geom, across_boundary=False)
     legs_np = legs.numpy()
     # warm starts: 0.5 mm off the truth in x, y and z
     near_x, near_R = poses.position_mm[:m] + 0.5, poses.rotation[:m]
     near_x_np, near_R_np = near_x.numpy(), near_R.numpy()
-    fast, grad, twin, warm, twin_warm = [], [], [], [], []
+    fast, grad, twin, warm, twin_warm, twin_box = [], [], [], [], [], []
     # each path in its own loop (interleaved, the gradient call evicts the others' caches)
     for _ in range(2):  # the first pass warms up
-        fast.clear(), grad.clear(), twin.clear(), warm.clear(), twin_warm.clear()
+        fast.clear(), grad.clear(), twin.clear(), warm.clear(), twin_warm.clear(), twin_box.clear()
         for i in range(m):
             t0 = time.perf_counter()
             gspfk.forward_kinematics(geom, legs[i])
@@ -178,6 +185,10 @@ def main(argv=None) -> None:
             t0 = time.perf_counter()
             solver.solve(legs_np[i], near_x_np[i], near_R_np[i])
             twin_warm.append(time.perf_counter() - t0)
+        for i in range(m if two_thresholds else 0):
+            t0 = time.perf_counter()
+            solver_box.solve(legs_np[i])
+            twin_box.append(time.perf_counter() - t0)
         for i in range(m):
             lg = legs[i].clone().requires_grad_()
             t0 = time.perf_counter()
@@ -189,12 +200,18 @@ def main(argv=None) -> None:
         ("single_pose_grad_us", grad, "forward_kinematics, one pose, requires_grad"),
         ("single_pose_numpy_us", twin, "SinglePoseSolver.solve"),
         ("single_pose_numpy_warm_us", twin_warm, "SinglePoseSolver.solve, warm start 0.5 mm off"),
+        ("single_pose_numpy_in_box_threshold_us", twin_box, "SinglePoseSolver(across_boundary=False).solve"),
     ):
+        if not ts:
+            continue
         res[key] = statistics.median(ts) * 1e6
         rows.append([label, f"{res[key]:.0f} us (median of {m})", ""])
 
     # ---------------------------------------------------------------- hybrid
     inits = {"home": "home"}
+    variants = {"home": {}}
+    if two_thresholds:
+        variants["home_in_box_threshold"] = {"across_boundary": False}
     for name in a.model or DEFAULT_MODELS:
         model = _model(name)
         if model is not None:
@@ -217,6 +234,11 @@ def main(argv=None) -> None:
             t = timeit(lambda m=init: m.predict(legs), repeats=a.repeats)
         res[f"network_{name}_ms"] = t["median_s"] * 1e3
         rows.append([f"  of which the network ({name})", f"{t['median_s'] * 1e3:.1f} ms", ""])
+    for name, kw in list(variants.items())[1:]:
+        t = timeit(lambda kw=kw: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9, **kw), repeats=a.repeats)
+        res[f"hybrid_{name}_ms"], res[f"hybrid_{name}_min_ms"] = t["median_s"] * 1e3, t["min_s"] * 1e3
+        rows.append([f"home + Newton to 1e-9 mm, {a.n} poses, across_boundary=False",
+                     f"{t['median_s'] * 1e3:.1f} / {t['min_s'] * 1e3:.1f} ms", "the in-box threshold"])  # fmt: skip
     # the same home solve through torch's tensor operations instead of the compiled kernel
     with environment("GSPFK_NO_NUMBA", "1"):
         t = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
@@ -227,8 +249,10 @@ def main(argv=None) -> None:
     if a.n_check:
         check = gspfk.sample_poses(a.n_check, generator=torch.Generator().manual_seed(7))
         legs_c = gspfk.inverse_kinematics(geom, check.position_mm, check.rotation)
-        for name, init in inits.items():
-            sol = gspfk.forward_kinematics(geom, legs_c, init, tol_mm=1e-9)
+        runs = [(name, init, {}) for name, init in inits.items()]
+        runs += [(name, "home", kw) for name, kw in list(variants.items())[1:]]
+        for name, init, kw in runs:
+            sol = gspfk.forward_kinematics(geom, legs_c, init, tol_mm=1e-9, **kw)
             exact = gspfk.success_mask(sol, check.position_mm, check.rotation, tol_mm=1e-6, tol_deg=1e-6).success
             bad = ~sol.ambiguous & ~exact
             amb = sol.ambiguous

@@ -92,6 +92,26 @@ def test_randn_init_is_seeded(capsys, monkeypatch):
     assert all(o["iterations"] <= 50 for o in outs)  # the documented cap
 
 
+def test_no_across_boundary_skips_the_certified_check_that_pairs_across_the_boundary_cost(capsys):
+    # the paper's platform pivoted at the platform: this pose's scaled |det J| (3.66) lies between the
+    # survey's in-box threshold (0.73) and the one with pairs across the box's boundary (3.77)
+    import gspfk
+    from gspfk.rotations import euler_to_matrix
+
+    g = gspfk.GSPGeometry.paper(pivot="platform").to(dtype=torch.float64)
+    x = torch.tensor([[10.0, -20.0, 30.0]], dtype=torch.float64)
+    R = euler_to_matrix(torch.tensor([[20.0, 0.0, 0.0]], dtype=torch.float64).deg2rad())
+    legs = [repr(v) for v in gspfk.inverse_kinematics(g, x, R)[0].tolist()]
+    outs = []
+    for extra in ([], ["--no-across-boundary"]):
+        assert cli.main(["solve", "--pivot", "platform", "--tol-mm", "1e-9", *legs, *extra]) == 0
+        outs.append(json.loads(capsys.readouterr().out))
+    for o in outs:  # the same answer, in the workspace, unflagged
+        assert o["converged"] and o["in_workspace"] and o["in_box"] and not o["ambiguous"]
+        assert torch.allclose(torch.tensor(o["position_mm"], dtype=torch.float64), x[0], atol=1e-6)
+    assert [o["second_tries"] for o in outs] == [True, False]
+
+
 def test_warmup_makes_each_first_call_and_says_where_the_cache_is(capsys, monkeypatch):
     from gspfk.newton import first_call, kernel
 

@@ -34,7 +34,8 @@ def _solve(args) -> int:
 
         init = load_model(init)
     generator = torch.Generator().manual_seed(args.seed) if args.init == "randn" else None
-    sol = forward_kinematics(platform, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter, generator=generator)
+    sol = forward_kinematics(platform, legs, init, tol_mm=args.tol_mm, max_iter=args.max_iter, generator=generator,
+                             across_boundary=not args.no_across_boundary)  # fmt: skip
     result = {
         "converged": bool(sol.converged),
         "ambiguous": bool(sol.ambiguous),
@@ -44,6 +45,8 @@ def _solve(args) -> int:
         "quaternion_wxyz": matrix_to_quaternion(sol.rotation).tolist(),
         "in_box": bool(platform.workspace.contains(sol.position_mm, sol.rotation)),
         "feasible": bool(limit_margins(platform, None, sol.position_mm, sol.rotation).feasible),
+        "in_workspace": bool(sol.in_workspace),
+        "second_tries": bool(sol.second_tries),
     }
     out(json.dumps(result, indent=2))
     if not sol.converged:
@@ -65,7 +68,8 @@ def _add_solve(sub) -> None:
         "solve",
         help="forward kinematics of six leg lengths (mm)",
         description="Forward kinematics of six leg lengths in mm; prints the pose as JSON (position mm, wxyz "
-        "quaternion), whether it lies in the platform's workspace box and within its limits. "
+        "quaternion), whether it lies in the platform's workspace box and within its limits (in_workspace: both), "
+        "and whether it took second tries or a certified check of its branch (second_tries). "
         "Example: gspfk solve 1306.7 1306.7 1306.7 1306.7 1306.7 1306.7",
     )
     s.add_argument("legs", type=float, nargs=6, metavar="L_MM", help="the six leg lengths, mm")
@@ -84,6 +88,13 @@ def _add_solve(sub) -> None:
         "--pivot",
         choices=["base", "platform"],
         help="the paper's platform rotating about the base origin (base, the default) or the top centroid",
+    )
+    s.add_argument(
+        "--no-across-boundary",
+        action="store_true",
+        help="the branch threshold of mode pairs inside the box only (forward_kinematics(across_boundary=False)): "
+        "faster on a platform whose pairs across the box's boundary make most answers pay a certified check, "
+        "where an answer just outside the box may sit on the wrong one of such a pair unflagged",
     )
     platform_option(s)
     s.set_defaults(func=_solve)
