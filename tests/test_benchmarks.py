@@ -141,3 +141,20 @@ def test_bench_gct_budget(tmp_path):
     # the report alone rebuilds the same table from the records
     again, _ = _run("bench_gct_budget", tmp_path, "--report-only", "--records", str(records), "--plot", "-")
     assert again == res
+
+
+def test_bench_survey_on_the_surveys_own_sample_finds_the_surveys_maxima(tmp_path):
+    # with the survey's seed and size the sample is the survey's leg sets: the maxima and the counts
+    # of pairs inside and across the boundary must be the survey's own, and its threshold their rule
+    res, _ = _run("bench_survey", tmp_path, "--n", "256", "--seed", "20270", "--platforms", "paper-platform-pivot",
+                  "height-0.3x", "--out-txt", "-")  # fmt: skip
+    assert [r["platform"] for r in res["records"]] == ["paper-platform-pivot", "height-0.3x"]
+    for rec in res["records"]:
+        s = rec["survey"]
+        assert rec["n_sets"] == s["n_poses"] == res["survey_poses"] == 256
+        assert rec["n_across_pairs"] == s["n_across"] and rec["across_max_det"] == s["max_across_det"]
+        assert rec["n_inside_pairs"] == s["n_ambiguous"] and rec["inside_max_det"] == s["max_ambiguous_det"]
+        rule = max(0.25 * s["median_det"], 3 * rec["inside_max_det"], 3 * rec["across_max_det"])
+        assert abs(rule - s["det_threshold"]) < 1e-12 and rec["uncovered_inside"] == rec["uncovered_ring"] == 0
+        assert 0 < rec["across_ring_max_det"] < s["det_threshold"]
+    assert res["records"][0]["n_across_pairs"] == 6 and res["records"][1]["n_inside_pairs"] > 0

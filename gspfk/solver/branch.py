@@ -34,6 +34,13 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   for poses just outside silently on the wrong mode; covering them makes most of that box's answers
   uncertain (a certified call each), which is the price of the promise there. (A batch's own
   ambiguous answers raise the threshold for in-box pairs only, :mod:`gspfk.solver.policy`.)
+  The survey is a sample, and a pair across the boundary is rare: ``python -m
+  benchmarks.bench_survey`` (20,000 leg sets a platform) finds the margin of 3 at 1.2-2.3 against
+  the larger sample on most platforms, and below 1 for pairs across the boundary on the non-planar
+  platform (1 set in 20,000 above its threshold, 2 in 200,000) and on the paper's (4 in 200,000, ``|det J|`` up to
+  0.29 against 0.24; the survey's 256 sets hold none). Such a pair leaves an answer for a pose just
+  outside the box silently on the in-box mode: 1 of 400,000 poses just outside the paper's box
+  (``bench_heldout --n-outside 400000``, record ``heldout_outside_400k``); inside the box none in 10^6.
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 

@@ -27,8 +27,9 @@ each answer stands, and how a solve is scored against the truth.
   replaced by the workspace mode nearest to it where there is one (``ambiguous`` where another
   lies within reach). An answer just outside (inside the grown box) whose branch is certain keeps its
   answer, marked ``in_workspace`` False: the survey's threshold says no other mode lies within
-  reach, so that poses just outside the box cost about what poses inside it cost (a few times, for
-  the uncertain ones among them; ``python -m benchmarks.bench_fk``).
+  reach (on the evidence of its sample: :mod:`gspfk.solver.branch` says how far that holds), so
+  that poses just outside the box cost about what poses inside it cost (a few times, for the
+  uncertain ones among them; ``python -m benchmarks.bench_fk``).
 * **Polish**: the answers settled by the second tries or the certified modes (near the singular
   surface, or restarted) take :data:`gspfk.newton.loop.POLISH_STEPS` more Newton steps past
   ``tol_mm``, kept where they lower the residual: a pose's error there is its residual over a
