@@ -2,6 +2,7 @@
 batched solve beside a busy process.
 
     python -m benchmarks.bench_fk [--model NAME|PATH ...] [--n 4000] [--n-check 100000] [--only-outside]
+                                  [--threshold-scale F]
                                   [--pivot base|platform]
 
 * hybrid: ``forward_kinematics(geom, legs, init=model, tol_mm=1e-9)`` for ``--n`` Table 1 poses,
@@ -16,7 +17,8 @@ batched solve beside a busy process.
   home and from the warm start; 1e-4 mm, the default tolerance.
 * outside: the cost of a pose just outside the Table 1 box (a box 20% larger, its poses outside
   Table 1's) against one inside it, and where each answer stands (exact, ambiguous, marked outside
-  the workspace, silent); ``--only-outside`` runs this part alone.
+  the workspace, silent); ``--only-outside`` runs this part alone; ``--threshold-scale F`` runs it
+  again with the branch threshold times F (what a higher threshold costs, in the same process).
 * yardstick: the default exact path against a plain Newton loop (``benchmarks/plain_newton.py``,
   numba ``prange``, no checks) on the same 4000 legs, quiet and busy: the cost of the checks.
 * busy: the 4000-pose solve with 1 and 2 intra-op threads, through the compiled kernel
@@ -44,6 +46,7 @@ from gspfk.solver.branch import branch_survey
 from gspfk.solver.fk import SMALL_SOLVE_POSES
 
 from ._common import RESULTS, add_output_argument, emit, environment, machine, machine_condition, timeit
+from .bench_heldout import scale_threshold
 
 #: the learned starts measured by default: the fastest shipped network, and the most accurate one
 DEFAULT_MODELS = ("resmlp-fast", "best")
@@ -67,7 +70,12 @@ def _outside(geom, a, res: dict, rows: list) -> None:
         "just_outside": type(wide)(*(t[out][: a.n_outside] for t in wide)),
     }
     cost = {}
-    for name, p in sets.items():
+    scales = [1.0] if a.threshold_scale == 1.0 else [1.0, a.threshold_scale]
+    for (name, p), scale in ((item, f) for f in scales for item in sets.items()):
+        scale_threshold(geom, gspfk.TABLE1_BOX, scale)
+        label = f"{name.replace('_', ' ')} the Table 1 box" + ("" if scale == 1.0 else f", threshold x{scale:g}")
+        if scale != 1.0:
+            name = f"{name}_threshold_x{scale:g}"
         legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
         gspfk.forward_kinematics(geom, legs[:64], tol_mm=1e-9)  # (warm: the branch survey, the kernel)
         t = timeit(lambda legs=legs: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
@@ -83,11 +91,19 @@ def _outside(geom, a, res: dict, rows: list) -> None:
         }
         cost[name] = t["median_s"] / len(legs) * 1e6
         res[f"outside_{name}"] = {"n": len(legs), "us_per_pose": cost[name], "ms": t["median_s"] * 1e3, **stands}
-        rows.append([f"{name.replace('_', ' ')} the Table 1 box: {len(legs)} poses, 1e-9 mm",
+        rows.append([f"{label}: {len(legs)} poses, 1e-9 mm",
                      f"{t['median_s'] * 1e3:.1f} ms ({cost[name]:.1f} us/pose)",
                      ", ".join(f"{k} {v}" for k, v in stands.items())])  # fmt: skip
+    scale_threshold(geom, gspfk.TABLE1_BOX, 1.0)
     res["outside_cost_ratio"] = cost["just_outside"] / cost["inside"]
     rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x", "target <= 2x (issue 30)"])
+    if a.threshold_scale != 1.0:
+        k = f"_threshold_x{a.threshold_scale:g}"
+        res["threshold_scale"] = a.threshold_scale
+        ratio = cost["inside" + k] / cost["inside"]
+        rows.append([f"inside, threshold x{a.threshold_scale:g} / the survey's own", f"{ratio:.2f}x",
+                     "what a higher branch threshold costs in the box"])  # fmt: skip
+        res["inside_cost_over_default" + k] = ratio
 
 
 def _yardstick(geom, legs, a, cond: str, res: dict, rows: list, truth) -> None:
@@ -129,6 +145,8 @@ def main(argv=None) -> None:
     ap.add_argument("--no-busy", action="store_true", help="skip the busy-process measurement")
     ap.add_argument("--n-outside", type=int, default=4000, help="poses just outside the box (0: skip)")
     ap.add_argument("--only-outside", action="store_true", help="only the in-box / just-outside comparison")
+    ap.add_argument("--threshold-scale", type=float, default=1.0,
+                    help="the outside comparison again, the branch threshold times this (1: not again)")  # fmt: skip
     ap.add_argument("--pivot", choices=("base", "platform"), default="base",
                     help="the paper's platform with its pivot at the base (default) or at the platform, whose "
                     "Table 1 box is another, far more ambiguous region (record fk_*_pivot_platform.json)")  # fmt: skip

@@ -39,6 +39,7 @@ from gspfk.geometry import GSPGeometry
 from gspfk.platform import Platform, limit_margins
 from gspfk.platforms import dietmaier_1998, load_platform, shipped_platforms
 from gspfk.rotations import geodesic_angle
+from gspfk.solver import branch
 from gspfk.solver.branch import grown_box
 from gspfk.workspace import TABLE1_BOX, WorkspaceBox
 
@@ -48,6 +49,8 @@ CLASSES = ("exact", "flagged", "not_converged", "outside", "silent")
 #: The poses "just outside" come from the box grown by this fraction of its half-width on every
 #: side (issue 30's box 20% larger; :func:`gspfk.solver.branch.grown_box`).
 OUTSIDE_MARGIN = 0.2
+#: each platform's own branch survey, before ``--threshold-scale`` (:func:`scale_threshold`)
+_SURVEYS: dict = {}
 #: the size of the paper's platform that the Table 1 box goes with (mean hinge-ring radius, mm)
 _PAPER = GSPGeometry.paper()
 
@@ -154,10 +157,20 @@ def outside_poses(geom, box: WorkspaceBox, n: int, seed: int):
     return torch.cat(xs)[:n], torch.cat(Rs)[:n]
 
 
+def scale_threshold(geom, box: WorkspaceBox, factor: float) -> None:
+    """Make the process's branch survey of ``geom`` and ``box`` answer with its thresholds times
+    ``factor`` (``--threshold-scale``: what a higher threshold would buy, and cost, measured)."""
+    g = (geom.geometry if isinstance(geom, Platform) else geom).to(dtype=torch.float64)
+    key = branch._key(g, box)
+    s = _SURVEYS.setdefault(key, branch.branch_survey(g, box))  # (the survey's own, scaled once per call)
+    branch._CACHE[key] = s._replace(det_threshold=factor * s.det_threshold,
+                                    det_threshold_box=factor * s.det_threshold_box)  # fmt: skip
+
+
 def run_platform(geom: GSPGeometry, box: WorkspaceBox, n: int, seed: int, *, metres: bool = False,
-                 outside: bool = False) -> dict:  # fmt: skip
+                 outside: bool = False, threshold_scale: float = 1.0) -> dict:  # fmt: skip
     """Sample, IK, solve from home, classify (see the module docstring); ``outside``: poses just
-    outside the box (:func:`outside_poses`)."""
+    outside the box (:func:`outside_poses`); ``threshold_scale``: :func:`scale_threshold`."""
     if outside:
         pos, rot = outside_poses(geom, box, n, seed)
     elif isinstance(geom, Platform):  # its own box, uniform in the part its limits allow
@@ -173,6 +186,7 @@ def run_platform(geom: GSPGeometry, box: WorkspaceBox, n: int, seed: int, *, met
         geom, box = in_metres(geom, box)
         unit = 1e-3
     x = pos * unit
+    scale_threshold(geom, box, threshold_scale)
     legs = gspfk.inverse_kinematics(geom.geometry if isinstance(geom, Platform) else geom, x, rot)
     sol = gspfk.forward_kinematics(geom, legs, box=box, tol_mm=1e-10 * unit)
     return classify(sol, x, rot, box, unit)
@@ -187,6 +201,8 @@ def main(argv=None) -> None:
     ap.add_argument("--platforms", nargs="*", default=None, help="a subset of the platforms, by name")
     ap.add_argument("--no-metres", action="store_true", help="skip the runs in metres")
     ap.add_argument("--n-outside", type=int, default=4000, help="poses just outside each box (0: none)")
+    ap.add_argument("--threshold-scale", type=float, default=1.0,
+                    help="every platform's branch threshold times this (1: the survey's own)")  # fmt: skip
     ap.add_argument("--out-txt", default=str(RESULTS / "heldout.txt"), help="the table as text ('-': none)")
     add_output_argument(ap, "heldout")
     args = ap.parse_args(argv)
@@ -203,7 +219,9 @@ def main(argv=None) -> None:
                 m = n_out if where != "in box" else n_paper if name == "paper" else n
                 rec = {"platform": name, "poses": where, "units": "m" if metres else "mm", "n": m, "seed": args.seed,
                        "box": box.as_dict()}  # fmt: skip
-                rec.update(run_platform(geom, box, m, args.seed, metres=metres, outside=where != "in box"))
+                rec["threshold_scale"] = args.threshold_scale
+                rec.update(run_platform(geom, box, m, args.seed, metres=metres, outside=where != "in box",
+                                        threshold_scale=args.threshold_scale))  # fmt: skip
                 records.append(rec)
                 rows.append([name, where, rec["units"], m] + [rec[k] for k in CLASSES] + [rec["second_tries"]])
                 print(plain_table(rows[-1:], header), flush=True)

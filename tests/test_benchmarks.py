@@ -158,3 +158,28 @@ def test_bench_survey_on_the_surveys_own_sample_finds_the_surveys_maxima(tmp_pat
         assert abs(rule - s["det_threshold"]) < 1e-12 and rec["uncovered_inside"] == rec["uncovered_ring"] == 0
         assert 0 < rec["across_ring_max_det"] < s["det_threshold"]
     assert res["records"][0]["n_across_pairs"] == 6 and res["records"][1]["n_inside_pairs"] > 0
+
+
+def test_bench_heldout_scales_the_threshold_once_and_gives_it_back(tmp_path):
+    import torch
+
+    import gspfk
+    from benchmarks.bench_heldout import scale_threshold
+    from gspfk.solver.branch import branch_survey
+
+    g, box = gspfk.GSPGeometry.paper().to(dtype=torch.float64), gspfk.TABLE1_BOX
+    own = branch_survey(g, box)
+    try:
+        for _ in range(2):  # (twice: the factor applies to the survey's own, never compounds)
+            scale_threshold(g, box, 1.27)
+            s = branch_survey(g, box)
+            assert abs(s.det_threshold - 1.27 * own.det_threshold) < 1e-12 and s.median_det == own.median_det
+    finally:
+        scale_threshold(g, box, 1.0)
+    assert branch_survey(g, box) == own
+    res, _ = _run("bench_heldout", tmp_path, "--smoke", "--platforms", "paper", "--no-metres", "--threshold-scale",
+                  "1.27", "--out-txt", "-")  # fmt: skip
+    assert [r["poses"] for r in res["records"]] == ["in box", "just outside"]
+    for r in res["records"]:
+        assert r["threshold_scale"] == 1.27 and sum(r[k] for k in ("exact", "flagged", "not_converged", "outside",
+                                                                   "silent")) == r["n"] == 200  # fmt: skip
