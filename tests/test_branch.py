@@ -11,7 +11,7 @@ from gspfk.newton import kernel as newton_kernel
 from gspfk.platform import Limits, limit_margins
 from gspfk.platforms.family import dietmaier_1998
 from gspfk.rotations import euler_to_matrix, geodesic_angle
-from gspfk.solver import branch
+from gspfk.solver import branch, nearby
 
 BOX = gspfk.TABLE1_BOX
 BIG = gspfk.WorkspaceBox(1.2 * BOX.position_range_mm, 1.2 * BOX.angle_range_deg)
@@ -35,10 +35,10 @@ def test_numpy_distance_is_the_geodesic_angle_to_rounding(angle):
     R2 = _rotations(64, 2, angle) @ R1
     x1, x2 = torch.randn(64, 3, dtype=torch.float64), torch.randn(64, 3, dtype=torch.float64)
     for radius in (1.0, 1e3):
-        got = branch._distance(radius, x1.numpy(), R1.numpy(), x2.numpy(), R2.numpy())
+        got = nearby.pose_distance(radius, x1.numpy(), R1.numpy(), x2.numpy(), R2.numpy())
         want = torch.maximum(torch.linalg.norm(x1 - x2, dim=-1), radius * geodesic_angle(R1, R2))
         np.testing.assert_allclose(got, want.numpy(), rtol=1e-9, atol=1e-15 * radius)
-    assert (branch._distance(1.0, x1.numpy(), R1.numpy(), x1.numpy(), R1.numpy()) == 0).all()
+    assert (nearby.pose_distance(1.0, x1.numpy(), R1.numpy(), x1.numpy(), R1.numpy()) == 0).all()
 
 
 def _legs(geom, box, n, seed):
@@ -178,3 +178,29 @@ def test_single_pose_solver_can_leave_out_the_pairs_across_the_boundary():
     paper = gspfk.GSPGeometry.paper().to(dtype=torch.float64)  # (no such pairs: the same threshold)
     p = branch.branch_survey(paper, BOX)
     assert p.n_across == 0 and p.det_threshold_box == p.det_threshold
+
+
+# a pose just outside the Table 1 box (roll 33.8 deg) whose legs have a second mode in the box, 100 mm
+# away, both at scaled |det J| 0.24, just above the paper's threshold (0.2375): found in 400,000 poses
+# just outside (benchmarks/results/heldout_outside_400k.json), where it was the one silent answer
+_RARE_PAIR_X = [-9.702305985628513, 54.234067357692645, -35.19647113187932]
+_RARE_PAIR_EULER = [0.5899719143880993, 0.5266005001730988, 0.4640171400532329]
+
+
+@pytest.mark.parametrize("band", [branch.LOCAL_SEARCH_BAND, 1.0])
+def test_the_local_search_band_flags_a_pair_across_the_boundary_the_survey_does_not_see(band, monkeypatch):
+    monkeypatch.setattr(branch, "LOCAL_SEARCH_BAND", band)  # (1.0: no band, as before stop 41)
+    g = gspfk.GSPGeometry.paper().to(dtype=torch.float64)
+    x = torch.tensor([_RARE_PAIR_X], dtype=torch.float64)
+    R = euler_to_matrix(torch.tensor([_RARE_PAIR_EULER], dtype=torch.float64))
+    legs = gspfk.inverse_kinematics(g, x, R)
+    survey = branch.branch_survey(g, gspfk.TABLE1_BOX)
+    assert survey.det_threshold < float(branch.scaled_abs_det(g, x, R)) < 1.1 * survey.det_threshold
+    batched = gspfk.forward_kinematics(g, legs, tol_mm=1e-10)
+    one = gspfk.forward_kinematics(g, legs[0], tol_mm=1e-10)  # (the one-pose shortcut)
+    solver = gspfk.SinglePoseSolver(g, tol_mm=1e-10).solve(legs[0].numpy())
+    for sol in (batched, one, solver):
+        amb, inside = bool(torch.as_tensor(sol.ambiguous).all()), bool(torch.as_tensor(sol.in_workspace).all())
+        off = float(torch.as_tensor(sol.position_mm).reshape(3).sub(x[0]).norm())
+        assert sol.converged and inside and off > 50.0  # Newton from home lands on the in-box mode
+        assert amb == (band > 1.0)  # with the band: flagged (without it: silent)

@@ -41,6 +41,14 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   0.29 against 0.24; the survey's 256 sets hold none). Such a pair leaves an answer for a pose just
   outside the box silently on the in-box mode: 1 of 400,000 poses just outside the paper's box
   (``bench_heldout --n-outside 400000``, record ``heldout_outside_400k``); inside the box none in 10^6.
+* :func:`local_suspects` is the net for what the sample misses: an answer in the box above the
+  threshold but below :data:`LOCAL_SEARCH_BAND` times it takes the local search of
+  :mod:`gspfk.solver.nearby` (Levenberg-Marquardt from offsets along the Jacobian's weak
+  directions, a few starts, no certificate), and where that finds another mode within reach the
+  certified modes decide it as an uncertain answer. Every pair ``bench_survey`` finds above the
+  threshold lies below 1.25 times it (``survey_200k``), and the search found the second mode of 43
+  of 43 pairs of the paper's platform in a sample of 100,000 leg sets and 12 of 13 of the non-planar
+  one; on Table 1 about 1.5% of answers lie in the band (a few ms for 4000 poses).
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 
@@ -64,11 +72,12 @@ from ..newton.lean import box_edges
 from ..platform import limit_margins
 from ..rotations import euler_to_matrix
 from ..workspace import AXES, WorkspaceBox
-from .nearby import nearby_modes
+from .nearby import nearby_modes, pose_distance
 
 __all__ = [
     "AMBIGUITY_FRACTION",
     "AMBIGUITY_MARGIN",
+    "LOCAL_SEARCH_BAND",
     "NEAR_MARGIN",
     "SURVEY_POSES",
     "BranchSurvey",
@@ -76,8 +85,10 @@ __all__ = [
     "branch_survey",
     "certified_check",
     "grown_box",
+    "in_search_band",
     "in_workspace",
     "kernel_edges",
+    "local_suspects",
     "scaled_abs_det",
 ]
 
@@ -90,6 +101,8 @@ AMBIGUITY_FRACTION = 0.25
 AMBIGUITY_MARGIN = 3.0
 #: An answer within the box grown by this fraction of its half-width on every side is "just outside the workspace".
 NEAR_MARGIN = 0.25
+#: Answers with ``threshold <= |det J| <`` this times the threshold take :func:`local_suspects` first.
+LOCAL_SEARCH_BAND = 2.0
 #: Relative leg residual to which the homotopy's modes are polished (of the longest leg).
 _POLISH_REL = 1e-11
 _CACHE: dict = {}
@@ -213,6 +226,20 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     return out
 
 
+def local_suspects(g, target: torch.Tensor, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox) -> torch.Tensor:
+    """``(n,)`` bool on the CPU: answers ``x (n, 3), R (n, 3, 3)`` of legs ``target (n, 6)`` beside
+    which :func:`gspfk.solver.nearby.nearby_modes` finds another mode in the :func:`grown_box` of
+    ``box`` (float64 on the CPU inside, whatever the inputs): for answers in the band above the
+    threshold (:data:`LOCAL_SEARCH_BAND`), which the certified modes then decide."""
+    found, _, _ = nearby_modes(g, target, x, R, box=grown_box(box))
+    return found
+
+
+def in_search_band(det: torch.Tensor, threshold: float) -> torch.Tensor:
+    """``(n,)`` bool: ``threshold <= det <`` :data:`LOCAL_SEARCH_BAND` ``* threshold`` (NaN: no)."""
+    return (det >= threshold) & (det < LOCAL_SEARCH_BAND * threshold)
+
+
 class CheckResult(NamedTuple):
     """What :func:`certified_check` decided for ``n`` converged answers (all ``(n,)`` unless said).
 
@@ -243,17 +270,6 @@ def _first_per_owner(owner: np.ndarray, key: np.ndarray, n: int) -> np.ndarray:
         sets, first = np.unique(owner[order], return_index=True)
         out[sets] = order[first]
     return out
-
-
-def _distance(radius_mm: float, x1, R1, x2, R2) -> np.ndarray:
-    """Pose distance in the platform's scale: max(position, ``radius_mm`` x rotation angle), NumPy.
-
-    The angle of ``M = R1^T R2`` as :func:`gspfk.rotations.geodesic_angle` takes it, ``atan2(|vee(M -
-    M^T)| / 2, (tr M - 1) / 2)``, with ``tr M`` the sum of ``R1 * R2`` and ``vee(M - M^T)`` the sum of
-    the cross products of the rows of ``R2`` and ``R1`` (each row pair adds ``v u^T - u v^T``)."""
-    s = 0.5 * np.linalg.norm(np.cross(R2, R1).sum(-2), axis=-1)
-    c = 0.5 * ((R1 * R2).sum((-1, -2)) - 1.0)
-    return np.maximum(np.linalg.norm(x1 - x2, axis=-1), radius_mm * np.arctan2(s, c))
 
 
 def _count(owner: np.ndarray, mask: np.ndarray, n: int) -> np.ndarray:
@@ -290,7 +306,7 @@ def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckRes
         feasible = limit_margins(limits, g, modes.position_mm, modes.rotation).feasible.numpy()
         ws, reach = geo & feasible, (geo | near) & feasible
     radius = float(g.platform_radius_mm)
-    d = _distance(radius, mx, mR, x.detach().numpy()[own], R.detach().numpy()[own])
+    d = pose_distance(radius, mx, mR, x.detach().numpy()[own], R.detach().numpy()[own])
     near_i = _first_per_owner(own, d, n)
     has = near_i >= 0
     nearest = np.zeros(own.size, bool)

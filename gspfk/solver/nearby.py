@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 from ..geometry import GSPGeometry
 from ..ik import jacobian_from_vectors, leg_vectors
 from ..newton.loop import newton_solve
-from ..rotations import geodesic_angle, so3_exp
 from ..workspace import WorkspaceBox
 
-__all__ = ["STEP_FRACTIONS", "nearby_modes"]
+__all__ = ["STEP_FRACTIONS", "nearby_modes", "pose_distance"]
 
 #: Start offsets along the weak directions, as fractions of the platform radius (on the paper's
 #: platform 3-100 mm). The largest finds second solutions 60-100 mm away: on platforms of the design
@@ -66,42 +66,60 @@ def nearby_modes(
     g = geom.to(dtype=torch.float64, device="cpu")
     legs = leg_lengths_mm.detach().double().cpu()
     x, R = position_mm.detach().double().cpu(), rotation.detach().double().cpu()
-    found = torch.zeros(n, dtype=torch.bool)
-    ox, oR = x.clone(), R.clone()
     if n == 0:
-        return found, ox, oR
+        return torch.zeros(0, dtype=torch.bool), x.clone(), R.clone()
     radius = float(g.platform_radius_mm)
     # defaults in the platform's own scale: the same search in mm and in m
-    steps_mm = [f * radius for f in STEP_FRACTIONS] if steps_mm is None else steps_mm
+    steps = np.array([f * radius for f in STEP_FRACTIONS] if steps_mm is None else steps_mm, dtype=np.float64)
     tol_mm = 1e-9 * float(legs.abs().max()) if tol_mm is None else tol_mm
     distinct_mm = 1e-5 * radius if distinct_mm is None else distinct_mm
-    scale = torch.tensor([1.0, 1.0, 1.0, radius, radius, radius], dtype=torch.float64)
+    # (NumPy for the starts and the distances: a few dozen answers, where each torch operation costs more than its work)
+    scale = np.array([1.0, 1.0, 1.0, radius, radius, radius])
     with torch.no_grad():
-        Js = jacobian_from_vectors(leg_vectors(g, x, R)) / scale
-        _, _, Vh = torch.linalg.svd(Js)
-        dirs = Vh[:, -n_directions:, :]  # (n, d, 6): the weakest directions, scaled coordinates
-        s = torch.tensor([float(v) for v in steps_mm], dtype=torch.float64)
-        offsets = torch.cat([s, -s])  # (2S,)
-        d = (offsets[None, None, :, None] * dirs[:, :, None, :]).reshape(n, -1, 6) / scale  # (n, 4S, 6)
-        k = d.shape[1]
-        xs = (x[:, None] + d[..., :3]).reshape(-1, 3)
-        Rs = (so3_exp(d[..., 3:]) @ R[:, None]).reshape(-1, 3, 3)
-        target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
-        xs, Rs, err, _ = newton_solve(
-            g, target, xs, Rs, tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=1e-8, damping=1e-3
-        )
-        xs, Rs, err = xs.reshape(n, k, 3), Rs.reshape(n, k, 3, 3), err.reshape(n, k)
-        dist = torch.maximum(
-            torch.linalg.norm(xs - x[:, None], dim=-1),
-            radius * geodesic_angle(Rs, R[:, None].expand(n, k, 3, 3)),
-        )
-        other = (err < tol_mm) & (dist > distinct_mm)
-        if box is not None:
-            other &= box.contains(xs, Rs)
-        found = other.any(-1)
-        dist = torch.where(other, dist, torch.full_like(dist, math.inf))
-        j = dist.argmin(-1)
-        sel = torch.arange(n)
-        ox = torch.where(found[:, None], xs[sel, j], x)
-        oR = torch.where(found[:, None, None], Rs[sel, j], R)
-    return found, ox, oR
+        Js = jacobian_from_vectors(leg_vectors(g, x, R)).numpy() / scale
+    dirs = np.linalg.svd(Js)[2][:, 6 - n_directions :, :]  # (n, d, 6): the weakest directions, scaled coordinates
+    offsets = np.concatenate([steps, -steps])  # (2S,)
+    d = (offsets[None, None, :, None] * dirs[:, :, None, :]).reshape(n, -1, 6) / scale  # (n, k, 6)
+    k = d.shape[1]
+    xn, Rn = x.numpy(), R.numpy()
+    xs = (xn[:, None] + d[..., :3]).reshape(-1, 3)
+    Rs = (_so3_exp(d[..., 3:]) @ Rn[:, None]).reshape(-1, 3, 3)
+    target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
+    with torch.no_grad():
+        xs, Rs, err, _ = newton_solve(g, target, torch.from_numpy(xs), torch.from_numpy(Rs), tol_mm=tol_mm,
+                                      max_iter=max_iter, method=method, det_min=1e-8, damping=1e-3)  # fmt: skip
+    other = ((err < tol_mm) & (box.contains(xs, Rs) if box is not None else True)).numpy().reshape(n, k)
+    xs, Rs = xs.numpy().reshape(n, k, 3), Rs.numpy().reshape(n, k, 3, 3)
+    dist = pose_distance(radius, xs, Rs, xn[:, None], Rn[:, None])
+    other &= dist > distinct_mm
+    found = other.any(-1)
+    j = np.where(other, dist, math.inf).argmin(-1)
+    sel = np.arange(n)
+    ox = np.where(found[:, None], xs[sel, j], xn)
+    oR = np.where(found[:, None, None], Rs[sel, j], Rn)
+    return torch.from_numpy(found), torch.from_numpy(ox), torch.from_numpy(oR)
+
+
+def _so3_exp(w: np.ndarray) -> np.ndarray:
+    """:func:`gspfk.rotations.so3_exp` in NumPy, ``(..., 3) -> (..., 3, 3)`` (Taylor series below 1e-4 rad)."""
+    th2 = (w * w).sum(-1)
+    small = th2 < 1e-8
+    th = np.sqrt(np.where(small, 1.0, th2))
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / th)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / np.where(small, 1.0, th2))
+    K = np.zeros(w.shape + (3,))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    outer = w[..., :, None] * w[..., None, :]
+    return (1.0 - b * th2)[..., None, None] * np.eye(3) + a[..., None, None] * K + b[..., None, None] * outer
+
+
+def pose_distance(radius_mm: float, x1, R1, x2, R2) -> np.ndarray:
+    """Pose distance in the platform's scale: max(position, ``radius_mm`` x rotation angle), NumPy.
+
+    The angle of ``M = R1^T R2`` as :func:`gspfk.rotations.geodesic_angle` takes it, ``atan2(|vee(M -
+    M^T)| / 2, (tr M - 1) / 2)``, with ``tr M`` the sum of ``R1 * R2`` and ``vee(M - M^T)`` the sum of
+    the cross products of the rows of ``R2`` and ``R1`` (each row pair adds ``v u^T - u v^T``)."""
+    s = 0.5 * np.linalg.norm(np.cross(R2, R1).sum(-2), axis=-1)
+    c = 0.5 * ((R1 * R2).sum((-1, -2)) - 1.0)
+    return np.maximum(np.linalg.norm(x1 - x2, axis=-1), radius_mm * np.arctan2(s, c))

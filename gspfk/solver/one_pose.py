@@ -92,7 +92,7 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
             )
         # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path
         # decides every pose whose branch is not certain
-        if not det >= _threshold(_cached(geom, box), geom, box, across_boundary):
+        if not det >= _certain_above(_cached(geom, box), geom, box, across_boundary):
             return None
         sol.in_box = box.contains_coordinates(coordinates)
         sol.in_workspace = sol.in_box and sol.in_workspace
@@ -125,7 +125,7 @@ def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min,
         return sol
     # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path decides
     # every pose whose branch is not certain, and every answer outside the workspace
-    if not (code & lean.NEAR and code & lean.IN_BOX and det >= _threshold(entry, geom, box, across)):
+    if not (code & lean.NEAR and code & lean.IN_BOX and det >= _certain_above(entry, geom, box, across)):
         return None
     sol.in_box = True
     return sol
@@ -146,7 +146,10 @@ def _kernel_geometry(entry: list, geom: GSPGeometry) -> newton_kernel.KernelGeom
     return entry[0]
 
 
-def _threshold(entry: list, geom: GSPGeometry, box: WorkspaceBox, across: bool) -> float:
+def _certain_above(entry: list, geom: GSPGeometry, box: WorkspaceBox, across: bool) -> float:
+    """The ``|det J|`` above which the shortcut keeps an answer's branch: the top of the local
+    search's band (:data:`gspfk.solver.branch.LOCAL_SEARCH_BAND` times the survey's threshold);
+    below it the batched policy decides."""
     if entry[1] is None:
         entry[1] = branch.branch_survey(geom, box)
-    return entry[1].threshold(across)
+    return branch.LOCAL_SEARCH_BAND * entry[1].threshold(across)

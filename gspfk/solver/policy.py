@@ -14,10 +14,11 @@ each answer stands, and how a solve is scored against the truth.
   none for legs that no pose of the box produces (:func:`reachable`, :func:`box_leg_bounds`).
 * **The branch** (:mod:`gspfk.solver.branch`): a converged answer in or just outside the workspace
   whose scaled ``|det J|`` is below the platform's threshold (its own scale, surveyed once per
-  box) is decided by the certified modes: ``ambiguous`` where another mode lies within reach (in
-  the workspace, or just outside it in the grown box), and an answer just outside it replaced by
-  the workspace mode nearest to it, where there is one (then ambiguous: the answer it replaced
-  lies within reach).
+  box), or in the box and in the band above it where the local search finds another mode within
+  reach (:func:`gspfk.solver.branch.local_suspects`), is decided by the certified modes: ``ambiguous``
+  where another mode lies within reach (in the workspace, or just outside it in the grown box),
+  and an answer just outside it replaced by the workspace mode nearest to it, where there is one
+  (then ambiguous: the answer it replaced lies within reach).
   Every other converged answer in the workspace keeps its branch: that costs nothing beyond the
   solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix the pose
   even locally: ambiguous too.
@@ -55,6 +56,7 @@ from ..newton.kernel import IN_BOX, NEAR
 from ..newton.loop import newton_solve, polish
 from ..rotations import euler_to_matrix, geodesic_angle
 from ..workspace import WorkspaceBox
+from . import branch as _branch
 from .branch import AMBIGUITY_MARGIN, branch_survey, certified_check, grown_box, in_workspace, scaled_abs_det
 
 __all__ = [
@@ -167,8 +169,15 @@ def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambigu
     g64 = g.to(dtype=torch.float64, device="cpu")
     threshold = branch_survey(g64, box).threshold(across)
     done = torch.zeros_like(conv)
+    # answers in the box in the band above the threshold: where the local search finds another mode
+    # within reach, as uncertain ones (an answer outside the box is marked so: no promise to keep)
+    suspect = torch.zeros_like(conv)
+    band = (conv & st.in_box & _branch.in_search_band(det, threshold)).nonzero().squeeze(-1)
+    if band.numel():
+        d = band.to(x.device)
+        suspect[band] = _branch.local_suspects(g64, target[d], x[d], R[d], box)
     for _ in range(_MAX_RAISES + 1):
-        idx = (conv & near & (det < threshold) & ~done).nonzero().squeeze(-1)
+        idx = (conv & near & ((det < threshold) | suspect) & ~done).nonzero().squeeze(-1)
         if idx.numel() == 0:
             break
         r = _certified(g64, target, x, R, idx, box, limits)

@@ -315,12 +315,21 @@ class SinglePoseSolver:
     def _settle(self, L, sol: SinglePoseSolution, near: bool, det: float) -> None:
         """The batched policy's branch decision for a converged answer (in place): the certified
         modes where its branch is not certain (in or just outside the workspace, ``|det J|`` below
-        the survey's threshold) or where it lies far outside (the workspace mode, where the legs
-        have one); otherwise it keeps its branch, marked outside the workspace where it lies outside."""
-        if not near or det < self._survey()[1]:
+        the survey's threshold, or in the box and in the band above it where the local search finds
+        another mode: :func:`gspfk.solver.branch.local_suspects`) or where it lies far outside (the
+        workspace mode, where the legs have one); otherwise it keeps its branch, marked outside the
+        workspace where it lies outside."""
+        threshold = self._survey()[1]
+        band = sol.in_box and det < branch.LOCAL_SEARCH_BAND * threshold
+        if not near or det < threshold or (band and self._suspect(L, sol)):
             self._decide(L, sol)
         else:
             sol.ambiguous = det < SINGULAR_DET
+
+    def _suspect(self, L, sol: SinglePoseSolution) -> bool:
+        """The local search finds another mode within reach (an answer in the band above the threshold)."""
+        t = [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, sol.position_mm, sol.rotation)]
+        return bool(branch.local_suspects(self._geometry, t[0], t[1], t[2], self.box)[0])
 
     def _decide(self, L, sol: SinglePoseSolution) -> None:
         """The certified modes decide a branch that is not certain (in place; as the batched policy)."""
