@@ -2,7 +2,7 @@
 batched solve beside a busy process.
 
     python -m benchmarks.bench_fk [--model NAME|PATH ...] [--n 4000] [--n-check 100000] [--only-outside]
-                                  [--threshold-scale F]
+                                  [--threshold-scale F] [--band B]
                                   [--pivot base|platform]
 
 * hybrid: ``forward_kinematics(geom, legs, init=model, tol_mm=1e-9)`` for ``--n`` Table 1 poses,
@@ -18,7 +18,8 @@ batched solve beside a busy process.
 * outside: the cost of a pose just outside the Table 1 box (a box 20% larger, its poses outside
   Table 1's) against one inside it, and where each answer stands (exact, ambiguous, marked outside
   the workspace, silent); ``--only-outside`` runs this part alone; ``--threshold-scale F`` runs it
-  again with the branch threshold times F (what a higher threshold costs, in the same process).
+  again with the branch threshold times F (what a higher threshold costs, in the same process), and
+  ``--band B`` with that local search band (``gspfk.solver.branch.LOCAL_SEARCH_BAND``; 1: none).
 * yardstick: the default exact path against a plain Newton loop (``benchmarks/plain_newton.py``,
   numba ``prange``, no checks) on the same 4000 legs, quiet and busy: the cost of the checks.
 * busy: the 4000-pose solve with 1 and 2 intra-op threads, through the compiled kernel
@@ -42,6 +43,7 @@ import torch
 
 import gspfk
 from gspfk.settings import intra_op_threads
+from gspfk.solver import branch
 from gspfk.solver.branch import branch_survey
 from gspfk.solver.fk import SMALL_SOLVE_POSES
 
@@ -70,40 +72,52 @@ def _outside(geom, a, res: dict, rows: list) -> None:
         "just_outside": type(wide)(*(t[out][: a.n_outside] for t in wide)),
     }
     cost = {}
-    scales = [1.0] if a.threshold_scale == 1.0 else [1.0, a.threshold_scale]
-    for (name, p), scale in ((item, f) for f in scales for item in sets.items()):
-        scale_threshold(geom, gspfk.TABLE1_BOX, scale)
-        label = f"{name.replace('_', ' ')} the Table 1 box" + ("" if scale == 1.0 else f", threshold x{scale:g}")
-        if scale != 1.0:
-            name = f"{name}_threshold_x{scale:g}"
-        legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
-        gspfk.forward_kinematics(geom, legs[:64], tol_mm=1e-9)  # (warm: the branch survey, the kernel)
-        t = timeit(lambda legs=legs: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
-        sol = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)
-        exact = gspfk.success_mask(sol, p.position_mm, p.rotation, tol_mm=1e-6, tol_deg=1e-6).success
-        stands = {
-            "exact": int((exact & ~sol.ambiguous).sum()),
-            "ambiguous": int(sol.ambiguous.sum()),
-            "marked_outside_not_exact": int((~exact & ~sol.ambiguous & ~sol.in_workspace).sum()),
-            "silent": int((~exact & ~sol.ambiguous & sol.in_workspace & sol.converged).sum()),
-            "not_converged": int((~sol.converged).sum()),
-            "second_tries": int(sol.second_tries.sum()),
-        }
-        cost[name] = t["median_s"] / len(legs) * 1e6
-        res[f"outside_{name}"] = {"n": len(legs), "us_per_pose": cost[name], "ms": t["median_s"] * 1e3, **stands}
-        rows.append([f"{label}: {len(legs)} poses, 1e-9 mm",
-                     f"{t['median_s'] * 1e3:.1f} ms ({cost[name]:.1f} us/pose)",
-                     ", ".join(f"{k} {v}" for k, v in stands.items())])  # fmt: skip
-    scale_threshold(geom, gspfk.TABLE1_BOX, 1.0)
+    band = branch.LOCAL_SEARCH_BAND
+    # (suffix, label, threshold factor, local search band): the default, then what was asked beside it
+    variants = [("", "", 1.0, band)]
+    if a.threshold_scale != 1.0:
+        variants.append((f"_threshold_x{a.threshold_scale:g}", f", threshold x{a.threshold_scale:g}", a.threshold_scale,
+                         band))  # fmt: skip
+    if a.band is not None:
+        variants.append((f"_band_{a.band:g}", f", local search band {a.band:g}", 1.0, a.band))
+    try:
+        for suffix, extra, scale, b in variants:
+            scale_threshold(geom, gspfk.TABLE1_BOX, scale)
+            branch.LOCAL_SEARCH_BAND = b
+            for name, p in sets.items():
+                _outside_one(geom, a, name + suffix, f"{name.replace('_', ' ')} the Table 1 box{extra}", p, res, rows,
+                             cost)  # fmt: skip
+    finally:
+        scale_threshold(geom, gspfk.TABLE1_BOX, 1.0)
+        branch.LOCAL_SEARCH_BAND = band
     res["outside_cost_ratio"] = cost["just_outside"] / cost["inside"]
     rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x", "target <= 2x (issue 30)"])
-    if a.threshold_scale != 1.0:
-        k = f"_threshold_x{a.threshold_scale:g}"
-        res["threshold_scale"] = a.threshold_scale
-        ratio = cost["inside" + k] / cost["inside"]
-        rows.append([f"inside, threshold x{a.threshold_scale:g} / the survey's own", f"{ratio:.2f}x",
-                     "what a higher branch threshold costs in the box"])  # fmt: skip
-        res["inside_cost_over_default" + k] = ratio
+    for suffix, extra, scale, b in variants[1:]:
+        res["threshold_scale" if scale != 1.0 else "band"] = scale if scale != 1.0 else b
+        ratio = cost["inside" + suffix] / cost["inside"]
+        rows.append([f"inside{extra} / the default", f"{ratio:.2f}x", "in the box, the same process"])
+        res["inside_cost_over_default" + suffix] = ratio
+
+
+def _outside_one(geom, a, name: str, label: str, p, res: dict, rows: list, cost: dict) -> None:
+    """One row of :func:`_outside`: the poses ``p`` solved, timed and classified."""
+    legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
+    gspfk.forward_kinematics(geom, legs[:64], tol_mm=1e-9)  # (warm: the branch survey, the kernel)
+    t = timeit(lambda legs=legs: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
+    sol = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)
+    exact = gspfk.success_mask(sol, p.position_mm, p.rotation, tol_mm=1e-6, tol_deg=1e-6).success
+    stands = {
+        "exact": int((exact & ~sol.ambiguous).sum()),
+        "ambiguous": int(sol.ambiguous.sum()),
+        "marked_outside_not_exact": int((~exact & ~sol.ambiguous & ~sol.in_workspace).sum()),
+        "silent": int((~exact & ~sol.ambiguous & sol.in_workspace & sol.converged).sum()),
+        "not_converged": int((~sol.converged).sum()),
+        "second_tries": int(sol.second_tries.sum()),
+    }
+    cost[name] = t["median_s"] / len(legs) * 1e6
+    res[f"outside_{name}"] = {"n": len(legs), "us_per_pose": cost[name], "ms": t["median_s"] * 1e3, **stands}
+    rows.append([f"{label}: {len(legs)} poses, 1e-9 mm", f"{t['median_s'] * 1e3:.1f} ms ({cost[name]:.1f} us/pose)",
+                 ", ".join(f"{k} {v}" for k, v in stands.items())])  # fmt: skip
 
 
 def _yardstick(geom, legs, a, cond: str, res: dict, rows: list, truth) -> None:
@@ -147,6 +161,8 @@ def main(argv=None) -> None:
     ap.add_argument("--only-outside", action="store_true", help="only the in-box / just-outside comparison")
     ap.add_argument("--threshold-scale", type=float, default=1.0,
                     help="the outside comparison again, the branch threshold times this (1: not again)")  # fmt: skip
+    ap.add_argument("--band", type=float, default=None,
+                    help="the outside comparison again with this local search band (1: none, as before stop 41)")  # fmt: skip
     ap.add_argument("--pivot", choices=("base", "platform"), default="base",
                     help="the paper's platform with its pivot at the base (default) or at the platform, whose "
                     "Table 1 box is another, far more ambiguous region (record fk_*_pivot_platform.json)")  # fmt: skip

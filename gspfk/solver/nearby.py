@@ -14,7 +14,8 @@ import numpy as np
 import torch
 
 from ..geometry import GSPGeometry
-from ..ik import jacobian_from_vectors, leg_vectors
+from ..newton import kernel as newton_kernel
+from ..newton.lean import box_edges
 from ..newton.loop import newton_solve
 from ..workspace import WorkspaceBox
 
@@ -75,20 +76,25 @@ def nearby_modes(
     distinct_mm = 1e-5 * radius if distinct_mm is None else distinct_mm
     # (NumPy for the starts and the distances: a few dozen answers, where each torch operation costs more than its work)
     scale = np.array([1.0, 1.0, 1.0, radius, radius, radius])
-    with torch.no_grad():
-        Js = jacobian_from_vectors(leg_vectors(g, x, R)).numpy() / scale
+    xn, Rn = x.numpy(), R.numpy()
+    Js = _jacobian(g, xn, Rn) / scale
     dirs = np.linalg.svd(Js)[2][:, 6 - n_directions :, :]  # (n, d, 6): the weakest directions, scaled coordinates
     offsets = np.concatenate([steps, -steps])  # (2S,)
     d = (offsets[None, None, :, None] * dirs[:, :, None, :]).reshape(n, -1, 6) / scale  # (n, k, 6)
     k = d.shape[1]
-    xn, Rn = x.numpy(), R.numpy()
-    xs = (xn[:, None] + d[..., :3]).reshape(-1, 3)
-    Rs = (_so3_exp(d[..., 3:]) @ Rn[:, None]).reshape(-1, 3, 3)
+    xs = torch.from_numpy((xn[:, None] + d[..., :3]).reshape(-1, 3))
+    Rs = torch.from_numpy((_so3_exp(d[..., 3:]) @ Rn[:, None]).reshape(-1, 3, 3))
     target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
+    kw = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=1e-8, damping=1e-3)
     with torch.no_grad():
-        xs, Rs, err, _ = newton_solve(g, target, torch.from_numpy(xs), torch.from_numpy(Rs), tol_mm=tol_mm,
-                                      max_iter=max_iter, method=method, det_min=1e-8, damping=1e-3)  # fmt: skip
-    other = ((err < tol_mm) & (box.contains(xs, Rs) if box is not None else True)).numpy().reshape(n, k)
+        if newton_kernel.enabled():  # (the box test in the kernel's own pass)
+            edges = None if box is None else box_edges(box, box)
+            xs, Rs, err, _, _, *flags = newton_kernel.newton_solve_kernel(g, target, xs, Rs, edges=edges, **kw)
+            inside = (flags[0] & newton_kernel.IN_BOX) != 0 if flags else True
+        else:
+            xs, Rs, err, _ = newton_solve(g, target, xs, Rs, **kw)
+            inside = box.contains(xs, Rs) if box is not None else True
+    other = ((err < tol_mm) & inside).numpy().reshape(n, k)
     xs, Rs = xs.numpy().reshape(n, k, 3), Rs.numpy().reshape(n, k, 3, 3)
     dist = pose_distance(radius, xs, Rs, xn[:, None], Rn[:, None])
     other &= dist > distinct_mm
@@ -98,6 +104,15 @@ def nearby_modes(
     ox = np.where(found[:, None], xs[sel, j], xn)
     oR = np.where(found[:, None, None], Rs[sel, j], Rn)
     return torch.from_numpy(found), torch.from_numpy(ox), torch.from_numpy(oR)
+
+
+def _jacobian(g, x: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """:func:`gspfk.ik.jacobian_from_vectors` of :func:`gspfk.ik.leg_vectors` in NumPy, ``(n, 6, 6)``."""
+    top, pivot, base = (t.numpy() for t in (g.top_points_mm, g.pivot_mm, g.base_points_mm))
+    arm = np.einsum("nij,kj->nki", R, top - pivot)
+    leg = arm + (pivot + x[:, None]) - base
+    u = leg / np.linalg.norm(leg, axis=-1, keepdims=True)
+    return np.concatenate([u, np.cross(arm, u)], -1)
 
 
 def _so3_exp(w: np.ndarray) -> np.ndarray:
