@@ -162,7 +162,7 @@ def main(argv=None) -> None:
     ap.add_argument("--threshold-scale", type=float, default=1.0,
                     help="the outside comparison again, the branch threshold times this (1: not again)")  # fmt: skip
     ap.add_argument("--band", type=float, default=None,
-                    help="the outside comparison again with this local search band (1: none, as before stop 41)")  # fmt: skip
+                    help="the outside comparison again, this local search band (1: none, before stop 41)")  # fmt: skip
     ap.add_argument("--pivot", choices=("base", "platform"), default="base",
                     help="the paper's platform with its pivot at the base (default) or at the platform, whose "
                     "Table 1 box is another, far more ambiguous region (record fk_*_pivot_platform.json)")  # fmt: skip

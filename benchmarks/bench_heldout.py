@@ -1,6 +1,7 @@
 """Exact FK on platforms it was not tuned on: is every converged, unflagged answer right? (issues 27, 30)
 
     python -m benchmarks.bench_heldout [--n 10000] [--n-paper 100000] [--n-outside 4000] [--seed 0] [--smoke]
+                                       [--threshold-scale F] [--band B]
 
 For each held-out platform (the paper's with its pivot at the platform, with 0.3x its height, with 3x
 its radii, with non-planar hinges, Dietmaier's 40-real-mode platform, a small hexapod of 0.5 m, and
@@ -203,10 +204,14 @@ def main(argv=None) -> None:
     ap.add_argument("--n-outside", type=int, default=4000, help="poses just outside each box (0: none)")
     ap.add_argument("--threshold-scale", type=float, default=1.0,
                     help="every platform's branch threshold times this (1: the survey's own)")  # fmt: skip
+    ap.add_argument("--band", type=float, default=None,
+                    help="the local search band (branch.LOCAL_SEARCH_BAND; 1: none, as before stop 41)")  # fmt: skip
     ap.add_argument("--out-txt", default=str(RESULTS / "heldout.txt"), help="the table as text ('-': none)")
     add_output_argument(ap, "heldout")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
+    if args.band is not None:  # (this process only)
+        branch.LOCAL_SEARCH_BAND = args.band
     n, n_paper = (200, 200) if args.smoke else (args.n, args.n_paper)
     rows, records = [], []
     header = ["platform", "poses", "units", "n", *CLASSES, "second_tries"]
@@ -219,7 +224,7 @@ def main(argv=None) -> None:
                 m = n_out if where != "in box" else n_paper if name == "paper" else n
                 rec = {"platform": name, "poses": where, "units": "m" if metres else "mm", "n": m, "seed": args.seed,
                        "box": box.as_dict()}  # fmt: skip
-                rec["threshold_scale"] = args.threshold_scale
+                rec["threshold_scale"], rec["band"] = args.threshold_scale, branch.LOCAL_SEARCH_BAND
                 rec.update(run_platform(geom, box, m, args.seed, metres=metres, outside=where != "in box",
                                         threshold_scale=args.threshold_scale))  # fmt: skip
                 records.append(rec)

@@ -38,9 +38,9 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   benchmarks.bench_survey`` (20,000 leg sets a platform) finds the margin of 3 at 1.2-2.3 against
   the larger sample on most platforms, and below 1 for pairs across the boundary on the non-planar
   platform (1 set in 20,000 above its threshold, 2 in 200,000) and on the paper's (4 in 200,000, ``|det J|`` up to
-  0.29 against 0.24; the survey's 256 sets hold none). Such a pair leaves an answer for a pose just
+  0.29 against 0.24; the survey's 256 sets hold none). Such a pair left an answer for a pose just
   outside the box silently on the in-box mode: 1 of 400,000 poses just outside the paper's box
-  (``bench_heldout --n-outside 400000``, record ``heldout_outside_400k``); inside the box none in 10^6.
+  (``bench_heldout --n-outside 400000 --band 1``, record ``heldout_outside_400k_band_1``).
 * :func:`local_suspects` is the net for what the sample misses: an answer in the box above the
   threshold but below :data:`LOCAL_SEARCH_BAND` times it takes the local search of
   :mod:`gspfk.solver.nearby` (Levenberg-Marquardt from offsets along the Jacobian's weak
@@ -48,7 +48,10 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   certified modes decide it as an uncertain answer. Every pair ``bench_survey`` finds above the
   threshold lies below 1.25 times it (``survey_200k``), and the search found the second mode of 43
   of 43 pairs of the paper's platform in a sample of 100,000 leg sets and 12 of 13 of the non-planar
-  one; on Table 1 about 1.5% of answers lie in the band (a few ms for 4000 poses).
+  one. With it: 0 silent of those 400,000 (``heldout_outside_400k``), and in the box 0 in 10^6
+  (``heldout_million``). On Table 1 about 0.3% of answers lie in the band (13 of 4000); its one
+  search call costs 5-28% of the default path's 4000 poses (``python -m benchmarks.bench_fk
+  --only-outside --band 1``). An answer whose second mode the search misses stays as before.
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 
@@ -102,7 +105,7 @@ AMBIGUITY_MARGIN = 3.0
 #: An answer within the box grown by this fraction of its half-width on every side is "just outside the workspace".
 NEAR_MARGIN = 0.25
 #: Answers with ``threshold <= |det J| <`` this times the threshold take :func:`local_suspects` first.
-LOCAL_SEARCH_BAND = 2.0
+LOCAL_SEARCH_BAND = 1.5
 #: Relative leg residual to which the homotopy's modes are polished (of the longest leg).
 _POLISH_REL = 1e-11
 _CACHE: dict = {}
