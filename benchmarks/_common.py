@@ -60,6 +60,13 @@ def emit(result: dict, rows: list[list], header: list[str], out_json: str | None
         atomic_write(path, json.dumps(result, indent=1) + "\n")
 
 
+def write_table(rows: list[list], header: list[str], out_txt: str | None) -> None:
+    """The plain table to ``out_txt`` as well (``None`` or ``'-'``: nowhere)."""
+    if out_txt and out_txt != "-":
+        Path(out_txt).parent.mkdir(parents=True, exist_ok=True)
+        Path(out_txt).write_text(plain_table(rows, header) + "\n")
+
+
 def _spin(stop) -> None:
     x = 0
     while not stop.is_set():

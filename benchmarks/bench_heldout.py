@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-from pathlib import Path
 
 import torch
 
@@ -44,7 +43,7 @@ from gspfk.solver import branch
 from gspfk.solver.branch import grown_box
 from gspfk.workspace import TABLE1_BOX, WorkspaceBox
 
-from ._common import RESULTS, add_output_argument, emit, plain_table
+from ._common import RESULTS, add_output_argument, emit, plain_table, write_table
 
 CLASSES = ("exact", "flagged", "not_converged", "outside", "silent")
 #: The poses "just outside" come from the box grown by this fraction of its half-width on every
@@ -233,9 +232,7 @@ def main(argv=None) -> None:
     result = {"benchmark": "heldout", "gspfk": gspfk.__version__, "outside_factor": 1 + OUTSIDE_MARGIN,
               "records": records}  # fmt: skip
     emit(result, rows, header, args.out_json)
-    if args.out_txt and args.out_txt != "-":
-        Path(args.out_txt).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out_txt).write_text(plain_table(rows, header) + "\n")
+    write_table(rows, header, args.out_txt)
 
 
 if __name__ == "__main__":

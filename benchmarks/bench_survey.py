@@ -30,7 +30,6 @@ Each margin is the threshold over the maximum (above 1: covered, by that factor)
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import torch
 
@@ -40,7 +39,7 @@ from gspfk.platform import Platform
 from gspfk.rotations import euler_to_matrix
 from gspfk.solver.branch import SURVEY_POSES, branch_survey, real_modes, scaled_abs_det
 
-from ._common import RESULTS, add_output_argument, emit, plain_table
+from ._common import RESULTS, add_output_argument, emit, plain_table, write_table
 from .bench_heldout import held_out_platforms
 
 
@@ -126,9 +125,7 @@ def main(argv=None) -> None:
               "survey_poses": SURVEY_POSES,
               "records": records}  # fmt: skip
     emit(result, rows, header, a.out_json)
-    if a.out_txt and a.out_txt != "-":
-        Path(a.out_txt).parent.mkdir(parents=True, exist_ok=True)
-        Path(a.out_txt).write_text(plain_table(rows, header) + "\n")
+    write_table(rows, header, a.out_txt)
 
 
 if __name__ == "__main__":
