@@ -238,8 +238,9 @@ def local_suspects(g, target: torch.Tensor, x: torch.Tensor, R: torch.Tensor, bo
     return found
 
 
-def in_search_band(det: torch.Tensor, threshold: float) -> torch.Tensor:
-    """``(n,)`` bool: ``threshold <= det <`` :data:`LOCAL_SEARCH_BAND` ``* threshold`` (NaN: no)."""
+def in_search_band(det, threshold: float):
+    """``threshold <= det <`` :data:`LOCAL_SEARCH_BAND` ``* threshold`` (NaN: no), elementwise: ``(n,)``
+    bool for a tensor ``det``, a bool for a float."""
     return (det >= threshold) & (det < LOCAL_SEARCH_BAND * threshold)
 
 

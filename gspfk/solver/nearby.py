@@ -14,9 +14,11 @@ import numpy as np
 import torch
 
 from ..geometry import GSPGeometry
+from ..ik import jacobian_from_vectors, leg_vectors
 from ..newton import kernel as newton_kernel
 from ..newton.lean import box_edges
 from ..newton.loop import newton_solve
+from ..rotations import so3_exp
 from ..workspace import WorkspaceBox
 
 __all__ = ["STEP_FRACTIONS", "nearby_modes", "pose_distance"]
@@ -74,16 +76,18 @@ def nearby_modes(
     steps = np.array([f * radius for f in STEP_FRACTIONS] if steps_mm is None else steps_mm, dtype=np.float64)
     tol_mm = 1e-9 * float(legs.abs().max()) if tol_mm is None else tol_mm
     distinct_mm = 1e-5 * radius if distinct_mm is None else distinct_mm
-    # (NumPy for the starts and the distances: a few dozen answers, where each torch operation costs more than its work)
+    # (NumPy for the directions and the distances: a few dozen answers, where a torch operation costs
+    # more than its work)
     scale = np.array([1.0, 1.0, 1.0, radius, radius, radius])
     xn, Rn = x.numpy(), R.numpy()
-    Js = _jacobian(g, xn, Rn) / scale
+    with torch.no_grad():
+        Js = jacobian_from_vectors(leg_vectors(g, x, R)).numpy() / scale
     dirs = np.linalg.svd(Js)[2][:, 6 - n_directions :, :]  # (n, d, 6): the weakest directions, scaled coordinates
     offsets = np.concatenate([steps, -steps])  # (2S,)
     d = (offsets[None, None, :, None] * dirs[:, :, None, :]).reshape(n, -1, 6) / scale  # (n, k, 6)
     k = d.shape[1]
     xs = torch.from_numpy((xn[:, None] + d[..., :3]).reshape(-1, 3))
-    Rs = torch.from_numpy((_so3_exp(d[..., 3:]) @ Rn[:, None]).reshape(-1, 3, 3))
+    Rs = (so3_exp(torch.from_numpy(d[..., 3:])) @ R[:, None]).reshape(-1, 3, 3)
     target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
     kw = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=1e-8, damping=1e-3)
     with torch.no_grad():
@@ -104,29 +108,6 @@ def nearby_modes(
     ox = np.where(found[:, None], xs[sel, j], xn)
     oR = np.where(found[:, None, None], Rs[sel, j], Rn)
     return torch.from_numpy(found), torch.from_numpy(ox), torch.from_numpy(oR)
-
-
-def _jacobian(g, x: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """:func:`gspfk.ik.jacobian_from_vectors` of :func:`gspfk.ik.leg_vectors` in NumPy, ``(n, 6, 6)``."""
-    top, pivot, base = (t.numpy() for t in (g.top_points_mm, g.pivot_mm, g.base_points_mm))
-    arm = np.einsum("nij,kj->nki", R, top - pivot)
-    leg = arm + (pivot + x[:, None]) - base
-    u = leg / np.linalg.norm(leg, axis=-1, keepdims=True)
-    return np.concatenate([u, np.cross(arm, u)], -1)
-
-
-def _so3_exp(w: np.ndarray) -> np.ndarray:
-    """:func:`gspfk.rotations.so3_exp` in NumPy, ``(..., 3) -> (..., 3, 3)`` (Taylor series below 1e-4 rad)."""
-    th2 = (w * w).sum(-1)
-    small = th2 < 1e-8
-    th = np.sqrt(np.where(small, 1.0, th2))
-    a = np.where(small, 1.0 - th2 / 6.0, np.sin(th) / th)
-    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th)) / np.where(small, 1.0, th2))
-    K = np.zeros(w.shape + (3,))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
-    outer = w[..., :, None] * w[..., None, :]
-    return (1.0 - b * th2)[..., None, None] * np.eye(3) + a[..., None, None] * K + b[..., None, None] * outer
 
 
 def pose_distance(radius_mm: float, x1, R1, x2, R2) -> np.ndarray:

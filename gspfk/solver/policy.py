@@ -56,8 +56,16 @@ from ..newton.kernel import IN_BOX, NEAR
 from ..newton.loop import newton_solve, polish
 from ..rotations import euler_to_matrix, geodesic_angle
 from ..workspace import WorkspaceBox
-from . import branch as _branch
-from .branch import AMBIGUITY_MARGIN, branch_survey, certified_check, grown_box, in_workspace, scaled_abs_det
+from .branch import (
+    AMBIGUITY_MARGIN,
+    branch_survey,
+    certified_check,
+    grown_box,
+    in_search_band,
+    in_workspace,
+    local_suspects,
+    scaled_abs_det,
+)
 
 __all__ = [
     "RESCUE_MAX_ITER",
@@ -172,10 +180,10 @@ def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambigu
     # answers in the box in the band above the threshold: where the local search finds another mode
     # within reach, as uncertain ones (an answer outside the box is marked so: no promise to keep)
     suspect = torch.zeros_like(conv)
-    band = (conv & st.in_box & _branch.in_search_band(det, threshold)).nonzero().squeeze(-1)
+    band = (conv & st.in_box & in_search_band(det, threshold)).nonzero().squeeze(-1)
     if band.numel():
         d = band.to(x.device)
-        suspect[band] = _branch.local_suspects(g64, target[d], x[d], R[d], box)
+        suspect[band] = local_suspects(g64, target[d], x[d], R[d], box)
     for _ in range(_MAX_RAISES + 1):
         idx = (conv & near & ((det < threshold) | suspect) & ~done).nonzero().squeeze(-1)
         if idx.numel() == 0:

@@ -314,27 +314,22 @@ class SinglePoseSolver:
 
     def _settle(self, L, sol: SinglePoseSolution, near: bool, det: float) -> None:
         """The batched policy's branch decision for a converged answer (in place): the certified
-        modes where its branch is not certain (in or just outside the workspace, ``|det J|`` below
-        the survey's threshold, or in the box and in the band above it where the local search finds
-        another mode: :func:`gspfk.solver.branch.local_suspects`) or where it lies far outside (the
-        workspace mode, where the legs have one); otherwise it keeps its branch, marked outside the
-        workspace where it lies outside."""
+        modes where its branch is not certain (in or just outside the workspace, ``|det J|`` below the
+        threshold, or in the box and the band above it where :func:`gspfk.solver.branch.local_suspects`
+        finds another mode) or where it lies far outside (the workspace mode, where the legs have
+        one); otherwise it keeps its branch, marked outside the workspace where it lies outside."""
         threshold = self._survey()[1]
-        band = sol.in_box and det < branch.LOCAL_SEARCH_BAND * threshold
-        if not near or det < threshold or (band and self._suspect(L, sol)):
+        band = sol.in_box and bool(branch.in_search_band(det, threshold))
+        if not near or det < threshold or (band and bool(branch.local_suspects(self._geometry, *_batch_of_one(L, sol),
+                                                                                self.box)[0])):  # fmt: skip
             self._decide(L, sol)
         else:
             sol.ambiguous = det < SINGULAR_DET
 
-    def _suspect(self, L, sol: SinglePoseSolution) -> bool:
-        """The local search finds another mode within reach (an answer in the band above the threshold)."""
-        t = [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, sol.position_mm, sol.rotation)]
-        return bool(branch.local_suspects(self._geometry, t[0], t[1], t[2], self.box)[0])
-
     def _decide(self, L, sol: SinglePoseSolution) -> None:
         """The certified modes decide a branch that is not certain (in place; as the batched policy)."""
         g = self._geometry
-        t = [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, sol.position_mm, sol.rotation)]
+        t = _batch_of_one(L, sol)
         r = branch.certified_check(g, t[0], t[1], t[2], self.box, self.limits)
         sol.second_tries = True
         if bool(r.replaced[0]):
@@ -398,3 +393,8 @@ def _feasible(geom, limits, position_mm, rotation) -> bool:
         return True
     x, R = (torch.from_numpy(np.asarray(a, dtype=np.float64)) for a in (position_mm, rotation))
     return bool(limit_margins(limits, geom.to(dtype=torch.float64, device="cpu"), x, R).feasible)
+
+
+def _batch_of_one(L, sol: SinglePoseSolution) -> list:
+    """``[legs (1, 6), position (1, 3), rotation (1, 3, 3)]`` float64 tensors of one answer."""
+    return [torch.from_numpy(np.asarray(a, dtype=np.float64))[None] for a in (L, sol.position_mm, sol.rotation)]
