@@ -161,7 +161,7 @@ def scale_threshold(geom, box: WorkspaceBox, factor: float) -> None:
     """Make the process's branch survey of ``geom`` and ``box`` answer with its thresholds times
     ``factor`` (``--threshold-scale``: what a higher threshold would buy, and cost, measured)."""
     g = (geom.geometry if isinstance(geom, Platform) else geom).to(dtype=torch.float64)
-    key = branch._key(g, box)
+    key = branch.cache_key(g, box)
     s = _SURVEYS.setdefault(key, branch.branch_survey(g, box))  # (the survey's own, scaled once per call)
     branch._CACHE[key] = s._replace(det_threshold=factor * s.det_threshold,
                                     det_threshold_box=factor * s.det_threshold_box)  # fmt: skip

@@ -244,6 +244,31 @@ def test_unreachable_legs_skip_the_second_tries(monkeypatch):
     assert sum(n for n, _ in calls) <= (fk_policy.RESCUE_STARTS + 1) * int(tried.sum())
 
 
+def test_the_later_starts_run_only_where_the_first_ones_found_nothing(monkeypatch):
+    calls, fk_policy = _spy(monkeypatch)
+    box = gspfk.TABLE1_BOX
+    grown = fk_policy.grown_box(box)
+    # legs with no pose in or near the box (the platform 150 mm up), and poses just outside the box
+    # (a box 20% larger) whose Newton from home runs off: the first starts bring each of those near
+    up = gspfk.inverse_kinematics(GEOM, torch.tensor([[0.0, 0.0, 150.0]], dtype=torch.float64),
+                                  torch.eye(3, dtype=torch.float64))  # fmt: skip
+    big = gspfk.WorkspaceBox(1.2 * box.position_range_mm, 1.2 * box.angle_range_deg)
+    wide = gspfk.sample_poses(4000, generator=torch.Generator().manual_seed(11), box=big, dtype=torch.float64)
+    legs = gspfk.inverse_kinematics(GEOM, wide.position_mm, wide.rotation)
+    first = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-9, box=None)  # (Newton from home alone)
+    off = (~first.converged | ~grown.contains(first.position_mm, first.rotation)) & ~box.contains(
+        wide.position_mm, wide.rotation)  # fmt: skip
+    assert off.sum() >= 10
+    legs = torch.cat([up, legs[off][:20]])
+    calls.clear()
+    sol = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-9)
+    k, n = fk_policy.RESCUE_FIRST_STARTS, len(legs)
+    later = fk_policy.RESCUE_STARTS + 1 - k
+    assert [c for c, _ in calls] == [k * n, later]  # (the later starts: for the legs 150 mm up only)
+    assert sol.converged[1:].all() and grown.contains(sol.position_mm[1:], sol.rotation[1:]).all()
+    assert not grown.contains(sol.position_mm[:1], sol.rotation[:1]).any()
+
+
 def test_the_box_bounds_hold_every_table1_pose():
     from gspfk.solver import policy as fk_policy
 

@@ -204,3 +204,75 @@ def test_the_local_search_band_flags_a_pair_across_the_boundary_the_survey_does_
         off = float(torch.as_tensor(sol.position_mm).reshape(3).sub(x[0]).norm())
         assert sol.converged and inside and off > 50.0  # Newton from home lands on the in-box mode
         assert amb == (band > 1.0)  # with the band: flagged (without it: silent)
+
+
+def _pairs_across(geom, n=256, seed=3):
+    """Leg sets of ``n`` seeded Table 1 poses with one mode in the box and another just outside it:
+    ``(legs (k, 6), in-box mode x, R, outside mode x, R)`` (the certified modes find them)."""
+    legs, _, _ = _legs(geom, BOX, n, seed)
+    m = branch.real_modes(geom, legs, BOX)
+    own, ib = m.owner.numpy(), m.in_box.numpy()
+    out = m.near.numpy() & ~ib
+    sets = [s for s in range(n) if bool(m.complete[s]) and ib[own == s].sum() == 1 and out[own == s].any()]
+    i_in = [int(np.nonzero((own == s) & ib)[0][0]) for s in sets]
+    i_out = [int(np.nonzero((own == s) & out)[0][0]) for s in sets]
+    return legs[sets], m.position_mm[i_in], m.rotation[i_in], m.position_mm[i_out], m.rotation[i_out]
+
+
+def test_an_uncertain_answer_just_outside_is_decided_where_the_local_search_finds_a_mode_in_the_box(monkeypatch):
+    # with its pivot at the platform, the paper's box has pairs across its boundary: started at the
+    # mode outside, Newton answers there, below the threshold; only a mode in the box can change that
+    geom = PLATFORMS["platform pivot"]().to(dtype=torch.float64)
+    legs, xi, Ri, xo, Ro = _pairs_across(geom)
+    assert len(legs) >= 5
+    thr = branch.branch_survey(geom, BOX).det_threshold
+    assert (branch.scaled_abs_det(geom, xo, Ro) < thr).all()
+    found = branch.local_suspects(geom, legs, xo, Ro, BOX, inside=False)
+    assert found.sum() >= 0.8 * len(legs)  # (9 of 10 of this sample: the search is no certificate)
+    batched = gspfk.forward_kinematics(geom, legs, init=(xo, Ro), tol_mm=1e-10)
+    solver = gspfk.SinglePoseSolver(geom, tol_mm=1e-10)
+    single = [solver.solve(legs[i].numpy(), xo[i].numpy(), Ro[i].numpy()) for i in range(len(legs))]
+    for k, sol in enumerate([batched, *single]):
+        sel = slice(None) if k == 0 else k - 1
+        f = found[sel]
+        amb, ws, tries = (torch.as_tensor(getattr(sol, a)).reshape(-1) for a in ("ambiguous", "in_workspace",
+                                                                               "second_tries"))  # fmt: skip
+        x = torch.as_tensor(sol.position_mm).reshape(-1, 3)
+        # found: the certified modes put the mode in the box in its place, flagged (the other is within reach)
+        assert (amb == f).all() and (ws == f).all() and (tries == f).all()
+        assert torch.allclose(x[f], xi[sel].reshape(-1, 3)[f], atol=1e-6)
+        # missed: the answer stays where Newton found it, marked outside the workspace (never silent)
+        assert torch.allclose(x[~f], xo[sel].reshape(-1, 3)[~f], atol=1e-6)
+
+
+def test_uncertain_answers_just_outside_with_no_mode_in_the_box_take_no_certified_call(monkeypatch):
+    from gspfk.solver import policy
+
+    geom = PLATFORMS["platform pivot"]().to(dtype=torch.float64)
+    wide = gspfk.sample_poses(400, generator=torch.Generator().manual_seed(5), box=BIG, dtype=torch.float64)
+    out = ~BOX.contains(wide.position_mm, wide.rotation)
+    x0, R0 = wide.position_mm[out], wide.rotation[out]
+    legs = gspfk.inverse_kinematics(geom, x0, R0)
+    first = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9, box=None)  # (Newton alone)
+    det = branch.scaled_abs_det(geom, first.position_mm, first.rotation)
+    grown = branch.grown_box(BOX)
+    keep = first.converged & grown.contains(first.position_mm, first.rotation) & (det < 0.5 * branch.branch_survey(
+        geom, BOX).det_threshold)  # fmt: skip
+    assert keep.sum() >= 100  # (nearly every answer just outside is uncertain there)
+    m = branch.real_modes(geom, legs[keep], BOX)
+    # (the sets with no mode in the box, and so nothing a certified call could change)
+    none_in = torch.zeros(int(keep.sum()), dtype=torch.long).index_add_(0, m.owner, m.in_box.long()) == 0
+    assert none_in.sum() >= 100
+    keep[keep.clone()] = none_in
+    legs = legs[keep]
+    calls = []
+    for mod in (policy, branch):
+        real = mod.certified_check
+        monkeypatch.setattr(mod, "certified_check", lambda *a, _r=real, **k: calls.append(len(a[1])) or _r(*a, **k))
+    sol = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)
+    solver = gspfk.SinglePoseSolver(geom, tol_mm=1e-9)
+    one = [solver.solve(legs[i].numpy()) for i in range(10)]
+    assert calls == []
+    assert sol.converged.all() and not sol.in_workspace.any() and not sol.ambiguous.any()
+    assert not sol.second_tries.any() and not any(o.second_tries or o.in_workspace for o in one)
+    assert torch.allclose(sol.position_mm, first.position_mm[keep], atol=1e-6)

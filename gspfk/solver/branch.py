@@ -193,7 +193,8 @@ class BranchSurvey(NamedTuple):
         return self.det_threshold if across_boundary else self.det_threshold_box
 
 
-def _key(g, box) -> tuple:
+def cache_key(g, box) -> tuple:
+    """The key of a cache per platform and box: the geometry's values (whatever its dtype or device) and the box."""
     pts = torch.cat([g.base_points_mm.reshape(-1), g.top_points_mm.reshape(-1), g.pivot_mm.reshape(-1)])
     return pts.detach().double().cpu().numpy().tobytes(), box
 
@@ -201,7 +202,7 @@ def _key(g, box) -> tuple:
 def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     """The platform's branch threshold for ``box`` (see the module docstring), cached per geometry
     values and box for the process. Deterministic (a fixed seed)."""
-    key = _key(geom, box)
+    key = cache_key(geom, box)
     if key in _CACHE:
         return _CACHE[key]
     g = geom.to(dtype=torch.float64, device="cpu")
@@ -229,12 +230,17 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     return out
 
 
-def local_suspects(g, target: torch.Tensor, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox) -> torch.Tensor:
+def local_suspects(g, target: torch.Tensor, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox, *,
+                   inside: bool = True) -> torch.Tensor:  # fmt: skip
     """``(n,)`` bool on the CPU: answers ``x (n, 3), R (n, 3, 3)`` of legs ``target (n, 6)`` beside
-    which :func:`gspfk.solver.nearby.nearby_modes` finds another mode in the :func:`grown_box` of
-    ``box`` (float64 on the CPU inside, whatever the inputs): for answers in the band above the
-    threshold (:data:`LOCAL_SEARCH_BAND`), which the certified modes then decide."""
-    found, _, _ = nearby_modes(g, target, x, R, box=grown_box(box))
+    which :func:`gspfk.solver.nearby.nearby_modes` finds another mode within reach (float64 on the
+    CPU inside, whatever the inputs), which the certified modes then decide.
+
+    ``inside`` (answers in the box, in the band above the threshold, :data:`LOCAL_SEARCH_BAND`):
+    another mode in the :func:`grown_box` of ``box`` makes them ambiguous. Otherwise (answers just
+    outside the box, below the threshold): only a mode in ``box`` can change such an answer (the
+    certified modes would put it in its place), so the search looks there."""
+    found, _, _ = nearby_modes(g, target, x, R, box=grown_box(box) if inside else box)
     return found
 
 

@@ -9,7 +9,8 @@ each answer stands, and how a solve is scored against the truth.
   away, for a few poses in 10^6, ``tests/test_assembly.py``). Levenberg-Marquardt from home, then
   from starts spread through the box (in the compiled kernel on float64 CPU tensors); the first
   that converges in the workspace is the answer, else the first that converges just outside it
-  (legs whose pose lies just outside get that pose, not "not converged"). Their work is bounded
+  (legs whose pose lies just outside get that pose, not "not converged"). The later starts run
+  only where the first :data:`RESCUE_FIRST_STARTS` found neither. Their work is bounded
   whatever the caller's ``max_iter``: at most :data:`RESCUE_MAX_ITER` iterations a start, and
   none for legs that no pose of the box produces (:func:`reachable`, :func:`box_leg_bounds`).
 * **The branch** (:mod:`gspfk.solver.branch`): a converged answer in or just outside the workspace
@@ -46,6 +47,7 @@ The batched solver (:mod:`gspfk.solver.fk`) and the one-pose twin (:mod:`gspfk.s
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -59,6 +61,7 @@ from ..workspace import WorkspaceBox
 from .branch import (
     AMBIGUITY_MARGIN,
     branch_survey,
+    cache_key,
     certified_check,
     grown_box,
     in_search_band,
@@ -68,6 +71,7 @@ from .branch import (
 )
 
 __all__ = [
+    "RESCUE_FIRST_STARTS",
     "RESCUE_MAX_ITER",
     "RESCUE_STARTS",
     "SINGULAR_DET",
@@ -89,6 +93,9 @@ SINGULAR_DET = 1e-6
 RESCUE_MAX_ITER = 50
 #: Starts spread through the box for the second tries, besides home.
 RESCUE_STARTS = 32
+#: The second tries' first round of starts (home and the first spread ones); the rest run only where
+#: none of these converged in or just outside the workspace.
+RESCUE_FIRST_STARTS = 9
 #: Rounds in which a batch's own ambiguous answers may raise the threshold (``apply_policy``).
 _MAX_RAISES = 3
 
@@ -184,8 +191,16 @@ def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambigu
     if band.numel():
         d = band.to(x.device)
         suspect[band] = local_suspects(g64, target[d], x[d], R[d], box)
+    searched = st.in_box.clone()
     for _ in range(_MAX_RAISES + 1):
-        idx = (conv & near & ((det < threshold) | suspect) & ~done).nonzero().squeeze(-1)
+        # an uncertain answer just outside the box: only a mode in the box can change it, so the
+        # certified modes decide it where the local search finds one (it keeps its answer, marked
+        # outside, where none: outside the workspace there is no promise to keep)
+        look = (conv & near & (det < threshold) & ~searched).nonzero().squeeze(-1)
+        if look.numel():
+            d = look.to(x.device)
+            suspect[look], searched[look] = local_suspects(g64, target[d], x[d], R[d], box, inside=False), True
+        idx = (conv & near & (((det < threshold) & st.in_box) | suspect) & ~done).nonzero().squeeze(-1)
         if idx.numel() == 0:
             break
         r = _certified(g64, target, x, R, idx, box, limits)
@@ -258,8 +273,20 @@ def box_leg_bounds(g, box: WorkspaceBox, cells: int = 12) -> tuple[torch.Tensor,
     The Euler box is cut into ``cells^3`` cubes of half-width h; at a cube's centre R_c,
     ``|R v - R_c v| <= 3 h |v|`` (each Euler angle turns ``v = b_i - p`` at most ``|v|`` per rad),
     and a position in the box moves a hinge point by at most ``sqrt(3)`` times its half-width; a
-    leg length is 1-Lipschitz in both.
+    leg length is 1-Lipschitz in both. Cached per platform and box (copies are returned).
     """
+    key = (cache_key(g, box), cells)
+    if key not in _BOUNDS:
+        if len(_BOUNDS) >= 32:
+            _BOUNDS.pop(next(iter(_BOUNDS)))
+        _BOUNDS[key] = _leg_bounds(g, box, cells)
+    return tuple(t.clone() for t in _BOUNDS[key])
+
+
+_BOUNDS: dict = {}
+
+
+def _leg_bounds(g, box: WorkspaceBox, cells: int) -> tuple[torch.Tensor, torch.Tensor]:
     h = math.radians(box.angle_range_deg) / cells
     c = -math.radians(box.angle_range_deg) + h * (2 * torch.arange(cells, dtype=torch.float64) + 1)
     eul = torch.cartesian_prod(c, c, c)
@@ -270,8 +297,9 @@ def box_leg_bounds(g, box: WorkspaceBox, cells: int = 12) -> tuple[torch.Tensor,
     return lengths.amin(0) - slack, lengths.amax(0) + slack
 
 
+@functools.lru_cache(maxsize=32)
 def _spread_starts(box: WorkspaceBox, dtype, device):
-    """Home, then :data:`RESCUE_STARTS` seeded poses spread through the box."""
+    """Home, then :data:`RESCUE_STARTS` seeded poses spread through the box (cached: never written to)."""
     gen = torch.Generator().manual_seed(0)
     x, eul = box.map_unit(torch.rand(RESCUE_STARTS, 6, generator=gen, dtype=torch.float64))
     sx = torch.cat([torch.zeros(1, 3, dtype=torch.float64), x])
@@ -286,7 +314,10 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     starts, at most ``min(max_iter, RESCUE_MAX_ITER)`` iterations each; the first start (home first)
     that converges inside the workspace (the box and ``limits``) replaces what the first solve found,
     or, where none does, the first that converges just outside it (in
-    :func:`gspfk.solver.branch.grown_box`).
+    :func:`gspfk.solver.branch.grown_box`). In two rounds: the first :data:`RESCUE_FIRST_STARTS`
+    starts, then the others only for the poses that none of those brought in or just outside the
+    workspace (a pose the first round brings just outside keeps that answer, and the branch
+    decisions that follow look for a mode in the box beside it).
     Legs that fail :func:`reachable` or lie outside :func:`box_leg_bounds` have no solution in the
     box and are not tried.
 
@@ -302,13 +333,32 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
         bad = bad[reachable(g, t) & ((t >= low) & (t <= high)).all(-1)]
     if bad.numel() == 0:
         return x, R, err, iters, bad, bad
-    n, dev = bad.numel(), x.device
-    sx, sR = _spread_starts(box, x.dtype, dev)
-    m = sx.shape[0]
-    tgt = target[bad].repeat_interleave(m, 0)
-    xs, Rs = sx.repeat(n, 1), sR.repeat(n, 1, 1)
+    sx, sR = _spread_starts(box, x.dtype, x.device)
     cap = min(max_iter, RESCUE_MAX_ITER)
-    xs, Rs, es, its = newton_solve(g, tgt, xs, Rs, tol_mm=tol_mm, max_iter=cap, method="lm")
+    # home and the first spread starts, then the rest only for the poses that none of those brought
+    # in or just outside the workspace: the later starts cost three quarters of the work, and on poses
+    # just outside the box (issue 30) nearly always find what the first ones found
+    first = _rescue(g, target, bad, sx[:RESCUE_FIRST_STARTS], sR[:RESCUE_FIRST_STARTS], box, limits, tol_mm, cap)
+    rest = bad[~first[0]]
+    later = _rescue(g, target, rest, sx[RESCUE_FIRST_STARTS:], sR[RESCUE_FIRST_STARTS:], box, limits, tol_mm, cap)
+    sel = torch.cat([bad[first[0]], rest[later[0]]])
+    for i, (has, xs, Rs, es, its) in zip((bad, rest), (first, later), strict=True):
+        x[i[has]], R[i[has]], err[i[has]] = xs, Rs, es
+        iters[i[has]] = its.to(iters.dtype)  # (of the solve that produced the pose: never above max_iter)
+    return x, R, err, iters, sel, bad
+
+
+def _rescue(g, target, bad, sx, sR, box, limits, tol_mm: float, cap: int):
+    """Levenberg-Marquardt for the legs ``target[bad]`` from each start ``sx (m, 3), sR (m, 3, 3)``:
+    ``(has (n,), x, R, err, iterations)`` of the poses it found (the first start, in order, that
+    converges in the workspace, else the first that converges in the grown box)."""
+    n, m, dev = bad.numel(), sx.shape[0], sx.device
+    if n == 0:
+        e = torch.zeros(0, dtype=sx.dtype, device=dev)
+        return torch.zeros(0, dtype=torch.bool, device=dev), sx[:0], sR[:0], e, e.long()
+    tgt = target[bad].repeat_interleave(m, 0)
+    xs, Rs, es, its = newton_solve(g, tgt, sx.repeat(n, 1), sR.repeat(n, 1, 1), tol_mm=tol_mm, max_iter=cap,
+                                   method="lm")  # fmt: skip
     conv = (es < tol_mm).cpu()
     good = (conv & in_workspace(g, xs, Rs, box, limits)).to(dev).reshape(n, m)
     # where no start converges in the workspace, one just outside it (the grown box) is the answer:
@@ -316,13 +366,8 @@ def second_tries(g, target, x, R, err, iters, box: WorkspaceBox, *, tol_mm: floa
     near = (conv & grown_box(box).contains(xs, Rs).cpu()).to(dev).reshape(n, m)
     good = torch.where(good.any(-1, keepdim=True), good, near)
     has = good.any(-1)
-    first = good.to(torch.uint8).argmax(-1)  # home first, then the spread starts
-    pick = torch.arange(n, device=dev) * m + first
-    sel = bad[has]
-    x[sel], R[sel], err[sel] = xs[pick[has]], Rs[pick[has]], es[pick[has]]
-    # the iterations of the solve that produced the returned pose: never above max_iter
-    iters[sel] = its[pick[has]].to(iters.dtype)
-    return x, R, err, iters, sel, bad
+    pick = (torch.arange(n, device=dev) * m + good.to(torch.uint8).argmax(-1))[has]
+    return has, xs[pick], Rs[pick], es[pick], its[pick]
 
 
 class SuccessMasks(NamedTuple):

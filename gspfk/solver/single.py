@@ -313,24 +313,24 @@ class SinglePoseSolver:
         return sol
 
     def _settle(self, L, sol: SinglePoseSolution, near: bool, det: float) -> None:
-        """The batched policy's branch decision for a converged answer (in place): the certified
-        modes where its branch is not certain (in or just outside the workspace, ``|det J|`` below the
-        threshold, or in the box and the band above it where :func:`gspfk.solver.branch.local_suspects`
-        finds another mode) or where it lies far outside (the workspace mode, where the legs have
-        one); otherwise it keeps its branch, marked outside the workspace where it lies outside."""
+        """The batched policy's branch decision for a converged answer (in place): the certified modes
+        where its branch is not certain (in the box, ``|det J|`` below the threshold; in the box and the
+        band above it, or just outside it below the threshold, where :func:`gspfk.solver.branch.local_suspects`
+        finds another mode) or where it lies far outside (the workspace mode, where the legs have one);
+        otherwise it keeps its branch, marked outside the workspace where it lies outside."""
         threshold = self._survey()[1]
-        band = sol.in_box and bool(branch.in_search_band(det, threshold))
-        if not near or det < threshold or (band and bool(branch.local_suspects(self._geometry, *_batch_of_one(L, sol),
-                                                                                self.box)[0])):  # fmt: skip
+        low = det < threshold
+        search = (sol.in_box and bool(branch.in_search_band(det, threshold))) or (low and not sol.in_box)
+        if not near or (low and sol.in_box) or (search and bool(branch.local_suspects(
+                self._geometry, *_batch_of_one(L, sol), self.box, inside=sol.in_box)[0])):  # fmt: skip
             self._decide(L, sol)
         else:
             sol.ambiguous = det < SINGULAR_DET
 
     def _decide(self, L, sol: SinglePoseSolution) -> None:
         """The certified modes decide a branch that is not certain (in place; as the batched policy)."""
-        g = self._geometry
-        t = _batch_of_one(L, sol)
-        r = branch.certified_check(g, t[0], t[1], t[2], self.box, self.limits)
+        g, t = self._geometry, _batch_of_one(L, sol)
+        r = branch.certified_check(g, *t, self.box, self.limits)
         sol.second_tries = True
         if bool(r.replaced[0]):
             sol.position_mm, sol.rotation = r.position_mm[0].numpy(), r.rotation[0].numpy()
