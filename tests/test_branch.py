@@ -219,22 +219,28 @@ def _pairs_across(geom, n=256, seed=3):
     return legs[sets], m.position_mm[i_in], m.rotation[i_in], m.position_mm[i_out], m.rotation[i_out]
 
 
-def test_an_uncertain_answer_just_outside_is_decided_where_the_local_search_finds_a_mode_in_the_box(monkeypatch):
+@pytest.mark.parametrize("search_outside", [True, False])
+def test_an_uncertain_answer_just_outside_is_decided_where_the_local_search_finds_a_mode_in_the_box(
+    search_outside, monkeypatch
+):
     # with its pivot at the platform, the paper's box has pairs across its boundary: started at the
     # mode outside, Newton answers there, below the threshold; only a mode in the box can change that
     geom = PLATFORMS["platform pivot"]().to(dtype=torch.float64)
+    survey = branch.branch_survey(geom, BOX)
+    assert not survey.search_outside  # (the search misses one of its survey's pairs: the certified modes decide)
+    monkeypatch.setitem(branch._CACHE, branch.cache_key(geom, BOX), survey._replace(search_outside=search_outside))
     legs, xi, Ri, xo, Ro = _pairs_across(geom)
-    assert len(legs) >= 5
-    thr = branch.branch_survey(geom, BOX).det_threshold
-    assert (branch.scaled_abs_det(geom, xo, Ro) < thr).all()
+    assert len(legs) >= 5 and (branch.scaled_abs_det(geom, xo, Ro) < survey.det_threshold).all()
     found = branch.local_suspects(geom, legs, xo, Ro, BOX, inside=False)
-    assert found.sum() >= 0.8 * len(legs)  # (9 of 10 of this sample: the search is no certificate)
+    assert 0.8 * len(legs) <= found.sum() < len(legs)  # (9 of 10 of this sample: the search is no certificate)
+    if not search_outside:
+        found = torch.ones_like(found)
     batched = gspfk.forward_kinematics(geom, legs, init=(xo, Ro), tol_mm=1e-10)
     solver = gspfk.SinglePoseSolver(geom, tol_mm=1e-10)
     single = [solver.solve(legs[i].numpy(), xo[i].numpy(), Ro[i].numpy()) for i in range(len(legs))]
     for k, sol in enumerate([batched, *single]):
         sel = slice(None) if k == 0 else k - 1
-        f = found[sel]
+        f = found[sel].reshape(-1)
         amb, ws, tries = (torch.as_tensor(getattr(sol, a)).reshape(-1) for a in ("ambiguous", "in_workspace",
                                                                                "second_tries"))  # fmt: skip
         x = torch.as_tensor(sol.position_mm).reshape(-1, 3)
@@ -245,24 +251,40 @@ def test_an_uncertain_answer_just_outside_is_decided_where_the_local_search_find
         assert torch.allclose(x[~f], xo[sel].reshape(-1, 3)[~f], atol=1e-6)
 
 
+def test_the_survey_says_whether_the_search_finds_its_pairs_across_the_boundary_from_outside():
+    for name in ("paper", "platform pivot", "dietmaier"):
+        geom = PLATFORMS[name]().to(dtype=torch.float64)
+        s = branch.branch_survey(geom, BOX)
+        # the survey's own sample (its seed): every set with a mode in the box and one just outside
+        legs, _, _ = _legs(geom, BOX, branch.SURVEY_POSES, 20270)
+        m = branch.real_modes(geom, legs, BOX)
+        n_in = torch.zeros(len(legs), dtype=torch.long).index_add_(0, m.owner, m.in_box.long())
+        side = m.near & ~m.in_box & (n_in[m.owner] >= 1) & m.complete[m.owner]
+        found = branch.local_suspects(geom, legs[m.owner[side]], m.position_mm[side], m.rotation[side], BOX,
+                                      inside=False)  # fmt: skip
+        assert s.search_outside == bool(found.all()), name
+        assert s.search_outside == (name == "paper")  # (no such pair on the paper's; missed ones elsewhere)
+
+
 def test_uncertain_answers_just_outside_with_no_mode_in_the_box_take_no_certified_call(monkeypatch):
     from gspfk.solver import policy
 
-    geom = PLATFORMS["platform pivot"]().to(dtype=torch.float64)
-    wide = gspfk.sample_poses(400, generator=torch.Generator().manual_seed(5), box=BIG, dtype=torch.float64)
+    geom = PLATFORMS["paper"]().to(dtype=torch.float64)
+    assert branch.branch_survey(geom, BOX).search_outside
+    wide = gspfk.sample_poses(4000, generator=torch.Generator().manual_seed(5), box=BIG, dtype=torch.float64)
     out = ~BOX.contains(wide.position_mm, wide.rotation)
     x0, R0 = wide.position_mm[out], wide.rotation[out]
     legs = gspfk.inverse_kinematics(geom, x0, R0)
     first = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9, box=None)  # (Newton alone)
     det = branch.scaled_abs_det(geom, first.position_mm, first.rotation)
     grown = branch.grown_box(BOX)
-    keep = first.converged & grown.contains(first.position_mm, first.rotation) & (det < 0.5 * branch.branch_survey(
-        geom, BOX).det_threshold)  # fmt: skip
-    assert keep.sum() >= 100  # (nearly every answer just outside is uncertain there)
+    keep = first.converged & grown.contains(first.position_mm, first.rotation) & (det < branch.branch_survey(
+        geom, BOX).det_threshold) & ~BOX.contains(first.position_mm, first.rotation)  # fmt: skip
+    assert keep.sum() >= 30  # (answers just outside, uncertain)
     m = branch.real_modes(geom, legs[keep], BOX)
     # (the sets with no mode in the box, and so nothing a certified call could change)
     none_in = torch.zeros(int(keep.sum()), dtype=torch.long).index_add_(0, m.owner, m.in_box.long()) == 0
-    assert none_in.sum() >= 100
+    assert none_in.sum() >= 30
     keep[keep.clone()] = none_in
     legs = legs[keep]
     calls = []

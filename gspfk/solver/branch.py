@@ -52,6 +52,11 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   (``heldout_million``). On Table 1 about 0.3% of answers lie in the band (13 of 4000); its one
   search call costs 5-28% of the default path's 4000 poses (``python -m benchmarks.bench_fk
   --only-outside --band 1``). An answer whose second mode the search misses stays as before.
+  An answer just outside the box below the threshold takes the same search, for a mode *in* the
+  box, the only kind that can change it (no branch is promised outside the workspace): the
+  certified modes decide it where the search finds one, and elsewhere it keeps its answer, marked
+  outside. Of 4000 poses just outside the Table 1 box, 115 answers lie below the threshold and
+  none of their legs has a mode in the box: the search took 5 ms for them, the certified modes 37-49.
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 
@@ -176,6 +181,9 @@ class BranchSurvey(NamedTuple):
         max_across_det: the largest ``|det J|`` at an in-box mode of such a set (0 where none).
         det_threshold_box: the threshold without the pairs across the boundary (pairs inside the
             box only, as before stop 40), for ``SinglePoseSolver(across_boundary=False)``.
+        search_outside: the local search from each such set's mode just outside found its mode in
+            the box (True where there is no such set): then an uncertain answer just outside the
+            box takes the search first (:func:`local_suspects`), else the certified modes at once.
     """
 
     det_threshold: float
@@ -187,6 +195,7 @@ class BranchSurvey(NamedTuple):
     n_across: int = 0
     max_across_det: float = 0.0
     det_threshold_box: float = 0.0
+    search_outside: bool = True
 
     def threshold(self, across_boundary: bool = True) -> float:
         """``det_threshold``, or without the pairs across the boundary ``det_threshold_box``."""
@@ -220,10 +229,13 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
         ring = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, (near & ~inside).long())
         across = inside & (ring[owner] >= 1) & complete[owner]
         top_across = float(det[across].max()) if bool(across.any()) else 0.0
+        # the other side of those pairs: does the local search from the mode outside find one inside?
+        out_side = near & ~inside & (n_in[owner] >= 1) & complete[owner]
+        found = local_suspects(g, legs[owner[out_side]], mx[out_side], mR[out_side], box, inside=False)
     in_box_only = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
     threshold = max(in_box_only, AMBIGUITY_MARGIN * top_across)
     out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top,
-                       owner[across].unique().numel(), top_across, in_box_only)  # fmt: skip
+                       owner[across].unique().numel(), top_across, in_box_only, bool(found.all()))  # fmt: skip
     if len(_CACHE) >= 32:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = out

@@ -13,25 +13,28 @@ each answer stands, and how a solve is scored against the truth.
   only where the first :data:`RESCUE_FIRST_STARTS` found neither. Their work is bounded
   whatever the caller's ``max_iter``: at most :data:`RESCUE_MAX_ITER` iterations a start, and
   none for legs that no pose of the box produces (:func:`reachable`, :func:`box_leg_bounds`).
-* **The branch** (:mod:`gspfk.solver.branch`): a converged answer in or just outside the workspace
-  whose scaled ``|det J|`` is below the platform's threshold (its own scale, surveyed once per
-  box), or in the box and in the band above it where the local search finds another mode within
-  reach (:func:`gspfk.solver.branch.local_suspects`), is decided by the certified modes: ``ambiguous``
+* **The branch** (:mod:`gspfk.solver.branch`): a converged answer in the box whose scaled
+  ``|det J|`` is below the platform's threshold (its own scale, surveyed once per box), or in the
+  band above it where the local search finds another mode within reach, and one just outside the
+  box (in the grown box) below the threshold where the local search finds a mode *in* the box
+  (:func:`gspfk.solver.branch.local_suspects`), are decided by the certified modes: ``ambiguous``
   where another mode lies within reach (in the workspace, or just outside it in the grown box),
   and an answer just outside it replaced by the workspace mode nearest to it, where there is one
-  (then ambiguous: the answer it replaced lies within reach).
-  Every other converged answer in the workspace keeps its branch: that costs nothing beyond the
-  solve. On the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix the pose
-  even locally: ambiguous too.
+  (then ambiguous: the answer it replaced lies within reach). Every other converged answer keeps
+  its branch: that costs nothing beyond the solve. On the singular surface (``|det J| <``
+  :data:`SINGULAR_DET`) the legs do not fix the pose even locally: ambiguous too.
 * **Outside the workspace** (``_settle_outside``): a converged answer still outside the grown
   box after all that (it converged far outside, and the restarts from the box did not bring it in),
   whose legs pass the cheap tests for a pose in the box, is decided by the certified modes too:
   replaced by the workspace mode nearest to it where there is one (``ambiguous`` where another
-  lies within reach). An answer just outside (inside the grown box) whose branch is certain keeps its
-  answer, marked ``in_workspace`` False: the survey's threshold says no other mode lies within
-  reach (on the evidence of its sample: :mod:`gspfk.solver.branch` says how far that holds), so
-  that poses just outside the box cost about what poses inside it cost (a few times, for the
-  uncertain ones among them; ``python -m benchmarks.bench_fk``).
+  lies within reach). An answer just outside (inside the grown box) keeps its answer, marked
+  ``in_workspace`` False, where its branch is certain (the survey's threshold says no other mode
+  lies within reach, on the evidence of its sample: :mod:`gspfk.solver.branch` says how far that
+  holds) or the local search finds no mode in the box beside it: outside the workspace no branch is
+  promised, and only a mode in the box could change the answer. So poses just outside the box
+  cost about what poses inside it cost (``python -m benchmarks.bench_fk --only-outside``); an
+  in-box mode that the search misses leaves the answer where it is, marked outside (1 of 10 pairs
+  across the boundary of the platform-pivot box, ``tests/test_branch.py``), never silent.
 * **Polish**: the answers settled by the second tries or the certified modes (near the singular
   surface, or restarted) take :data:`gspfk.newton.loop.POLISH_STEPS` more Newton steps past
   ``tol_mm``, kept where they lower the residual: a pose's error there is its residual over a
@@ -180,27 +183,27 @@ def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambigu
     """The certified modes decide the uncertain answers (in place). A batch whose ambiguous answers
     have modes with ``|det J|`` above the survey's threshold raises it for its other answers.
     Returns the ``(n,)`` mask of the answers decided."""
-    near, box = st.near.clone(), st.box
-    g64 = g.to(dtype=torch.float64, device="cpu")
-    threshold = branch_survey(g64, box).threshold(across)
+    near, box, g64 = st.near.clone(), st.box, g.to(dtype=torch.float64, device="cpu")
+    survey = branch_survey(g64, box)
+    threshold = survey.threshold(across)
     done = torch.zeros_like(conv)
-    # answers in the box in the band above the threshold: where the local search finds another mode
-    # within reach, as uncertain ones (an answer outside the box is marked so: no promise to keep)
+    # answers in the box in the band above the threshold: where the local search finds another mode within reach
     suspect = torch.zeros_like(conv)
     band = (conv & st.in_box & in_search_band(det, threshold)).nonzero().squeeze(-1)
     if band.numel():
         d = band.to(x.device)
         suspect[band] = local_suspects(g64, target[d], x[d], R[d], box)
-    searched = st.in_box.clone()
+    # an uncertain answer just outside the box: only a mode in the box can change it (outside the
+    # workspace no branch is promised). Where the survey saw the search find every pair across the
+    # boundary from outside, the certified modes decide it only where the search finds one
+    by_search = ~st.in_box if survey.search_outside else torch.zeros_like(conv)
+    searched = ~by_search
     for _ in range(_MAX_RAISES + 1):
-        # an uncertain answer just outside the box: only a mode in the box can change it, so the
-        # certified modes decide it where the local search finds one (it keeps its answer, marked
-        # outside, where none: outside the workspace there is no promise to keep)
         look = (conv & near & (det < threshold) & ~searched).nonzero().squeeze(-1)
         if look.numel():
             d = look.to(x.device)
             suspect[look], searched[look] = local_suspects(g64, target[d], x[d], R[d], box, inside=False), True
-        idx = (conv & near & (((det < threshold) & st.in_box) | suspect) & ~done).nonzero().squeeze(-1)
+        idx = (conv & near & (((det < threshold) & ~by_search) | suspect) & ~done).nonzero().squeeze(-1)
         if idx.numel() == 0:
             break
         r = _certified(g64, target, x, R, idx, box, limits)
@@ -353,9 +356,9 @@ def _rescue(g, target, bad, sx, sR, box, limits, tol_mm: float, cap: int):
     ``(has (n,), x, R, err, iterations)`` of the poses it found (the first start, in order, that
     converges in the workspace, else the first that converges in the grown box)."""
     n, m, dev = bad.numel(), sx.shape[0], sx.device
-    if n == 0:
+    if n == 0 or m == 0:
         e = torch.zeros(0, dtype=sx.dtype, device=dev)
-        return torch.zeros(0, dtype=torch.bool, device=dev), sx[:0], sR[:0], e, e.long()
+        return torch.zeros(n, dtype=torch.bool, device=dev), sx[:0], sR[:0], e, e.long()
     tgt = target[bad].repeat_interleave(m, 0)
     xs, Rs, es, its = newton_solve(g, tgt, sx.repeat(n, 1), sR.repeat(n, 1, 1), tol_mm=tol_mm, max_iter=cap,
                                    method="lm")  # fmt: skip

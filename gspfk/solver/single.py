@@ -272,11 +272,11 @@ class SinglePoseSolver:
         return self._kernel_geometry
 
     def _survey(self) -> tuple:
-        """``(grown box, det threshold)`` of the solver's box, on first use (the geometry is this
-        solver's own copy: its survey never changes)."""
+        """``(grown box, det threshold, search_outside)`` of the solver's box, on first use (the
+        geometry is this solver's own copy: its survey never changes)."""
         if self._branch is None or self._branch[0] != self.box:
-            survey = branch.branch_survey(self._geometry, self.box)  # (cached per geometry and box)
-            self._branch = (self.box, branch.grown_box(self.box), survey.threshold(self.across_boundary))
+            s = branch.branch_survey(self._geometry, self.box)  # (cached per geometry and box)
+            self._branch = (self.box, branch.grown_box(self.box), s.threshold(self.across_boundary), s.search_outside)
         return self._branch[1:]
 
     def _solve_lean(self, legs, position_mm, rotation) -> SinglePoseSolution | None:
@@ -314,14 +314,14 @@ class SinglePoseSolver:
 
     def _settle(self, L, sol: SinglePoseSolution, near: bool, det: float) -> None:
         """The batched policy's branch decision for a converged answer (in place): the certified modes
-        where its branch is not certain (in the box, ``|det J|`` below the threshold; in the box and the
-        band above it, or just outside it below the threshold, where :func:`gspfk.solver.branch.local_suspects`
-        finds another mode) or where it lies far outside (the workspace mode, where the legs have one);
+        where its branch is not certain (below the threshold, in the box or just outside it; in the box
+        and the band above it, or just outside where the survey says ``search_outside``, only where
+        :func:`gspfk.solver.branch.local_suspects` finds another mode) or where it lies far outside;
         otherwise it keeps its branch, marked outside the workspace where it lies outside."""
-        threshold = self._survey()[1]
-        low = det < threshold
-        search = (sol.in_box and bool(branch.in_search_band(det, threshold))) or (low and not sol.in_box)
-        if not near or (low and sol.in_box) or (search and bool(branch.local_suspects(
+        _, threshold, search_outside = self._survey()
+        low, by_search = det < threshold, search_outside and not sol.in_box
+        search = (sol.in_box and bool(branch.in_search_band(det, threshold))) or (low and by_search)
+        if not near or (low and not by_search) or (search and bool(branch.local_suspects(
                 self._geometry, *_batch_of_one(L, sol), self.box, inside=sol.in_box)[0])):  # fmt: skip
             self._decide(L, sol)
         else:

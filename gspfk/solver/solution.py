@@ -52,10 +52,9 @@ class FKSolution:
     answer with ``in_workspace`` True and ``ambiguous`` False is that pose (to ``tol_mm``), on any
     platform and in any units (``python -m benchmarks.bench_heldout``). An answer outside the
     workspace is a solution of the legs, but no branch is promised there. Where the true pose lies
-    just outside the workspace the answer is, as measured, exact, flagged or marked outside it on
-    every held-out platform but two: with two well-conditioned modes on either side of the box's
-    boundary (the paper's platform with its pivot at the platform: 18 poses of 4,000; Dietmaier's:
-    1), no ``|det J|`` test sees the second one, and an answer in the box can be the wrong one of the two.
+    just outside the workspace the answer is, as measured, exact, flagged or marked outside it: 0
+    silent answers in 400,000 poses just outside the paper's box and the non-planar platform's, and
+    in 40,000 just outside each of six other held-out platforms (``bench_heldout --n-outside``).
     """
 
     position_mm: torch.Tensor
