@@ -33,6 +33,25 @@ def timeit(fn, repeats: int = 5, warmup: int = 1) -> dict:
     return {"median_s": statistics.median(ts), "min_s": min(ts), "repeats": repeats}
 
 
+def timeit_interleaved(fns: dict, repeats: int = 5, warmup: int = 1) -> dict:
+    """:func:`timeit` of several calls taken in turns, ``{name: {"median_s", "min_s", "times_s",
+    "repeats"}}``: round r times each ``fns[name]()`` once, starting one later each round, so that
+    each sees the same phases of a machine whose speed drifts (the 2-core VM's does, by 2x within a
+    minute): their ratio is then what changed, not when it was measured."""
+    threads = torch.get_num_threads()
+    timers = {k: tbench.Timer(stmt="fn()", globals={"fn": f}, num_threads=threads) for k, f in fns.items()}
+    names = list(fns)
+    for _ in range(warmup):
+        for f in fns.values():
+            f()
+    ts = {k: [] for k in names}
+    for r in range(repeats):
+        for k in names[r % len(names) :] + names[: r % len(names)]:
+            ts[k].append(timers[k].timeit(1).times[0])
+    return {k: {"median_s": statistics.median(v), "min_s": min(v), "times_s": v, "repeats": repeats}
+            for k, v in ts.items()}  # fmt: skip
+
+
 def add_output_argument(ap, name: str) -> None:
     ap.add_argument(
         "--out-json",

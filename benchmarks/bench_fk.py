@@ -35,6 +35,7 @@ resolution where ``torch.utils.benchmark.Timer``'s per-call set-up is free).
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import time
@@ -47,7 +48,16 @@ from gspfk.solver import branch
 from gspfk.solver.branch import branch_survey
 from gspfk.solver.fk import SMALL_SOLVE_POSES
 
-from ._common import RESULTS, add_output_argument, emit, environment, machine, machine_condition, timeit
+from ._common import (
+    RESULTS,
+    add_output_argument,
+    emit,
+    environment,
+    machine,
+    machine_condition,
+    timeit,
+    timeit_interleaved,
+)
 from .bench_heldout import scale_threshold
 
 #: the learned starts measured by default: the fastest shipped network, and the most accurate one
@@ -71,7 +81,6 @@ def _outside(geom, a, res: dict, rows: list) -> None:
         "inside": gspfk.sample_poses(a.n_outside, generator=torch.Generator().manual_seed(12)),
         "just_outside": type(wide)(*(t[out][: a.n_outside] for t in wide)),
     }
-    cost = {}
     band = branch.LOCAL_SEARCH_BAND
     # (suffix, label, threshold factor, local search band): the default, then what was asked beside it
     variants = [("", "", 1.0, band)]
@@ -80,31 +89,44 @@ def _outside(geom, a, res: dict, rows: list) -> None:
                          band))  # fmt: skip
     if a.band is not None:
         variants.append((f"_band_{a.band:g}", f", local search band {a.band:g}", 1.0, a.band))
-    try:
-        for suffix, extra, scale, b in variants:
+    legs = {k: gspfk.inverse_kinematics(geom, p.position_mm, p.rotation) for k, p in sets.items()}
+    state = [None]
+
+    def solve(scale, b, legs):
+        if state[0] != (scale, b):  # (the variant's threshold and band, set where it changes)
             scale_threshold(geom, gspfk.TABLE1_BOX, scale)
-            branch.LOCAL_SEARCH_BAND = b
-            for name, p in sets.items():
-                _outside_one(geom, a, name + suffix, f"{name.replace('_', ' ')} the Table 1 box{extra}", p, res, rows,
-                             cost)  # fmt: skip
+            branch.LOCAL_SEARCH_BAND, state[0] = b, (scale, b)
+        return gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)
+
+    calls = {k + v[0]: functools.partial(solve, v[2], v[3], legs[k]) for v in variants for k in sets}
+    size = {k + v[0]: len(legs[k]) for v in variants for k in sets}
+    try:
+        # in turns: inside and just outside, each variant, see the same phases of the machine
+        times = timeit_interleaved(calls, repeats=a.repeats)
+        cost = {k: t["median_s"] / size[k] * 1e6 for k, t in times.items()}
+        for suffix, extra, scale, b in variants:
+            for k, p in sets.items():
+                sol = solve(scale, b, legs[k])
+                _outside_row(k + suffix, f"{k.replace('_', ' ')} the Table 1 box{extra}", p, sol, times[k + suffix],
+                             res, rows)  # fmt: skip
     finally:
         scale_threshold(geom, gspfk.TABLE1_BOX, 1.0)
         branch.LOCAL_SEARCH_BAND = band
     res["outside_cost_ratio"] = cost["just_outside"] / cost["inside"]
-    rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x", "target <= 2x (issue 30)"])
+    pairs = [o / i for o, i in zip(times["just_outside"]["times_s"], times["inside"]["times_s"], strict=True)]
+    res["outside_cost_ratio_per_round"] = {"median": statistics.median(pairs), "min": min(pairs), "max": max(pairs)}
+    rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x",
+                 f"target <= 2x (issue 30); round by round {min(pairs):.1f}-{max(pairs):.1f}x, median "
+                 f"{statistics.median(pairs):.1f}x (the two sets timed in turns)"])  # fmt: skip
     for suffix, extra, scale, b in variants[1:]:
         res["threshold_scale" if scale != 1.0 else "band"] = scale if scale != 1.0 else b
         ratio = cost["inside" + suffix] / cost["inside"]
-        rows.append([f"inside{extra} / the default", f"{ratio:.2f}x", "in the box, the same process"])
+        rows.append([f"inside{extra} / the default", f"{ratio:.2f}x", "in the box, the same process, in turns"])
         res["inside_cost_over_default" + suffix] = ratio
 
 
-def _outside_one(geom, a, name: str, label: str, p, res: dict, rows: list, cost: dict) -> None:
-    """One row of :func:`_outside`: the poses ``p`` solved, timed and classified."""
-    legs = gspfk.inverse_kinematics(geom, p.position_mm, p.rotation)
-    gspfk.forward_kinematics(geom, legs[:64], tol_mm=1e-9)  # (warm: the branch survey, the kernel)
-    t = timeit(lambda legs=legs: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=a.repeats)
-    sol = gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)
+def _outside_row(name: str, label: str, p, sol, t: dict, res: dict, rows: list) -> None:
+    """One row of :func:`_outside`: the poses ``p`` as solved (``sol``), timed (``t``) and classified."""
     exact = gspfk.success_mask(sol, p.position_mm, p.rotation, tol_mm=1e-6, tol_deg=1e-6).success
     stands = {
         "exact": int((exact & ~sol.ambiguous).sum()),
@@ -114,9 +136,11 @@ def _outside_one(geom, a, name: str, label: str, p, res: dict, rows: list, cost:
         "not_converged": int((~sol.converged).sum()),
         "second_tries": int(sol.second_tries.sum()),
     }
-    cost[name] = t["median_s"] / len(legs) * 1e6
-    res[f"outside_{name}"] = {"n": len(legs), "us_per_pose": cost[name], "ms": t["median_s"] * 1e3, **stands}
-    rows.append([f"{label}: {len(legs)} poses, 1e-9 mm", f"{t['median_s'] * 1e3:.1f} ms ({cost[name]:.1f} us/pose)",
+    n = len(p.position_mm)
+    us = t["median_s"] / n * 1e6
+    res[f"outside_{name}"] = {"n": n, "us_per_pose": us, "ms": t["median_s"] * 1e3, "min_ms": t["min_s"] * 1e3,
+                              **stands}  # fmt: skip
+    rows.append([f"{label}: {n} poses, 1e-9 mm", f"{t['median_s'] * 1e3:.1f} ms ({us:.1f} us/pose)",
                  ", ".join(f"{k} {v}" for k, v in stands.items())])  # fmt: skip
 
 
@@ -129,8 +153,10 @@ def _yardstick(geom, legs, a, cond: str, res: dict, rows: list, truth) -> None:
     x, R, _ = plain_newton.solve(geom, legs_np)  # (compile or load outside the timing; checked below)
     res["plain_loop_max_error_mm"] = float(abs(x - truth.position_mm.numpy()).max())
     res["plain_loop_max_error_rot"] = float(abs(R - truth.rotation.numpy()).max())
-    plain = timeit(lambda: plain_newton.solve(geom, legs_np), repeats=max(a.repeats, 15))
-    default = timeit(lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9), repeats=max(a.repeats, 15))
+    t = timeit_interleaved({"plain": lambda: plain_newton.solve(geom, legs_np),
+                            "default": lambda: gspfk.forward_kinematics(geom, legs, tol_mm=1e-9)},
+                           repeats=max(a.repeats, 15))  # fmt: skip
+    plain, default = t["plain"], t["default"]  # (in turns: the same phases of the machine)
     ratio = default["median_s"] / plain["median_s"]
     # (the fastest of the repeats too: the plain loop's thread start-up makes its median noisy)
     ratio_min = default["min_s"] / plain["min_s"]

@@ -442,6 +442,7 @@ def test_cli_platform_check_modes_and_solve(tmp_path, capsys):
     assert cli.main(["platform", "check", "small-hexapod", "--survey"]) == 0
     b = json.loads(capsys.readouterr().out)["branch_survey"]
     assert b["n_poses"] == 256 and b["n_across"] == 0 and 0 < b["det_threshold"] < b["median_det"]
+    assert b["search_outside"] is True  # (no pair across the boundary in its sample)
     assert cli.main(["platform", "list"]) == 0 and "paper" in json.loads(capsys.readouterr().out)
     legs = [str(v) for v in _small().geometry.home_leg_lengths_mm.tolist()]
     assert cli.main(["modes", "--platform", "small-hexapod", *legs]) == 0

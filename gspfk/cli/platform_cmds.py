@@ -149,6 +149,7 @@ def _add_platform(sub) -> None:
     s.add_argument("--survey", action="store_true",
                    help="check: also run exact FK's branch survey of the box (a second or so): its |det J| "
                    "threshold (below it an answer is decided by the certified modes; a large one makes FK "
-                   "slow), and n_across, the surveyed leg sets with a mode pair across the box's boundary "
-                   "(which raise it)")  # fmt: skip
+                   "slow), n_across, the surveyed leg sets with a mode pair across the box's boundary "
+                   "(which raise it), and search_outside, whether an uncertain answer just outside the box "
+                   "takes the cheap local search before the certified modes")  # fmt: skip
     s.set_defaults(func=_platform)

@@ -53,10 +53,15 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   search call costs 5-28% of the default path's 4000 poses (``python -m benchmarks.bench_fk
   --only-outside --band 1``). An answer whose second mode the search misses stays as before.
   An answer just outside the box below the threshold takes the same search, for a mode *in* the
-  box, the only kind that can change it (no branch is promised outside the workspace): the
-  certified modes decide it where the search finds one, and elsewhere it keeps its answer, marked
-  outside. Of 4000 poses just outside the Table 1 box, 115 answers lie below the threshold and
-  none of their legs has a mode in the box: the search took 5 ms for them, the certified modes 37-49.
+  box, the only kind that can change it (no branch is promised outside the workspace), where the
+  survey saw the search find, from the mode outside, the mode in the box of every pair across the
+  boundary in its sample (``search_outside``: the paper's, the non-planar and the small hexapods,
+  whose samples hold none): the certified modes decide it where the search finds one, and elsewhere
+  it keeps its answer, marked outside. Of 4000 poses just outside the Table 1 box, 115 answers lie
+  below the threshold and none of their legs has a mode in the box: the search took 5 ms for them,
+  the certified modes 37-49. Elsewhere (the platform pivot, 0.3x height, 3x radius, Dietmaier's)
+  the certified modes decide it at once: there the search first left 154 and 183 in-box poses of
+  10,000 answered outside the box on the 0.3x and 3x platforms, which the certified modes put in it.
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 

@@ -16,13 +16,13 @@ each answer stands, and how a solve is scored against the truth.
 * **The branch** (:mod:`gspfk.solver.branch`): a converged answer in the box whose scaled
   ``|det J|`` is below the platform's threshold (its own scale, surveyed once per box), or in the
   band above it where the local search finds another mode within reach, and one just outside the
-  box (in the grown box) below the threshold where the local search finds a mode *in* the box
-  (:func:`gspfk.solver.branch.local_suspects`), are decided by the certified modes: ``ambiguous``
-  where another mode lies within reach (in the workspace, or just outside it in the grown box),
-  and an answer just outside it replaced by the workspace mode nearest to it, where there is one
-  (then ambiguous: the answer it replaced lies within reach). Every other converged answer keeps
-  its branch: that costs nothing beyond the solve. On the singular surface (``|det J| <``
-  :data:`SINGULAR_DET`) the legs do not fix the pose even locally: ambiguous too.
+  box (in the grown box) below the threshold (where the survey says ``search_outside``, only where
+  the local search finds a mode *in* the box: :func:`gspfk.solver.branch.local_suspects`), are
+  decided by the certified modes: ``ambiguous`` where another mode lies within reach (in the
+  workspace, or just outside it in the grown box), and an answer just outside it replaced by the
+  workspace mode nearest to it, where there is one (then ambiguous: the answer it replaced lies
+  within reach). Every other converged answer keeps its branch: that costs nothing beyond the solve. On
+  the singular surface (``|det J| <`` :data:`SINGULAR_DET`) the legs do not fix the pose even locally: ambiguous too.
 * **Outside the workspace** (``_settle_outside``): a converged answer still outside the grown
   box after all that (it converged far outside, and the restarts from the box did not bring it in),
   whose legs pass the cheap tests for a pose in the box, is decided by the certified modes too:
@@ -30,11 +30,11 @@ each answer stands, and how a solve is scored against the truth.
   lies within reach). An answer just outside (inside the grown box) keeps its answer, marked
   ``in_workspace`` False, where its branch is certain (the survey's threshold says no other mode
   lies within reach, on the evidence of its sample: :mod:`gspfk.solver.branch` says how far that
-  holds) or the local search finds no mode in the box beside it: outside the workspace no branch is
-  promised, and only a mode in the box could change the answer. So poses just outside the box
-  cost about what poses inside it cost (``python -m benchmarks.bench_fk --only-outside``); an
-  in-box mode that the search misses leaves the answer where it is, marked outside (1 of 10 pairs
-  across the boundary of the platform-pivot box, ``tests/test_branch.py``), never silent.
+  holds) or, where the survey says ``search_outside``, the local search finds no mode in the box
+  beside it: outside the workspace no branch is promised, and only a mode in the box could change
+  the answer. So poses just outside the box cost about what poses inside it cost (``python -m
+  benchmarks.bench_fk --only-outside``); an in-box mode the search misses leaves the answer where it
+  is, marked outside, never silent.
 * **Polish**: the answers settled by the second tries or the certified modes (near the singular
   surface, or restarted) take :data:`gspfk.newton.loop.POLISH_STEPS` more Newton steps past
   ``tol_mm``, kept where they lower the residual: a pose's error there is its residual over a
