@@ -260,11 +260,19 @@ def test_the_later_starts_run_only_where_the_first_ones_found_nothing(monkeypatc
         wide.position_mm, wide.rotation)  # fmt: skip
     assert off.sum() >= 10
     legs = torch.cat([up, legs[off][:20]])
+    k, n = fk_policy.RESCUE_FIRST_STARTS, len(legs)
+    # which legs the first round leaves without a pose in or just outside the box (the rule's own terms)
+    sx, sR = fk_policy._spread_starts(box, torch.float64, torch.device("cpu"))
+    g64 = GEOM.to(dtype=torch.float64)
+    starts = (sx[:k].repeat(n, 1), sR[:k].repeat(n, 1, 1))
+    x, R, e, _ = gspfk.newton.loop.newton_solve(g64, legs.double().repeat_interleave(k, 0), *starts, tol_mm=1e-9,
+                                                max_iter=50, method="lm")  # fmt: skip
+    found = ((e < 1e-9) & grown.contains(x, R)).reshape(n, k).any(-1)
+    assert not found[0] and found[1:].sum() >= 18  # (150 mm up: nothing; just outside: nearly all at once)
     calls.clear()
     sol = gspfk.forward_kinematics(GEOM, legs, tol_mm=1e-9)
-    k, n = fk_policy.RESCUE_FIRST_STARTS, len(legs)
     later = fk_policy.RESCUE_STARTS + 1 - k
-    assert [c for c, _ in calls] == [k * n, later]  # (the later starts: for the legs 150 mm up only)
+    assert [c for c, _ in calls] == [k * n, later * int((~found).sum())]  # (the later starts: where none found)
     assert sol.converged[1:].all() and grown.contains(sol.position_mm[1:], sol.rotation[1:]).all()
     assert not grown.contains(sol.position_mm[:1], sol.rotation[:1]).any()
 
