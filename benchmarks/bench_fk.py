@@ -118,6 +118,17 @@ def _outside(geom, a, res: dict, rows: list) -> None:
     rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x",
                  f"target <= 2x (issue 30); round by round {min(pairs):.1f}-{max(pairs):.1f}x, median "
                  f"{statistics.median(pairs):.1f}x (the two sets timed in turns)"])  # fmt: skip
+    if not a.no_busy:  # (the default only, beside a process that keeps one core busy)
+        with machine_condition("busy"):
+            busy = timeit_interleaved({k: calls[k] for k in sets}, repeats=a.repeats)
+        pairs = [o / i for o, i in zip(busy["just_outside"]["times_s"], busy["inside"]["times_s"], strict=True)]
+        ratio = busy["just_outside"]["median_s"] / busy["inside"]["median_s"] * size["inside"] / size["just_outside"]
+        res["outside_cost_ratio_busy"] = ratio
+        res["outside_busy_ms"] = {k: busy[k]["median_s"] * 1e3 for k in sets}
+        ms = res["outside_busy_ms"]
+        rows.append(["just outside / inside, per pose, beside a busy core", f"{ratio:.1f}x",
+                     f"inside {ms['inside']:.1f} ms, just outside {ms['just_outside']:.1f} ms; rounds "
+                     f"{min(pairs):.1f}-{max(pairs):.1f}x"])  # fmt: skip
     for suffix, extra, scale, b in variants[1:]:
         res["threshold_scale" if scale != 1.0 else "band"] = scale if scale != 1.0 else b
         ratio = cost["inside" + suffix] / cost["inside"]

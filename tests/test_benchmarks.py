@@ -77,6 +77,8 @@ def test_bench_fk_outside_with_the_platform_pivot(tmp_path):
     args = ("--only-outside", "--pivot", "platform", "--n-outside", "200", "--repeats", "1")
     res, _ = _run("bench_fk", tmp_path, *args)
     assert res["pivot"] == "platform" and res["outside_cost_ratio"] > 0
+    # the two sets timed in turns, quiet and beside a busy core
+    assert res["outside_cost_ratio_busy"] > 0 and 0 < res["outside_cost_ratio_per_round"]["min"]
     for name in ("inside", "just_outside"):
         r = res[f"outside_{name}"]
         stands = ("exact", "ambiguous", "marked_outside_not_exact", "silent", "not_converged")

@@ -50,7 +50,7 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   of 43 pairs of the paper's platform in a sample of 100,000 leg sets and 12 of 13 of the non-planar
   one. With it: 0 silent of those 400,000 (``heldout_outside_400k``), and in the box 0 in 10^6
   (``heldout_million``). On Table 1 about 0.3% of answers lie in the band (13 of 4000); its one
-  search call costs 5-28% of the default path's 4000 poses (``python -m benchmarks.bench_fk
+  search call (about 1.4 ms) costs 5-31% of the default path's 4000 poses (``python -m benchmarks.bench_fk
   --only-outside --band 1``). An answer whose second mode the search misses stays as before.
   An answer just outside the box below the threshold takes the same search, for a mode *in* the
   box, the only kind that can change it (no branch is promised outside the workspace), where the
