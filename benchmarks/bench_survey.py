@@ -34,50 +34,29 @@ import argparse
 import torch
 
 import gspfk
-from gspfk.ik import inverse_kinematics
 from gspfk.platform import Platform
-from gspfk.rotations import euler_to_matrix
-from gspfk.solver.branch import SURVEY_POSES, branch_survey, real_modes, scaled_abs_det
+from gspfk.solver.branch import SURVEY_POSES, branch_survey, mode_pairs
 
 from ._common import RESULTS, add_output_argument, emit, plain_table, write_table
 from .bench_heldout import held_out_platforms
 
 
-def _max(t: torch.Tensor) -> float:
-    return float(t.max()) if t.numel() else 0.0
-
-
 def sample_pairs(g, box, n: int, seed: int) -> dict:
-    """The maxima and counts of the module docstring for ``n`` leg sets of ``box`` (seeded as the survey)."""
-    u = torch.rand(n, 6, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-    x, eul = box.map_unit(u)
-    R = euler_to_matrix(eul)
-    with torch.no_grad():
-        legs = inverse_kinematics(g, x, R)
-        mx, mR, owner, _, complete, _, inside, near = real_modes(g, legs, box)
-        det = scaled_abs_det(g, mx, mR)
-    ring = near & ~inside
-    n_in = torch.zeros(n, dtype=torch.long).index_add_(0, owner, inside.long())
-    n_ring = torch.zeros(n, dtype=torch.long).index_add_(0, owner, ring.long())
-    ok = complete[owner]
-    pair_in = inside & (n_in[owner] >= 2) & ok
-    across_in = inside & (n_ring[owner] >= 1) & ok
-    across_ring = ring & (n_in[owner] >= 1) & ok
+    """The maxima and counts of the module docstring for ``n`` leg sets of ``box``
+    (:func:`gspfk.solver.branch.mode_pairs`, the survey's own sampling)."""
+    p = mode_pairs(g, box, n, seed)
     thr = branch_survey(g, box).det_threshold
-
-    def sets(mask):
-        return int(owner[mask].unique().numel())
-
+    high = p.det >= thr
     return {
         "n_sets": n,
-        "n_uncertified": int((~complete).sum()),
-        "n_inside_pairs": sets(pair_in),
-        "n_across_pairs": sets(across_in),
-        "inside_max_det": _max(det[pair_in]),
-        "across_max_det": _max(det[across_in]),
-        "across_ring_max_det": _max(det[across_ring]),
-        "uncovered_inside": sets((pair_in | across_in) & (det >= thr)),
-        "uncovered_ring": sets(across_ring & (det >= thr)),
+        "n_uncertified": int((~p.modes.complete).sum()),
+        "n_inside_pairs": p.n_sets(p.pair_inside),
+        "n_across_pairs": p.n_sets(p.across_inside),
+        "inside_max_det": p.max_det(p.pair_inside),
+        "across_max_det": p.max_det(p.across_inside),
+        "across_ring_max_det": p.max_det(p.across_outside),
+        "uncovered_inside": p.n_sets((p.pair_inside | p.across_inside) & high),
+        "uncovered_ring": p.n_sets(p.across_outside & high),
     }
 
 

@@ -52,16 +52,13 @@ times smaller (``python -m benchmarks.bench_heldout``). So the test is in the pl
   (``heldout_million``). On Table 1 about 0.3% of answers lie in the band (13 of 4000); its one
   search call (about 1.4 ms) costs 5-31% of the default path's 4000 poses (``python -m benchmarks.bench_fk
   --only-outside --band 1``). An answer whose second mode the search misses stays as before.
-  An answer just outside the box below the threshold takes the same search, for a mode *in* the
-  box, the only kind that can change it (no branch is promised outside the workspace), where the
-  survey saw the search find, from the mode outside, the mode in the box of every pair across the
-  boundary in its sample (``search_outside``: the paper's, the non-planar and the small hexapods,
-  whose samples hold none): the certified modes decide it where the search finds one, and elsewhere
-  it keeps its answer, marked outside. Of 4000 poses just outside the Table 1 box, 115 answers lie
-  below the threshold and none of their legs has a mode in the box: the search took 5 ms for them,
-  the certified modes 37-49. Elsewhere (the platform pivot, 0.3x height, 3x radius, Dietmaier's)
-  the certified modes decide it at once: there the search first left 154 and 183 in-box poses of
-  10,000 answered outside the box on the 0.3x and 3x platforms, which the certified modes put in it.
+  An answer just outside the box below the threshold takes the same search for a mode *in* the box
+  (the only kind that can change it: no branch is promised outside), and the certified modes only
+  where it finds one, where the survey saw the search find, from the mode outside, the in-box mode
+  of every pair across the boundary in its sample (``search_outside``: the paper's, the non-planar,
+  the small hexapods). On 4000 poses just outside the Table 1 box: 115 such answers, none with a mode
+  in the box, 5 ms of search against 37-49 of certified modes. Elsewhere the certified modes decide
+  at once (the search first left 154 and 183 of 10,000 in-box poses of the 0.3x and 3x platforms outside).
   Where the count cannot be certified (legs on the singular surface, or a platform whose generic
   count cannot be verified), the local search of :mod:`gspfk.solver.nearby` decides instead.
 
@@ -93,8 +90,10 @@ __all__ = [
     "LOCAL_SEARCH_BAND",
     "NEAR_MARGIN",
     "SURVEY_POSES",
+    "SURVEY_SEED",
     "BranchSurvey",
     "CheckResult",
+    "ModePairs",
     "branch_survey",
     "certified_check",
     "grown_box",
@@ -102,6 +101,7 @@ __all__ = [
     "in_workspace",
     "kernel_edges",
     "local_suspects",
+    "mode_pairs",
     "scaled_abs_det",
 ]
 
@@ -213,6 +213,52 @@ def cache_key(g, box) -> tuple:
     return pts.detach().double().cpu().numpy().tobytes(), box
 
 
+class ModePairs(NamedTuple):
+    """Every real mode of ``n`` seeded leg sets of a box (:func:`mode_pairs`), and the pairs they form.
+
+    Attributes:
+        legs: ``(n, 6)``; sample_det: ``(n,)`` scaled ``|det J|`` at the sampled poses.
+        modes: :class:`gspfk.modes.real.RealModes` (``M`` modes, where each lies); det: ``(M,)`` at each.
+        pair_inside: ``(M,)`` an in-box mode of a complete set with two or more in the box.
+        across_inside: an in-box mode of a complete set with another just outside it (in the grown box).
+        across_outside: the just-outside mode of such a set: the other side of a pair across the boundary.
+    """
+
+    legs: torch.Tensor
+    sample_det: torch.Tensor
+    modes: RealModes
+    det: torch.Tensor
+    pair_inside: torch.Tensor
+    across_inside: torch.Tensor
+    across_outside: torch.Tensor
+
+    def n_sets(self, mask: torch.Tensor) -> int:
+        """The leg sets owning the modes of ``mask``."""
+        return int(self.modes.owner[mask].unique().numel())
+
+    def max_det(self, mask: torch.Tensor) -> float:
+        """The largest ``|det J|`` at the modes of ``mask`` (0 where none)."""
+        return float(self.det[mask].max()) if bool(mask.any()) else 0.0
+
+
+SURVEY_SEED = 20270  #: the seed of the survey's leg sets
+
+
+def mode_pairs(g, box: WorkspaceBox, n: int, seed: int) -> ModePairs:
+    """``n`` poses uniform in ``box`` (seeded), their legs and every real mode of those (float64 CPU ``g``)."""
+    x, eul = box.map_unit(torch.rand(n, 6, generator=torch.Generator().manual_seed(seed), dtype=torch.float64))
+    R = euler_to_matrix(eul)
+    with torch.no_grad():
+        legs = inverse_kinematics(g, x, R)
+        m = real_modes(g, legs, box)
+        det = scaled_abs_det(g, m.position_mm, m.rotation)
+        ok, owner, ring = m.complete[m.owner], m.owner, m.near & ~m.in_box
+        n_in = torch.zeros(n, dtype=torch.long).index_add_(0, owner, m.in_box.long())[owner]
+        n_ring = torch.zeros(n, dtype=torch.long).index_add_(0, owner, ring.long())[owner]
+        return ModePairs(legs, scaled_abs_det(g, x, R), m, det, m.in_box & (n_in >= 2) & ok,
+                         m.in_box & (n_ring >= 1) & ok, ring & (n_in >= 1) & ok)  # fmt: skip
+
+
 def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     """The platform's branch threshold for ``box`` (see the module docstring), cached per geometry
     values and box for the process. Deterministic (a fixed seed)."""
@@ -220,27 +266,16 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     if key in _CACHE:
         return _CACHE[key]
     g = geom.to(dtype=torch.float64, device="cpu")
-    u = torch.rand(SURVEY_POSES, 6, generator=torch.Generator().manual_seed(20270), dtype=torch.float64)
-    x, eul = box.map_unit(u)
-    R = euler_to_matrix(eul)
-    with torch.no_grad():
-        legs = inverse_kinematics(g, x, R)
-        median = float(scaled_abs_det(g, x, R).median())
-        mx, mR, owner, _, complete, _, inside, near = real_modes(g, legs, box)
-        n_in = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, inside.long())
-        amb = (n_in >= 2) & complete
-        det = scaled_abs_det(g, mx, mR)
-        top = float(det[inside & amb[owner]].max()) if bool((inside & amb[owner]).any()) else 0.0
-        ring = torch.zeros(SURVEY_POSES, dtype=torch.long).index_add_(0, owner, (near & ~inside).long())
-        across = inside & (ring[owner] >= 1) & complete[owner]
-        top_across = float(det[across].max()) if bool(across.any()) else 0.0
-        # the other side of those pairs: does the local search from the mode outside find one inside?
-        out_side = near & ~inside & (n_in[owner] >= 1) & complete[owner]
-        found = local_suspects(g, legs[owner[out_side]], mx[out_side], mR[out_side], box, inside=False)
+    p = mode_pairs(g, box, SURVEY_POSES, SURVEY_SEED)
+    median = float(p.sample_det.median())
+    top, top_across = p.max_det(p.pair_inside), p.max_det(p.across_inside)
+    # the other side of those pairs: does the local search from the mode outside find one inside?
+    side, m = p.across_outside, p.modes
+    found = local_suspects(g, p.legs[m.owner[side]], m.position_mm[side], m.rotation[side], box, inside=False)
     in_box_only = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
     threshold = max(in_box_only, AMBIGUITY_MARGIN * top_across)
-    out = BranchSurvey(threshold, median, SURVEY_POSES, int(amb.sum()), int((~complete).sum()), top,
-                       owner[across].unique().numel(), top_across, in_box_only, bool(found.all()))  # fmt: skip
+    out = BranchSurvey(threshold, median, SURVEY_POSES, p.n_sets(p.pair_inside), int((~m.complete).sum()), top,
+                       p.n_sets(p.across_inside), top_across, in_box_only, bool(found.all()))  # fmt: skip
     if len(_CACHE) >= 32:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = out
