@@ -113,7 +113,7 @@ def _outside(geom, a, res: dict, rows: list) -> None:
         scale_threshold(geom, gspfk.TABLE1_BOX, 1.0)
         branch.LOCAL_SEARCH_BAND = band
     res["outside_cost_ratio"] = cost["just_outside"] / cost["inside"]
-    pairs = [o / i for o, i in zip(times["just_outside"]["times_s"], times["inside"]["times_s"], strict=True)]
+    pairs = _per_pose_ratios(times, size)
     res["outside_cost_ratio_per_round"] = {"median": statistics.median(pairs), "min": min(pairs), "max": max(pairs)}
     rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x",
                  f"target <= 2x (issue 30); round by round {min(pairs):.1f}-{max(pairs):.1f}x, median "
@@ -121,7 +121,7 @@ def _outside(geom, a, res: dict, rows: list) -> None:
     if not a.no_busy:  # (the default only, beside a process that keeps one core busy)
         with machine_condition("busy"):
             busy = timeit_interleaved({k: calls[k] for k in sets}, repeats=a.repeats)
-        pairs = [o / i for o, i in zip(busy["just_outside"]["times_s"], busy["inside"]["times_s"], strict=True)]
+        pairs = _per_pose_ratios(busy, size)
         ratio = busy["just_outside"]["median_s"] / busy["inside"]["median_s"] * size["inside"] / size["just_outside"]
         res["outside_cost_ratio_busy"] = ratio
         res["outside_busy_ms"] = {k: busy[k]["median_s"] * 1e3 for k in sets}
@@ -134,6 +134,12 @@ def _outside(geom, a, res: dict, rows: list) -> None:
         ratio = cost["inside" + suffix] / cost["inside"]
         rows.append([f"inside{extra} / the default", f"{ratio:.2f}x", "in the box, the same process, in turns"])
         res["inside_cost_over_default" + suffix] = ratio
+
+
+def _per_pose_ratios(times: dict, size: dict) -> list[float]:
+    """Round by round (:func:`timeit_interleaved`), just outside over inside, per pose."""
+    per = size["inside"] / size["just_outside"]
+    return [o / i * per for o, i in zip(times["just_outside"]["times_s"], times["inside"]["times_s"], strict=True)]
 
 
 def _outside_row(name: str, label: str, p, sol, t: dict, res: dict, rows: list) -> None:
