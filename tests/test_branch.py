@@ -41,6 +41,16 @@ def test_numpy_distance_is_the_geodesic_angle_to_rounding(angle):
     assert (nearby.pose_distance(1.0, x1.numpy(), R1.numpy(), x1.numpy(), R1.numpy()) == 0).all()
 
 
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-5, 1e-4, 0.3, 2.0, math.pi])
+def test_the_search_starts_numpy_exponential_is_so3_exp_to_rounding(angle):
+    gen = torch.Generator().manual_seed(4)
+    axis = torch.nn.functional.normalize(torch.randn(50, 3, generator=gen, dtype=torch.float64), dim=-1)
+    w = axis * angle * torch.rand(50, 1, generator=gen, dtype=torch.float64)
+    got = nearby._so3_exp(w.numpy())
+    np.testing.assert_allclose(got, gspfk.rotations.so3_exp(w).numpy(), rtol=0, atol=4e-16)
+    np.testing.assert_allclose(got @ got.transpose(0, 2, 1), np.broadcast_to(np.eye(3), got.shape), atol=1e-15)
+
+
 def _legs(geom, box, n, seed):
     gen = torch.Generator().manual_seed(seed)
     x, eul = box.map_unit(torch.rand(n, 6, generator=gen, dtype=torch.float64))

@@ -195,6 +195,39 @@ def test_the_kernel_split_over_threads_gives_the_same_bits_as_one_thread():
     assert seen and max(seen) == 1
 
 
+@pytest.mark.parametrize("n_workers", [1, 2, 3])
+def test_run_chunks_runs_every_chunk_once_the_caller_among_the_threads(n_workers):
+    import threading
+
+    bounds = [0, 3, 4, 10, 11, 17, 30]
+    seen, lock = [], threading.Lock()
+
+    def run(lo, hi):
+        with lock:
+            seen.append((lo, hi, threading.get_ident()))
+
+    workers.run_chunks(run, bounds, n_workers)
+    assert sorted((lo, hi) for lo, hi, _ in seen) == list(zip(bounds[:-1], bounds[1:], strict=True))
+    assert len({t for *_, t in seen}) <= n_workers
+    if n_workers == 1:
+        assert {t for *_, t in seen} == {threading.get_ident()}
+
+
+def test_run_chunks_reraises_a_chunks_error_and_stops_handing_out_chunks():
+    ran = []
+
+    def run(lo, hi):
+        ran.append(lo)
+        if lo == 2:
+            raise RuntimeError("chunk 2 failed")
+
+    with pytest.raises(RuntimeError, match="chunk 2 failed"):
+        workers.run_chunks(run, list(range(0, 40)), 1)
+    assert ran == [0, 1, 2]
+    with pytest.raises(RuntimeError, match="chunk 2 failed"):
+        workers.run_chunks(run, list(range(0, 40)), 2)
+
+
 def test_the_kernel_flags_are_the_box_tests_and_the_policy_gives_the_same_answers_with_or_without_them():
     from gspfk.solver import branch, policy
 

@@ -47,7 +47,7 @@ import importlib.util
 import numpy as np
 
 from ..newton.first_call import announced
-from ..newton.workers import kernel_workers, worker_pool
+from ..newton.workers import kernel_workers, run_chunks
 from ..settings import numba_disabled
 
 __all__ = ["AVAILABLE", "STATUS", "track"]
@@ -392,5 +392,5 @@ def track(Z, P0s, P1s, i0, i1, gammas, patch, *, h0=0.5, h_min=1e-9, max_steps=2
         run(0, n)
     else:
         bounds = np.linspace(0, n, 4 * workers + 1).astype(int)
-        list(worker_pool(workers).map(run, bounds[:-1], bounds[1:]))
+        run_chunks(run, bounds, workers)
     return Z1, status, steps, resid, ratio

@@ -28,7 +28,7 @@ import torch
 from ..settings import numba_disabled
 from . import lanes
 from .first_call import announced
-from .workers import kernel_workers, worker_pool
+from .workers import kernel_workers, run_chunks
 
 __all__ = ["AVAILABLE", "CONVERGED", "IN_BOX", "NEAR", "KernelGeometry", "enabled", "newton_solve_kernel",
            "so3_exp_entries"]  # fmt: skip
@@ -395,6 +395,6 @@ def newton_solve_kernel(g, target, x, R, *, tol_mm, max_iter, det_min=1e-8, damp
         run(0, n)
     else:  # the kernels release the GIL; small chunks (of whole blocks), so that a core held elsewhere takes fewer
         bounds = np.append(np.linspace(0, n // L, 4 * workers + 1).astype(int)[:-1] * L, n)
-        list(worker_pool(workers).map(run, bounds[:-1], bounds[1:]))
+        run_chunks(run, bounds, workers)
     out = tuple(torch.from_numpy(a) for a in (x_np, R_np, err, iters, det))
     return out if edges is None else out + (torch.from_numpy(flags),)

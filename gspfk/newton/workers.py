@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import contextvars
 import functools
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 from ..settings import usable_cores
 
-__all__ = ["MIN_POSES_PER_WORKER", "kernel_workers", "worker_pool", "workers_for"]
+__all__ = ["MIN_POSES_PER_WORKER", "kernel_workers", "run_chunks", "worker_pool", "workers_for"]
 
 
 #: The fewest poses a worker thread gets. A batch of fewer than twice this runs on the calling
@@ -61,3 +62,31 @@ def worker_pool(workers: int) -> ThreadPoolExecutor:
     """The process's pool of ``workers`` threads for GIL-free kernels (made once per size: starting
     threads on every call would cost more than a small batch's solve)."""
     return ThreadPoolExecutor(workers, thread_name_prefix="gspfk-newton")
+
+
+def run_chunks(run, bounds, workers: int) -> None:
+    """``run(lo, hi)`` for each chunk ``bounds[i]:bounds[i + 1]``, on ``workers`` threads: the calling
+    thread and ``workers - 1`` of the pool, each taking the next chunk as it finishes one. The caller
+    works instead of waiting (one thread fewer to wake: 70 paths of the homotopy 5-10% faster), and
+    a thread on a core held elsewhere takes fewer chunks. The first exception raised is re-raised."""
+    lock, nxt = threading.Lock(), [0]
+    n = len(bounds) - 1
+
+    def loop():
+        while True:
+            with lock:
+                i = nxt[0]
+                nxt[0] += 1
+            if i >= n:
+                return
+            run(int(bounds[i]), int(bounds[i + 1]))
+
+    helpers = [worker_pool(workers - 1).submit(loop) for _ in range(workers - 1)] if workers > 1 else []
+    try:
+        loop()
+    finally:
+        with lock:  # (on an exception here, the helpers take no further chunk)
+            if nxt[0] < n:
+                nxt[0] = n
+        for f in helpers:
+            f.result()

@@ -18,7 +18,6 @@ from ..ik import jacobian_from_vectors, leg_vectors
 from ..newton import kernel as newton_kernel
 from ..newton.lean import box_edges
 from ..newton.loop import newton_solve
-from ..rotations import so3_exp
 from ..workspace import WorkspaceBox
 
 __all__ = ["STEP_FRACTIONS", "nearby_modes", "pose_distance"]
@@ -87,7 +86,7 @@ def nearby_modes(
     d = (offsets[None, None, :, None] * dirs[:, :, None, :]).reshape(n, -1, 6) / scale  # (n, k, 6)
     k = d.shape[1]
     xs = torch.from_numpy((xn[:, None] + d[..., :3]).reshape(-1, 3))
-    Rs = (so3_exp(torch.from_numpy(d[..., 3:])) @ R[:, None]).reshape(-1, 3, 3)
+    Rs = torch.from_numpy((_so3_exp(d[..., 3:].reshape(-1, 3)).reshape(n, k, 3, 3) @ Rn[:, None]).reshape(-1, 3, 3))
     target = legs[:, None].expand(n, k, 6).reshape(-1, 6)
     kw = dict(tol_mm=tol_mm, max_iter=max_iter, method=method, det_min=1e-8, damping=1e-3)
     with torch.no_grad():
@@ -115,7 +114,37 @@ def pose_distance(radius_mm: float, x1, R1, x2, R2) -> np.ndarray:
 
     The angle of ``M = R1^T R2`` as :func:`gspfk.rotations.geodesic_angle` takes it, ``atan2(|vee(M -
     M^T)| / 2, (tr M - 1) / 2)``, with ``tr M`` the sum of ``R1 * R2`` and ``vee(M - M^T)`` the sum of
-    the cross products of the rows of ``R2`` and ``R1`` (each row pair adds ``v u^T - u v^T``)."""
-    s = 0.5 * np.linalg.norm(np.cross(R2, R1).sum(-2), axis=-1)
+    the cross products of the rows of ``R2`` and ``R1`` (each row pair adds ``v u^T - u v^T``; written
+    out by columns: ``np.cross`` costs more than its work on a few hundred rows)."""
+    v = (R2[..., _I1] * R1[..., _I2] - R2[..., _I2] * R1[..., _I1]).sum(-2)
+    s = 0.5 * np.sqrt((v * v).sum(-1))
     c = 0.5 * ((R1 * R2).sum((-1, -2)) - 1.0)
-    return np.maximum(np.linalg.norm(x1 - x2, axis=-1), radius_mm * np.arctan2(s, c))
+    dx = x1 - x2
+    return np.maximum(np.sqrt((dx * dx).sum(-1)), radius_mm * np.arctan2(s, c))
+
+
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _so3_exp(w: np.ndarray) -> np.ndarray:
+    """``(m, 3) -> (m, 3, 3)``: :func:`gspfk.rotations.so3_exp`'s formula in NumPy (the starts of a
+    few dozen answers, where each torch operation costs more than its work)."""
+    th2 = (w * w).sum(-1)
+    small = th2 < 1e-8
+    th2_s = np.where(small, 1.0, th2)
+    th_s = np.sqrt(th2_s)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(th_s) / th_s)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(th_s)) / th2_s)
+    out = b[:, None, None] * (w[:, :, None] * w[:, None, :])
+    out[:, _DIAG, _DIAG] += (1.0 - b * th2)[:, None]
+    aw = a[:, None] * w
+    out[:, 0, 1] -= aw[:, 2]
+    out[:, 0, 2] += aw[:, 1]
+    out[:, 1, 0] += aw[:, 2]
+    out[:, 1, 2] -= aw[:, 0]
+    out[:, 2, 0] -= aw[:, 1]
+    out[:, 2, 1] += aw[:, 0]
+    return out
+
+
+_DIAG = np.arange(3)
