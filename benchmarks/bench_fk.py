@@ -118,6 +118,7 @@ def _outside(geom, a, res: dict, rows: list) -> None:
     rows.append(["just outside / inside, per pose", f"{res['outside_cost_ratio']:.1f}x",
                  f"target <= 2x (issue 30); round by round {min(pairs):.1f}-{max(pairs):.1f}x, median "
                  f"{statistics.median(pairs):.1f}x (the two sets timed in turns)"])  # fmt: skip
+    _one_pose_outside(geom, legs, res, rows)
     if not a.no_busy:  # (the default only, beside a process that keeps one core busy)
         with machine_condition("busy"):
             busy = timeit_interleaved({k: calls[k] for k in sets}, repeats=a.repeats)
@@ -134,6 +135,29 @@ def _outside(geom, a, res: dict, rows: list) -> None:
         ratio = cost["inside" + suffix] / cost["inside"]
         rows.append([f"inside{extra} / the default", f"{ratio:.2f}x", "in the box, the same process, in turns"])
         res["inside_cost_over_default" + suffix] = ratio
+
+
+def _one_pose_outside(geom, legs: dict, res: dict, rows: list, m: int = 200) -> None:
+    """One pose at a time, inside the box and just outside it: ``forward_kinematics`` (its one-pose
+    shortcut) and ``SinglePoseSolver.solve``, pose by pose in turns; medians of ``m`` (a second pass
+    after a warm-up)."""
+    solver = gspfk.SinglePoseSolver(geom)
+    paths = {"fk": lambda one: gspfk.forward_kinematics(geom, one), "solver": lambda one: solver.solve(one.numpy())}
+    ts = {(k, p): [] for k in legs for p in paths}
+    for _ in range(2):
+        for v in ts.values():
+            v.clear()
+        for i in range(m):
+            for k in legs:
+                for p, fn in paths.items():
+                    t0 = time.perf_counter()
+                    fn(legs[k][i])
+                    ts[(k, p)].append(time.perf_counter() - t0)
+    for p, label in (("fk", "forward_kinematics, one pose"), ("solver", "SinglePoseSolver.solve")):
+        inside, outside = (statistics.median(ts[(k, p)]) * 1e6 for k in ("inside", "just_outside"))
+        res[f"one_pose_{p}_inside_us"], res[f"one_pose_{p}_just_outside_us"] = inside, outside
+        rows.append([f"{label}, just outside / inside", f"{outside / inside:.1f}x",
+                     f"{outside:.0f} us against {inside:.0f} us (medians of {m}, in turns)"])  # fmt: skip
 
 
 def _per_pose_ratios(times: dict, size: dict) -> list[float]:

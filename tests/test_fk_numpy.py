@@ -68,3 +68,36 @@ def test_one_pose_forward_kinematics_equals_the_batched_solve(no_numba, monkeypa
     # unreachable legs: the single-pose path hands over to the batched solver, which reports them
     bad = gspfk.forward_kinematics(geom, torch.tensor([100.0, 5000.0] * 3, dtype=torch.float64))
     assert not bool(bad.converged) and torch.isfinite(bad.position_mm).all()
+
+
+@pytest.mark.parametrize("no_numba", ["0", "1"])  # the compiled kernel, or the NumPy twin
+@pytest.mark.parametrize("name", ["paper", "small-hexapod"])  # (the file's stroke and joint limits: the full path)
+def test_one_pose_just_outside_the_workspace_is_the_batched_answer_marked_outside(no_numba, name, monkeypatch):
+    from gspfk.platforms.file import load_platform
+    from gspfk.solver import branch
+    from gspfk.solver import fk as fk_module
+
+    monkeypatch.setenv("GSPFK_NO_NUMBA", no_numba)
+    p = load_platform(name)
+    g64 = p.geometry.to(dtype=torch.float64)
+    poses = gspfk.sample_poses(400, generator=torch.Generator().manual_seed(2), box=branch.grown_box(p.workspace, 0.2))
+    out = ~p.workspace.contains(poses.position_mm, poses.rotation)
+    legs = gspfk.inverse_kinematics(g64, poses.position_mm[out], poses.rotation[out])
+    batched = gspfk.forward_kinematics(p, legs, tol_mm=1e-9, strict=False)
+    taken, real = [], fk_module.solve_one_pose
+    monkeypatch.setattr(fk_module, "solve_one_pose", lambda *a, **k: _recorded(real, taken, *a, **k))
+    for i in range(len(legs)):
+        one = gspfk.forward_kinematics(p, legs[i], tol_mm=1e-9, strict=False)
+        for flag in ("converged", "ambiguous", "in_workspace", "second_tries"):
+            assert bool(getattr(one, flag)) == bool(getattr(batched, flag)[i]), (i, flag)
+        torch.testing.assert_close(one.position_mm, batched.position_mm[i], rtol=0, atol=1e-8)
+        torch.testing.assert_close(one.rotation, batched.rotation[i], rtol=0, atol=1e-11)
+    # the shortcut answered most of them itself, marked outside (before: every one went to the batched path)
+    assert len(taken) == len(legs) and sum(taken) > 0.8 * len(legs)
+    assert int((~batched.in_workspace).sum()) > 0.8 * len(legs)
+
+
+def _recorded(real, taken, *args, **kwargs):
+    sol = real(*args, **kwargs)
+    taken.append(sol is not None)
+    return sol

@@ -2,7 +2,10 @@
 
 The compiled kernel of :mod:`gspfk.newton.kernel` where numba is on, the NumPy twin of
 :mod:`gspfk.solver.single` elsewhere; it hands every pose that needs the batched policy (not
-converged, outside the box, near the singular surface) back to the batched solver. The NumPy
+converged, far outside the box, near the singular surface) back to the batched solver. An answer
+just outside the workspace (in the grown box) whose branch is certain is the batched policy's
+answer too (:mod:`gspfk.solver.policy` keeps it, marked outside): the shortcut returns it, marked
+``in_workspace`` False, so that a controller loop whose poses leave the box pays no more there. The NumPy
 copies of a geometry are cached per geometry object, in this module (never on the object), and
 rebuilt when its tensors change in place.
 """
@@ -57,8 +60,9 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
 
     Returns:
         :class:`~gspfk.solver.single.SinglePoseSolution`, or ``None`` where the batched solver must decide: not
-        converged, far outside the workspace, or a branch that is not certain
-        (:mod:`gspfk.solver.branch`), or outside the workspace (its legs may have a pose inside).
+        converged, far outside the workspace (beyond the grown box), or a branch that is not certain
+        (:mod:`gspfk.solver.branch`). An answer just outside the workspace with a certain branch
+        comes back marked ``in_workspace`` False, as the batched policy leaves it.
     """
     rot_tol = 1e-6 if R0 is None or R0.dtype == torch.float64 else 100 * 2.0**-23  # (as_rotation_matrix: 100 eps)
     if newton_kernel.enabled() and limits is None:
@@ -96,8 +100,6 @@ def solve_one_pose(geom: GSPGeometry, leg_lengths_mm: torch.Tensor, x0, R0, *, t
             return None
         sol.in_box = box.contains_coordinates(coordinates)
         sol.in_workspace = sol.in_box and sol.in_workspace
-        if not sol.in_workspace:  # (the batched policy asks whether the legs have a pose inside)
-            return None
     return sol
 
 
@@ -124,10 +126,10 @@ def _lean(geom, leg_lengths_mm, x0, R0, rot_tol, box, tol_mm, max_iter, det_min,
     if box is None:
         return sol
     # |det| at the last Newton iterate (tol_mm from the solution at most): the batched path decides
-    # every pose whose branch is not certain, and every answer outside the workspace
-    if not (code & lean.NEAR and code & lean.IN_BOX and det >= _certain_above(entry, geom, box, across)):
+    # every pose whose branch is not certain, and every answer beyond the grown box
+    if not (code & lean.NEAR and det >= _certain_above(entry, geom, box, across)):
         return None
-    sol.in_box = True
+    sol.in_box = sol.in_workspace = bool(code & lean.IN_BOX)
     return sol
 
 
