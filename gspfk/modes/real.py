@@ -3,7 +3,7 @@
 (:func:`gspfk.solver.branch.certified_check`) share.
 
 :func:`gspfk.modes.homotopy.solve_all` returns every finite complex endpoint; the real ones are
-turned into poses (the rotation orthonormalized) and polished by plain Newton to ``tol_mm``. A real
+turned into poses and polished by plain Newton to ``tol_mm``. A real
 endpoint that Newton cannot polish breaks its set's certificate. With ``boxes``, the polish's
 compiled pass (:func:`gspfk.newton.kernel.newton_solve_kernel`) also says which modes lie in each
 of two boxes, as :meth:`gspfk.workspace.WorkspaceBox.contains` tests them.
@@ -19,7 +19,6 @@ from ..newton import kernel as newton_kernel
 from ..newton.kernel import IN_BOX, NEAR
 from ..newton.lean import box_edges
 from ..newton.loop import newton_solve
-from ..rotations import orthonormalize
 from ..workspace import WorkspaceBox
 from . import homotopy
 
@@ -58,7 +57,10 @@ def real_modes(g, legs: torch.Tensor, tol_mm: float, boxes: tuple[WorkspaceBox, 
                              legs.numpy())  # fmt: skip
     b_idx, k_idx = res.real.nonzero()
     x = torch.from_numpy(res.position_mm.real[b_idx, k_idx])
-    R = orthonormalize(torch.from_numpy(res.rotation.real[b_idx, k_idx]))
+    # no orthonormalize: R(e) is complex-orthogonal (R^T R = I with the bilinear transpose), so the
+    # real part of one whose imaginary part is below the homotopy's 1e-8 has Re^T Re = I + Im^T Im:
+    # orthonormal to 1e-16 plus rounding (1.1e-15 at most over 72,716 modes of 10,000 Table 1 sets)
+    R = torch.from_numpy(res.rotation.real[b_idx, k_idx])
     owner = torch.from_numpy(b_idx)
     opts = dict(tol_mm=tol_mm, max_iter=20, method="newton", det_min=1e-12, damping=1e-3)
     in_box = near = None

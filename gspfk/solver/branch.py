@@ -344,15 +344,15 @@ def _per_owner_min(owner: np.ndarray, d: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckResult:
+def certified_check(g, target, x, R, box: WorkspaceBox, limits=None, inside=None) -> CheckResult:
     """Decide answers ``x (n, 3), R (n, 3, 3)`` of legs ``target (n, 6)`` by every real mode.
 
-    ``g`` float64 on the CPU (as the poses). An answer inside the workspace is ambiguous when
-    another mode lies within reach (the workspace, or the grown box within the limits); one outside
-    it is replaced by the workspace mode nearest to it (ambiguous when another is within reach).
-    Sets whose modes are not certified, or whose answer matches no mode, fall back on
-    :func:`gspfk.solver.nearby.nearby_modes` (from the answer as replaced, in the grown box).
-    (NumPy inside: a few dozen modes, where each torch operation would cost more than its work.)
+    ``g`` float64 on the CPU (as the poses); ``inside``: ``(n,)`` bool, the answers in the workspace where the
+    caller knows it (else tested here). An answer inside the workspace is ambiguous when another mode lies
+    within reach (the workspace, or the grown box within the limits); one outside it is replaced by the
+    workspace mode nearest to it (ambiguous when another is within reach). Sets whose modes are not
+    certified, or whose answer matches no mode, fall back on :func:`gspfk.solver.nearby.nearby_modes`
+    (from the answer as replaced, in the grown box). (NumPy: a few dozen modes, where torch costs more.)
     """
     n = target.shape[0]
     if n == 0:
@@ -380,7 +380,7 @@ def certified_check(g, target, x, R, box: WorkspaceBox, limits=None) -> CheckRes
     same = nearest & matched[own]
     # within reach: the workspace, or just outside it (the grown box, within the limits), where a
     # platform that strays from its box may be: a second mode there makes the answer ambiguous
-    inside = in_workspace(g, x, R, box, limits).numpy()
+    inside = (in_workspace(g, x, R, box, limits) if inside is None else inside.cpu()).numpy()
     n_ws, n_reach, n_other = _count(own, ws, n), _count(own, reach, n), _count(own, reach & ~same, n)
     # an answer outside the workspace: the workspace mode nearest to it, where there is one
     pick = _first_per_owner(own, np.where(ws, d, math.inf), n)

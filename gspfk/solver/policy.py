@@ -206,7 +206,7 @@ def _decide_branches(g, target, x, R, err, det, conv, st, limits, tol_mm, ambigu
         idx = (conv & near & (((det < threshold) & ~by_search) | suspect) & ~done).nonzero().squeeze(-1)
         if idx.numel() == 0:
             break
-        r = _certified(g64, target, x, R, idx, box, limits)
+        r = _certified(g64, target, x, R, idx, box, limits, st)
         done[idx], tries[idx], ambiguous[idx] = True, True, r.ambiguous
         _replace(g, target, x, R, err, det, idx, r, tol_mm, st)
         raised = AMBIGUITY_MARGIN * r.max_ambiguous_det
@@ -229,15 +229,15 @@ def _settle_outside(g, target, x, R, err, det, conv, st, limits, tol_mm, ambiguo
         idx = idx[(reachable(g, t) & ((t >= low) & (t <= high)).all(-1)).cpu()]
     if idx.numel() == 0:
         return
-    r = _certified(g.to(dtype=torch.float64, device="cpu"), target, x, R, idx, box, limits)
+    r = _certified(g.to(dtype=torch.float64, device="cpu"), target, x, R, idx, box, limits, st)
     tries[idx] = True
     ambiguous[idx] = r.ambiguous
     _replace(g, target, x, R, err, det, idx, r, tol_mm, st)
 
 
-def _certified(g64, target, x, R, idx, box, limits):
-    d = idx.to(x.device)
-    return certified_check(g64, target[d].double().cpu(), x[d].double().cpu(), R[d].double().cpu(), box, limits)
+def _certified(g64, target, x, R, idx, box, limits, st):
+    d, inside = idx.to(x.device), st.in_box[idx.cpu()] if limits is None else None  # (the standing kept)
+    return certified_check(g64, *(t[d].double().cpu() for t in (target, x, R)), box, limits, inside)
 
 
 def _replace(g, target, x, R, err, det, idx, r, tol_mm, st) -> None:
