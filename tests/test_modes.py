@@ -152,6 +152,23 @@ def test_the_generic_count_of_a_near_special_platform_does_not_depend_on_the_sta
     assert res.complete.all() and (res.n_complex == ps.n_generic).all()
 
 
+@pytest.mark.parametrize("kind", ["paper", "dietmaier", "random general", "random planar"])
+def test_the_real_modes_rotations_are_orthonormal_without_a_projection(kind):
+    # real_modes takes the real part of the homotopy's complex rotations as they are: R(e) is
+    # complex-orthogonal, so an imaginary part below the real test's 1e-8 leaves Re R orthonormal to 1e-16
+    from gspfk.modes.real import real_modes
+
+    rng = np.random.default_rng(3)
+    g = {"paper": lambda: PAPER, "dietmaier": lambda: _dietmaier()[0], "random general": lambda: _random_platform(rng),
+         "random planar": lambda: _random_platform(rng, planar=True)}[kind]().to(dtype=torch.float64)  # fmt: skip
+    p = gspfk.sample_poses(40, generator=torch.Generator().manual_seed(8))
+    m = real_modes(g, gspfk.inverse_kinematics(g, p.position_mm, p.rotation), 1e-9)
+    R = m.rotation
+    assert len(R) >= 40 and bool(m.ok.all())
+    gram = R.transpose(-1, -2) @ R - torch.eye(3, dtype=torch.float64)
+    assert float(gram.abs().max()) < 1e-13 and float(torch.linalg.det(R).min()) > 1 - 1e-13
+
+
 def test_mirror_map_sends_solutions_to_solutions():
     rng = np.random.default_rng(0)
     base, top = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
