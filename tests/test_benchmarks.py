@@ -185,3 +185,21 @@ def test_bench_heldout_scales_the_threshold_once_and_gives_it_back(tmp_path):
     for r in res["records"]:
         assert r["threshold_scale"] == 1.27 and sum(r[k] for k in ("exact", "flagged", "not_converged", "outside",
                                                                    "silent")) == r["n"] == 200  # fmt: skip
+
+
+def test_bench_versions_against_this_commit(tmp_path, monkeypatch):
+    import shutil
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    monkeypatch.setenv("GSPFK_NO_NUMBA", "1")  # (the base copy would compile its own kernels: a minute)
+    res, text = _run("bench_versions", tmp_path, "--base", "HEAD", "--n", "16", "--repeats", "1", "--cases", "default",
+                     "--out-txt", "-")  # fmt: skip
+    case = res["cases"]["default"]
+    assert res["base_commit"] and list(res["cases"]) == ["default"] and case["now_ms"] > 0 and case["base_ms"] > 0
+    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "gspfk"], capture_output=True, text=True)
+    if not dirty.stdout.strip():  # HEAD's package is this checkout's: the same answers
+        assert case["agree"] is True and "yes" in text
+    bad = subprocess.run([sys.executable, "-m", "benchmarks.bench_versions", "--base", "no-such-revision-xyz"],
+                         capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert bad.returncode != 0 and "cannot take gspfk at 'no-such-revision-xyz'" in bad.stderr
