@@ -187,19 +187,27 @@ def test_bench_heldout_scales_the_threshold_once_and_gives_it_back(tmp_path):
                                                                    "silent")) == r["n"] == 200  # fmt: skip
 
 
-def test_bench_versions_against_this_commit(tmp_path, monkeypatch):
+def test_bench_versions_loads_a_revision_beside_this_code_and_compares_answers(tmp_path):
+    import copy
     import shutil
+
+    import torch
+
+    from benchmarks import bench_versions
 
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         pytest.skip("not a git checkout")
-    monkeypatch.setenv("GSPFK_NO_NUMBA", "1")  # (the base copy would compile its own kernels: a minute)
-    res, text = _run("bench_versions", tmp_path, "--base", "HEAD", "--n", "16", "--repeats", "1", "--cases", "default",
-                     "--out-txt", "-")  # fmt: skip
-    case = res["cases"]["default"]
-    assert res["base_commit"] and list(res["cases"]) == ["default"] and case["now_ms"] > 0 and case["base_ms"] > 0
-    dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "gspfk"], capture_output=True, text=True)
-    if not dirty.stdout.strip():  # HEAD's package is this checkout's: the same answers
-        assert case["agree"] is True and "yes" in text
+    base = bench_versions.load_base("HEAD", tmp_path)  # (the timing itself: a minute of compiling, not here)
+    import gspfk
+
+    assert base.__name__ == "gspfk_base" and base.__file__.startswith(str(tmp_path))
+    assert torch.equal(base.GSPGeometry.paper().base_points_mm, gspfk.GSPGeometry.paper().base_points_mm)
+    legs = bench_versions._inputs(8)["default"]
+    sol = gspfk.forward_kinematics(gspfk.GSPGeometry.paper(), legs, tol_mm=1e-9, box=None)
+    assert bench_versions._agree("default", sol, sol)
+    moved = copy.copy(sol)
+    moved.position_mm = sol.position_mm + 1e-6
+    assert not bench_versions._agree("default", moved, sol)
     bad = subprocess.run([sys.executable, "-m", "benchmarks.bench_versions", "--base", "no-such-revision-xyz"],
                          capture_output=True, text=True, cwd=ROOT)  # fmt: skip
     assert bad.returncode != 0 and "cannot take gspfk at 'no-such-revision-xyz'" in bad.stderr
