@@ -9,6 +9,8 @@
 * :mod:`~gspfk.solver.single`: :class:`~gspfk.solver.single.SinglePoseSolver`, the float64 twin for one pose
   (a controller's loop: the compiled kernel, or NumPy);
 * :mod:`~gspfk.solver.one_pose`: ``forward_kinematics``' shortcut for one pose without gradient;
+* :mod:`~gspfk.solver.branch`: the branch decisions (the survey, the certified check); :mod:`~gspfk.solver.cache`:
+  their caches per platform and box;
 
 It runs the batched Newton / Levenberg-Marquardt loop of :mod:`gspfk.newton.loop` (a core wing, which
 the modes wing polishes with too), and may ask the certified homotopy of :mod:`gspfk.modes`.

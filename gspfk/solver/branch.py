@@ -82,6 +82,7 @@ from ..newton.lean import box_edges
 from ..platform import limit_margins
 from ..rotations import euler_to_matrix
 from ..workspace import AXES, WorkspaceBox
+from .cache import cache_key, remember
 from .nearby import nearby_modes, pose_distance
 
 __all__ = [
@@ -207,12 +208,6 @@ class BranchSurvey(NamedTuple):
         return self.det_threshold if across_boundary else self.det_threshold_box
 
 
-def cache_key(g, box) -> tuple:
-    """The key of a cache per platform and box: the geometry's values (whatever its dtype or device) and the box."""
-    pts = torch.cat([g.base_points_mm.reshape(-1), g.top_points_mm.reshape(-1), g.pivot_mm.reshape(-1)])
-    return pts.detach().double().cpu().numpy().tobytes(), box
-
-
 class ModePairs(NamedTuple):
     """Every real mode of ``n`` seeded leg sets of a box (:func:`mode_pairs`), and the pairs they form.
 
@@ -261,10 +256,11 @@ def mode_pairs(g, box: WorkspaceBox, n: int, seed: int) -> ModePairs:
 
 def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     """The platform's branch threshold for ``box`` (see the module docstring), cached per geometry
-    values and box for the process. Deterministic (a fixed seed)."""
-    key = cache_key(geom, box)
-    if key in _CACHE:
-        return _CACHE[key]
+    values and box for the process (:mod:`gspfk.solver.cache`). Deterministic (a fixed seed)."""
+    return remember(_CACHE, cache_key(geom, box), lambda: _survey(geom, box))
+
+
+def _survey(geom, box: WorkspaceBox) -> BranchSurvey:
     g = geom.to(dtype=torch.float64, device="cpu")
     p = mode_pairs(g, box, SURVEY_POSES, SURVEY_SEED)
     median = float(p.sample_det.median())
@@ -274,12 +270,8 @@ def branch_survey(geom, box: WorkspaceBox) -> BranchSurvey:
     found = local_suspects(g, p.legs[m.owner[side]], m.position_mm[side], m.rotation[side], box, inside=False)
     in_box_only = max(AMBIGUITY_FRACTION * median, AMBIGUITY_MARGIN * top)
     threshold = max(in_box_only, AMBIGUITY_MARGIN * top_across)
-    out = BranchSurvey(threshold, median, SURVEY_POSES, p.n_sets(p.pair_inside), int((~m.complete).sum()), top,
-                       p.n_sets(p.across_inside), top_across, in_box_only, bool(found.all()))  # fmt: skip
-    if len(_CACHE) >= 32:
-        _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[key] = out
-    return out
+    return BranchSurvey(threshold, median, SURVEY_POSES, p.n_sets(p.pair_inside), int((~m.complete).sum()), top,
+                        p.n_sets(p.across_inside), top_across, in_box_only, bool(found.all()))  # fmt: skip
 
 
 def local_suspects(g, target: torch.Tensor, x: torch.Tensor, R: torch.Tensor, box: WorkspaceBox, *,

@@ -64,7 +64,6 @@ from ..workspace import WorkspaceBox
 from .branch import (
     AMBIGUITY_MARGIN,
     branch_survey,
-    cache_key,
     certified_check,
     grown_box,
     in_search_band,
@@ -72,6 +71,7 @@ from .branch import (
     local_suspects,
     scaled_abs_det,
 )
+from .cache import cache_key, remember
 
 __all__ = [
     "RESCUE_FIRST_STARTS",
@@ -278,12 +278,8 @@ def box_leg_bounds(g, box: WorkspaceBox, cells: int = 12) -> tuple[torch.Tensor,
     and a position in the box moves a hinge point by at most ``sqrt(3)`` times its half-width; a
     leg length is 1-Lipschitz in both. Cached per platform and box (copies are returned).
     """
-    key = (cache_key(g, box), cells)
-    if key not in _BOUNDS:
-        if len(_BOUNDS) >= 32:
-            _BOUNDS.pop(next(iter(_BOUNDS)))
-        _BOUNDS[key] = _leg_bounds(g, box, cells)
-    return tuple(t.clone() for t in _BOUNDS[key])
+    bounds = remember(_BOUNDS, (cache_key(g, box), cells), lambda: _leg_bounds(g, box, cells))
+    return tuple(t.clone() for t in bounds)
 
 
 _BOUNDS: dict = {}
