@@ -116,11 +116,17 @@ def pose_distance(radius_mm: float, x1, R1, x2, R2) -> np.ndarray:
     M^T)| / 2, (tr M - 1) / 2)``, with ``tr M`` the sum of ``R1 * R2`` and ``vee(M - M^T)`` the sum of
     the cross products of the rows of ``R2`` and ``R1`` (each row pair adds ``v u^T - u v^T``; written
     out by columns: ``np.cross`` costs more than its work on a few hundred rows)."""
-    v = (R2[..., _I1] * R1[..., _I2] - R2[..., _I2] * R1[..., _I1]).sum(-2)
+    v = cross3(R2, R1).sum(-2)
     s = 0.5 * np.sqrt((v * v).sum(-1))
     c = 0.5 * ((R1 * R2).sum((-1, -2)) - 1.0)
     dx = x1 - x2
     return np.maximum(np.sqrt((dx * dx).sum(-1)), radius_mm * np.arctan2(s, c))
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (size 3), written out by columns: ``np.cross`` costs more than
+    its work on the few hundred rows of the solver's NumPy steps."""
+    return a[..., _I1] * b[..., _I2] - a[..., _I2] * b[..., _I1]
 
 
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])

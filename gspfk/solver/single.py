@@ -31,6 +31,7 @@ from ..newton.loop import polish
 from ..platform import as_geometry, limit_margins
 from ..workspace import TABLE1_BOX, WorkspaceBox, pose_coordinates
 from . import branch
+from .nearby import cross3
 from .policy import SINGULAR_DET
 
 __all__ = ["SinglePoseSolution", "SinglePoseSolver", "so3_exp_entries"]
@@ -74,13 +75,10 @@ def _so3_exp(w: np.ndarray) -> np.ndarray:
 
 
 def _jacobian(arm: np.ndarray, leg: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Rows ``[u_i^T, (r_i x u_i)^T]``, the cross product by columns (np.cross is slow on tiny arrays)."""
+    """Rows ``[u_i^T, (r_i x u_i)^T]`` (:func:`gspfk.solver.nearby.cross3`: np.cross is slow on tiny arrays)."""
     u = leg / lengths[:, None]
-    cross = arm[:, _I1] * u[:, _I2] - arm[:, _I2] * u[:, _I1]
-    return np.concatenate((u, cross), axis=1)
+    return np.concatenate((u, cross3(arm, u)), axis=1)
 
-
-_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 try:  # NumPy's own gufuncs behind np.linalg.solve / det: no wrapper checks, a few us saved a call
     from numpy.linalg import _umath_linalg
