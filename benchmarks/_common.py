@@ -52,6 +52,18 @@ def timeit_interleaved(fns: dict, repeats: int = 5, warmup: int = 1) -> dict:
             for k, v in ts.items()}  # fmt: skip
 
 
+def just_outside_table1(n: int, seed: int = 11):
+    """``n`` poses of a box 20% larger than Table 1's (60 mm, 36 deg) that lie outside Table 1's
+    (drawn ``4 n``, seeded, the first ``n`` outside kept): the "just outside" poses of ``bench_fk``
+    and ``bench_versions``."""
+    import gspfk
+
+    big = gspfk.WorkspaceBox(1.2 * gspfk.TABLE1_BOX.position_range_mm, 1.2 * gspfk.TABLE1_BOX.angle_range_deg)
+    wide = gspfk.sample_poses(4 * n, generator=torch.Generator().manual_seed(seed), box=big)
+    out = ~gspfk.TABLE1_BOX.contains(wide.position_mm, wide.rotation)
+    return type(wide)(*(t[out][:n] for t in wide))
+
+
 def add_output_argument(ap, name: str) -> None:
     ap.add_argument(
         "--out-json",

@@ -53,6 +53,7 @@ from ._common import (
     add_output_argument,
     emit,
     environment,
+    just_outside_table1,
     machine,
     machine_condition,
     timeit,
@@ -74,12 +75,9 @@ def _outside(geom, a, res: dict, rows: list) -> None:
     """The cost of a pose just outside the box against one inside it (issue 30), and where each
     answer stands: ``--n-outside`` poses of a box 20% larger than Table 1's (60 mm, 36 deg), those
     outside Table 1 kept (seed 11), beside as many Table 1 poses (seed 12); default FK, 1e-9 mm."""
-    big = gspfk.WorkspaceBox(1.2 * gspfk.TABLE1_BOX.position_range_mm, 1.2 * gspfk.TABLE1_BOX.angle_range_deg)
-    wide = gspfk.sample_poses(4 * a.n_outside, generator=torch.Generator().manual_seed(11), box=big)
-    out = ~gspfk.TABLE1_BOX.contains(wide.position_mm, wide.rotation)
     sets = {
         "inside": gspfk.sample_poses(a.n_outside, generator=torch.Generator().manual_seed(12)),
-        "just_outside": type(wide)(*(t[out][: a.n_outside] for t in wide)),
+        "just_outside": just_outside_table1(a.n_outside),
     }
     band = branch.LOCAL_SEARCH_BAND
     # (suffix, label, threshold factor, local search band): the default, then what was asked beside it

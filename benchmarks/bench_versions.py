@@ -33,7 +33,7 @@ import torch
 
 import gspfk
 
-from ._common import RESULTS, add_output_argument, emit, machine, timeit_interleaved, write_table
+from ._common import RESULTS, add_output_argument, emit, just_outside_table1, machine, timeit_interleaved, write_table
 
 CASES = ("default", "just_outside", "modes_one", "one_pose_outside")
 _FLAGS = ("converged", "ambiguous", "in_workspace", "second_tries")
@@ -60,11 +60,9 @@ def load_base(rev: str, folder: Path):
 def _inputs(n: int) -> dict:
     geom = gspfk.GSPGeometry.paper().to(dtype=torch.float64)
     inside = gspfk.sample_poses(n, generator=torch.Generator().manual_seed(0))
-    big = gspfk.WorkspaceBox(1.2 * gspfk.TABLE1_BOX.position_range_mm, 1.2 * gspfk.TABLE1_BOX.angle_range_deg)
-    wide = gspfk.sample_poses(4 * n, generator=torch.Generator().manual_seed(11), box=big)
-    out = ~gspfk.TABLE1_BOX.contains(wide.position_mm, wide.rotation)
+    outside = just_outside_table1(n)
     legs_in = gspfk.inverse_kinematics(geom, inside.position_mm, inside.rotation)
-    legs_out = gspfk.inverse_kinematics(geom, wide.position_mm[out][:n], wide.rotation[out][:n])
+    legs_out = gspfk.inverse_kinematics(geom, outside.position_mm, outside.rotation)
     return {"default": legs_in, "just_outside": legs_out, "modes_one": legs_in[:20], "one_pose_outside": legs_out[:50]}
 
 
